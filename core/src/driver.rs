@@ -1,0 +1,210 @@
+//! The driver side of the bench protocol, shared by the plant simulator and hardware drivers.
+//!
+//! A driver implements [`Backend`] (read sensors, hold a command, let time pass) and calls
+//! [`run_driver`], which does the handshake, the per-cycle exchange and the timing:
+//!
+//! * **lockstep** — the sample of t_k goes out, the driver waits for the command answering it,
+//!   applies that command over [t_k, t_k + T) and publishes the sample of t_k+1. No extra delay,
+//!   deterministic, as fast as the loop runs.
+//! * **real time** — the driver ticks on the wall clock every T. At tick k it takes the newest
+//!   command; if that answers sample k−1 it is applied over [t_k−1, t_k), so a loop that keeps
+//!   its deadlines behaves exactly like lockstep. A late command is counted and the previous one
+//!   held (zero-order hold); after [`WATCHDOG_PERIODS`] periods without a fresh command the
+//!   torque is zeroed.
+//!
+//! Handshake: the driver republishes sample 0 every 20 ms until a command for cycle 0 arrives,
+//! because a subscriber that connects late misses earlier samples.
+
+use crate::clock;
+use crate::config::{Experiment, Mode};
+use crate::sample::{ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample};
+use crate::transport::{DriverPorts, Names, Received, TransportError, node};
+use std::time::{Duration, Instant};
+
+/// Periods without a fresh command after which a real-time driver zeroes the torque.
+pub const WATCHDOG_PERIODS: u64 = 10;
+
+/// What a bench (simulated or real) must provide.
+pub trait Backend {
+    /// Reads the sensors at cycle `cycle`, time `time`; simulators also return ground truth.
+    fn sense(&mut self, cycle: u64, time: f64) -> (SensorSample, Option<GroundTruth>);
+    /// Holds `cmd` (answering `cycle`) from now on.
+    fn actuate(&mut self, cycle: u64, cmd: &ActuatorCommand);
+    /// Lets `dt` seconds pass with the held command (a simulator integrates; hardware waits).
+    fn advance(&mut self, dt: f64);
+}
+
+/// How a driver run ended.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DriverReport {
+    /// Commands applied.
+    pub cycles: u64,
+    /// Real-time periods without a fresh command.
+    pub commands_missed: u64,
+    /// Stopped by a signal.
+    pub interrupted: bool,
+}
+
+/// Errors of the driver protocol.
+#[derive(Debug, thiserror::Error)]
+pub enum DriverError {
+    /// Transport problem (names the service).
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The scheduler never answered the first sample.
+    #[error("no scheduler answered on `{service}` within {timeout_s:.1} s (is the scheduler running with instance `{instance}`?)")]
+    NoScheduler {
+        /// Command service.
+        service: String,
+        /// Instance.
+        instance: String,
+        /// Timeout [s].
+        timeout_s: f64,
+    },
+    /// The scheduler stopped answering mid-run (lockstep).
+    #[error("scheduler stopped answering on `{service}` at cycle {cycle} (waited {timeout_s:.1} s)")]
+    SchedulerLost {
+        /// Command service.
+        service: String,
+        /// Cycle awaited.
+        cycle: u64,
+        /// Timeout [s].
+        timeout_s: f64,
+    },
+}
+
+/// Runs the driver side of instance `exp.instance` until the configured number of cycles.
+pub fn run_driver<B: Backend>(
+    backend: &mut B,
+    exp: &Experiment,
+    instance: &str,
+    node_name: &str,
+) -> Result<DriverReport, DriverError> {
+    let names = Names::new(instance);
+    let node = node(node_name)?;
+    let ports = DriverPorts::open(&node, &names, exp.wait)?;
+    let n = exp.cycles();
+    let period = exp.period_s();
+    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
+    let mut report = DriverReport::default();
+    let last_flag = |k: u64| if k + 1 == n { SENSOR_LAST } else { 0 };
+
+    // Handshake: publish sample 0 until the scheduler answers it.
+    let (mut s0, g0) = backend.sense(0, 0.0);
+    s0.status |= last_flag(0);
+    if let Some(g) = g0 {
+        ports.publish_truth(g);
+    }
+    let start = Instant::now();
+    let first = loop {
+        ports.sensor.publish(s0)?;
+        match ports
+            .command
+            .wait_for(Duration::from_millis(20), |c| c.cycle == 0)
+        {
+            Received::Message(c) => break *c,
+            Received::Interrupted => {
+                report.interrupted = true;
+                return Ok(report);
+            }
+            Received::Timeout if start.elapsed() > timeout => {
+                return Err(DriverError::NoScheduler {
+                    service: ports.command.service().to_string(),
+                    instance: instance.to_string(),
+                    timeout_s: exp.startup_timeout_s,
+                });
+            }
+            Received::Timeout => {}
+        }
+    };
+
+    // ---- real-time path from here: no allocation, no logging ----
+    match exp.mode {
+        Mode::Lockstep => {
+            let mut cmd = first;
+            for k in 0..n {
+                if k > 0 {
+                    match ports.command.wait_for(timeout, |c| c.cycle == k) {
+                        Received::Message(c) => cmd = *c,
+                        Received::Interrupted => {
+                            report.interrupted = true;
+                            break;
+                        }
+                        Received::Timeout => {
+                            return Err(DriverError::SchedulerLost {
+                                service: ports.command.service().to_string(),
+                                cycle: k,
+                                timeout_s: exp.startup_timeout_s,
+                            });
+                        }
+                    }
+                }
+                backend.actuate(k, &cmd);
+                backend.advance(period);
+                report.cycles += 1;
+                if k + 1 < n {
+                    let (mut s, g) = backend.sense(k + 1, (k + 1) as f64 * period);
+                    s.status |= last_flag(k + 1);
+                    if let Some(g) = g {
+                        ports.publish_truth(g);
+                    }
+                    ports.sensor.publish(s)?;
+                }
+            }
+        }
+        Mode::Realtime => {
+            clock::tighten_timer_slack();
+            let stop = crate::transport::termination_flag();
+            let period_ns = (period * 1e9).round() as u64;
+            let t0 = clock::now_ns();
+            let mut held = first;
+            let mut since_fresh = 0u64;
+            for k in 1..=n {
+                clock::sleep_until(t0 + k * period_ns, 50_000);
+                if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    report.interrupted = true;
+                    break;
+                }
+                let fresh = match ports.command.newest() {
+                    Some(c) if c.cycle == k - 1 => Some(*c),
+                    Some(c) => {
+                        held = *c;
+                        None
+                    }
+                    None => None,
+                };
+                let missed = match fresh {
+                    Some(c) => {
+                        held = c;
+                        since_fresh = 0;
+                        false
+                    }
+                    None if k == 1 => false, // the handshake already delivered command 0
+                    None => {
+                        since_fresh += 1;
+                        report.commands_missed += 1;
+                        if since_fresh >= WATCHDOG_PERIODS {
+                            held.torque_ref = [0.0; crate::sample::MAX_JOINTS];
+                        }
+                        true
+                    }
+                };
+                backend.actuate(k - 1, &held);
+                backend.advance(period);
+                report.cycles += 1;
+                if k < n {
+                    let (mut s, g) = backend.sense(k, k as f64 * period);
+                    s.status |= last_flag(k);
+                    if missed {
+                        s.status |= SENSOR_COMMAND_MISSED;
+                    }
+                    if let Some(g) = g {
+                        ports.publish_truth(g);
+                    }
+                    ports.sensor.publish(s)?;
+                }
+            }
+        }
+    }
+    Ok(report)
+}

@@ -1,0 +1,19 @@
+//! backdrive core: sample types, the controller plug-in ABI and loader, the scheduler loop,
+//! the driver protocol, configs and statistics.
+//!
+//! The crate is shared by every process of a bench (scheduler, plant simulator, hardware
+//! drivers, tools) and linked into every controller plug-in, so sample layouts agree by
+//! construction; the plug-in loader still checks them ([`loader::Plugin::load`]).
+
+#![warn(missing_docs)]
+
+pub mod abi;
+pub mod blocks;
+pub mod clock;
+pub mod config;
+pub mod driver;
+pub mod loader;
+pub mod sample;
+pub mod scheduler;
+pub mod stats;
+pub mod transport;

@@ -1,0 +1,191 @@
+//! Allocation-free latency histograms and the run summaries each process reports.
+//!
+//! ```
+//! use backdrive_core::stats::Histogram;
+//! let mut h = Histogram::new();
+//! for v in [1_000, 2_000, 3_000] { h.record(v); }
+//! let s = h.summary();
+//! assert_eq!(s.count, 3);
+//! assert_eq!(s.max_us, 3.0);
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+const FINE_BUCKETS: usize = 2000; // 0.5 µs wide: 0 .. 1 ms
+const FINE_NS: u64 = 500;
+const COARSE_BUCKETS: usize = 1000; // 100 µs wide: 1 ms .. 101 ms
+const COARSE_NS: u64 = 100_000;
+
+/// Fixed-bucket histogram of nanosecond durations; `record` never allocates.
+#[derive(Clone)]
+pub struct Histogram {
+    fine: Box<[u64; FINE_BUCKETS]>,
+    coarse: Box<[u64; COARSE_BUCKETS]>,
+    overflow: u64,
+    count: u64,
+    sum: f64,
+    min: u64,
+    max: u64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Histogram {
+    /// An empty histogram (allocates once, here).
+    pub fn new() -> Self {
+        Self {
+            fine: Box::new([0; FINE_BUCKETS]),
+            coarse: Box::new([0; COARSE_BUCKETS]),
+            overflow: 0,
+            count: 0,
+            sum: 0.0,
+            min: u64::MAX,
+            max: 0,
+        }
+    }
+
+    /// Adds one value [ns].
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        let fine_top = FINE_NS * FINE_BUCKETS as u64;
+        if ns < fine_top {
+            self.fine[(ns / FINE_NS) as usize] += 1;
+        } else {
+            let i = ((ns - fine_top) / COARSE_NS) as usize;
+            if i < COARSE_BUCKETS {
+                self.coarse[i] += 1;
+            } else {
+                self.overflow += 1;
+            }
+        }
+        self.count += 1;
+        self.sum += ns as f64;
+        self.min = self.min.min(ns);
+        self.max = self.max.max(ns);
+    }
+
+    /// Upper edge [ns] of the bucket holding quantile `q`.
+    fn quantile(&self, q: f64) -> u64 {
+        if self.count == 0 {
+            return 0;
+        }
+        let target = ((q * self.count as f64).ceil() as u64).max(1);
+        let mut acc = 0;
+        for (i, c) in self.fine.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                return ((i as u64 + 1) * FINE_NS).min(self.max);
+            }
+        }
+        let fine_top = FINE_NS * FINE_BUCKETS as u64;
+        for (i, c) in self.coarse.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                return (fine_top + (i as u64 + 1) * COARSE_NS).min(self.max);
+            }
+        }
+        self.max
+    }
+
+    /// Summary in microseconds.
+    pub fn summary(&self) -> LatencySummary {
+        let us = |ns: u64| ns as f64 / 1000.0;
+        LatencySummary {
+            count: self.count,
+            min_us: if self.count == 0 { 0.0 } else { us(self.min) },
+            mean_us: if self.count == 0 {
+                0.0
+            } else {
+                self.sum / self.count as f64 / 1000.0
+            },
+            p50_us: us(self.quantile(0.5)),
+            p99_us: us(self.quantile(0.99)),
+            p999_us: us(self.quantile(0.999)),
+            max_us: us(self.max),
+        }
+    }
+}
+
+/// Distribution of a duration [µs]; quantiles are bucket upper edges (0.5 µs below 1 ms).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LatencySummary {
+    /// Number of values.
+    pub count: u64,
+    /// Smallest.
+    pub min_us: f64,
+    /// Mean.
+    pub mean_us: f64,
+    /// Median.
+    pub p50_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// 99.9th percentile.
+    pub p999_us: f64,
+    /// Largest.
+    pub max_us: f64,
+}
+
+/// What the scheduler reports at the end of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SchedulerSummary {
+    /// Cycles completed.
+    pub cycles: u64,
+    /// Control rate [Hz].
+    pub rate_hz: f64,
+    /// "Lockstep" or "Realtime".
+    pub mode: String,
+    /// Active controller's name.
+    pub controller: String,
+    /// Its plug-in file.
+    pub controller_path: String,
+    /// Cycles whose command was published after the deadline (realtime: the next period's
+    /// start; lockstep: compute time longer than one period).
+    pub missed_deadlines: u64,
+    /// Time from taking the sample to publishing the command.
+    pub compute: LatencySummary,
+    /// Wake-up lateness against each cycle's start (realtime only).
+    pub lateness: LatencySummary,
+    /// Time from one sample to the next (lockstep round trip through the plant).
+    pub cycle_time: LatencySummary,
+    /// Cycles with no new sensor sample (realtime).
+    pub stale_samples: u64,
+    /// Controller faults (error or panic in step).
+    pub faults: u64,
+    /// First fault: cycle and message.
+    pub first_fault: Option<(u64, String)>,
+    /// Stopped by a signal before the end.
+    pub interrupted: bool,
+    /// Wall time of the loop [s].
+    pub wall_s: f64,
+}
+
+/// What the plant simulator reports at the end of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlantSummary {
+    /// Cycles simulated.
+    pub cycles: u64,
+    /// RK4 substeps per control period.
+    pub substeps: u32,
+    /// Backlash half-width ε [rad].
+    pub backlash_eps: f64,
+    /// max |Δθ| over the run [rad].
+    pub max_abs_dtheta: f64,
+    /// max |Δθ| < ε.
+    pub within_backlash: bool,
+    /// RMS of ω_L − ω_model [rad/s].
+    pub omega_l_rms_error: f64,
+    /// max |ω_L − ω_model| [rad/s].
+    pub omega_l_max_error: f64,
+    /// max |ω_model| [rad/s].
+    pub omega_model_peak: f64,
+    /// max |ω_L| [rad/s].
+    pub omega_l_peak: f64,
+    /// Periods in which no fresh command arrived (realtime).
+    pub commands_missed: u64,
+    /// Stopped by a signal before the end.
+    pub interrupted: bool,
+}

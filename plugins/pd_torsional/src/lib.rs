@@ -1,0 +1,196 @@
+//! `pd_torsional`: the proposed method of Yamada & Fujimoto — PD control of the torsional angle.
+//!
+//! T_M* = K'(θ_L − θ_M) + K_d(ω_L − ω_M): a virtual spring and damper between the motor and the
+//! load, so the motor follows the load inside the backlash and the load never hits it. The
+//! velocities are backward differences of the encoder angles; the derivative term goes through
+//! a first-order low-pass ("pseudo differential", 1 kHz in the paper).
+//!
+//! Parameters (RON in the experiment, all required):
+//! `(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)` — K' [Nm/rad], K_d [Nms/rad], cutoff [Hz].
+
+use backdrive_core::abi::{Controller, CreateInfo, parse_params};
+use backdrive_core::blocks::{BackwardDiff, LowPass};
+use backdrive_core::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
+
+/// Gains of the torsional PD.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// K' [Nm/rad].
+    pub k_p: f64,
+    /// K_d [Nms/rad].
+    pub k_d: f64,
+    /// Cutoff of the derivative low-pass [Hz].
+    pub derivative_cutoff_hz: f64,
+}
+
+impl Params {
+    fn parse(json: &str) -> Result<Self, String> {
+        let p: Params = parse_params(json)?;
+        for (name, v) in [("k_p", p.k_p), ("k_d", p.k_d)] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(format!("`{name}` must be a finite number >= 0, got {v}"));
+            }
+        }
+        if !(p.derivative_cutoff_hz > 0.0) {
+            return Err(format!(
+                "`derivative_cutoff_hz` must be > 0, got {}",
+                p.derivative_cutoff_hz
+            ));
+        }
+        Ok(p)
+    }
+}
+
+/// The controller state per joint: differentiator and derivative filter of Δθ.
+pub struct PdTorsional {
+    p: Params,
+    period: f64,
+    diff: [BackwardDiff; MAX_JOINTS],
+    lpf: [LowPass; MAX_JOINTS],
+}
+
+impl PdTorsional {
+    fn with(p: Params, period: f64) -> Self {
+        Self {
+            p,
+            period,
+            diff: [BackwardDiff::new(period); MAX_JOINTS],
+            lpf: [LowPass::new(p.derivative_cutoff_hz, period); MAX_JOINTS],
+        }
+    }
+}
+
+impl Controller for PdTorsional {
+    const NAME: &'static str = "pd_torsional";
+
+    fn new(params_json: &str, info: &CreateInfo) -> Result<Self, String> {
+        Ok(Self::with(Params::parse(params_json)?, info.period_s))
+    }
+
+    fn start(
+        &mut self,
+        last_sample: Option<&SensorSample>,
+        _last_command: Option<&ActuatorCommand>,
+    ) -> Result<(), String> {
+        // Prime the differentiators with the current angles so the first step has no spike.
+        if let Some(s) = last_sample {
+            for j in 0..s.joint_count as usize {
+                let js = &s.joints[j];
+                self.diff[j].prime(js.motor_angle - js.load_angle);
+            }
+        }
+        Ok(())
+    }
+
+    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+            let js = &input.joints[j];
+            let dtheta = js.motor_angle - js.load_angle;
+            // d/dt Δθ = ω_M − ω_L from the backward difference of the encoder angles.
+            let rate = self.lpf[j].step(self.diff[j].step(dtheta));
+            out.torque_ref[j] = -self.p.k_p * dtheta - self.p.k_d * rate;
+        }
+        Ok(())
+    }
+
+    fn set_params(&mut self, params_json: &str) -> Result<(), String> {
+        let p = Params::parse(params_json)?;
+        if p.derivative_cutoff_hz != self.p.derivative_cutoff_hz {
+            for f in &mut self.lpf {
+                let y = f.output();
+                *f = LowPass::new(p.derivative_cutoff_hz, self.period);
+                f.set_output(y);
+            }
+        }
+        self.p = p;
+        Ok(())
+    }
+
+    fn reset(&mut self) {
+        *self = Self::with(self.p, self.period);
+    }
+}
+
+backdrive_core::export_controller!(PdTorsional);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn ctrl() -> PdTorsional {
+        let info = CreateInfo {
+            period_s: 1e-4,
+            joint_count: 1,
+            reserved: 0,
+        };
+        PdTorsional::new(
+            r#"{"k_p": 31.2, "k_d": 0.243, "derivative_cutoff_hz": 1000.0}"#,
+            &info,
+        )
+        .unwrap()
+    }
+
+    fn sample(theta_m: f64, theta_l: f64) -> SensorSample {
+        let mut s = SensorSample {
+            joint_count: 1,
+            ..Default::default()
+        };
+        s.joints[0].motor_angle = theta_m;
+        s.joints[0].load_angle = theta_l;
+        s
+    }
+
+    #[test]
+    fn spring_term_pulls_motor_towards_load() {
+        let mut c = ctrl();
+        let s = sample(0.0, 0.002);
+        let mut out = ActuatorCommand::answering(&s);
+        c.process(&s, &mut out).unwrap();
+        // First step: no derivative yet, pure K'(θ_L − θ_M).
+        assert_relative_eq!(out.torque_ref[0], 31.2 * 0.002, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn damper_term_is_filtered_backward_difference() {
+        let mut c = ctrl();
+        let (t, rate) = (1e-4, 0.5); // load runs ahead at 0.5 rad/s
+        let a = (-2.0 * std::f64::consts::PI * 1000.0 * t).exp();
+        let mut filt = 0.0;
+        for k in 0..50 {
+            let s = sample(0.0, rate * k as f64 * t);
+            let mut out = ActuatorCommand::answering(&s);
+            c.process(&s, &mut out).unwrap();
+            let d = if k == 0 { 0.0 } else { -rate };
+            filt = a * filt + (1.0 - a) * d;
+            let expect = -31.2 * (-rate * k as f64 * t) - 0.243 * filt;
+            assert_relative_eq!(out.torque_ref[0], expect, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn bad_params_are_refused_with_the_field_name() {
+        let info = CreateInfo {
+            period_s: 1e-4,
+            joint_count: 1,
+            reserved: 0,
+        };
+        let e = PdTorsional::new(r#"{"k_p": 1.0, "k_d": 0.1}"#, &info).err().unwrap();
+        assert!(e.contains("derivative_cutoff_hz"), "{e}");
+        let e = PdTorsional::new(
+            r#"{"k_p": 1.0, "k_d": 0.1, "derivative_cutoff_hz": 1.0, "kq": 2}"#,
+            &info,
+        )
+        .err()
+        .unwrap();
+        assert!(e.contains("kq"), "{e}");
+        let e = PdTorsional::new(
+            r#"{"k_p": -1.0, "k_d": 0.1, "derivative_cutoff_hz": 1.0}"#,
+            &info,
+        )
+        .err()
+        .unwrap();
+        assert!(e.contains("k_p"), "{e}");
+    }
+}

@@ -1,0 +1,266 @@
+//! Starts the processes of one bench run, supervises them and collects their summaries.
+//!
+//! The plant simulator and the scheduler are separate OS processes that find each other through
+//! iceoryx2 services namespaced by the instance name. If either fails, the other is stopped
+//! (SIGTERM, then SIGKILL after a grace period) and the failing child's own message is
+//! returned. Every child is reaped before [`launch`] returns, whatever happens.
+
+use anyhow::{Context, anyhow, bail};
+use backdrive_core::config::Experiment;
+use backdrive_core::stats::{PlantSummary, SchedulerSummary};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// What one run produced.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunResult {
+    /// Instance name used.
+    pub instance: String,
+    /// Scheduler's summary.
+    pub scheduler: SchedulerSummary,
+    /// Plant simulator's summary.
+    pub plant: PlantSummary,
+    /// Wall time of the whole run including process start [s].
+    pub wall_s: f64,
+}
+
+/// Options of one launch.
+#[derive(Debug, Clone, Default)]
+pub struct LaunchOptions {
+    /// Per-cycle trace CSV.
+    pub trace: Option<PathBuf>,
+    /// Add `d_hat,omega_l_ref` columns to the trace.
+    pub extended_trace: bool,
+    /// Plug-in directories for the scheduler.
+    pub plugin_dirs: Vec<PathBuf>,
+    /// Forward the children's stderr lines to ours, prefixed.
+    pub forward_stderr: bool,
+}
+
+/// Directory holding this executable and its sibling binaries and plug-ins.
+pub fn exe_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the running executable")?;
+    Ok(exe
+        .parent()
+        .ok_or_else(|| anyhow!("executable {} has no directory", exe.display()))?
+        .to_path_buf())
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let p = exe_dir()?.join(name);
+    if !p.is_file() {
+        bail!(
+            "cannot find {} next to this executable (build the whole workspace: cargo build --release --workspace)",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    stderr: Arc<Mutex<String>>,
+    reader: Option<std::thread::JoinHandle<()>>,
+    status: Option<std::process::ExitStatus>,
+}
+
+impl Proc {
+    fn spawn(name: &'static str, mut cmd: Command, forward: bool) -> anyhow::Result<Self> {
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {name} ({:?})", cmd.get_program()))?;
+        let pipe = child.stderr.take().expect("stderr is piped");
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let sink = Arc::clone(&stderr);
+        let reader = std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                if forward {
+                    eprintln!("[{name}] {line}");
+                }
+                let mut s = sink.lock().unwrap_or_else(|e| e.into_inner());
+                s.push_str(&line);
+                s.push('\n');
+            }
+        });
+        Ok(Self {
+            name,
+            child,
+            stderr,
+            reader: Some(reader),
+            status: None,
+        })
+    }
+
+    fn poll(&mut self) -> Option<std::process::ExitStatus> {
+        if self.status.is_none() {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                self.status = Some(st);
+            }
+        }
+        self.status
+    }
+
+    fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: kill(2) on our own child's pid; harmless if it already exited.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// Stops the child (SIGTERM, then SIGKILL after `grace`) and reaps it.
+    fn stop(&mut self, grace: Duration) {
+        if self.poll().is_some() {
+            return;
+        }
+        self.signal(libc::SIGTERM);
+        let t = Instant::now();
+        while self.poll().is_none() && t.elapsed() < grace {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if self.poll().is_none() {
+            let _ = self.child.kill();
+            self.status = self.child.wait().ok();
+        }
+    }
+
+    fn message(&mut self) -> String {
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        let s = self.stderr.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        s.trim().to_string()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // Never leave a child behind, even on an early return or a panic in the caller.
+        self.stop(Duration::from_secs(2));
+    }
+}
+
+/// Runs `exp` as instance `instance` with `opts`; `stop` aborts it early (SIGTERM to children).
+pub fn launch(
+    exp: &Experiment,
+    instance: &str,
+    opts: &LaunchOptions,
+    stop: &AtomicBool,
+) -> anyhow::Result<RunResult> {
+    let started = Instant::now();
+    let dir = std::env::temp_dir().join(format!("backdrive-{instance}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let _cleanup = RemoveDir(dir.clone());
+    let cfg = dir.join("experiment.json");
+    std::fs::write(&cfg, exp.to_json()?).with_context(|| format!("cannot write {}", cfg.display()))?;
+    let plant_json = dir.join("plant.json");
+    let sched_json = dir.join("scheduler.json");
+
+    let mut sched_cmd = Command::new(sibling("backdrive-scheduler")?);
+    sched_cmd
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--instance")
+        .arg(instance)
+        .arg("--summary")
+        .arg(&sched_json);
+    for d in &opts.plugin_dirs {
+        sched_cmd.arg("--plugin-dir").arg(d);
+    }
+    let mut plant_cmd = Command::new(sibling("backdrive-plant-sim")?);
+    plant_cmd
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--instance")
+        .arg(instance)
+        .arg("--summary")
+        .arg(&plant_json);
+    if let Some(t) = &opts.trace {
+        plant_cmd.arg("--trace").arg(t);
+        if opts.extended_trace {
+            plant_cmd.arg("--extended-trace");
+        }
+    }
+
+    let mut procs = [
+        Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
+        Proc::spawn("plant-sim", plant_cmd, opts.forward_stderr)?,
+    ];
+    let mut interrupted = false;
+    let failure: Option<usize> = loop {
+        if stop.load(Ordering::Relaxed) && !interrupted {
+            interrupted = true;
+            for p in &procs {
+                p.signal(libc::SIGTERM);
+            }
+        }
+        let st: Vec<_> = procs.iter_mut().map(|p| p.poll()).collect();
+        if let Some(i) = st.iter().position(|s| s.is_some_and(|s| !s.success())) {
+            break Some(i);
+        }
+        if st.iter().all(|s| s.is_some()) {
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    if let Some(i) = failure {
+        // Give the peer a moment to report its own view, then stop it.
+        for p in procs.iter_mut() {
+            p.stop(Duration::from_secs(3));
+        }
+        let msg = procs[i].message();
+        let code = procs[i].status.and_then(|s| s.code());
+        let other = procs[1 - i].message();
+        let mut text = format!(
+            "{} failed (exit {}): {}",
+            procs[i].name,
+            code.map_or("signal".to_string(), |c| c.to_string()),
+            if msg.is_empty() { "no message" } else { &msg }
+        );
+        if !other.is_empty() && !interrupted {
+            text.push_str(&format!("\n{} said: {}", procs[1 - i].name, other));
+        }
+        bail!(text);
+    }
+    for p in procs.iter_mut() {
+        p.message();
+    }
+    let scheduler: SchedulerSummary = read_json(&sched_json)?;
+    let plant: PlantSummary = read_json(&plant_json)?;
+    Ok(RunResult {
+        instance: instance.to_string(),
+        scheduler,
+        plant,
+        wall_s: started.elapsed().as_secs_f64(),
+    })
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(p)
+        .with_context(|| format!("child wrote no summary {}", p.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("bad summary {}", p.display()))
+}
+
+struct RemoveDir(PathBuf);
+
+impl Drop for RemoveDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A flag raised by SIGINT/SIGTERM to this process.
+pub fn stop_flag() -> Arc<AtomicBool> {
+    let f = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let _ = signal_hook::flag::register(sig, Arc::clone(&f));
+    }
+    f
+}

@@ -1,0 +1,235 @@
+//! The `backdrive` command line and the `backdrive-scheduler` process, as a library so the
+//! binaries stay thin.
+
+pub mod launch;
+
+use anyhow::Context;
+use backdrive_core::config::{Experiment, Mode, Override, plugin_search_dirs};
+use clap::{Parser, Subcommand};
+use launch::{LaunchOptions, RunResult, launch, stop_flag};
+use std::path::{Path, PathBuf};
+
+/// backdrive: a shared-memory real-time control middleware with plug-in controllers.
+#[derive(Debug, Parser)]
+#[command(name = "backdrive", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Cmd,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Cmd {
+    /// Run one experiment: start the plant simulator and the scheduler, print a summary.
+    Run(RunArgs),
+}
+
+/// Arguments of `backdrive run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Experiment config (RON).
+    pub config: PathBuf,
+    /// Write one CSV row per control cycle here.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Override a config field by its path, e.g. --set disturbance.step.amplitude=0.03
+    #[arg(long = "set", value_name = "FIELD.PATH=VALUE")]
+    pub set: Vec<String>,
+    /// Override the mode.
+    #[arg(long, value_parser = ["lockstep", "realtime"])]
+    pub mode: Option<String>,
+    /// Override the duration [s].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Instance name (service namespace); default from the config, else unique per run.
+    #[arg(long)]
+    pub instance: Option<String>,
+}
+
+/// Runs the command line; returns the process exit code.
+pub fn main(cli: Cli) -> i32 {
+    let r = match cli.command {
+        Cmd::Run(a) => cmd_run(a),
+    };
+    match r {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            1
+        }
+    }
+}
+
+/// Loads a config and applies `--set`-style overrides (validated like the file).
+pub fn load_experiment(
+    path: &Path,
+    set: &[String],
+    mode: Option<&str>,
+    duration: Option<f64>,
+) -> anyhow::Result<(Experiment, Vec<Override>)> {
+    let exp = Experiment::load(path)?;
+    let mut overrides: Vec<Override> = set
+        .iter()
+        .map(|s| s.parse())
+        .collect::<Result<_, _>>()?;
+    if let Some(m) = mode {
+        let v = if m == "realtime" { "Realtime" } else { "Lockstep" };
+        overrides.push(format!("mode={v}").parse()?);
+    }
+    if let Some(d) = duration {
+        overrides.push(format!("duration_s={d}").parse()?);
+    }
+    let exp = if overrides.is_empty() {
+        exp
+    } else {
+        exp.with_overrides(&overrides)
+            .with_context(|| format!("applying overrides to {}", path.display()))?
+    };
+    Ok((exp, overrides))
+}
+
+fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
+    let (mut exp, overrides) =
+        load_experiment(&a.config, &a.set, a.mode.as_deref(), a.duration)?;
+    if let Some(i) = &a.instance {
+        exp.instance = Some(i.clone());
+        exp.validate("--instance")?;
+    }
+    let instance = exp.instance_or_default();
+    let trace = a.trace.clone().or_else(|| exp.outputs.trace.clone());
+    let opts = LaunchOptions {
+        trace: trace.clone(),
+        extended_trace: false,
+        plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
+        forward_stderr: !a.json,
+    };
+    let stop = stop_flag();
+    let r = launch(&exp, &instance, &opts, &stop)
+        .with_context(|| format!("running {}", a.config.display()))?;
+    if a.json {
+        let v = serde_json::json!({
+            "config": a.config,
+            "overrides": overrides.iter().map(|o| o.to_string()).collect::<Vec<_>>(),
+            "trace": trace,
+            "result": r,
+        });
+        println!("{v}");
+    } else {
+        print_summary(&a.config, &overrides, trace.as_deref(), &exp, &r);
+    }
+    Ok(if r.scheduler.interrupted || r.plant.interrupted {
+        130
+    } else {
+        0
+    })
+}
+
+fn print_summary(
+    config: &Path,
+    overrides: &[Override],
+    trace: Option<&Path>,
+    exp: &Experiment,
+    r: &RunResult,
+) {
+    let s = &r.scheduler;
+    let p = &r.plant;
+    println!("backdrive run {}  (instance {})", config.display(), r.instance);
+    if !overrides.is_empty() {
+        let o: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+        println!("  overrides      {}", o.join(" "));
+    }
+    println!("  controller     {} ({})", s.controller, s.controller_path);
+    println!(
+        "  loop           {:.0} Hz {}, {} cycles, {} missed deadlines{}",
+        s.rate_hz,
+        s.mode,
+        s.cycles,
+        s.missed_deadlines,
+        if s.interrupted { ", INTERRUPTED" } else { "" }
+    );
+    println!(
+        "  compute        p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
+        s.compute.p50_us, s.compute.p99_us, s.compute.max_us
+    );
+    println!(
+        "  cycle time     p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs  (sample to sample, through the plant)",
+        s.cycle_time.p50_us, s.cycle_time.p99_us, s.cycle_time.max_us
+    );
+    if exp.mode == Mode::Realtime {
+        println!(
+            "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}, plant missed {} commands",
+            s.lateness.p50_us, s.lateness.p99_us, s.lateness.max_us, s.stale_samples, p.commands_missed
+        );
+    }
+    println!("  wall time      {:.3} s (loop), {:.3} s (whole run)", s.wall_s, r.wall_s);
+    if let Some((k, m)) = &s.first_fault {
+        println!("  FAULT          {} faulted cycles, first at cycle {k}: {m}", s.faults);
+    }
+    println!(
+        "  backlash       max |Δθ| {:.3} mrad vs ε {:.3} mrad: {}",
+        p.max_abs_dtheta * 1e3,
+        p.backlash_eps * 1e3,
+        if p.within_backlash { "stays within" } else { "LEAVES the backlash" }
+    );
+    let rel = if p.omega_model_peak > 0.0 {
+        100.0 * p.omega_l_max_error / p.omega_model_peak
+    } else {
+        0.0
+    };
+    println!(
+        "  ω_L vs model   RMS error {:.3e} rad/s, max {:.3e} rad/s ({:.2} % of the model's peak {:.3} rad/s)",
+        p.omega_l_rms_error, p.omega_l_max_error, rel, p.omega_model_peak
+    );
+    if let Some(t) = trace {
+        println!("  trace          {}", t.display());
+    }
+}
+
+/// Arguments of the `backdrive-scheduler` process.
+#[derive(Debug, Parser)]
+#[command(name = "backdrive-scheduler", about = "The backdrive control loop process")]
+pub struct SchedulerArgs {
+    /// Resolved experiment (JSON from `backdrive run`, or RON).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Instance name (service namespace).
+    #[arg(long)]
+    pub instance: String,
+    /// Write the summary JSON here (else stdout).
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Plug-in directories (default: the config's, $BACKDRIVE_PLUGIN_PATH, this executable's).
+    #[arg(long = "plugin-dir")]
+    pub plugin_dirs: Vec<PathBuf>,
+}
+
+/// Runs the scheduler process.
+pub fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.config)
+        .with_context(|| format!("cannot read config {}", a.config.display()))?;
+    let name = a.config.display().to_string();
+    let exp = if text.trim_start().starts_with('{') {
+        Experiment::from_json_str(&text, &name)?
+    } else {
+        Experiment::from_ron_str(&text, &name)?
+    };
+    let dirs = if a.plugin_dirs.is_empty() {
+        plugin_search_dirs(&exp, a.config.parent())
+    } else {
+        a.plugin_dirs.clone()
+    };
+    let summary = backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs)
+        .context("scheduler")?;
+    let json = serde_json::to_string_pretty(&summary)?;
+    match &a.summary {
+        Some(p) => {
+            std::fs::write(p, json).with_context(|| format!("cannot write {}", p.display()))?
+        }
+        None => println!("{json}"),
+    }
+    Ok(())
+}
