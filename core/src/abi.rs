@@ -226,7 +226,10 @@ pub trait Controller: Sized + Send + 'static {
     fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String>;
     /// Replaces the parameters; on error the old ones stay.
     fn set_params(&mut self, _params_json: &str) -> Result<(), String> {
-        Err(format!("controller '{}' has no changeable parameters", Self::NAME))
+        Err(format!(
+            "controller '{}' has no changeable parameters",
+            Self::NAME
+        ))
     }
     /// Clears filters and observers.
     fn reset(&mut self) {}
@@ -236,6 +239,24 @@ pub trait Controller: Sized + Send + 'static {
 /// says `#[serde(deny_unknown_fields)]`.
 pub fn parse_params<T: serde::de::DeserializeOwned>(json: &str) -> Result<T, String> {
     serde_json::from_str(json).map_err(|e| format!("invalid parameters: {e}"))
+}
+
+/// Checks a parameter is a finite number > 0; the error names it.
+pub fn require_positive(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("`{name}` must be a finite number > 0, got {v}"))
+    }
+}
+
+/// Checks a parameter is a finite number >= 0; the error names it.
+pub fn require_non_negative(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(format!("`{name}` must be a finite number >= 0, got {v}"))
+    }
 }
 
 /// FNV-1a hash of a controller name, used as [`ActuatorCommand::controller_id`].
@@ -472,9 +493,9 @@ macro_rules! export_controller {
         #[unsafe(no_mangle)]
         pub extern "C" fn backdrive_plugin_entry() -> *const $crate::abi::PluginVTable {
             ::std::panic::catch_unwind(|| {
-                __BACKDRIVE_VTABLE.get_or_init(|| {
-                    $crate::abi::vtable_for::<$ty>(env!("CARGO_PKG_VERSION"))
-                }) as *const $crate::abi::PluginVTable
+                __BACKDRIVE_VTABLE
+                    .get_or_init(|| $crate::abi::vtable_for::<$ty>(env!("CARGO_PKG_VERSION")))
+                    as *const $crate::abi::PluginVTable
             })
             .unwrap_or(::std::ptr::null())
         }

@@ -304,12 +304,13 @@ impl Experiment {
 
     /// Parses and validates RON text; `file` names it in errors.
     pub fn from_ron_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let exp: Experiment = ron::from_str(text).map_err(|e| ConfigError::Parse {
+        let mut exp: Experiment = ron::from_str(text).map_err(|e| ConfigError::Parse {
             file: file.to_string(),
             line: e.span.start.line,
             col: e.span.start.col,
             message: e.code.to_string(),
         })?;
+        exp.normalize();
         exp.validate(file)?;
         Ok(exp)
     }
@@ -357,7 +358,7 @@ impl Experiment {
                         // Plug-in parameters are free-form: new keys are allowed there and the
                         // plug-in rejects the unknown ones itself.
                         let free = here == "controller.params";
-                        if !map.contains_key(*part) && !(free && last) {
+                        if !(map.contains_key(*part) || free && last) {
                             let known: Vec<&String> = map.keys().collect();
                             return Err(err(format!(
                                 "no field `{part}` in `{}` (fields: {known:?})",
@@ -372,21 +373,34 @@ impl Experiment {
                             "`{here}` is None; set it as a whole, e.g. --set '{here}=(...)'"
                         )));
                     }
-                    _ => return Err(err(format!("`{here}` is a value, it has no field `{part}`"))),
+                    _ => {
+                        return Err(err(format!(
+                            "`{here}` is a value, it has no field `{part}`"
+                        )));
+                    }
                 };
             }
             *node = value;
         }
-        let exp: Experiment = serde_json::from_value(tree).map_err(|e| ConfigError::Override {
-            spec: overrides
-                .iter()
-                .map(|o| o.to_string())
-                .collect::<Vec<_>>()
-                .join(" "),
-            message: e.to_string(),
-        })?;
+        let mut exp: Experiment =
+            serde_json::from_value(tree).map_err(|e| ConfigError::Override {
+                spec: overrides
+                    .iter()
+                    .map(|o| o.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                message: e.to_string(),
+            })?;
+        exp.normalize();
         exp.validate("--set")?;
         Ok(exp)
+    }
+
+    /// RON's `()` reads as JSON null: treat it as "no parameters".
+    fn normalize(&mut self) {
+        if self.controller.params.is_null() {
+            self.controller.params = empty_params();
+        }
     }
 
     /// Number of control cycles in the run.
@@ -422,25 +436,27 @@ impl Experiment {
         };
         positive("rate_hz", self.rate_hz)?;
         if self.rate_hz > 100_000.0 {
-            return Err(bad("rate_hz", format!("{} Hz is above the supported 100 kHz", self.rate_hz)));
+            return Err(bad(
+                "rate_hz",
+                format!("{} Hz is above the supported 100 kHz", self.rate_hz),
+            ));
         }
         positive("duration_s", self.duration_s)?;
         if self.cycles() == 0 {
             return Err(bad("duration_s", "shorter than one control period".into()));
         }
         positive("startup_timeout_s", self.startup_timeout_s)?;
-        if let Some(i) = &self.instance {
-            if i.is_empty()
+        if let Some(i) = &self.instance
+            && (i.is_empty()
                 || i.len() > 64
                 || !i
                     .chars()
-                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-            {
-                return Err(bad(
-                    "instance",
-                    format!("`{i}`: use 1 to 64 characters of [A-Za-z0-9_-]"),
-                ));
-            }
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+        {
+            return Err(bad(
+                "instance",
+                format!("`{i}`: use 1 to 64 characters of [A-Za-z0-9_-]"),
+            ));
         }
         let p = &self.plant;
         positive("plant.j_m", p.j_m)?;
@@ -451,10 +467,13 @@ impl Experiment {
         non_negative("plant.backlash_eps", p.backlash_eps)?;
         positive("plant.current_loop_hz", p.current_loop_hz)?;
         positive("plant.max_substep_s", p.max_substep_s)?;
-        if let Some(b) = p.encoder_bits {
-            if !(1..=40).contains(&b) {
-                return Err(bad("plant.encoder_bits", format!("must be 1..=40 or None, got {b}")));
-            }
+        if let Some(b) = p.encoder_bits
+            && !(1..=40).contains(&b)
+        {
+            return Err(bad(
+                "plant.encoder_bits",
+                format!("must be 1..=40 or None, got {b}"),
+            ));
         }
         non_negative("plant.force_sensor.noise_std", p.force_sensor.noise_std)?;
         let d = &self.disturbance;
@@ -463,7 +482,7 @@ impl Experiment {
                 return Err(bad("disturbance.step.amplitude", "must be finite".into()));
             }
             non_negative("disturbance.step.start_s", s.start_s)?;
-            if !(s.end_s > s.start_s) {
+            if s.end_s <= s.start_s || s.end_s.is_nan() {
                 return Err(bad(
                     "disturbance.step.end_s",
                     format!("must be after start_s ({}), got {}", s.start_s, s.end_s),
@@ -504,9 +523,36 @@ impl Experiment {
     }
 }
 
-/// Parses an override value as RON (numbers, strings, structs, `None`), falling back to a
-/// plain word as a string so that `mode=Realtime` works.
+/// Parses an override value as RON (numbers, strings, structs, `None`, `Some(..)`); enum
+/// variants are mapped to serde's external tagging: `Realtime` becomes the string
+/// "Realtime" and `SpinThenWait(spin_us: 5)` becomes `{"SpinThenWait": {"spin_us": 5}}`
+/// (RON's self-describing parse would drop the variant name).
 fn parse_override_value(v: &str) -> serde_json::Value {
+    let v = v.trim();
+    let is_ident = |s: &str| {
+        let mut c = s.chars();
+        c.next()
+            .is_some_and(|f| f.is_ascii_alphabetic() || f == '_')
+            && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+    };
+    match v {
+        "None" => return serde_json::Value::Null,
+        "true" => return serde_json::Value::Bool(true),
+        "false" => return serde_json::Value::Bool(false),
+        _ => {}
+    }
+    if is_ident(v) {
+        return serde_json::Value::String(v.to_string());
+    }
+    if let Some(open) = v.find('(') {
+        let name = &v[..open];
+        if is_ident(name) && name != "Some" && v.ends_with(')') {
+            let inner = parse_override_value(&v[open..]);
+            let mut m = serde_json::Map::new();
+            m.insert(name.to_string(), inner);
+            return serde_json::Value::Object(m);
+        }
+    }
     match ron::from_str::<serde_json::Value>(v) {
         Ok(val) => val,
         Err(_) => serde_json::Value::String(v.to_string()),
@@ -527,10 +573,10 @@ pub fn plugin_search_dirs(exp: &Experiment, config_dir: Option<&Path>) -> Vec<Pa
     if let Ok(p) = std::env::var("BACKDRIVE_PLUGIN_PATH") {
         dirs.extend(std::env::split_paths(&p));
     }
-    if let Ok(exe) = std::env::current_exe() {
-        if let Some(dir) = exe.parent() {
-            dirs.push(dir.to_path_buf());
-        }
+    if let Ok(exe) = std::env::current_exe()
+        && let Some(dir) = exe.parent()
+    {
+        dirs.push(dir.to_path_buf());
     }
     dirs
 }
@@ -552,7 +598,9 @@ mod tests {
     #[test]
     fn unknown_field_names_file_position_and_field() {
         let text = "(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,\n plant: (j_mm: 1.0),\n controller: (plugin: \"none\"))";
-        let err = Experiment::from_ron_str(text, "bad.ron").unwrap_err().to_string();
+        let err = Experiment::from_ron_str(text, "bad.ron")
+            .unwrap_err()
+            .to_string();
         assert!(err.starts_with("bad.ron:2:"), "{err}");
         assert!(err.contains("j_mm"), "{err}");
     }
@@ -560,27 +608,45 @@ mod tests {
     #[test]
     fn validation_names_field() {
         let text = MIN.replace("duration_s: 0.1", "duration_s: -1.0");
-        let err = Experiment::from_ron_str(&text, "x.ron").unwrap_err().to_string();
+        let err = Experiment::from_ron_str(&text, "x.ron")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("x.ron") && err.contains("duration_s"), "{err}");
     }
 
     #[test]
     fn overrides_apply_and_validate() {
         let e = Experiment::from_ron_str(MIN, "t.ron").unwrap();
-        let o: Vec<Override> = ["rate_hz=10000", "mode=Realtime", "controller.params.k_p=40", "disturbance.step=(amplitude: 0.03, start_s: 0.0, end_s: 1.0)"]
-            .iter()
-            .map(|s| s.parse().unwrap())
-            .collect();
+        let o: Vec<Override> = [
+            "rate_hz=10000",
+            "mode=Realtime",
+            "wait=SpinThenWait(spin_us: 5)",
+            "controller.params.k_p=40",
+            "disturbance.step=(amplitude: 0.03, start_s: 0.0, end_s: 1.0)",
+        ]
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
         let e2 = e.with_overrides(&o).unwrap();
         assert_eq!(e2.rate_hz, 10000.0);
         assert_eq!(e2.mode, Mode::Realtime);
+        assert_eq!(e2.wait, WaitStrategy::SpinThenWait { spin_us: 5 });
         assert_eq!(e2.controller.params["k_p"], serde_json::json!(40));
         assert_eq!(e2.disturbance.step.as_ref().unwrap().amplitude, 0.03);
-        let bad = e.with_overrides(&["plant.nope=1".parse().unwrap()]).unwrap_err().to_string();
+        let bad = e
+            .with_overrides(&["plant.nope=1".parse().unwrap()])
+            .unwrap_err()
+            .to_string();
         assert!(bad.contains("nope") && bad.contains("plant"), "{bad}");
-        let bad = e.with_overrides(&["rate_hz=-5".parse().unwrap()]).unwrap_err().to_string();
+        let bad = e
+            .with_overrides(&["rate_hz=-5".parse().unwrap()])
+            .unwrap_err()
+            .to_string();
         assert!(bad.contains("rate_hz"), "{bad}");
-        let bad = e.with_overrides(&["mode=Sideways".parse().unwrap()]).unwrap_err().to_string();
+        let bad = e
+            .with_overrides(&["mode=Sideways".parse().unwrap()])
+            .unwrap_err()
+            .to_string();
         assert!(bad.contains("Sideways"), "{bad}");
     }
 

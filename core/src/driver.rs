@@ -17,7 +17,9 @@
 
 use crate::clock;
 use crate::config::{Experiment, Mode};
-use crate::sample::{ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample};
+use crate::sample::{
+    ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample,
+};
 use crate::transport::{DriverPorts, Names, Received, TransportError, node};
 use std::time::{Duration, Instant};
 
@@ -52,7 +54,9 @@ pub enum DriverError {
     #[error(transparent)]
     Transport(#[from] TransportError),
     /// The scheduler never answered the first sample.
-    #[error("no scheduler answered on `{service}` within {timeout_s:.1} s (is the scheduler running with instance `{instance}`?)")]
+    #[error(
+        "no scheduler answered on `{service}` within {timeout_s:.1} s (is the scheduler running with instance `{instance}`?)"
+    )]
     NoScheduler {
         /// Command service.
         service: String,
@@ -62,7 +66,9 @@ pub enum DriverError {
         timeout_s: f64,
     },
     /// The scheduler stopped answering mid-run (lockstep).
-    #[error("scheduler stopped answering on `{service}` at cycle {cycle} (waited {timeout_s:.1} s)")]
+    #[error(
+        "scheduler stopped answering on `{service}` at cycle {cycle} (waited {timeout_s:.1} s)"
+    )]
     SchedulerLost {
         /// Command service.
         service: String,

@@ -20,7 +20,7 @@
 
 use crate::abi::{
     ABI_VERSION, CreateInfo, ENTRY_SYMBOL, EntryFn, ErrorBuf, LayoutFingerprint, PluginVTable,
-    STATUS_OK, STATUS_PANIC, TypeLayout, VTableHeader, controller_id, cstr_field,
+    STATUS_OK, STATUS_PANIC, VTableHeader, controller_id, cstr_field,
 };
 use crate::sample::{ActuatorCommand, SensorSample};
 use std::ffi::c_void;
@@ -65,7 +65,9 @@ pub enum PluginError {
         path: PathBuf,
     },
     /// ABI version mismatch.
-    #[error("plug-in {path} was built for ABI version {found}, this host speaks ABI version {expected}; rebuild the plug-in against this backdrive-core")]
+    #[error(
+        "plug-in {path} was built for ABI version {found}, this host speaks ABI version {expected}; rebuild the plug-in against this backdrive-core"
+    )]
     AbiVersion {
         /// File.
         path: PathBuf,
@@ -75,7 +77,9 @@ pub enum PluginError {
         expected: u32,
     },
     /// Same version but a different table size.
-    #[error("plug-in {path}: function table is {found} bytes, host expects {expected} for ABI version {ABI_VERSION}")]
+    #[error(
+        "plug-in {path}: function table is {found} bytes, host expects {expected} for ABI version {ABI_VERSION}"
+    )]
     TableSize {
         /// File.
         path: PathBuf,
@@ -85,16 +89,16 @@ pub enum PluginError {
         expected: u32,
     },
     /// A sample type differs between plug-in and host.
-    #[error("plug-in {path}: layout of {which} differs: plug-in has {plugin:?}, host has {host:?}")]
+    #[error("plug-in {path}: layout of {which} differs: plug-in has {plugin}, host has {host}")]
     Layout {
         /// File.
         path: PathBuf,
         /// Which type.
         which: &'static str,
         /// Plug-in's layout.
-        plugin: TypeLayout,
+        plugin: String,
         /// Host's layout.
-        host: TypeLayout,
+        host: String,
     },
     /// The plug-in refused to create an instance (invalid parameters etc.).
     #[error("controller '{plugin}' refused its parameters: {message}")]
@@ -163,7 +167,13 @@ unsafe impl Sync for Plugin {}
 
 impl std::fmt::Debug for Plugin {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Plugin({} {} from {})", self.name, self.version, self.path.display())
+        write!(
+            f,
+            "Plugin({} {} from {})",
+            self.name,
+            self.version,
+            self.path.display()
+        )
     }
 }
 
@@ -172,12 +182,11 @@ impl Plugin {
     pub fn load(path: &Path) -> Result<Arc<Plugin>, PluginError> {
         // SAFETY: loading a library runs its initialisers; plug-ins are trusted code chosen by
         // the user's config. Nothing else from it is used before the checks below.
-        let lib = unsafe { libloading::Library::new(path) }.map_err(|source| {
-            PluginError::Open {
+        let lib =
+            unsafe { libloading::Library::new(path) }.map_err(|source| PluginError::Open {
                 path: path.to_path_buf(),
                 source,
-            }
-        })?;
+            })?;
         // SAFETY: the symbol's type is fixed by the ABI contract (EntryFn).
         let entry: libloading::Symbol<EntryFn> = unsafe { lib.get(ENTRY_SYMBOL.as_bytes()) }
             .map_err(|source| PluginError::NoEntry {
@@ -222,8 +231,8 @@ impl Plugin {
                 return Err(PluginError::Layout {
                     path: path.to_path_buf(),
                     which,
-                    plugin: p,
-                    host: h,
+                    plugin: format!("{p:?}"),
+                    host: format!("{h:?}"),
                 });
             }
         }

@@ -35,7 +35,9 @@ pub enum SchedulerError {
     #[error(transparent)]
     Transport(#[from] TransportError),
     /// No driver published a first sample.
-    #[error("no driver appeared on `{service}` within {timeout_s:.1} s (is the plant simulator or a hardware driver running with instance `{instance}`?)")]
+    #[error(
+        "no driver appeared on `{service}` within {timeout_s:.1} s (is the plant simulator or a hardware driver running with instance `{instance}`?)"
+    )]
     NoDriver {
         /// Sensor service.
         service: String,
@@ -45,7 +47,9 @@ pub enum SchedulerError {
         timeout_s: f64,
     },
     /// The driver stopped publishing mid-run.
-    #[error("driver stopped publishing on `{service}` after cycle {last_cycle} (waited {timeout_s:.1} s)")]
+    #[error(
+        "driver stopped publishing on `{service}` after cycle {last_cycle} (waited {timeout_s:.1} s)"
+    )]
     DriverLost {
         /// Sensor service.
         service: String,
@@ -101,19 +105,15 @@ pub fn run_scheduler(
     let mut first_fault: Option<(u64, StepFault)> = None;
     let mut last_cycle: Option<u64> = None;
     let mut t_anchor = 0u64;
+    let mut t_first = 0u64;
     let mut t_prev = 0u64;
     clock::tighten_timer_slack();
 
     // ---- real-time path: no allocation, no locks, no logging until the loop ends ----
     loop {
-        let wait = if last_cycle.is_none() {
-            timeout
-        } else {
-            timeout
-        };
         let sample = match ports
             .sensor
-            .wait_for(wait, |s| last_cycle.is_none_or(|l| s.cycle > l))
+            .wait_for(timeout, |s| last_cycle.is_none_or(|l| s.cycle > l))
         {
             Received::Message(s) => s,
             Received::Interrupted => {
@@ -142,10 +142,16 @@ pub fn run_scheduler(
         };
         let t_start = clock::now_ns();
         let s: &SensorSample = &sample;
-        if last_cycle.is_none() {
-            t_anchor = t_start - s.cycle * period_ns;
-        } else {
+        // The ideal grid is anchored at the earliest arrival seen (cycle 0 is the handshake and
+        // arrives before the driver's clock starts, so it does not count).
+        let ideal_zero = t_start.saturating_sub(s.cycle * period_ns);
+        if s.cycle == 1 || (s.cycle > 1 && ideal_zero < t_anchor) || last_cycle.is_none() {
+            t_anchor = ideal_zero;
+        }
+        if last_cycle.is_some() {
             cycle_time.record(t_start - t_prev);
+        } else {
+            t_first = t_start;
         }
         if let (Mode::Realtime, Some(l)) = (exp.mode, last_cycle) {
             let skipped = s.cycle - l - 1;
@@ -155,23 +161,23 @@ pub fn run_scheduler(
         t_prev = t_start;
         let last = s.status & SENSOR_LAST != 0 || s.cycle + 1 >= n;
         let cycle = s.cycle;
-        ports.command.publish_with(ActuatorCommand::answering(s), |cmd| {
-            if !faulted {
-                if let Err(f) = ctrl.step(s, cmd) {
+        ports
+            .command
+            .publish_with(ActuatorCommand::answering(s), |cmd| {
+                if !faulted && let Err(f) = ctrl.step(s, cmd) {
                     faulted = true;
                     first_fault = Some((cycle, f));
                 }
-            }
-            if faulted {
-                // Safe fallback after a fault: zero torque, flagged, for the rest of the run.
-                cmd.torque_ref = [0.0; crate::sample::MAX_JOINTS];
-                cmd.status |= COMMAND_FAULT;
-                summary.faults += 1;
-            }
-            if last {
-                cmd.status |= COMMAND_LAST;
-            }
-        })?;
+                if faulted {
+                    // Safe fallback after a fault: zero torque, flagged, for the rest of the run.
+                    cmd.torque_ref = [0.0; crate::sample::MAX_JOINTS];
+                    cmd.status |= COMMAND_FAULT;
+                    summary.faults += 1;
+                }
+                if last {
+                    cmd.status |= COMMAND_LAST;
+                }
+            })?;
         let t_end = clock::now_ns();
         compute.record(t_end - t_start);
         match exp.mode {
@@ -196,7 +202,7 @@ pub fn run_scheduler(
         }
     }
     // ---- end of real-time path ----
-    summary.wall_s = (clock::now_ns() - t_anchor) as f64 * 1e-9;
+    summary.wall_s = (clock::now_ns() - t_first) as f64 * 1e-9;
     summary.compute = compute.summary();
     summary.lateness = lateness.summary();
     summary.cycle_time = cycle_time.summary();
@@ -205,7 +211,14 @@ pub fn run_scheduler(
             StepFault::Panic => "panic",
             StepFault::Error => "error",
         };
-        (k, format!("{kind} in controller '{}': {}", summary.controller, ctrl.last_error()))
+        (
+            k,
+            format!(
+                "{kind} in controller '{}': {}",
+                summary.controller,
+                ctrl.last_error()
+            ),
+        )
     });
     Ok(summary)
 }

@@ -275,11 +275,7 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     /// Waits until a message satisfying `accept` arrives (others are dropped), `timeout`
     /// passes or a signal arrives. Real-time path: no allocation; blocks only in the
     /// transport's own wait.
-    pub fn wait_for(
-        &self,
-        timeout: Duration,
-        mut accept: impl FnMut(&T) -> bool,
-    ) -> Received<T> {
+    pub fn wait_for(&self, timeout: Duration, mut accept: impl FnMut(&T) -> bool) -> Received<T> {
         let start = Instant::now();
         let spin = match self.strategy {
             WaitStrategy::Spin => Duration::MAX,
@@ -437,4 +433,24 @@ impl DriverPorts {
     pub fn publish_truth(&self, t: GroundTruth) {
         let _ = self.truth.send_copy(t);
     }
+}
+
+/// Names of the iceoryx2 services that currently exist for `instance` (for tools and tests:
+/// after a clean shutdown there are none).
+pub fn services_of(instance: &str) -> Result<Vec<String>, TransportError> {
+    use iceoryx2::service::Service as _;
+    let prefix = Names::new(instance).service("");
+    let mut found = Vec::new();
+    Ipc::list(Config::global_config(), |s| {
+        let name = s.static_details.name().to_string();
+        if name.starts_with(&prefix) {
+            found.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::Service {
+        service: prefix.clone(),
+        message: format!("cannot list services: {e:?}"),
+    })?;
+    Ok(found)
 }

@@ -262,7 +262,10 @@ pub fn write_trace(path: &Path, rows: &[TraceRow], extended: bool) -> std::io::R
 
 /// Command-line arguments of the simulator process.
 #[derive(Debug, clap::Parser)]
-#[command(name = "backdrive-plant-sim", about = "Simulated two-inertia motor bench (a backdrive driver)")]
+#[command(
+    name = "backdrive-plant-sim",
+    about = "Simulated two-inertia motor bench (a backdrive driver)"
+)]
 pub struct Args {
     /// Resolved experiment (JSON, as written by `backdrive run`; RON also accepted).
     #[arg(long)]

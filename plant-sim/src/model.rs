@@ -94,19 +94,19 @@ impl Plant {
     /// The held parts (step, constant) of the raw profile at `t`.
     fn raw_held(&self, t: f64) -> f64 {
         let mut r = self.d.constant;
-        if let Some(s) = &self.d.step {
-            if t >= s.start_s && t < s.end_s {
-                r += s.amplitude;
-            }
+        if let Some(s) = &self.d.step
+            && t >= s.start_s
+            && t < s.end_s
+        {
+            r += s.amplitude;
         }
         r
     }
 
     fn raw_sine(&self, t: f64) -> f64 {
-        self.d
-            .sine
-            .as_ref()
-            .map_or(0.0, |s| s.amplitude * (2.0 * PI * s.frequency_hz * t + s.phase_rad).sin())
+        self.d.sine.as_ref().map_or(0.0, |s| {
+            s.amplitude * (2.0 * PI * s.frequency_hz * t + s.phase_rad).sin()
+        })
     }
 
     fn d_l_of(&self, x: &State, raw: f64) -> f64 {
@@ -274,7 +274,10 @@ mod tests {
                 outside += 1;
             }
         }
-        assert!(inside > 10 && outside > 10, "inside {inside}, outside {outside}");
+        assert!(
+            inside > 10 && outside > 10,
+            "inside {inside}, outside {outside}"
+        );
         assert_eq!(dead_zone(0.006, 0.006), 0.0);
         assert_eq!(dead_zone(-0.007, 0.006), -0.007 + 0.006);
     }
@@ -305,7 +308,11 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         let (a, b) = (run(1e-5), run(0.5e-5));
-        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-5, "max |Δω_L| = {worst:e} rad/s");
         // ...and the scenario really has impacts.
         let peak = a.iter().cloned().fold(0.0, f64::max);

@@ -1,1 +1,168 @@
-//! Helpers for the end-to-end tests.
+//! Helpers for the end-to-end tests: locate the built binaries, give every test its own
+//! instance name, run commands with a timeout and always reap them.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// `target/<profile>` holding the workspace's binaries and plug-ins (the test binary lives in
+/// its `deps/` folder).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>");
+    assert!(
+        dir.join("backdrive").is_file(),
+        "{} has no backdrive binary: run `cargo build --release --workspace` before the tests",
+        dir.display()
+    );
+    dir.to_path_buf()
+}
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// A config of the repository.
+pub fn config(rel: &str) -> PathBuf {
+    repo().join("configs").join(rel)
+}
+
+/// An instance name no other test (or parallel test run) uses.
+pub fn instance(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}-{}-{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("backdrive-test-{}", instance(tag)));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Output of a finished command.
+#[derive(Debug)]
+pub struct Output {
+    /// Exit status.
+    pub status: ExitStatus,
+    /// Captured stdout.
+    pub stdout: String,
+    /// Captured stderr.
+    pub stderr: String,
+}
+
+/// A child that is killed and reaped when dropped, so a failing test leaves nothing behind.
+pub struct Reaped(pub Option<Child>);
+
+impl Reaped {
+    /// Spawns `cmd` with piped output.
+    pub fn spawn(mut cmd: Command) -> Self {
+        cmd.stdout(Stdio::piped()).stderr(Stdio::piped());
+        Reaped(Some(cmd.spawn().expect("spawn")))
+    }
+
+    /// Sends `sig` to the child.
+    pub fn signal(&self, sig: i32) {
+        if let Some(c) = &self.0 {
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(c.id() as i32, sig) };
+        }
+    }
+
+    /// Waits up to `timeout` and returns its output (kills it on timeout and panics).
+    pub fn wait(mut self, timeout: Duration) -> Output {
+        let mut child = self.0.take().unwrap();
+        let mut out = child.stdout.take().unwrap();
+        let mut err = child.stderr.take().unwrap();
+        let t_out = std::thread::spawn(move || {
+            let mut s = String::new();
+            std::io::Read::read_to_string(&mut out, &mut s).ok();
+            s
+        });
+        let t_err = std::thread::spawn(move || {
+            let mut s = String::new();
+            std::io::Read::read_to_string(&mut err, &mut s).ok();
+            s
+        });
+        let start = Instant::now();
+        let status = loop {
+            if let Some(st) = child.try_wait().unwrap() {
+                break st;
+            }
+            if start.elapsed() > timeout {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!("command timed out after {timeout:?}");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        Output {
+            status,
+            stdout: t_out.join().unwrap(),
+            stderr: t_err.join().unwrap(),
+        }
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.0.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Generous: these machines are shared and loaded.
+pub const TIMEOUT: Duration = Duration::from_secs(300);
+
+/// A `backdrive` command with a unique instance.
+pub fn backdrive(args: &[&str]) -> Command {
+    let mut c = Command::new(bin_dir().join("backdrive"));
+    c.args(args);
+    c
+}
+
+/// Runs `backdrive run <config> --json --instance <unique> <extra>` and returns its JSON.
+pub fn run_json(config_rel: &str, extra: &[&str]) -> serde_json::Value {
+    let cfg = config(config_rel);
+    let inst = instance("run");
+    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
+    args.extend_from_slice(extra);
+    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+    assert!(
+        out.status.success(),
+        "backdrive run {config_rel} {extra:?} failed: {}\n{}",
+        out.status,
+        out.stderr
+    );
+    serde_json::from_str(out.stdout.trim())
+        .unwrap_or_else(|e| panic!("bad JSON ({e}): {}", out.stdout))
+}
+
+/// Reads a column of a trace CSV by name.
+pub fn column(csv: &Path, name: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let i = header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    lines
+        .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
+        .collect()
+}

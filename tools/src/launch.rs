@@ -100,10 +100,10 @@ impl Proc {
     }
 
     fn poll(&mut self) -> Option<std::process::ExitStatus> {
-        if self.status.is_none() {
-            if let Ok(Some(st)) = self.child.try_wait() {
-                self.status = Some(st);
-            }
+        if self.status.is_none()
+            && let Ok(Some(st)) = self.child.try_wait()
+        {
+            self.status = Some(st);
         }
         self.status
     }
@@ -135,7 +135,11 @@ impl Proc {
         if let Some(r) = self.reader.take() {
             let _ = r.join();
         }
-        let s = self.stderr.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let s = self
+            .stderr
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
         s.trim().to_string()
     }
 }
@@ -159,7 +163,8 @@ pub fn launch(
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let _cleanup = RemoveDir(dir.clone());
     let cfg = dir.join("experiment.json");
-    std::fs::write(&cfg, exp.to_json()?).with_context(|| format!("cannot write {}", cfg.display()))?;
+    std::fs::write(&cfg, exp.to_json()?)
+        .with_context(|| format!("cannot write {}", cfg.display()))?;
     let plant_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
 

@@ -1,6 +1,7 @@
 //! The `backdrive` command line and the `backdrive-scheduler` process, as a library so the
 //! binaries stay thin.
 
+pub mod bench;
 pub mod launch;
 
 use anyhow::Context;
@@ -23,6 +24,28 @@ pub struct Cli {
 pub enum Cmd {
     /// Run one experiment: start the plant simulator and the scheduler, print a summary.
     Run(RunArgs),
+    /// Measure the loop's round trip against a bare iceoryx2 ping-pong of the same payloads.
+    Bench {
+        /// Round trips per measurement.
+        #[arg(long, default_value_t = 20000)]
+        cycles: u64,
+        /// Scenario whose plant, rate and wall time are measured.
+        #[arg(long, default_value = "configs/paper/proposed.ron")]
+        scenario: PathBuf,
+    },
+    /// (internal) Echo side of `backdrive bench`.
+    #[command(hide = true)]
+    BenchPong {
+        /// Instance.
+        #[arg(long)]
+        instance: String,
+        /// Wait strategy as JSON.
+        #[arg(long)]
+        wait: String,
+        /// Number of pings.
+        #[arg(long)]
+        count: u64,
+    },
 }
 
 /// Arguments of `backdrive run`.
@@ -54,6 +77,12 @@ pub struct RunArgs {
 pub fn main(cli: Cli) -> i32 {
     let r = match cli.command {
         Cmd::Run(a) => cmd_run(a),
+        Cmd::Bench { cycles, scenario } => bench::run(cycles, &scenario).map(|_| 0),
+        Cmd::BenchPong {
+            instance,
+            wait,
+            count,
+        } => bench::pong(&instance, &wait, count).map(|_| 0),
     };
     match r {
         Ok(code) => code,
@@ -72,12 +101,13 @@ pub fn load_experiment(
     duration: Option<f64>,
 ) -> anyhow::Result<(Experiment, Vec<Override>)> {
     let exp = Experiment::load(path)?;
-    let mut overrides: Vec<Override> = set
-        .iter()
-        .map(|s| s.parse())
-        .collect::<Result<_, _>>()?;
+    let mut overrides: Vec<Override> = set.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
     if let Some(m) = mode {
-        let v = if m == "realtime" { "Realtime" } else { "Lockstep" };
+        let v = if m == "realtime" {
+            "Realtime"
+        } else {
+            "Lockstep"
+        };
         overrides.push(format!("mode={v}").parse()?);
     }
     if let Some(d) = duration {
@@ -93,14 +123,19 @@ pub fn load_experiment(
 }
 
 fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
-    let (mut exp, overrides) =
-        load_experiment(&a.config, &a.set, a.mode.as_deref(), a.duration)?;
+    let (mut exp, overrides) = load_experiment(&a.config, &a.set, a.mode.as_deref(), a.duration)?;
     if let Some(i) = &a.instance {
         exp.instance = Some(i.clone());
         exp.validate("--instance")?;
     }
     let instance = exp.instance_or_default();
     let trace = a.trace.clone().or_else(|| exp.outputs.trace.clone());
+    if let Some(dir) = trace.as_deref().and_then(Path::parent)
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create trace directory {}", dir.display()))?;
+    }
     let opts = LaunchOptions {
         trace: trace.clone(),
         extended_trace: false,
@@ -137,7 +172,11 @@ fn print_summary(
 ) {
     let s = &r.scheduler;
     let p = &r.plant;
-    println!("backdrive run {}  (instance {})", config.display(), r.instance);
+    println!(
+        "backdrive run {}  (instance {})",
+        config.display(),
+        r.instance
+    );
     if !overrides.is_empty() {
         let o: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
         println!("  overrides      {}", o.join(" "));
@@ -162,18 +201,32 @@ fn print_summary(
     if exp.mode == Mode::Realtime {
         println!(
             "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}, plant missed {} commands",
-            s.lateness.p50_us, s.lateness.p99_us, s.lateness.max_us, s.stale_samples, p.commands_missed
+            s.lateness.p50_us,
+            s.lateness.p99_us,
+            s.lateness.max_us,
+            s.stale_samples,
+            p.commands_missed
         );
     }
-    println!("  wall time      {:.3} s (loop), {:.3} s (whole run)", s.wall_s, r.wall_s);
+    println!(
+        "  wall time      {:.3} s (loop), {:.3} s (whole run)",
+        s.wall_s, r.wall_s
+    );
     if let Some((k, m)) = &s.first_fault {
-        println!("  FAULT          {} faulted cycles, first at cycle {k}: {m}", s.faults);
+        println!(
+            "  FAULT          {} faulted cycles, first at cycle {k}: {m}",
+            s.faults
+        );
     }
     println!(
         "  backlash       max |Δθ| {:.3} mrad vs ε {:.3} mrad: {}",
         p.max_abs_dtheta * 1e3,
         p.backlash_eps * 1e3,
-        if p.within_backlash { "stays within" } else { "LEAVES the backlash" }
+        if p.within_backlash {
+            "stays within"
+        } else {
+            "LEAVES the backlash"
+        }
     );
     let rel = if p.omega_model_peak > 0.0 {
         100.0 * p.omega_l_max_error / p.omega_model_peak
@@ -191,7 +244,10 @@ fn print_summary(
 
 /// Arguments of the `backdrive-scheduler` process.
 #[derive(Debug, Parser)]
-#[command(name = "backdrive-scheduler", about = "The backdrive control loop process")]
+#[command(
+    name = "backdrive-scheduler",
+    about = "The backdrive control loop process"
+)]
 pub struct SchedulerArgs {
     /// Resolved experiment (JSON from `backdrive run`, or RON).
     #[arg(long)]
@@ -222,8 +278,8 @@ pub fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
     } else {
         a.plugin_dirs.clone()
     };
-    let summary = backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs)
-        .context("scheduler")?;
+    let summary =
+        backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs).context("scheduler")?;
     let json = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
         Some(p) => {

@@ -8,7 +8,9 @@
 //! Parameters (RON in the experiment, all required):
 //! `(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)` — K' [Nm/rad], K_d [Nms/rad], cutoff [Hz].
 
-use backdrive_core::abi::{Controller, CreateInfo, parse_params};
+use backdrive_core::abi::{
+    Controller, CreateInfo, parse_params, require_non_negative, require_positive,
+};
 use backdrive_core::blocks::{BackwardDiff, LowPass};
 use backdrive_core::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 
@@ -27,17 +29,9 @@ pub struct Params {
 impl Params {
     fn parse(json: &str) -> Result<Self, String> {
         let p: Params = parse_params(json)?;
-        for (name, v) in [("k_p", p.k_p), ("k_d", p.k_d)] {
-            if !v.is_finite() || v < 0.0 {
-                return Err(format!("`{name}` must be a finite number >= 0, got {v}"));
-            }
-        }
-        if !(p.derivative_cutoff_hz > 0.0) {
-            return Err(format!(
-                "`derivative_cutoff_hz` must be > 0, got {}",
-                p.derivative_cutoff_hz
-            ));
-        }
+        require_non_negative("k_p", p.k_p)?;
+        require_non_negative("k_d", p.k_d)?;
+        require_positive("derivative_cutoff_hz", p.derivative_cutoff_hz)?;
         Ok(p)
     }
 }
@@ -176,7 +170,9 @@ mod tests {
             joint_count: 1,
             reserved: 0,
         };
-        let e = PdTorsional::new(r#"{"k_p": 1.0, "k_d": 0.1}"#, &info).err().unwrap();
+        let e = PdTorsional::new(r#"{"k_p": 1.0, "k_d": 0.1}"#, &info)
+            .err()
+            .unwrap();
         assert!(e.contains("derivative_cutoff_hz"), "{e}");
         let e = PdTorsional::new(
             r#"{"k_p": 1.0, "k_d": 0.1, "derivative_cutoff_hz": 1.0, "kq": 2}"#,
