@@ -132,19 +132,97 @@ impl Plant {
         dx
     }
 
+    fn rk4(&self, x: &State, held: f64, t: f64, h: f64) -> State {
+        let k1 = self.deriv(x, held, t);
+        let k2 = self.deriv(&(x + k1 * (0.5 * h)), held, t + 0.5 * h);
+        let k3 = self.deriv(&(x + k2 * (0.5 * h)), held, t + 0.5 * h);
+        let k4 = self.deriv(&(x + k3 * h), held, t + h);
+        x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
+    }
+
+    /// Which side of the dead zone Δθ is on: −1 contact one way, 0 free, +1 contact other way.
+    fn region(&self, x: &State) -> i8 {
+        let d = x[TH_M] - x[TH_L];
+        let e = self.c.backlash_eps;
+        if d > e {
+            1
+        } else if d < -e {
+            -1
+        } else {
+            0
+        }
+    }
+
     /// Integrates one control period with the held command.
+    ///
+    /// The dead zone makes the right-hand side non-smooth where |Δθ| = ε (impacts), which
+    /// would cut RK4 to low order there. A substep that changes side is therefore split at the
+    /// crossing, located by regula falsi (Illinois) on Δθ, so both pieces are smooth.
     pub fn advance(&mut self) {
         let h = self.period / self.substeps as f64;
         let t0 = self.periods_done as f64 * self.period;
+        let eps = self.c.backlash_eps;
         for j in 0..self.substeps {
             let t = t0 + j as f64 * h;
             let held = self.raw_held(t + 0.5 * h);
-            let x = self.x;
-            let k1 = self.deriv(&x, held, t);
-            let k2 = self.deriv(&(x + k1 * (0.5 * h)), held, t + 0.5 * h);
-            let k3 = self.deriv(&(x + k2 * (0.5 * h)), held, t + 0.5 * h);
-            let k4 = self.deriv(&(x + k3 * h), held, t + h);
-            self.x = x + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            let mut x = self.x;
+            let (mut tt, mut rest) = (t, h);
+            for split in 0..3 {
+                let x1 = self.rk4(&x, held, tt, rest);
+                let (r0, r1) = (self.region(&x), self.region(&x1));
+                if r0 == r1 || eps == 0.0 || split == 2 {
+                    x = x1;
+                    break;
+                }
+                // The boundary crossed first: leaving contact crosses r0's edge, entering
+                // crosses r1's.
+                let b = if r0 != 0 {
+                    r0 as f64 * eps
+                } else {
+                    r1 as f64 * eps
+                };
+                let g = |y: &State| y[TH_M] - y[TH_L] - b;
+                let (mut lo, mut hi) = (0.0, 1.0);
+                let (mut glo, mut ghi) = (g(&x), g(&x1));
+                let mut xs = x1;
+                let mut side = 0i8;
+                for _ in 0..12 {
+                    let s = (lo * ghi - hi * glo) / (ghi - glo);
+                    xs = self.rk4(&x, held, tt, s * rest);
+                    let gs = g(&xs);
+                    if gs.abs() < 1e-16 {
+                        lo = s;
+                        break;
+                    }
+                    if (gs < 0.0) == (glo < 0.0) {
+                        lo = s;
+                        glo = gs;
+                        if side == -1 {
+                            ghi *= 0.5;
+                        }
+                        side = -1;
+                    } else {
+                        hi = s;
+                        ghi = gs;
+                        if side == 1 {
+                            glo *= 0.5;
+                        }
+                        side = 1;
+                    }
+                }
+                let s = lo.max(1e-12);
+                if s >= 1.0 - 1e-12 {
+                    x = x1;
+                    break;
+                }
+                if lo < 1e-12 {
+                    xs = self.rk4(&x, held, tt, s * rest);
+                }
+                x = xs;
+                tt += s * rest;
+                rest -= s * rest;
+            }
+            self.x = x;
         }
         self.periods_done += 1;
     }
@@ -248,8 +326,10 @@ mod tests {
         let torque = 0.05;
         let mut p = Plant::new(&c, &constant(0.0), 1e-3);
         p.set_command(torque);
-        for _ in 0..4000 {
-            p.advance(); // 4 s = 20 time constants J_all/D_all
+        for _ in 0..10_000 {
+            // 10 s: 50 time constants J_all/D_all, and the lightly damped shaft resonance
+            // (decay ≈ 2.3 /s) has died out to ~1e-10 of its start.
+            p.advance();
         }
         assert_relative_eq!(p.omega_m(), torque / (c.d_m + c.d_l), max_relative = 1e-6);
         assert_relative_eq!(p.omega_l(), torque / (c.d_m + c.d_l), max_relative = 1e-6);
@@ -313,6 +393,7 @@ mod tests {
             .zip(&b)
             .map(|(x, y)| (x - y).abs())
             .fold(0.0, f64::max);
+        eprintln!("substep halving with impacts: max |Δω_L| = {worst:e} rad/s");
         assert!(worst < 1e-5, "max |Δω_L| = {worst:e} rad/s");
         // ...and the scenario really has impacts.
         let peak = a.iter().cloned().fold(0.0, f64::max);
