@@ -227,6 +227,72 @@ impl Backend for Sim {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use backdrive_core::config::Experiment;
+
+    fn sim_with(force: ForceSensorConfig) -> Sim {
+        let mut exp = Experiment::from_ron_str(
+            r#"(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,
+                disturbance: (step: Some((amplitude: 0.02, start_s: 0.01, end_s: 0.05)), lowpass_hz: None),
+                controller: (plugin: "none"))"#,
+            "t.ron",
+        )
+        .unwrap();
+        exp.plant.force_sensor = force;
+        Sim::new(&exp)
+    }
+
+    fn readings(sim: &mut Sim) -> Vec<(f64, f64)> {
+        (0..100)
+            .map(|k| {
+                let (s, g) = sim.sense(k, k as f64 * 1e-3);
+                sim.actuate(k, &ActuatorCommand::answering(&s));
+                sim.advance(1e-3);
+                (s.joints[0].force, g.unwrap().joints[0].d_l)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn ideal_force_sensor_reads_d_l() {
+        let r = readings(&mut sim_with(ForceSensorConfig::default()));
+        assert!(r.iter().all(|(f, d)| f == d));
+        assert!(r.iter().any(|(f, _)| *f == 0.02));
+    }
+
+    #[test]
+    fn force_sensor_delay_shifts_by_whole_samples() {
+        let ideal = readings(&mut sim_with(ForceSensorConfig::default()));
+        let delayed = readings(&mut sim_with(ForceSensorConfig {
+            delay_samples: 3,
+            ..Default::default()
+        }));
+        for k in 3..100 {
+            assert_eq!(delayed[k].0, ideal[k - 3].0, "sample {k}");
+        }
+        assert!(delayed[..3].iter().all(|(f, _)| *f == 0.0));
+    }
+
+    #[test]
+    fn force_sensor_noise_is_seeded_and_has_the_configured_spread() {
+        let cfg = ForceSensorConfig {
+            noise_std: 0.001,
+            seed: 7,
+            ..Default::default()
+        };
+        let a = readings(&mut sim_with(cfg.clone()));
+        let b = readings(&mut sim_with(cfg.clone()));
+        assert_eq!(a, b, "same seed, same noise");
+        let c = readings(&mut sim_with(ForceSensorConfig { seed: 8, ..cfg }));
+        assert_ne!(a, c);
+        let e: Vec<f64> = a.iter().map(|(f, d)| f - d).collect();
+        let std = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
+        assert!((0.0007..0.0013).contains(&std), "std {std}");
+    }
+}
+
 /// Writes `rows` as CSV with [`TRACE_COLUMNS`] (plus `d_hat,omega_l_ref` when `extended`).
 pub fn write_trace(path: &Path, rows: &[TraceRow], extended: bool) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);

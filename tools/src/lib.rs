@@ -1,8 +1,11 @@
 //! The `backdrive` command line and the `backdrive-scheduler` process, as a library so the
 //! binaries stay thin.
 
+pub mod analysis;
 pub mod bench;
+pub mod compare;
 pub mod launch;
+pub mod plots;
 
 use anyhow::Context;
 use backdrive_core::config::{Experiment, Mode, Override, plugin_search_dirs};
@@ -24,6 +27,21 @@ pub struct Cli {
 pub enum Cmd {
     /// Run one experiment: start the plant simulator and the scheduler, print a summary.
     Run(RunArgs),
+    /// Run several experiments and write the paper's figures, metrics and traces into a folder.
+    Compare {
+        /// Experiment configs (RON); each becomes one method named after its file.
+        #[arg(required = true)]
+        configs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a field in every config, e.g. --set rate_hz=1000
+        #[arg(long = "set", value_name = "FIELD.PATH=VALUE")]
+        set: Vec<String>,
+        /// Runs at once (default: number of CPUs).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
     /// Measure the loop's round trip against a bare iceoryx2 ping-pong of the same payloads.
     Bench {
         /// Round trips per measurement.
@@ -56,6 +74,10 @@ pub struct RunArgs {
     /// Write one CSV row per control cycle here.
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// Write everything into this folder: `<name>.csv` (trace with `d_hat,omega_l_ref`),
+    /// metrics and the figures (fig14/15/16, fig12 for observers).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -77,6 +99,16 @@ pub struct RunArgs {
 pub fn main(cli: Cli) -> i32 {
     let r = match cli.command {
         Cmd::Run(a) => cmd_run(a),
+        Cmd::Compare {
+            configs,
+            out,
+            set,
+            jobs,
+        } => {
+            let jobs =
+                jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
+            compare::run(&configs, &out, &set, jobs).map(|_| 0)
+        }
         Cmd::Bench { cycles, scenario } => bench::run(cycles, &scenario).map(|_| 0),
         Cmd::BenchPong {
             instance,
@@ -129,7 +161,19 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
         exp.validate("--instance")?;
     }
     let instance = exp.instance_or_default();
-    let trace = a.trace.clone().or_else(|| exp.outputs.trace.clone());
+    let stem = a
+        .config
+        .file_stem()
+        .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
+    if let Some(o) = &a.out {
+        std::fs::create_dir_all(o).with_context(|| format!("cannot create {}", o.display()))?;
+    }
+    let out_trace = a.out.as_ref().map(|o| o.join(format!("{stem}.csv")));
+    let trace = a
+        .trace
+        .clone()
+        .or_else(|| out_trace.clone())
+        .or_else(|| exp.outputs.trace.clone());
     if let Some(dir) = trace.as_deref().and_then(Path::parent)
         && !dir.as_os_str().is_empty()
     {
@@ -138,23 +182,42 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
     }
     let opts = LaunchOptions {
         trace: trace.clone(),
-        extended_trace: false,
+        extended_trace: a.out.is_some() && a.trace.is_none(),
         plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
         forward_stderr: !a.json,
     };
     let stop = stop_flag();
     let r = launch(&exp, &instance, &opts, &stop)
         .with_context(|| format!("running {}", a.config.display()))?;
+    let mut written = Vec::new();
+    if let (Some(o), Some(t)) = (&a.out, &trace) {
+        let tr = analysis::Trace::read(t)?;
+        let method = compare::Method {
+            name: stem.clone(),
+            config: a.config.clone(),
+            exp: exp.clone(),
+        };
+        let m = analysis::Metrics::of(&tr, exp.plant.backlash_eps);
+        compare::write_metrics(o, &[(method.clone(), m)])?;
+        for f in compare::write_figures(o, &[method], &[tr])? {
+            written.push(o.join(format!("{f}.png")));
+        }
+    }
     if a.json {
         let v = serde_json::json!({
             "config": a.config,
             "overrides": overrides.iter().map(|o| o.to_string()).collect::<Vec<_>>(),
             "trace": trace,
+            "figures": written,
             "result": r,
         });
         println!("{v}");
     } else {
         print_summary(&a.config, &overrides, trace.as_deref(), &exp, &r);
+        if !written.is_empty() {
+            let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+            println!("  figures        {} (and .svg)", names.join(", "));
+        }
     }
     Ok(if r.scheduler.interrupted || r.plant.interrupted {
         130

@@ -1,0 +1,120 @@
+//! `impedance_force`: impedance control with a force sensor — the paper's conventional method 2.
+//!
+//! The external torque d_L is measured by the force-sensor channel instead of estimated;
+//! ω_L* = d_L / (J_model s + D_model) and T_M* = K_p (ω_L* − ω_M) as in `impedance_dob`
+//! (same [`ImpedanceLaw`]). The measured d_L and ω_L* go to the diagnostic slots.
+//!
+//! Parameters: `(k_p: 3.0, j_model: 0.870e-3, d_model: 1.71e-3)`; the model defaults to Table I.
+
+use backdrive_core::abi::{
+    Controller, CreateInfo, parse_params, require_non_negative, require_positive,
+};
+use backdrive_core::blocks::{ImpedanceLaw, NominalPlant};
+use backdrive_core::sample::{
+    ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
+};
+
+fn default_j_model() -> f64 {
+    NominalPlant::default().j_l
+}
+fn default_d_model() -> f64 {
+    NominalPlant::default().d_l
+}
+
+/// Parameters of the force-sensor impedance controller.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Velocity P gain K_p [Nms/rad].
+    pub k_p: f64,
+    /// Model impedance inertia [kg m²].
+    #[serde(default = "default_j_model")]
+    pub j_model: f64,
+    /// Model impedance viscosity [Nms/rad].
+    #[serde(default = "default_d_model")]
+    pub d_model: f64,
+}
+
+impl Params {
+    fn parse(json: &str) -> Result<Self, String> {
+        let p: Params = parse_params(json)?;
+        require_non_negative("k_p", p.k_p)?;
+        require_positive("j_model", p.j_model)?;
+        require_non_negative("d_model", p.d_model)?;
+        Ok(p)
+    }
+}
+
+/// Per-joint impedance law fed by the force sensor.
+pub struct ImpedanceForce {
+    p: Params,
+    period: f64,
+    law: [ImpedanceLaw; MAX_JOINTS],
+}
+
+impl ImpedanceForce {
+    fn with(p: Params, period: f64) -> Self {
+        Self {
+            p,
+            period,
+            law: [ImpedanceLaw::new(p.k_p, p.j_model, p.d_model, period); MAX_JOINTS],
+        }
+    }
+}
+
+impl Controller for ImpedanceForce {
+    const NAME: &'static str = "impedance_force";
+
+    fn new(params_json: &str, info: &CreateInfo) -> Result<Self, String> {
+        Ok(Self::with(Params::parse(params_json)?, info.period_s))
+    }
+
+    fn start(
+        &mut self,
+        last_sample: Option<&SensorSample>,
+        last_command: Option<&ActuatorCommand>,
+    ) -> Result<(), String> {
+        if let Some(s) = last_sample {
+            for j in 0..(s.joint_count as usize).min(MAX_JOINTS) {
+                let w_ref = last_command
+                    .map(|c| c.diag[j][DIAG_OMEGA_L_REF])
+                    .filter(|v| v.is_finite())
+                    .unwrap_or(0.0);
+                self.law[j].prime(s.joints[j].motor_angle, w_ref);
+            }
+        }
+        Ok(())
+    }
+
+    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+            let js = &input.joints[j];
+            let (torque, w_ref) = self.law[j].step(js.force, js.motor_angle);
+            out.torque_ref[j] = torque;
+            out.diag[j][DIAG_D_HAT] = js.force;
+            out.diag[j][DIAG_OMEGA_L_REF] = w_ref;
+        }
+        Ok(())
+    }
+
+    fn set_params(&mut self, params_json: &str) -> Result<(), String> {
+        let p = Params::parse(params_json)?;
+        if p.j_model != self.p.j_model || p.d_model != self.p.d_model {
+            return Err(
+                "only `k_p` can change while running; switch controllers to change the model"
+                    .into(),
+            );
+        }
+        for l in &mut self.law {
+            l.k_p = p.k_p;
+        }
+        self.p = p;
+        Ok(())
+    }
+
+    fn reset(&mut self) {
+        *self = Self::with(self.p, self.period);
+    }
+}
+
+backdrive_core::export_controller!(ImpedanceForce);
