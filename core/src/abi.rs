@@ -13,7 +13,10 @@
 //! struct Hold;
 //! impl Controller for Hold {
 //!     const NAME: &'static str = "hold";
-//!     fn new(_params_json: &str, _info: &CreateInfo) -> Result<Self, String> { Ok(Hold) }
+//!     type Params = ();
+//!     fn parse_params(_json: &str) -> Result<(), String> { Ok(()) }
+//!     fn new(_params: (), _info: &CreateInfo) -> Result<Self, String> { Ok(Hold) }
+//!     fn swap_params(&mut self, _params: &mut ()) {}
 //!     fn process(&mut self, _input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
 //!         out.torque_ref[0] = 0.0;
 //!         Ok(())
@@ -192,13 +195,19 @@ pub struct PluginVTable {
         input: *const SensorSample,
         out: *mut ActuatorCommand,
     ) -> i32,
-    /// Replaces the parameters (JSON); on error nothing changes.
-    pub set_params: unsafe extern "C" fn(
-        obj: *mut c_void,
+    /// Parses and validates parameters (JSON) into a plug-in-owned object, without touching
+    /// any instance; runs off the real-time thread.
+    pub parse_params: unsafe extern "C" fn(
         params: *const u8,
         params_len: usize,
+        out: *mut *mut c_void,
         err: *mut ErrorBuf,
     ) -> i32,
+    /// Swaps parsed parameters into the instance at a cycle boundary; `params` then holds the
+    /// old ones. Real-time path: no allocation.
+    pub swap_params: unsafe extern "C" fn(obj: *mut c_void, params: *mut c_void) -> i32,
+    /// Frees a parameters object from `parse_params` (off the real-time thread).
+    pub free_params: unsafe extern "C" fn(params: *mut c_void),
     /// Clears internal states.
     pub reset: unsafe extern "C" fn(obj: *mut c_void, err: *mut ErrorBuf) -> i32,
     /// Copies the message of the last failed `step` into `err`.
@@ -212,8 +221,12 @@ pub struct PluginVTable {
 pub trait Controller: Sized + Send + 'static {
     /// Name the plug-in is known by (also its file name `lib<NAME>.so`).
     const NAME: &'static str;
+    /// The controller's parameters.
+    type Params: Send + 'static;
     /// Parses and validates `params_json` (unknown or missing fields are errors).
-    fn new(params_json: &str, info: &CreateInfo) -> Result<Self, String>;
+    fn parse_params(params_json: &str) -> Result<Self::Params, String>;
+    /// Creates the controller from validated parameters.
+    fn new(params: Self::Params, info: &CreateInfo) -> Result<Self, String>;
     /// Initialises states from the running bench so the first output continues the last one.
     fn start(
         &mut self,
@@ -224,13 +237,10 @@ pub trait Controller: Sized + Send + 'static {
     }
     /// Computes `out` from `input`. `out` arrives as a zero-torque command answering `input`.
     fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String>;
-    /// Replaces the parameters; on error the old ones stay.
-    fn set_params(&mut self, _params_json: &str) -> Result<(), String> {
-        Err(format!(
-            "controller '{}' has no changeable parameters",
-            Self::NAME
-        ))
-    }
+    /// Takes the parameters in `params` and leaves the old ones there, keeping internal
+    /// states (a gain change must not reset the filters). Runs at a cycle boundary on the
+    /// real-time thread: must not allocate.
+    fn swap_params(&mut self, params: &mut Self::Params);
     /// Clears filters and observers.
     fn reset(&mut self) {}
 }
@@ -340,7 +350,7 @@ unsafe extern "C" fn create_shim<C: Controller>(
         let info = unsafe { &*info };
         // SAFETY: as above.
         let p = unsafe { text(params, params_len) }?;
-        C::new(p, info)
+        C::new(C::parse_params(p)?, info)
     });
     match r {
         Ok(Ok(ctrl)) => {
@@ -402,21 +412,58 @@ unsafe extern "C" fn step_shim<C: Controller>(
     }
 }
 
-unsafe extern "C" fn set_params_shim<C: Controller>(
-    obj: *mut c_void,
+unsafe extern "C" fn parse_params_shim<C: Controller>(
     params: *const u8,
     params_len: usize,
+    out: *mut *mut c_void,
     err: *mut ErrorBuf,
 ) -> i32 {
-    // SAFETY: obj came from create_shim::<C> and the host holds it exclusively.
-    let inst = unsafe { &mut *obj.cast::<Instance<C>>() };
-    let ctrl = &mut inst.ctrl;
-    let r = catch_unwind(AssertUnwindSafe(|| {
+    quiet_panics();
+    let r = catch_unwind(|| {
         // SAFETY: the host passes a params buffer of params_len bytes.
         let p = unsafe { text(params, params_len) }?;
-        ctrl.set_params(p)
-    }));
-    finish(r, err)
+        C::parse_params(p)
+    });
+    match r {
+        Ok(Ok(p)) => {
+            // SAFETY: the host passes a valid out pointer.
+            unsafe { *out = Box::into_raw(Box::new(p)).cast() };
+            STATUS_OK
+        }
+        Ok(Err(e)) => {
+            // SAFETY: err is the host's buffer.
+            unsafe { write_err(err, &e) };
+            STATUS_ERROR
+        }
+        Err(p) => {
+            // SAFETY: err is the host's buffer.
+            unsafe { write_err(err, &panic_message(&*p)) };
+            STATUS_PANIC
+        }
+    }
+}
+
+unsafe extern "C" fn swap_params_shim<C: Controller>(obj: *mut c_void, params: *mut c_void) -> i32 {
+    // SAFETY: obj came from create_shim::<C>, params from parse_params_shim::<C>; the host
+    // holds both exclusively.
+    let (inst, p) = unsafe {
+        (
+            &mut *obj.cast::<Instance<C>>(),
+            &mut *params.cast::<C::Params>(),
+        )
+    };
+    let ctrl = &mut inst.ctrl;
+    match catch_unwind(AssertUnwindSafe(|| ctrl.swap_params(p))) {
+        Ok(()) => STATUS_OK,
+        Err(_) => STATUS_PANIC,
+    }
+}
+
+unsafe extern "C" fn free_params_shim<C: Controller>(params: *mut c_void) {
+    let _ = catch_unwind(|| {
+        // SAFETY: params came from Box::into_raw in parse_params_shim::<C>, freed once.
+        drop(unsafe { Box::from_raw(params.cast::<C::Params>()) });
+    });
 }
 
 unsafe extern "C" fn reset_shim<C: Controller>(obj: *mut c_void, err: *mut ErrorBuf) -> i32 {
@@ -475,7 +522,9 @@ pub fn vtable_for<C: Controller>(plugin_version: &str) -> PluginVTable {
         create: create_shim::<C>,
         start: start_shim::<C>,
         step: step_shim::<C>,
-        set_params: set_params_shim::<C>,
+        parse_params: parse_params_shim::<C>,
+        swap_params: swap_params_shim::<C>,
+        free_params: free_params_shim::<C>,
         reset: reset_shim::<C>,
         last_error: last_error_shim::<C>,
         destroy: destroy_shim::<C>,

@@ -50,6 +50,13 @@ impl LowPass {
     pub fn pole(&self) -> f64 {
         self.a
     }
+
+    /// Changes the cutoff, keeping the output (no bump).
+    pub fn retune(&mut self, cutoff_hz: f64, period_s: f64) {
+        let y = self.y;
+        *self = Self::new(cutoff_hz, period_s);
+        self.y = y;
+    }
 }
 
 /// Backward difference (x[k] − x[k−1]) / T; the first call returns 0.
@@ -127,6 +134,13 @@ impl ModelImpedance {
 
     /// Sets the state (bumpless start).
     pub fn set_output(&mut self, y: f64) {
+        self.y = y;
+    }
+
+    /// Changes the impedance, keeping the current velocity.
+    pub fn retune(&mut self, j: f64, d: f64, period_s: f64) {
+        let y = self.y;
+        *self = Self::new(j, d, period_s);
         self.y = y;
     }
 }
@@ -215,6 +229,12 @@ impl ImpedanceLaw {
         (self.k_p * (w_ref - w_m), w_ref)
     }
 
+    /// Changes gain and model impedance, keeping the states.
+    pub fn retune(&mut self, k_p: f64, j_model: f64, d_model: f64, period_s: f64) {
+        self.k_p = k_p;
+        self.model.retune(j_model, d_model, period_s);
+    }
+
     /// Bumpless start: continue from the motor angle and a velocity reference.
     pub fn prime(&mut self, motor_angle: f64, omega_ref: f64) {
         self.vel_m.prime(motor_angle);
@@ -255,6 +275,19 @@ impl DisturbanceObserver {
             }
         };
         self.q.step(raw)
+    }
+
+    /// Changes model, nominal plant and Q, keeping the differentiators and the estimate.
+    pub fn retune(
+        &mut self,
+        model: ObserverModel,
+        n: NominalPlant,
+        q_cutoff_hz: f64,
+        period_s: f64,
+    ) {
+        self.model = model;
+        self.n = n;
+        self.q.retune(q_cutoff_hz, period_s);
     }
 
     /// Records the torque command T_M* that goes out this cycle (used next cycle).

@@ -241,12 +241,45 @@ pub struct Experiment {
     pub disturbance: DisturbanceConfig,
     /// Active controller.
     pub controller: ControllerConfig,
+    /// Controller that takes over when the active one faults (default: zero torque).
+    #[serde(default)]
+    pub fallback: Option<ControllerConfig>,
+    /// Cycles over which the command blends from the old controller's output to the new one's
+    /// after a swap (0: the new output applies at once).
+    #[serde(default = "default_blend")]
+    pub blend_cycles: u32,
+    /// Controller swaps and parameter changes at given cycles (deterministic, e.g. for replay).
+    #[serde(default)]
+    pub schedule: Vec<ScheduledChange>,
     /// Extra directories searched for plug-ins (before the executable's own directory).
     #[serde(default)]
     pub plugin_dirs: Vec<PathBuf>,
     /// Output files.
     #[serde(default)]
     pub outputs: OutputsConfig,
+}
+
+fn default_blend() -> u32 {
+    20
+}
+
+/// A change applied by the scheduler at the start of cycle `cycle`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledChange {
+    /// Cycle at which it takes effect.
+    pub cycle: u64,
+    /// What changes.
+    pub change: Change,
+}
+
+/// A controller change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Change {
+    /// Swap to another controller.
+    Switch(ControllerConfig),
+    /// Change parameters of the active controller (merged into its current ones).
+    Set(serde_json::Value),
 }
 
 fn default_wait() -> WaitStrategy {
@@ -398,8 +431,20 @@ impl Experiment {
 
     /// RON's `()` reads as JSON null: treat it as "no parameters".
     fn normalize(&mut self) {
-        if self.controller.params.is_null() {
-            self.controller.params = empty_params();
+        let fix = |p: &mut serde_json::Value| {
+            if p.is_null() {
+                *p = empty_params();
+            }
+        };
+        fix(&mut self.controller.params);
+        if let Some(f) = &mut self.fallback {
+            fix(&mut f.params);
+        }
+        for c in &mut self.schedule {
+            match &mut c.change {
+                Change::Switch(cc) => fix(&mut cc.params),
+                Change::Set(v) => fix(v),
+            }
         }
     }
 
@@ -507,6 +552,40 @@ impl Experiment {
                 "must be a struct like (k_p: 1.0) or ()".into(),
             ));
         }
+        if let Some(f) = &self.fallback
+            && (f.plugin.is_empty() || !f.params.is_object())
+        {
+            return Err(bad(
+                "fallback",
+                "needs a plug-in and struct parameters".into(),
+            ));
+        }
+        let mut last = 0;
+        for (i, c) in self.schedule.iter().enumerate() {
+            let field = format!("schedule[{i}].cycle");
+            if c.cycle == 0 || c.cycle < last {
+                return Err(bad(
+                    &field,
+                    format!("cycles must be >= 1 and ascending, got {}", c.cycle),
+                ));
+            }
+            last = c.cycle;
+            match &c.change {
+                Change::Switch(cc) if !cc.params.is_object() => {
+                    return Err(bad(
+                        &format!("schedule[{i}].change"),
+                        "parameters must be a struct".into(),
+                    ));
+                }
+                Change::Set(v) if !v.is_object() => {
+                    return Err(bad(
+                        &format!("schedule[{i}].change"),
+                        "Set takes a struct like (k_p: 40.0)".into(),
+                    ));
+                }
+                _ => {}
+            }
+        }
         Ok(())
     }
 
@@ -523,39 +602,230 @@ impl Experiment {
     }
 }
 
-/// Parses an override value as RON (numbers, strings, structs, `None`, `Some(..)`); enum
-/// variants are mapped to serde's external tagging: `Realtime` becomes the string
-/// "Realtime" and `SpinThenWait(spin_us: 5)` becomes `{"SpinThenWait": {"spin_us": 5}}`
-/// (RON's self-describing parse would drop the variant name).
-fn parse_override_value(v: &str) -> serde_json::Value {
-    let v = v.trim();
-    let is_ident = |s: &str| {
-        let mut c = s.chars();
-        c.next()
-            .is_some_and(|f| f.is_ascii_alphabetic() || f == '_')
-            && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_')
+/// Parses an override value: RON (numbers, strings, lists, maps, structs, `None`, `Some(..)`,
+/// enum variants) into JSON with serde's external enum tagging — `Realtime` becomes
+/// "Realtime", `Switch((plugin: "none"))` becomes `{"Switch": {"plugin": "none"}}`. RON's own
+/// self-describing parse would drop variant names. Anything unparsable is taken as a string.
+pub fn parse_override_value(v: &str) -> serde_json::Value {
+    ron_to_json(v).unwrap_or_else(|_| serde_json::Value::String(v.trim().to_string()))
+}
+
+/// Converts RON text to JSON, keeping enum variant names (see [`parse_override_value`]).
+pub fn ron_to_json(text: &str) -> Result<serde_json::Value, String> {
+    let mut p = RonParser {
+        s: text.as_bytes(),
+        i: 0,
     };
-    match v {
-        "None" => return serde_json::Value::Null,
-        "true" => return serde_json::Value::Bool(true),
-        "false" => return serde_json::Value::Bool(false),
-        _ => {}
+    let v = p.value()?;
+    p.ws();
+    if p.i != p.s.len() {
+        return Err(format!("unexpected `{}` at byte {}", &text[p.i..], p.i));
     }
-    if is_ident(v) {
-        return serde_json::Value::String(v.to_string());
-    }
-    if let Some(open) = v.find('(') {
-        let name = &v[..open];
-        if is_ident(name) && name != "Some" && v.ends_with(')') {
-            let inner = parse_override_value(&v[open..]);
-            let mut m = serde_json::Map::new();
-            m.insert(name.to_string(), inner);
-            return serde_json::Value::Object(m);
+    Ok(v)
+}
+
+struct RonParser<'a> {
+    s: &'a [u8],
+    i: usize,
+}
+
+impl RonParser<'_> {
+    fn ws(&mut self) {
+        loop {
+            while self.i < self.s.len() && self.s[self.i].is_ascii_whitespace() {
+                self.i += 1;
+            }
+            if self.s[self.i..].starts_with(b"//") {
+                while self.i < self.s.len() && self.s[self.i] != b'\n' {
+                    self.i += 1;
+                }
+            } else {
+                return;
+            }
         }
     }
-    match ron::from_str::<serde_json::Value>(v) {
-        Ok(val) => val,
-        Err(_) => serde_json::Value::String(v.to_string()),
+    fn peek(&mut self) -> Option<u8> {
+        self.ws();
+        self.s.get(self.i).copied()
+    }
+    fn eat(&mut self, c: u8) -> bool {
+        if self.peek() == Some(c) {
+            self.i += 1;
+            true
+        } else {
+            false
+        }
+    }
+    fn ident(&mut self) -> Option<String> {
+        self.ws();
+        let start = self.i;
+        while self.i < self.s.len()
+            && (self.s[self.i].is_ascii_alphanumeric() || self.s[self.i] == b'_')
+        {
+            self.i += 1;
+        }
+        if self.i > start && !self.s[start].is_ascii_digit() {
+            Some(String::from_utf8_lossy(&self.s[start..self.i]).into_owned())
+        } else {
+            self.i = start;
+            None
+        }
+    }
+    /// After `(`: is the content `ident:` (a struct)?
+    fn struct_ahead(&mut self) -> bool {
+        let save = self.i;
+        let r = self.ident().is_some() && self.peek() == Some(b':');
+        self.i = save;
+        r
+    }
+    fn seq(&mut self, close: u8) -> Result<Vec<serde_json::Value>, String> {
+        let mut out = Vec::new();
+        loop {
+            if self.eat(close) {
+                return Ok(out);
+            }
+            out.push(self.value()?);
+            if !self.eat(b',') {
+                if self.eat(close) {
+                    return Ok(out);
+                }
+                return Err(format!(
+                    "expected `,` or `{}` at byte {}",
+                    close as char, self.i
+                ));
+            }
+        }
+    }
+    fn fields(&mut self, close: u8) -> Result<serde_json::Value, String> {
+        let mut m = serde_json::Map::new();
+        loop {
+            if self.eat(close) {
+                return Ok(serde_json::Value::Object(m));
+            }
+            let key = match self.peek() {
+                Some(b'"') => match self.value()? {
+                    serde_json::Value::String(k) => k,
+                    _ => unreachable!(),
+                },
+                _ => self
+                    .ident()
+                    .ok_or_else(|| format!("expected a field name at byte {}", self.i))?,
+            };
+            if !self.eat(b':') {
+                return Err(format!("expected `:` after `{key}`"));
+            }
+            m.insert(key, self.value()?);
+            if !self.eat(b',') {
+                if self.eat(close) {
+                    return Ok(serde_json::Value::Object(m));
+                }
+                return Err(format!(
+                    "expected `,` or `{}` at byte {}",
+                    close as char, self.i
+                ));
+            }
+        }
+    }
+    /// `(...)`: a struct becomes an object, `()` an empty object, `(x)` x, a tuple an array.
+    fn parens(&mut self) -> Result<serde_json::Value, String> {
+        if self.struct_ahead() {
+            return self.fields(b')');
+        }
+        let mut items = self.seq(b')')?;
+        Ok(match items.len() {
+            0 => serde_json::Value::Object(Default::default()),
+            1 => items.remove(0),
+            _ => serde_json::Value::Array(items),
+        })
+    }
+    fn value(&mut self) -> Result<serde_json::Value, String> {
+        use serde_json::Value as V;
+        match self.peek() {
+            None => Err("unexpected end".into()),
+            Some(b'"') => {
+                self.i += 1;
+                let mut out = String::new();
+                loop {
+                    let c = *self.s.get(self.i).ok_or("unterminated string")?;
+                    self.i += 1;
+                    match c {
+                        b'"' => return Ok(V::String(out)),
+                        b'\\' => {
+                            let e = *self.s.get(self.i).ok_or("unterminated string")?;
+                            self.i += 1;
+                            out.push(match e {
+                                b'n' => '\n',
+                                b't' => '\t',
+                                other => other as char,
+                            });
+                        }
+                        _ => {
+                            // Copy a whole UTF-8 sequence.
+                            let start = self.i - 1;
+                            let mut end = self.i;
+                            while end < self.s.len() && (self.s[end] & 0xC0) == 0x80 {
+                                end += 1;
+                            }
+                            out.push_str(&String::from_utf8_lossy(&self.s[start..end]));
+                            self.i = end;
+                        }
+                    }
+                }
+            }
+            Some(b'[') => {
+                self.i += 1;
+                Ok(V::Array(self.seq(b']')?))
+            }
+            Some(b'{') => {
+                self.i += 1;
+                self.fields(b'}')
+            }
+            Some(b'(') => {
+                self.i += 1;
+                self.parens()
+            }
+            Some(c) if c == b'-' || c == b'+' || c == b'.' || c.is_ascii_digit() => {
+                let start = self.i;
+                while self.i < self.s.len()
+                    && (self.s[self.i].is_ascii_alphanumeric() || b"+-._".contains(&self.s[self.i]))
+                {
+                    self.i += 1;
+                }
+                let t = String::from_utf8_lossy(&self.s[start..self.i]).replace('_', "");
+                if let Ok(n) = t.parse::<i64>() {
+                    Ok(V::from(n))
+                } else if let Ok(n) = t.parse::<u64>() {
+                    Ok(V::from(n))
+                } else {
+                    let f: f64 = t.parse().map_err(|_| format!("bad number `{t}`"))?;
+                    serde_json::Number::from_f64(f)
+                        .map(V::Number)
+                        .ok_or_else(|| format!("`{t}` is not a finite number"))
+                }
+            }
+            Some(_) => {
+                let id = self
+                    .ident()
+                    .ok_or_else(|| format!("unexpected character at byte {}", self.i))?;
+                match id.as_str() {
+                    "true" => return Ok(V::Bool(true)),
+                    "false" => return Ok(V::Bool(false)),
+                    "None" => return Ok(V::Null),
+                    _ => {}
+                }
+                if self.eat(b'(') {
+                    let inner = self.parens()?;
+                    if id == "Some" {
+                        return Ok(inner);
+                    }
+                    let mut m = serde_json::Map::new();
+                    m.insert(id, inner);
+                    Ok(V::Object(m))
+                } else {
+                    Ok(V::String(id))
+                }
+            }
+        }
     }
 }
 
@@ -633,6 +903,27 @@ mod tests {
         assert_eq!(e2.wait, WaitStrategy::SpinThenWait { spin_us: 5 });
         assert_eq!(e2.controller.params["k_p"], serde_json::json!(40));
         assert_eq!(e2.disturbance.step.as_ref().unwrap().amplitude, 0.03);
+        let e3 = e
+            .with_overrides(&[
+                r#"schedule=[(cycle: 5, change: Switch((plugin: "none", params: ()))), (cycle: 9, change: Set((k_p: 2)))]"#.parse().unwrap(),
+                r#"plugin_dirs=["/a", "/b"]"#.parse().unwrap(),
+                "plant.encoder_bits=None".parse().unwrap(),
+            ])
+            .unwrap();
+        assert_eq!(e3.schedule.len(), 2);
+        assert_eq!(
+            e3.schedule[0].change,
+            Change::Switch(ControllerConfig {
+                plugin: "none".into(),
+                params: serde_json::json!({})
+            })
+        );
+        assert_eq!(
+            e3.schedule[1].change,
+            Change::Set(serde_json::json!({"k_p": 2}))
+        );
+        assert_eq!(e3.plugin_dirs.len(), 2);
+        assert_eq!(e3.plant.encoder_bits, None);
         let bad = e
             .with_overrides(&["plant.nope=1".parse().unwrap()])
             .unwrap_err()

@@ -11,6 +11,7 @@ pub mod abi;
 pub mod blocks;
 pub mod clock;
 pub mod config;
+pub mod control;
 pub mod driver;
 pub mod loader;
 pub mod sample;

@@ -108,7 +108,7 @@ pub enum PluginError {
         /// The plug-in's reason.
         message: String,
     },
-    /// A later call (start, set_params, reset) failed.
+    /// A later call (start, reset) failed.
     #[error("controller '{plugin}': {op} failed: {message}")]
     Call {
         /// Plug-in name.
@@ -118,6 +118,48 @@ pub enum PluginError {
         /// The plug-in's reason.
         message: String,
     },
+}
+
+impl PluginError {
+    /// The same error naming `path` instead of the file it was read from (e.g. a private copy).
+    pub fn at(self, path: &Path) -> Self {
+        let p = path.to_path_buf();
+        match self {
+            PluginError::Open { source, .. } => PluginError::Open { path: p, source },
+            PluginError::NoEntry { symbol, source, .. } => PluginError::NoEntry {
+                path: p,
+                symbol,
+                source,
+            },
+            PluginError::NullTable { .. } => PluginError::NullTable { path: p },
+            PluginError::AbiVersion {
+                found, expected, ..
+            } => PluginError::AbiVersion {
+                path: p,
+                found,
+                expected,
+            },
+            PluginError::TableSize {
+                found, expected, ..
+            } => PluginError::TableSize {
+                path: p,
+                found,
+                expected,
+            },
+            PluginError::Layout {
+                which,
+                plugin,
+                host,
+                ..
+            } => PluginError::Layout {
+                path: p,
+                which,
+                plugin,
+                host,
+            },
+            other => other,
+        }
+    }
 }
 
 /// File name of plug-in `name` on this platform (`libname.so` on Linux).
@@ -294,6 +336,54 @@ impl Plugin {
         Ok(ControllerInstance {
             obj,
             id: controller_id(&self.name),
+            msg: MsgBuf::new(),
+            plugin: Arc::clone(self),
+        })
+    }
+}
+
+/// Parameters parsed and validated by a plug-in, ready to be swapped into one of its instances.
+pub struct PreparedParams {
+    ptr: *mut c_void,
+    plugin: Arc<Plugin>,
+}
+
+// SAFETY: Controller::Params is required Send; the host moves but never shares it.
+unsafe impl Send for PreparedParams {}
+
+impl Drop for PreparedParams {
+    fn drop(&mut self) {
+        // SAFETY: ptr came from this plug-in's parse_params and is freed once; the library is
+        // mapped while self.plugin lives.
+        unsafe { (self.plugin.vt().free_params)(self.ptr) };
+    }
+}
+
+impl Plugin {
+    /// Parses and validates parameters (JSON) without touching any instance.
+    pub fn parse_params(
+        self: &Arc<Self>,
+        params_json: &str,
+    ) -> Result<PreparedParams, PluginError> {
+        let mut buf = MsgBuf::new();
+        let mut ptr: *mut c_void = std::ptr::null_mut();
+        // SAFETY: valid buffers for the call; the plug-in catches its panics.
+        let st = unsafe {
+            (self.vt().parse_params)(
+                params_json.as_ptr(),
+                params_json.len(),
+                &mut ptr,
+                &mut buf.eb,
+            )
+        };
+        if st != STATUS_OK || ptr.is_null() {
+            return Err(PluginError::Create {
+                plugin: self.name.clone(),
+                message: buf.text(),
+            });
+        }
+        Ok(PreparedParams {
+            ptr,
             plugin: Arc::clone(self),
         })
     }
@@ -334,6 +424,8 @@ pub enum StepFault {
 pub struct ControllerInstance {
     obj: *mut c_void,
     id: u64,
+    // Preallocated so calls on the real-time thread need not allocate for a message.
+    msg: MsgBuf,
     // Declared after obj and dropped after Drop::drop destroyed it: keeps the library mapped.
     plugin: Arc<Plugin>,
 }
@@ -360,6 +452,31 @@ impl ControllerInstance {
         }
     }
 
+    /// Bumpless start on the real-time thread: no allocation; on failure the message is kept
+    /// for [`Self::start_error`].
+    #[inline]
+    pub fn start_rt(
+        &mut self,
+        last_sample: &SensorSample,
+        last_command: &ActuatorCommand,
+    ) -> Result<(), StepFault> {
+        self.msg.eb.len = 0;
+        // SAFETY: obj is live; pointers valid for the call; msg is our preallocated buffer.
+        let st = unsafe {
+            (self.plugin.vt().start)(self.obj, last_sample, last_command, &mut self.msg.eb)
+        };
+        match st {
+            STATUS_OK => Ok(()),
+            STATUS_PANIC => Err(StepFault::Panic),
+            _ => Err(StepFault::Error),
+        }
+    }
+
+    /// Message of the last failed [`Self::start_rt`] (allocates: call off the real-time path).
+    pub fn start_error(&self) -> String {
+        self.msg.text()
+    }
+
     /// Bumpless start from the bench's last sample and command.
     pub fn start(
         &mut self,
@@ -374,19 +491,18 @@ impl ControllerInstance {
         self.check(st, "start", &buf)
     }
 
-    /// Replaces the parameters (JSON).
-    pub fn set_params(&mut self, params_json: &str) -> Result<(), PluginError> {
-        let mut buf = MsgBuf::new();
-        // SAFETY: obj is live; the params buffer is valid for the call.
-        let st = unsafe {
-            (self.plugin.vt().set_params)(
-                self.obj,
-                params_json.as_ptr(),
-                params_json.len(),
-                &mut buf.eb,
-            )
-        };
-        self.check(st, "set_params", &buf)
+    /// Swaps prepared parameters in at a cycle boundary; `params` then holds the old ones
+    /// (drop it off the real-time thread). Real-time safe: no allocation.
+    #[inline]
+    pub fn swap_params(&mut self, params: &mut PreparedParams) -> Result<(), StepFault> {
+        if !Arc::ptr_eq(&params.plugin, &self.plugin) {
+            return Err(StepFault::Error);
+        }
+        // SAFETY: obj is live; params came from this plug-in's parse_params.
+        match unsafe { (self.plugin.vt().swap_params)(self.obj, params.ptr) } {
+            STATUS_OK => Ok(()),
+            _ => Err(StepFault::Panic),
+        }
     }
 
     /// Clears the controller's states.

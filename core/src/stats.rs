@@ -145,8 +145,22 @@ pub struct SchedulerSummary {
     /// Cycles whose command was published after the deadline (realtime: the next period's
     /// start; lockstep: compute time longer than one period).
     pub missed_deadlines: u64,
-    /// Time from taking the sample to publishing the command.
+    /// Time from taking the sample to publishing the command, on ordinary cycles.
     pub compute: LatencySummary,
+    /// The same on cycles that applied a swap, a parameter change or a fault fallback.
+    pub change_compute: LatencySummary,
+    /// Controller swaps applied.
+    pub swaps: u64,
+    /// Parameter changes applied.
+    pub param_changes: u64,
+    /// Changes refused.
+    pub refused_changes: u64,
+    /// Largest request-to-active latency [cycles] of changes asked for by clients.
+    pub change_latency_cycles_max: u64,
+    /// Mean request-to-active latency [cycles].
+    pub change_latency_cycles_mean: f64,
+    /// Controller active at the end.
+    pub final_controller: String,
     /// Wake-up lateness against each cycle's start (realtime only).
     pub lateness: LatencySummary,
     /// Time from one sample to the next (lockstep round trip through the plant).

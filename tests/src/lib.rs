@@ -166,3 +166,82 @@ pub fn column(csv: &Path, name: &str) -> Vec<f64> {
         .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
         .collect()
 }
+
+/// A `backdrive run` in the background, controllable through its instance.
+pub struct Bench {
+    /// The run's process.
+    pub child: Option<Reaped>,
+    /// Its instance.
+    pub instance: String,
+    /// Control client connected to it.
+    pub client: backdrive_core::control::ControlClient,
+}
+
+impl Bench {
+    /// Starts `backdrive run <config> --json --instance <unique> <extra>` and waits until its
+    /// control service answers.
+    pub fn start(config_rel: &str, extra: &[&str]) -> Self {
+        let instance = instance("bench");
+        let cfg = config(config_rel);
+        let mut args = vec![
+            "run",
+            cfg.to_str().unwrap(),
+            "--json",
+            "--instance",
+            &instance,
+        ];
+        args.extend_from_slice(extra);
+        let child = Reaped::spawn(backdrive(&args));
+        let t = Instant::now();
+        let client = loop {
+            if let Ok(c) = backdrive_core::control::ControlClient::connect(&instance)
+                && c.call(
+                    &backdrive_core::control::Request::Status,
+                    Duration::from_secs(5),
+                )
+                .is_ok()
+            {
+                break c;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "bench {instance} never came up"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        Bench {
+            child: Some(child),
+            instance,
+            client,
+        }
+    }
+
+    /// One request; panics if there is no answer.
+    pub fn call(&self, req: backdrive_core::control::Request) -> serde_json::Value {
+        self.client
+            .call(&req, Duration::from_secs(60))
+            .expect("answer")
+    }
+
+    /// Stops the run with SIGTERM and returns its JSON summary.
+    pub fn stop(mut self) -> serde_json::Value {
+        let child = self.child.take().unwrap();
+        child.signal(libc::SIGTERM);
+        let out = child.wait(TIMEOUT);
+        assert_eq!(out.status.code(), Some(130), "{}", out.stderr);
+        serde_json::from_str(out.stdout.trim()).unwrap_or_else(|e| panic!("{e}: {}", out.stdout))
+    }
+}
+
+/// Switch request.
+pub fn switch(plugin: &str, params: serde_json::Value) -> backdrive_core::control::Request {
+    backdrive_core::control::Request::Switch {
+        plugin: plugin.to_string(),
+        params,
+    }
+}
+
+/// Set request.
+pub fn set(params: serde_json::Value) -> backdrive_core::control::Request {
+    backdrive_core::control::Request::Set { params }
+}

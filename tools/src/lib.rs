@@ -9,6 +9,7 @@ pub mod plots;
 
 use anyhow::Context;
 use backdrive_core::config::{Experiment, Mode, Override, plugin_search_dirs};
+use backdrive_core::control::{ControlClient, Request};
 use clap::{Parser, Subcommand};
 use launch::{LaunchOptions, RunResult, launch, stop_flag};
 use std::path::{Path, PathBuf};
@@ -27,6 +28,53 @@ pub struct Cli {
 pub enum Cmd {
     /// Run one experiment: start the plant simulator and the scheduler, print a summary.
     Run(RunArgs),
+    /// Show a running bench: active controller, loop rate, cycles, lateness, faults.
+    Status {
+        /// Instance of the running bench (printed by `backdrive run`).
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List loaded and available controller plug-ins of a running bench.
+    List {
+        /// Instance of the running bench.
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Swap the controller of a running bench (bumplessly, at a cycle boundary).
+    Switch {
+        /// Plug-in name or path (or take it from --config).
+        plugin: Option<String>,
+        /// Parameters as RON, e.g. --params "(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)"
+        #[arg(long)]
+        params: Option<String>,
+        /// Take plug-in and parameters from this experiment file's `controller` section.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Instance of the running bench.
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Change parameters of the active controller of a running bench: name=value...
+    Set {
+        /// Assignments, e.g. k_p=40 k_d=0.3
+        #[arg(required = true)]
+        assignments: Vec<String>,
+        /// Instance of the running bench.
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Run several experiments and write the paper's figures, metrics and traces into a folder.
     Compare {
         /// Experiment configs (RON); each becomes one method named after its file.
@@ -99,6 +147,20 @@ pub struct RunArgs {
 pub fn main(cli: Cli) -> i32 {
     let r = match cli.command {
         Cmd::Run(a) => cmd_run(a),
+        Cmd::Status { instance, json } => control_cmd(&instance, Request::Status, json),
+        Cmd::List { instance, json } => control_cmd(&instance, Request::List, json),
+        Cmd::Switch {
+            plugin,
+            params,
+            config,
+            instance,
+            json,
+        } => switch_request(plugin, params, config).and_then(|r| control_cmd(&instance, r, json)),
+        Cmd::Set {
+            assignments,
+            instance,
+            json,
+        } => set_request(&assignments).and_then(|r| control_cmd(&instance, r, json)),
         Cmd::Compare {
             configs,
             out,
@@ -123,6 +185,132 @@ pub fn main(cli: Cli) -> i32 {
             1
         }
     }
+}
+
+fn switch_request(
+    plugin: Option<String>,
+    params: Option<String>,
+    config: Option<PathBuf>,
+) -> anyhow::Result<Request> {
+    let (mut plugin, mut p) = (plugin, serde_json::json!({}));
+    if let Some(c) = &config {
+        let exp = Experiment::load(c)?;
+        plugin = plugin.or(Some(exp.controller.plugin.clone()));
+        p = exp.controller.params.clone();
+    }
+    if let Some(text) = &params {
+        let v = backdrive_core::config::ron_to_json(text)
+            .map_err(|e| anyhow::anyhow!("--params `{text}`: {e}"))?;
+        p = if v.is_null() {
+            serde_json::json!({})
+        } else {
+            v
+        };
+    }
+    let plugin = plugin.ok_or_else(|| anyhow::anyhow!("give a plug-in name or --config <file>"))?;
+    Ok(Request::Switch { plugin, params: p })
+}
+
+fn set_request(assignments: &[String]) -> anyhow::Result<Request> {
+    let mut m = serde_json::Map::new();
+    for a in assignments {
+        let (k, v) = a
+            .split_once('=')
+            .ok_or_else(|| anyhow::anyhow!("`{a}`: expected name=value"))?;
+        m.insert(
+            k.trim().to_string(),
+            backdrive_core::config::parse_override_value(v),
+        );
+    }
+    Ok(Request::Set {
+        params: serde_json::Value::Object(m),
+    })
+}
+
+fn control_cmd(instance: &str, req: Request, json: bool) -> anyhow::Result<i32> {
+    let client = ControlClient::connect(instance)?;
+    let answer = client.call(&req, std::time::Duration::from_secs(10))?;
+    let ok = answer["ok"].as_bool().unwrap_or(false);
+    if json {
+        println!("{answer}");
+    } else if !ok {
+        eprintln!("refused: {}", answer["error"].as_str().unwrap_or("?"));
+    } else {
+        match req {
+            Request::Status => {
+                let a = &answer["active"];
+                println!(
+                    "instance      {}",
+                    answer["instance"].as_str().unwrap_or("")
+                );
+                println!(
+                    "active        {} {} since cycle {} ({})",
+                    a["plugin"].as_str().unwrap_or(""),
+                    a["params"],
+                    a["since_cycle"],
+                    a["state"].as_str().unwrap_or("")
+                );
+                if let Some(f) = answer["fallback"].as_object() {
+                    println!(
+                        "fallback      {} {}",
+                        f["plugin"].as_str().unwrap_or(""),
+                        f["params"]
+                    );
+                }
+                println!(
+                    "loop          {} Hz {}, cycle {}, {} missed deadlines",
+                    answer["rate_hz"],
+                    answer["mode"].as_str().unwrap_or(""),
+                    answer["cycle"],
+                    answer["missed_deadlines"]
+                );
+                println!(
+                    "compute max   {:.1} µs ordinary cycles, {:.1} µs change cycles",
+                    answer["max_compute_us"].as_f64().unwrap_or(0.0),
+                    answer["max_change_compute_us"].as_f64().unwrap_or(0.0)
+                );
+                println!(
+                    "changes       {} swaps, {} parameter changes, {} refused",
+                    answer["swaps"], answer["param_changes"], answer["refused"]
+                );
+                println!(
+                    "faults        {} {}",
+                    answer["faults"],
+                    if answer["first_fault"].is_null() {
+                        String::new()
+                    } else {
+                        answer["first_fault"].to_string()
+                    }
+                );
+            }
+            Request::List => {
+                for l in answer["loaded"].as_array().into_iter().flatten() {
+                    println!(
+                        "loaded     {:<18} {}  {}",
+                        l["plugin"].as_str().unwrap_or(""),
+                        l["state"].as_str().unwrap_or(""),
+                        l["file"].as_str().unwrap_or("")
+                    );
+                }
+                for a in answer["available"].as_array().into_iter().flatten() {
+                    println!(
+                        "available  {:<18} {}  {}",
+                        a["name"].as_str().unwrap_or(""),
+                        a["abi"].as_str().unwrap_or(""),
+                        a["file"].as_str().unwrap_or("")
+                    );
+                }
+            }
+            _ => println!(
+                "done: {} {} active from cycle {} (requested at cycle {})",
+                answer["plugin"].as_str().unwrap_or(""),
+                answer["params"],
+                answer["active_cycle"],
+                answer["requested_cycle"]
+            ),
+        }
+    }
+    Ok(if ok { 0 } else { 2 })
 }
 
 /// Loads a config and applies `--set`-style overrides (validated like the file).
@@ -275,6 +463,19 @@ fn print_summary(
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
         s.wall_s, r.wall_s
     );
+    if s.swaps + s.param_changes + s.refused_changes > 0 {
+        println!(
+            "  changes        {} swaps, {} parameter changes, {} refused; request-to-active ≤ {} cycles (mean {:.1}); worst compute {:.1} µs on change cycles vs {:.1} µs ordinary; active at end: {}",
+            s.swaps,
+            s.param_changes,
+            s.refused_changes,
+            s.change_latency_cycles_max,
+            s.change_latency_cycles_mean,
+            s.change_compute.max_us,
+            s.compute.max_us,
+            s.final_controller
+        );
+    }
     if let Some((k, m)) = &s.first_fault {
         println!(
             "  FAULT          {} faulted cycles, first at cycle {k}: {m}",

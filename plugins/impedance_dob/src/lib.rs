@@ -83,9 +83,14 @@ impl ImpedanceDob {
 
 impl Controller for ImpedanceDob {
     const NAME: &'static str = "impedance_dob";
+    type Params = Params;
 
-    fn new(params_json: &str, info: &CreateInfo) -> Result<Self, String> {
-        Ok(Self::with(Params::parse(params_json)?, info.period_s))
+    fn parse_params(params_json: &str) -> Result<Params, String> {
+        Params::parse(params_json)
+    }
+
+    fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
+        Ok(Self::with(params, info.period_s))
     }
 
     fn start(
@@ -127,21 +132,13 @@ impl Controller for ImpedanceDob {
         Ok(())
     }
 
-    fn set_params(&mut self, params_json: &str) -> Result<(), String> {
-        let p = Params::parse(params_json)?;
-        if p.observer != self.p.observer
-            || p.q_cutoff_hz != self.p.q_cutoff_hz
-            || p.j_model != self.p.j_model
-            || p.d_model != self.p.d_model
-            || p.nominal != self.p.nominal
-        {
-            return Err("only `k_p` can change while running; switch controllers to change the observer or the model".into());
+    fn swap_params(&mut self, params: &mut Params) {
+        std::mem::swap(&mut self.p, params);
+        let (p, t) = (self.p, self.period);
+        for (dob, law) in self.dob.iter_mut().zip(&mut self.law) {
+            dob.retune(p.observer, p.nominal, p.q_cutoff_hz, t);
+            law.retune(p.k_p, p.j_model, p.d_model, t);
         }
-        for l in &mut self.law {
-            l.k_p = p.k_p;
-        }
-        self.p = p;
-        Ok(())
     }
 
     fn reset(&mut self) {

@@ -64,9 +64,14 @@ impl ImpedanceForce {
 
 impl Controller for ImpedanceForce {
     const NAME: &'static str = "impedance_force";
+    type Params = Params;
 
-    fn new(params_json: &str, info: &CreateInfo) -> Result<Self, String> {
-        Ok(Self::with(Params::parse(params_json)?, info.period_s))
+    fn parse_params(params_json: &str) -> Result<Params, String> {
+        Params::parse(params_json)
+    }
+
+    fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
+        Ok(Self::with(params, info.period_s))
     }
 
     fn start(
@@ -97,19 +102,12 @@ impl Controller for ImpedanceForce {
         Ok(())
     }
 
-    fn set_params(&mut self, params_json: &str) -> Result<(), String> {
-        let p = Params::parse(params_json)?;
-        if p.j_model != self.p.j_model || p.d_model != self.p.d_model {
-            return Err(
-                "only `k_p` can change while running; switch controllers to change the model"
-                    .into(),
-            );
+    fn swap_params(&mut self, params: &mut Params) {
+        std::mem::swap(&mut self.p, params);
+        let (p, t) = (self.p, self.period);
+        for law in &mut self.law {
+            law.retune(p.k_p, p.j_model, p.d_model, t);
         }
-        for l in &mut self.law {
-            l.k_p = p.k_p;
-        }
-        self.p = p;
-        Ok(())
     }
 
     fn reset(&mut self) {

@@ -13,21 +13,22 @@ pub struct NoControl;
 
 impl Controller for NoControl {
     const NAME: &'static str = "none";
+    type Params = Params;
 
-    fn new(params_json: &str, _info: &CreateInfo) -> Result<Self, String> {
-        let _: Params = parse_params(params_json)?;
+    fn parse_params(params_json: &str) -> Result<Params, String> {
+        parse_params(params_json)
+    }
+
+    fn new(_params: Params, _info: &CreateInfo) -> Result<Self, String> {
         Ok(NoControl)
     }
+
+    fn swap_params(&mut self, _params: &mut Params) {}
 
     fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
         for j in 0..input.joint_count as usize {
             out.torque_ref[j] = 0.0;
         }
-        Ok(())
-    }
-
-    fn set_params(&mut self, params_json: &str) -> Result<(), String> {
-        let _: Params = parse_params(params_json)?;
         Ok(())
     }
 }

@@ -57,9 +57,14 @@ impl PdTorsional {
 
 impl Controller for PdTorsional {
     const NAME: &'static str = "pd_torsional";
+    type Params = Params;
 
-    fn new(params_json: &str, info: &CreateInfo) -> Result<Self, String> {
-        Ok(Self::with(Params::parse(params_json)?, info.period_s))
+    fn parse_params(params_json: &str) -> Result<Params, String> {
+        Params::parse(params_json)
+    }
+
+    fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
+        Ok(Self::with(params, info.period_s))
     }
 
     fn start(
@@ -88,17 +93,11 @@ impl Controller for PdTorsional {
         Ok(())
     }
 
-    fn set_params(&mut self, params_json: &str) -> Result<(), String> {
-        let p = Params::parse(params_json)?;
-        if p.derivative_cutoff_hz != self.p.derivative_cutoff_hz {
-            for f in &mut self.lpf {
-                let y = f.output();
-                *f = LowPass::new(p.derivative_cutoff_hz, self.period);
-                f.set_output(y);
-            }
+    fn swap_params(&mut self, params: &mut Params) {
+        std::mem::swap(&mut self.p, params);
+        for f in &mut self.lpf {
+            f.retune(self.p.derivative_cutoff_hz, self.period);
         }
-        self.p = p;
-        Ok(())
     }
 
     fn reset(&mut self) {
@@ -119,11 +118,11 @@ mod tests {
             joint_count: 1,
             reserved: 0,
         };
-        PdTorsional::new(
+        let p = PdTorsional::parse_params(
             r#"{"k_p": 31.2, "k_d": 0.243, "derivative_cutoff_hz": 1000.0}"#,
-            &info,
         )
-        .unwrap()
+        .unwrap();
+        PdTorsional::new(p, &info).unwrap()
     }
 
     fn sample(theta_m: f64, theta_l: f64) -> SensorSample {
@@ -164,29 +163,50 @@ mod tests {
     }
 
     #[test]
-    fn bad_params_are_refused_with_the_field_name() {
-        let info = CreateInfo {
-            period_s: 1e-4,
-            joint_count: 1,
-            reserved: 0,
+    fn gain_swap_keeps_filter_state() {
+        let mut c = ctrl();
+        let (t, rate) = (1e-4, 0.5);
+        for k in 0..20 {
+            let s = sample(0.0, rate * k as f64 * t);
+            c.process(&s, &mut ActuatorCommand::answering(&s)).unwrap();
+        }
+        let filtered = c.lpf[0].output();
+        let mut p = Params {
+            k_p: 40.0,
+            k_d: 0.243,
+            derivative_cutoff_hz: 1000.0,
         };
-        let e = PdTorsional::new(r#"{"k_p": 1.0, "k_d": 0.1}"#, &info)
+        c.swap_params(&mut p);
+        assert_eq!(p.k_p, 31.2, "old parameters handed back");
+        assert_eq!(c.lpf[0].output(), filtered);
+        let s = sample(0.0, rate * 20.0 * t);
+        let mut out = ActuatorCommand::answering(&s);
+        c.process(&s, &mut out).unwrap();
+        let a = (-2.0 * std::f64::consts::PI * 1000.0 * t).exp();
+        let d = a * filtered + (1.0 - a) * -rate;
+        assert_relative_eq!(
+            out.torque_ref[0],
+            40.0 * rate * 20.0 * t - 0.243 * d,
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn bad_params_are_refused_with_the_field_name() {
+        let e = PdTorsional::parse_params(r#"{"k_p": 1.0, "k_d": 0.1}"#)
             .err()
             .unwrap();
         assert!(e.contains("derivative_cutoff_hz"), "{e}");
-        let e = PdTorsional::new(
+        let e = PdTorsional::parse_params(
             r#"{"k_p": 1.0, "k_d": 0.1, "derivative_cutoff_hz": 1.0, "kq": 2}"#,
-            &info,
         )
         .err()
         .unwrap();
         assert!(e.contains("kq"), "{e}");
-        let e = PdTorsional::new(
-            r#"{"k_p": -1.0, "k_d": 0.1, "derivative_cutoff_hz": 1.0}"#,
-            &info,
-        )
-        .err()
-        .unwrap();
+        let e =
+            PdTorsional::parse_params(r#"{"k_p": -1.0, "k_d": 0.1, "derivative_cutoff_hz": 1.0}"#)
+                .err()
+                .unwrap();
         assert!(e.contains("k_p"), "{e}");
     }
 }

@@ -4,9 +4,10 @@
 use backdrive_core::abi::{Controller, CreateInfo, parse_params};
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 
+/// Parameters of the test plug-in.
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Params {
+pub struct Params {
     panic_at: u64,
     #[serde(default)]
     torque: f64,
@@ -21,13 +22,21 @@ pub struct TestPanic {
 
 impl Controller for TestPanic {
     const NAME: &'static str = "test_panic";
+    type Params = Params;
 
-    fn new(params_json: &str, _info: &CreateInfo) -> Result<Self, String> {
-        let p: Params = parse_params(params_json)?;
+    fn parse_params(params_json: &str) -> Result<Params, String> {
+        parse_params(params_json)
+    }
+
+    fn new(p: Params, _info: &CreateInfo) -> Result<Self, String> {
         if p.fail_create {
             return Err("fail_create is set".into());
         }
         Ok(Self { p })
+    }
+
+    fn swap_params(&mut self, params: &mut Params) {
+        std::mem::swap(&mut self.p, params);
     }
 
     fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {

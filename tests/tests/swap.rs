@@ -1,0 +1,320 @@
+//! Hot swap and parameter changes while the plant keeps running, through real processes.
+
+use backdrive_core::abi::CreateInfo;
+use backdrive_core::loader::Plugin;
+use backdrive_core::sample::{ActuatorCommand, SensorSample};
+use backdrive_e2e::*;
+use serde_json::json;
+
+fn pd() -> serde_json::Value {
+    json!({"k_p": 31.2, "k_d": 0.243, "derivative_cutoff_hz": 1000.0})
+}
+
+/// A sine load keeps the bench moving for the whole run, so swaps happen under load.
+const SINE: &str = "disturbance.sine=(amplitude: 0.01, frequency_hz: 3.0, phase_rad: 0.0)";
+
+#[test]
+fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
+    let dir = scratch("swaps");
+    let trace = dir.join("t.csv");
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &[
+            "--duration",
+            "600",
+            "--set",
+            SINE,
+            "--trace",
+            trace.to_str().unwrap(),
+        ],
+    );
+    let mut swaps = Vec::new();
+    let mut sets = Vec::new();
+    for i in 0..200 {
+        let (plugin, params, change) = if i % 2 == 0 {
+            (
+                "impedance_force",
+                json!({"k_p": 3.0}),
+                json!({"k_p": 2.5 + 0.001 * i as f64}),
+            )
+        } else {
+            ("pd_torsional", pd(), json!({"k_p": 30.0 + 0.01 * i as f64}))
+        };
+        let a = bench.call(switch(plugin, params));
+        assert_eq!(a["ok"], true, "swap {i}: {a}");
+        swaps.push(a["active_cycle"].as_u64().unwrap());
+        let b = bench.call(set(change.clone()));
+        assert_eq!(b["ok"], true, "set {i}: {b}");
+        assert_eq!(b["params"]["k_p"], change["k_p"]);
+        sets.push(b["active_cycle"].as_u64().unwrap());
+    }
+    let v = bench.stop();
+    let s = &v["result"]["scheduler"];
+    assert_eq!(s["swaps"], 200, "{s}");
+    assert_eq!(s["param_changes"], 200, "{s}");
+    assert_eq!(s["refused_changes"], 0, "{s}");
+    assert_eq!(s["faults"], 0, "{s}");
+    assert_eq!(s["final_controller"], "pd_torsional");
+
+    // No gap: one trace row per cycle, each with the command the plant received for it.
+    let t = column(&trace, "t");
+    let u = column(&trace, "torque_ref");
+    let n = u.len();
+    assert!(
+        n as u64 >= s["cycles"].as_u64().unwrap() - 1 && n > 1000,
+        "{n} rows"
+    );
+    for (k, tk) in t.iter().enumerate() {
+        assert!((tk - k as f64 * 1e-4).abs() < 1e-9, "row {k}: t = {tk}");
+    }
+    let answered = n - 1; // the run was stopped; the last row may have no command yet
+    assert!(
+        u[..answered].iter().all(|x| x.is_finite()),
+        "a cycle without command"
+    );
+    assert!(*swaps.last().unwrap() < answered as u64);
+
+    // Continuity: the command at a swap continues the old controller's output exactly
+    // (blend), so the jump is no larger than an ordinary cycle-to-cycle change.
+    let blend = 20usize;
+    let mut special = vec![false; n];
+    for &c in swaps.iter().chain(&sets) {
+        let end = (c as usize + blend + 1).min(n);
+        special[c as usize..end].fill(true);
+    }
+    let step = |k: usize| (u[k] - u[k - 1]).abs();
+    let normal = (1..answered)
+        .filter(|&k| !special[k])
+        .map(step)
+        .fold(0.0, f64::max);
+    for &c in &swaps {
+        let c = c as usize;
+        assert!(
+            step(c) <= normal + 1e-12,
+            "swap at {c}: jump {} > normal {normal}",
+            step(c)
+        );
+        // During the blend the ramp adds at most |offset| / blend per cycle; offsets stay
+        // below 0.1 Nm here (both controllers command a few tens of mNm).
+        for k in c + 1..(c + blend).min(answered) {
+            assert!(
+                step(k) <= normal + 0.1 / blend as f64,
+                "blend at {k}: {}",
+                step(k)
+            );
+        }
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+fn sample_from_trace(
+    theta_m: f64,
+    theta_l: f64,
+    torque_motor: f64,
+    d_l: f64,
+    k: usize,
+) -> SensorSample {
+    let mut s = SensorSample {
+        cycle: k as u64,
+        time: k as f64 * 1e-4,
+        joint_count: 1,
+        ..Default::default()
+    };
+    s.joints[0].motor_angle = backdrive_plant_sim::model::quantise(theta_m, Some(20));
+    s.joints[0].load_angle = backdrive_plant_sim::model::quantise(theta_l, Some(20));
+    s.joints[0].motor_torque = torque_motor;
+    s.joints[0].force = d_l;
+    s
+}
+
+/// A scheduled swap at cycle N: the commands equal, cycle by cycle, the old controller's
+/// before N and those of the new controller started from the same state after N.
+#[test]
+fn swap_at_cycle_n_equals_old_then_new_controller() {
+    let dir = scratch("swapn");
+    let trace = dir.join("t.csv");
+    let n_swap = 2000usize;
+    run_json(
+        "paper/proposed.ron",
+        &[
+            "--trace",
+            trace.to_str().unwrap(),
+            "--set",
+            "blend_cycles=0",
+            "--set",
+            "schedule=[(cycle: 2000, change: Switch((plugin: \"impedance_force\", params: (k_p: 3.0))))]",
+        ],
+    );
+    let col = |n: &str| column(&trace, n);
+    let (tm, tl, tq, dl, u) = (
+        col("theta_m"),
+        col("theta_l"),
+        col("torque_motor"),
+        col("d_l"),
+        col("torque_ref"),
+    );
+    let samples: Vec<SensorSample> = (0..u.len())
+        .map(|k| sample_from_trace(tm[k], tl[k], tq[k], dl[k], k))
+        .collect();
+    let info = CreateInfo {
+        period_s: 1e-4,
+        joint_count: 1,
+        reserved: 0,
+    };
+    let old = Plugin::load(&bin_dir().join("libpd_torsional.so")).unwrap();
+    let new = Plugin::load(&bin_dir().join("libimpedance_force.so")).unwrap();
+    let mut a = old.create(&info, &pd().to_string()).unwrap();
+    a.start(None, None).unwrap();
+    let mut last = ActuatorCommand::default();
+    for k in 0..n_swap {
+        let mut c = ActuatorCommand::answering(&samples[k]);
+        a.step(&samples[k], &mut c).unwrap();
+        assert_eq!(c.torque_ref[0], u[k], "old controller differs at cycle {k}");
+        last = c;
+    }
+    let mut b = new.create(&info, r#"{"k_p": 3.0}"#).unwrap();
+    b.start_rt(&samples[n_swap - 1], &last).unwrap();
+    for k in n_swap..u.len() {
+        let mut c = ActuatorCommand::answering(&samples[k]);
+        b.step(&samples[k], &mut c).unwrap();
+        assert_eq!(c.torque_ref[0], u[k], "new controller differs at cycle {k}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn refused_changes_leave_the_loop_running_unchanged() {
+    let bench = Bench::start("paper/proposed.ron", &["--duration", "600"]);
+    let cycle = |b: &Bench| {
+        b.call(backdrive_core::control::Request::Status)["cycle"]
+            .as_u64()
+            .unwrap()
+    };
+    let cases = [
+        (switch("no_such_plugin", json!({})), "libno_such_plugin.so"),
+        (switch("test_bad_abi", json!({})), "ABI version 999"),
+        (set(json!({"k_p": -3.0})), "k_p"),
+        (set(json!({"kq": 1.0})), "kq"),
+        (
+            switch("test_panic", json!({"panic_at": 0, "fail_create": true})),
+            "fail_create is set",
+        ),
+        (switch("pd_torsional", json!({"k_p": 1.0})), "k_d"),
+    ];
+    for (req, reason) in cases {
+        let before = cycle(&bench);
+        let a = bench.call(req);
+        assert_eq!(a["ok"], false, "{a}");
+        let e = a["error"].as_str().unwrap();
+        assert!(e.contains(reason), "{e} should mention {reason}");
+        let t = std::time::Instant::now();
+        while cycle(&bench) <= before {
+            assert!(t.elapsed().as_secs() < 60, "loop stopped after a refusal");
+        }
+        let st = bench.call(backdrive_core::control::Request::Status);
+        assert_eq!(st["active"]["plugin"], "pd_torsional");
+        assert_eq!(st["active"]["params"], pd());
+    }
+    let v = bench.stop();
+    let s = &v["result"]["scheduler"];
+    assert_eq!(s["swaps"], 0);
+    assert_eq!(s["refused_changes"], 6);
+    assert_eq!(s["faults"], 0);
+}
+
+#[test]
+fn a_rebuilt_plugin_is_reloaded_without_restart() {
+    let dir = scratch("reload");
+    let plug = dir.join("plugins");
+    std::fs::create_dir_all(&plug).unwrap();
+    let target = plug.join("libtest_const.so");
+    std::fs::copy(bin_dir().join("libtest_const_a.so"), &target).unwrap();
+    let trace = dir.join("t.csv");
+    let dirs = format!("plugin_dirs=[\"{}\"]", plug.display());
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &[
+            "--duration",
+            "600",
+            "--set",
+            &dirs,
+            "--set",
+            "blend_cycles=0",
+            "--trace",
+            trace.to_str().unwrap(),
+        ],
+    );
+    let a = bench.call(switch("test_const", json!({})));
+    assert_eq!(a["ok"], true, "{a}");
+    let first = a["active_cycle"].as_u64().unwrap() as usize;
+    // "Rebuild": a new file at the same path with a different constant.
+    std::fs::remove_file(&target).unwrap();
+    std::fs::copy(bin_dir().join("libtest_const_b.so"), &target).unwrap();
+    let b = bench.call(switch("test_const", json!({})));
+    assert_eq!(b["ok"], true, "{b}");
+    let second = b["active_cycle"].as_u64().unwrap() as usize;
+    let c = bench.call(switch("pd_torsional", pd()));
+    let third = c["active_cycle"].as_u64().unwrap() as usize;
+    bench.stop();
+    let u = column(&trace, "torque_ref");
+    assert!(u[first..second].iter().all(|&x| x == 1e-3), "old build");
+    assert!(
+        u[second..third].iter().all(|&x| x == 2e-3),
+        "new build after reload"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn swaps_from_another_process_in_realtime_at_1khz() {
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &[
+            "--mode",
+            "realtime",
+            "--set",
+            "rate_hz=1000",
+            "--duration",
+            "600",
+            "--set",
+            SINE,
+        ],
+    );
+    for i in 0..10 {
+        let (plugin, params) = if i % 2 == 0 {
+            ("impedance_force", "(k_p: 0.6)".to_string())
+        } else {
+            (
+                "pd_torsional",
+                "(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)".to_string(),
+            )
+        };
+        let out = Reaped::spawn(backdrive(&[
+            "switch",
+            plugin,
+            "--params",
+            &params,
+            "--instance",
+            &bench.instance,
+            "--json",
+        ]))
+        .wait(TIMEOUT);
+        assert!(out.status.success(), "{}", out.stderr);
+        let a: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+        assert_eq!(a["ok"], true, "{a}");
+        assert_eq!(a["plugin"], plugin);
+    }
+    let out = Reaped::spawn(backdrive(&[
+        "status",
+        "--instance",
+        &bench.instance,
+        "--json",
+    ]))
+    .wait(TIMEOUT);
+    let st: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    assert_eq!(st["swaps"], 10);
+    assert_eq!(st["active"]["plugin"], "pd_torsional");
+    let v = bench.stop();
+    assert_eq!(v["result"]["scheduler"]["swaps"], 10);
+    assert!(v["result"]["plant"]["cycles"].as_u64().unwrap() > 10);
+}
