@@ -44,6 +44,9 @@ pub const STATUS_ERROR: i32 = 1;
 /// The plug-in panicked; the panic was caught inside it.
 pub const STATUS_PANIC: i32 = 2;
 
+/// Number of recent samples a controller gets at a bumpless start.
+pub const HISTORY: usize = 4;
+
 /// Signature of the exported entry symbol.
 pub type EntryFn = unsafe extern "C" fn() -> *const PluginVTable;
 
@@ -182,10 +185,12 @@ pub struct PluginVTable {
         out: *mut *mut c_void,
         err: *mut ErrorBuf,
     ) -> i32,
-    /// Bumpless start: initialise internal states from the last sample and command (either may be null).
+    /// Bumpless start: initialise internal states from the recent samples (oldest first,
+    /// `history_len` may be 0) and the last command (may be null).
     pub start: unsafe extern "C" fn(
         obj: *mut c_void,
-        last_sample: *const SensorSample,
+        history: *const SensorSample,
+        history_len: usize,
         last_command: *const ActuatorCommand,
         err: *mut ErrorBuf,
     ) -> i32,
@@ -227,10 +232,13 @@ pub trait Controller: Sized + Send + 'static {
     fn parse_params(params_json: &str) -> Result<Self::Params, String>;
     /// Creates the controller from validated parameters.
     fn new(params: Self::Params, info: &CreateInfo) -> Result<Self, String>;
-    /// Initialises states from the running bench so the first output continues the last one.
+    /// Initialises states from the running bench — the most recent samples, oldest first (up
+    /// to [`HISTORY`], empty at the start of a run) and the last command — so that the first
+    /// output continues the motion. Runs on the real-time thread at the swap: must not allocate
+    /// on success.
     fn start(
         &mut self,
-        _last_sample: Option<&SensorSample>,
+        _history: &[SensorSample],
         _last_command: Option<&ActuatorCommand>,
     ) -> Result<(), String> {
         Ok(())
@@ -377,16 +385,23 @@ unsafe extern "C" fn create_shim<C: Controller>(
 
 unsafe extern "C" fn start_shim<C: Controller>(
     obj: *mut c_void,
-    last_sample: *const SensorSample,
+    history: *const SensorSample,
+    history_len: usize,
     last_command: *const ActuatorCommand,
     err: *mut ErrorBuf,
 ) -> i32 {
     // SAFETY: obj came from create_shim::<C> and the host holds it exclusively.
     let inst = unsafe { &mut *obj.cast::<Instance<C>>() };
     let ctrl = &mut inst.ctrl;
-    // SAFETY: the pointers are null or valid for the duration of the call.
-    let (s, c) = unsafe { (last_sample.as_ref(), last_command.as_ref()) };
-    finish(catch_unwind(AssertUnwindSafe(|| ctrl.start(s, c))), err)
+    let h: &[SensorSample] = if history.is_null() || history_len == 0 {
+        &[]
+    } else {
+        // SAFETY: the host passes history_len valid samples.
+        unsafe { std::slice::from_raw_parts(history, history_len) }
+    };
+    // SAFETY: null or valid for the duration of the call.
+    let c = unsafe { last_command.as_ref() };
+    finish(catch_unwind(AssertUnwindSafe(|| ctrl.start(h, c))), err)
 }
 
 unsafe extern "C" fn step_shim<C: Controller>(

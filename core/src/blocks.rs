@@ -301,11 +301,25 @@ impl DisturbanceObserver {
         self.q.output()
     }
 
-    /// Primes the differentiators with the current angles and the last command so a start in
-    /// the middle of a run has no derivative spike; the estimate starts at `d_hat`.
-    pub fn prime(&mut self, motor_angle: f64, load_angle: f64, last_torque: f64, d_hat: f64) {
-        self.vel_m.prime(motor_angle);
-        self.vel_l.prime(load_angle);
+    /// Primes the differentiators from the last two samples' angles `(θ_M, θ_L)` (`prev` may
+    /// be `None` at the start of a run) and the last command, so a start in the middle of a run
+    /// has no derivative spike; the estimate starts at `d_hat`.
+    pub fn prime(
+        &mut self,
+        prev: Option<(f64, f64)>,
+        last: (f64, f64),
+        last_torque: f64,
+        d_hat: f64,
+    ) {
+        if let Some((pm, pl)) = prev {
+            self.vel_m.prime(pm);
+            self.vel_l.prime(pl);
+            self.acc_m.prime(self.vel_m.step(last.0));
+            self.acc_l.prime(self.vel_l.step(last.1));
+        } else {
+            self.vel_m.prime(last.0);
+            self.vel_l.prime(last.1);
+        }
         self.last_torque = last_torque;
         self.q.set_output(d_hat);
     }

@@ -11,6 +11,7 @@
 //! let mut ctrl = plugin.create(&info, params)?;
 //! let s = SensorSample::default();
 //! let mut c = ActuatorCommand::answering(&s);
+//! ctrl.start(&[], None)?;
 //! ctrl.step(&s, &mut c).ok();
 //! # Ok::<(), backdrive_core::loader::PluginError>(())
 //! ```
@@ -457,13 +458,19 @@ impl ControllerInstance {
     #[inline]
     pub fn start_rt(
         &mut self,
-        last_sample: &SensorSample,
+        history: &[SensorSample],
         last_command: &ActuatorCommand,
     ) -> Result<(), StepFault> {
         self.msg.eb.len = 0;
         // SAFETY: obj is live; pointers valid for the call; msg is our preallocated buffer.
         let st = unsafe {
-            (self.plugin.vt().start)(self.obj, last_sample, last_command, &mut self.msg.eb)
+            (self.plugin.vt().start)(
+                self.obj,
+                history.as_ptr(),
+                history.len(),
+                last_command,
+                &mut self.msg.eb,
+            )
         };
         match st {
             STATUS_OK => Ok(()),
@@ -477,17 +484,18 @@ impl ControllerInstance {
         self.msg.text()
     }
 
-    /// Bumpless start from the bench's last sample and command.
+    /// Bumpless start from the recent samples (oldest first) and the last command.
     pub fn start(
         &mut self,
-        last_sample: Option<&SensorSample>,
+        history: &[SensorSample],
         last_command: Option<&ActuatorCommand>,
     ) -> Result<(), PluginError> {
         let mut buf = MsgBuf::new();
-        let s = last_sample.map_or(std::ptr::null(), |s| s as *const _);
         let c = last_command.map_or(std::ptr::null(), |c| c as *const _);
         // SAFETY: obj is live; pointers valid or null for the call.
-        let st = unsafe { (self.plugin.vt().start)(self.obj, s, c, &mut buf.eb) };
+        let st = unsafe {
+            (self.plugin.vt().start)(self.obj, history.as_ptr(), history.len(), c, &mut buf.eb)
+        };
         self.check(st, "start", &buf)
     }
 

@@ -21,7 +21,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
-use crate::abi::CreateInfo;
+use crate::abi::{CreateInfo, HISTORY};
 use crate::clock;
 use crate::config::{Change, ControllerConfig, Experiment, Mode};
 use crate::control::{
@@ -638,6 +638,16 @@ struct Blend {
 }
 
 impl Blend {
+    /// Adds the part of the offset that would still apply this cycle to `u`.
+    fn add_remaining(&self, u: &mut [f64; MAX_JOINTS]) {
+        if self.left > 0 {
+            let w = self.left as f64 / self.total as f64;
+            for (x, o) in u.iter_mut().zip(&self.offset) {
+                *x += o * w;
+            }
+        }
+    }
+
     fn apply(&mut self, cmd: &mut ActuatorCommand) {
         if self.left > 0 {
             let w = self.left as f64 / self.total as f64;
@@ -656,7 +666,8 @@ pub fn run_scheduler(
     plugin_dirs: &[PathBuf],
 ) -> Result<SchedulerSummary, SchedulerError> {
     let mut cache = PluginCache::new(plugin_dirs);
-    let (ctrl, file) = create(&mut cache, &exp.controller, exp)?;
+    let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
+    ctrl.start(&[], None)?;
     let active_meta = ActiveMeta {
         plugin: Some(Arc::clone(ctrl.plugin())),
         name: ctrl.plugin().name().to_string(),
@@ -771,7 +782,9 @@ fn rt_loop(
     let mut cycle_time = Histogram::new();
     let mut active: Option<ControllerInstance> = Some(ctrl);
     let mut last_cycle: Option<u64> = None;
-    let mut last_sample = SensorSample::default();
+    // Recent samples, oldest first, for bumpless starts.
+    let mut history = [SensorSample::default(); HISTORY];
+    let mut hist_len = 0usize;
     let mut last_cmd = ActuatorCommand::default();
     let mut due: Option<(u64, RtChange)> = None;
     let mut blend = Blend {
@@ -826,7 +839,6 @@ fn rt_loop(
             cycle_time.record(t_start - t_prev);
         } else {
             t_first = t_start;
-            last_sample = *s;
         }
         if let (Mode::Realtime, Some(l)) = (exp.mode, last_cycle) {
             let skipped = s.cycle - l - 1;
@@ -849,28 +861,29 @@ fn rt_loop(
         let mut outgoing: Option<(u64, ControllerInstance)> = None;
         let changed = change.is_some();
         match change {
-            Some(RtChange::Switch { id, mut inst }) => match inst.start_rt(&last_sample, &last_cmd)
-            {
-                Ok(()) => {
-                    if let Some(old) = active.replace(inst) {
-                        outgoing = Some((id, old));
-                    } else {
-                        let _ = handoff.done.push(RtDone::Applied {
+            Some(RtChange::Switch { id, mut inst }) => {
+                match inst.start_rt(&history[HISTORY - hist_len..], &last_cmd) {
+                    Ok(()) => {
+                        if let Some(old) = active.replace(inst) {
+                            outgoing = Some((id, old));
+                        } else {
+                            let _ = handoff.done.push(RtDone::Applied {
+                                id,
+                                cycle: k,
+                                retired: Retired::Nothing,
+                            });
+                        }
+                    }
+                    Err(f) => {
+                        let _ = handoff.done.push(RtDone::Refused {
                             id,
                             cycle: k,
-                            retired: Retired::Nothing,
+                            reason: RtRefusal::StartFailed(f),
+                            retired: Retired::Instance(inst),
                         });
                     }
                 }
-                Err(f) => {
-                    let _ = handoff.done.push(RtDone::Refused {
-                        id,
-                        cycle: k,
-                        reason: RtRefusal::StartFailed(f),
-                        retired: Retired::Instance(inst),
-                    });
-                }
-            },
+            }
             Some(RtChange::Params { id, mut params }) => {
                 let r = match active.as_mut() {
                     Some(a) => a
@@ -922,7 +935,11 @@ fn rt_loop(
             cmd = ActuatorCommand::answering(s);
             let mut took_over = false;
             if let Some(mut fb) = fallback.take() {
-                if fb.start_rt(&last_sample, &last_cmd).is_ok() && fb.step(s, &mut cmd).is_ok() {
+                if fb
+                    .start_rt(&history[HISTORY - hist_len..], &last_cmd)
+                    .is_ok()
+                    && fb.step(s, &mut cmd).is_ok()
+                {
                     active = Some(fb);
                     took_over = true;
                 } else {
@@ -942,6 +959,8 @@ fn rt_loop(
             u_old = last_cmd.torque_ref;
             outgoing_blend(&mut blend, &u_old, &cmd, blend_cycles, took_over);
         } else if outgoing.is_some() {
+            // A swap during a running blend continues what was actually commanded.
+            blend.add_remaining(&mut u_old);
             outgoing_blend(&mut blend, &u_old, &cmd, blend_cycles, true);
         }
         blend.apply(&mut cmd);
@@ -985,7 +1004,9 @@ fn rt_loop(
         }
         summary.cycles += 1;
         last_cycle = Some(k);
-        last_sample = *s;
+        history.copy_within(1.., 0);
+        history[HISTORY - 1] = *s;
+        hist_len = (hist_len + 1).min(HISTORY);
         last_cmd = cmd;
         live.cycle.store(k, Ordering::Relaxed);
         live.cycles.store(summary.cycles, Ordering::Relaxed);

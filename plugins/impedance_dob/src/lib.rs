@@ -95,26 +95,29 @@ impl Controller for ImpedanceDob {
 
     fn start(
         &mut self,
-        last_sample: Option<&SensorSample>,
+        history: &[SensorSample],
         last_command: Option<&ActuatorCommand>,
     ) -> Result<(), String> {
-        if let Some(s) = last_sample {
-            for j in 0..(s.joint_count as usize).min(MAX_JOINTS) {
-                let js = &s.joints[j];
-                let (torque, d_hat, w_ref) = match last_command {
-                    Some(c) => {
-                        let or0 = |v: f64| if v.is_finite() { v } else { 0.0 };
-                        (
-                            c.torque_ref[j],
-                            or0(c.diag[j][DIAG_D_HAT]),
-                            or0(c.diag[j][DIAG_OMEGA_L_REF]),
-                        )
-                    }
-                    None => (0.0, 0.0, 0.0),
-                };
-                self.dob[j].prime(js.motor_angle, js.load_angle, torque, d_hat);
-                self.law[j].prime(js.motor_angle, w_ref);
-            }
+        let Some(last) = history.last() else {
+            return Ok(());
+        };
+        let prev = (history.len() >= 2).then(|| &history[history.len() - 2]);
+        for j in 0..(last.joint_count as usize).min(MAX_JOINTS) {
+            let angles = |s: &SensorSample| (s.joints[j].motor_angle, s.joints[j].load_angle);
+            let finite = |v: f64| v.is_finite().then_some(v);
+            let torque = last_command.map_or(0.0, |c| c.torque_ref[j]);
+            let d_hat = last_command
+                .and_then(|c| finite(c.diag[j][DIAG_D_HAT]))
+                .unwrap_or(0.0);
+            // Continue the model from the last reference, or else from the load's velocity.
+            let w_ref = last_command
+                .and_then(|c| finite(c.diag[j][DIAG_OMEGA_L_REF]))
+                .or_else(|| {
+                    prev.map(|p| (last.joints[j].load_angle - p.joints[j].load_angle) / self.period)
+                })
+                .unwrap_or(0.0);
+            self.dob[j].prime(prev.map(angles), angles(last), torque, d_hat);
+            self.law[j].prime(last.joints[j].motor_angle, w_ref);
         }
         Ok(())
     }

@@ -69,15 +69,21 @@ impl Controller for PdTorsional {
 
     fn start(
         &mut self,
-        last_sample: Option<&SensorSample>,
+        history: &[SensorSample],
         _last_command: Option<&ActuatorCommand>,
     ) -> Result<(), String> {
-        // Prime the differentiators with the current angles so the first step has no spike.
-        if let Some(s) = last_sample {
-            for j in 0..s.joint_count as usize {
-                let js = &s.joints[j];
-                self.diff[j].prime(js.motor_angle - js.load_angle);
+        // Prime the differentiator with the last Δθ and the filter with the last rate, so the
+        // first step continues the motion without a derivative spike.
+        let Some(last) = history.last() else {
+            return Ok(());
+        };
+        let dtheta = |s: &SensorSample, j: usize| s.joints[j].motor_angle - s.joints[j].load_angle;
+        for j in 0..(last.joint_count as usize).min(MAX_JOINTS) {
+            if history.len() >= 2 {
+                let prev = &history[history.len() - 2];
+                self.lpf[j].set_output((dtheta(last, j) - dtheta(prev, j)) / self.period);
             }
+            self.diff[j].prime(dtheta(last, j));
         }
         Ok(())
     }
