@@ -212,6 +212,8 @@ fn empty_params() -> serde_json::Value {
 pub struct OutputsConfig {
     /// Per-cycle CSV trace.
     pub trace: Option<PathBuf>,
+    /// MCAP recording of every service.
+    pub record: Option<PathBuf>,
 }
 
 /// One experiment: plant, disturbance, loop and controller.

@@ -137,3 +137,36 @@ pub struct GroundTruth {
     /// Per-joint truth.
     pub joints: [JointTruth; MAX_JOINTS],
 }
+
+/// Loop statistics of one cycle, published by the scheduler for recorders.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct LoopStats {
+    /// Cycle index.
+    pub cycle: u64,
+    /// Wall-clock start of the cycle (CLOCK_MONOTONIC) [ns].
+    pub t_start_ns: u64,
+    /// Time from taking the sample to publishing the command [ns].
+    pub compute_ns: u64,
+    /// Lateness against the ideal grid (real time; 0 in lockstep) [ns].
+    pub lateness_ns: u64,
+    /// `STATS_*` flags.
+    pub flags: u32,
+    /// Samples skipped before this one (real time).
+    pub skipped: u32,
+}
+
+/// Loop stats flag: this cycle missed its deadline.
+pub const STATS_MISSED: u32 = 1 << 0;
+/// Loop stats flag: this cycle applied a controller change.
+pub const STATS_CHANGE: u32 = 1 << 1;
+/// Loop stats flag: the controller faulted in this cycle.
+pub const STATS_FAULT: u32 = 1 << 2;
+
+/// How far a recorder has got: every cycle below `cycles_recorded` is in its file.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct RecorderProgress {
+    /// Number of leading cycles recorded completely.
+    pub cycles_recorded: u64,
+}

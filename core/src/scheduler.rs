@@ -30,7 +30,8 @@ use crate::control::{
 };
 use crate::loader::{ControllerInstance, Plugin, PluginError, StepFault, resolve};
 use crate::sample::{
-    ActuatorCommand, COMMAND_FAULT, COMMAND_LAST, MAX_JOINTS, SENSOR_LAST, SensorSample,
+    ActuatorCommand, COMMAND_FAULT, COMMAND_LAST, LoopStats, MAX_JOINTS, RecorderProgress,
+    SENSOR_LAST, STATS_CHANGE, STATS_FAULT, STATS_MISSED, SensorSample,
 };
 use crate::stats::{Histogram, SchedulerSummary};
 use crate::transport::{Names, Received, SchedulerPorts, TransportError, node, publisher};
@@ -764,10 +765,17 @@ fn rt_loop(
     let names = Names::new(instance);
     let node = node(&format!("backdrive-scheduler-{instance}"))?;
     let ports = SchedulerPorts::open(&node, &names, exp.wait)?;
+    let stats_out = publisher::<LoopStats>(&node, &names.service("loop_stats"))?;
+    let progress_in = crate::transport::subscriber::<RecorderProgress>(&node, &names.service("recorder_progress"))?;
     let n = exp.cycles();
     let period_ns = (exp.period_s() * 1e9).round() as u64;
     let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
     let blend_cycles = exp.blend_cycles;
+    // Lockstep waits for a recorder that falls this far behind, so the recording stays
+    // complete at any speed (well inside the subscriber queue depth).
+    let pace_lag = (crate::transport::SUBSCRIBER_BUFFER / 4) as u64;
+    let mut recorded: Option<u64> = None;
+    let mut recorder_alive = true;
 
     let mut summary = SchedulerSummary {
         rate_hz: exp.rate_hz,
@@ -798,6 +806,30 @@ fn rt_loop(
 
     // ---- real-time path: no allocation, no locks, no logging until the loop ends ----
     loop {
+        while let Ok(Some(p)) = progress_in.receive() {
+            recorded = Some(p.cycles_recorded);
+        }
+        if let (Mode::Lockstep, Some(r), true, Some(l)) = (exp.mode, recorded, recorder_alive, last_cycle)
+            && l + 1 > r + pace_lag
+        {
+            // Pace on the recorder; a recorder that stops progressing for 2 s is taken as dead
+            // and the loop goes on without it.
+            let since = clock::now_ns();
+            let mut r = r;
+            while l + 1 > r + pace_lag {
+                std::thread::sleep(Duration::from_micros(50));
+                while let Ok(Some(p)) = progress_in.receive() {
+                    r = p.cycles_recorded;
+                }
+                if clock::now_ns() - since > 2_000_000_000 {
+                    recorder_alive = false;
+                    summary.recorder_lost = true;
+                    break;
+                }
+            }
+            recorded = Some(r);
+            summary.recorder_waits += 1;
+        }
         let sample = match ports
             .sensor
             .wait_for(timeout, |s| last_cycle.is_none_or(|l| s.cycle > l))
@@ -978,6 +1010,7 @@ fn rt_loop(
 
         let t_end = clock::now_ns();
         let dt = t_end - t_start;
+        let mut flags = 0;
         if changed || fault.is_some() {
             change_compute.record(dt);
             live.max_change_compute_ns.fetch_max(dt, Ordering::Relaxed);
@@ -988,20 +1021,38 @@ fn rt_loop(
                 live.max_compute_ns.store(dt, Ordering::Relaxed);
             }
         }
+        let mut late = 0;
         match exp.mode {
             Mode::Lockstep => {
                 if dt > period_ns {
                     summary.missed_deadlines += 1;
+                    flags |= STATS_MISSED;
                 }
             }
             Mode::Realtime => {
                 let ideal = t_anchor + k * period_ns;
-                lateness.record(t_start.saturating_sub(ideal));
+                late = t_start.saturating_sub(ideal);
+                lateness.record(late);
                 if t_end > ideal + period_ns {
                     summary.missed_deadlines += 1;
+                    flags |= STATS_MISSED;
                 }
             }
         }
+        if changed {
+            flags |= STATS_CHANGE;
+        }
+        if fault.is_some() {
+            flags |= STATS_FAULT;
+        }
+        let _ = stats_out.send_copy(LoopStats {
+            cycle: k,
+            t_start_ns: t_start,
+            compute_ns: dt,
+            lateness_ns: late,
+            flags,
+            skipped: last_cycle.map_or(0, |l| (k - l).saturating_sub(1) as u32),
+        });
         summary.cycles += 1;
         last_cycle = Some(k);
         history.copy_within(1.., 0);

@@ -161,6 +161,10 @@ pub struct SchedulerSummary {
     pub change_latency_cycles_mean: f64,
     /// Controller active at the end.
     pub final_controller: String,
+    /// Cycles the lockstep loop waited for a recorder to catch up.
+    pub recorder_waits: u64,
+    /// A recorder stopped progressing and the loop went on without it.
+    pub recorder_lost: bool,
     /// Wake-up lateness against each cycle's start (realtime only).
     pub lateness: LatencySummary,
     /// Time from one sample to the next (lockstep round trip through the plant).

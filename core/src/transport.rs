@@ -7,6 +7,10 @@
 //! | `sensor`         | pub-sub  | [`SensorSample`]   | driver → scheduler |
 //! | `command`        | pub-sub  | [`ActuatorCommand`]| scheduler → driver |
 //! | `truth`          | pub-sub  | [`GroundTruth`]    | simulator → anyone |
+//! | `loop_stats`     | pub-sub  | [`crate::sample::LoopStats`] | scheduler → recorder |
+//! | `events`         | pub-sub  | [`crate::control::ControlEvent`] | scheduler → recorder |
+//! | `recorder_progress` | pub-sub | [`crate::sample::RecorderProgress`] | recorder → scheduler |
+//! | `control`        | req-resp | [`crate::control::ControlMsg`] | tools → scheduler |
 //! | `sensor_ready`   | event    | —                  | driver → scheduler |
 //! | `command_ready`  | event    | —                  | scheduler → driver |
 //!
@@ -158,7 +162,9 @@ fn retry<T, E: Debug>(
     }
 }
 
-const SUBSCRIBER_BUFFER: usize = 8;
+/// Subscriber queue depth. Deep enough that a recorder can fall behind the loop by hundreds of
+/// cycles without loss (lockstep paces the loop on the recorder's progress long before that).
+pub const SUBSCRIBER_BUFFER: usize = 2048;
 
 /// Opens (or creates) a publish-subscribe service with the bench's QoS and makes a publisher.
 pub fn publisher<T: Debug + ZeroCopySend + 'static>(

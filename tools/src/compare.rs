@@ -103,6 +103,7 @@ fn run_all(methods: &[Method], out: &Path, jobs: usize) -> anyhow::Result<()> {
                         extended_trace: true,
                         plugin_dirs: plugin_search_dirs(&m.exp, m.config.parent()),
                         forward_stderr: false,
+                        ..Default::default()
                     };
                     let inst = format!("cmp{}-{i}", std::process::id());
                     if let Err(e) = launch(&m.exp, &inst, &opts, &stop) {

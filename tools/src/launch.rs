@@ -26,6 +26,19 @@ pub struct RunResult {
     pub plant: PlantSummary,
     /// Wall time of the whole run including process start [s].
     pub wall_s: f64,
+    /// The recording, if one was made, and how the recorder ended.
+    pub recording: Option<RecordingResult>,
+}
+
+/// How a recording went.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecordingResult {
+    /// The file.
+    pub file: PathBuf,
+    /// The recorder exited cleanly and finalised the file.
+    pub finalized: bool,
+    /// What went wrong, if anything.
+    pub problem: Option<String>,
 }
 
 /// Options of one launch.
@@ -39,6 +52,25 @@ pub struct LaunchOptions {
     pub plugin_dirs: Vec<PathBuf>,
     /// Forward the children's stderr lines to ours, prefixed.
     pub forward_stderr: bool,
+    /// Record every service to this MCAP file (a recorder process alongside).
+    pub record: Option<PathBuf>,
+    /// What drives the bench.
+    pub driver: Driver,
+}
+
+/// The driver process of a run.
+#[derive(Debug, Clone, Default)]
+pub enum Driver {
+    /// The plant simulator.
+    #[default]
+    PlantSim,
+    /// Recorded sensor samples, cycle by cycle (`backdrive replay`).
+    Replay {
+        /// The recording.
+        recording: PathBuf,
+        /// Where the driver writes the commands it received.
+        commands_out: PathBuf,
+    },
 }
 
 /// Directory holding this executable and its sibling binaries and plug-ins.
@@ -71,9 +103,11 @@ struct Proc {
 
 impl Proc {
     fn spawn(name: &'static str, mut cmd: Command, forward: bool) -> anyhow::Result<Self> {
-        cmd.stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
+        Self::spawn_with(name, cmd.stdout(Stdio::null()), forward)
+    }
+
+    fn spawn_with(name: &'static str, cmd: &mut Command, forward: bool) -> anyhow::Result<Self> {
+        cmd.stdin(Stdio::null()).stderr(Stdio::piped());
         let mut child = cmd
             .spawn()
             .with_context(|| format!("cannot start {name} ({:?})", cmd.get_program()))?;
@@ -179,24 +213,75 @@ pub fn launch(
     for d in &opts.plugin_dirs {
         sched_cmd.arg("--plugin-dir").arg(d);
     }
-    let mut plant_cmd = Command::new(sibling("backdrive-plant-sim")?);
-    plant_cmd
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--instance")
-        .arg(instance)
-        .arg("--summary")
-        .arg(&plant_json);
-    if let Some(t) = &opts.trace {
-        plant_cmd.arg("--trace").arg(t);
-        if opts.extended_trace {
-            plant_cmd.arg("--extended-trace");
+    let (driver_name, plant_cmd) = match &opts.driver {
+        Driver::PlantSim => {
+            let mut c = Command::new(sibling("backdrive-plant-sim")?);
+            c.arg("--config")
+                .arg(&cfg)
+                .arg("--instance")
+                .arg(instance)
+                .arg("--summary")
+                .arg(&plant_json);
+            if let Some(t) = &opts.trace {
+                c.arg("--trace").arg(t);
+                if opts.extended_trace {
+                    c.arg("--extended-trace");
+                }
+            }
+            ("plant-sim", c)
         }
-    }
+        Driver::Replay {
+            recording,
+            commands_out,
+        } => {
+            let mut c = Command::new(sibling("backdrive")?);
+            c.arg("replay-driver")
+                .arg("--config")
+                .arg(&cfg)
+                .arg("--recording")
+                .arg(recording)
+                .arg("--instance")
+                .arg(instance)
+                .arg("--commands-out")
+                .arg(commands_out);
+            ("replay-driver", c)
+        }
+    };
+
+    // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
+    let mut recorder = match &opts.record {
+        Some(file) => {
+            let mut c = Command::new(sibling("backdrive-recorder")?);
+            c.arg("--config")
+                .arg(&cfg)
+                .arg("--instance")
+                .arg(instance)
+                .arg("--out")
+                .arg(file)
+                .stdout(Stdio::piped());
+            let mut p = Proc::spawn_with("recorder", &mut c, opts.forward_stderr)?;
+            let out = p.child.stdout.take().expect("stdout is piped");
+            let (tx, rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || {
+                let mut line = String::new();
+                let _ = BufReader::new(out).read_line(&mut line);
+                let _ = tx.send(line);
+            });
+            match rx.recv_timeout(Duration::from_secs_f64(exp.startup_timeout_s)) {
+                Ok(l) if l.trim() == "ready" => {}
+                _ => {
+                    p.stop(Duration::from_secs(2));
+                    bail!("recorder did not start: {}", p.message());
+                }
+            }
+            Some(p)
+        }
+        None => None,
+    };
 
     let mut procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
-        Proc::spawn("plant-sim", plant_cmd, opts.forward_stderr)?,
+        Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
     ];
     let mut interrupted = false;
     let failure: Option<usize> = loop {
@@ -215,6 +300,29 @@ pub fn launch(
         }
         std::thread::sleep(Duration::from_millis(2));
     };
+    // The bench is done (or failed): let the recorder drain and finalise its file.
+    let recording = recorder.as_mut().map(|r| {
+        let died_early = r.poll();
+        r.signal(libc::SIGINT);
+        let t = Instant::now();
+        while r.poll().is_none() && t.elapsed() < Duration::from_secs(120) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        r.stop(Duration::from_secs(2));
+        let ok = died_early.is_none() && r.status.is_some_and(|s| s.success());
+        let msg = r.message();
+        RecordingResult {
+            file: opts.record.clone().unwrap_or_default(),
+            finalized: ok,
+            problem: (!ok).then(|| {
+                format!(
+                    "recorder ended with {} before the run finished{}",
+                    r.status.map_or("no status".into(), |s| s.to_string()),
+                    if msg.is_empty() { String::new() } else { format!(": {msg}") }
+                )
+            }),
+        }
+    });
     if let Some(i) = failure {
         // Give the peer a moment to report its own view, then stop it.
         for p in procs.iter_mut() {
@@ -238,12 +346,16 @@ pub fn launch(
         p.message();
     }
     let scheduler: SchedulerSummary = read_json(&sched_json)?;
-    let plant: PlantSummary = read_json(&plant_json)?;
+    let plant: PlantSummary = match opts.driver {
+        Driver::PlantSim => read_json(&plant_json)?,
+        Driver::Replay { .. } => PlantSummary::default(),
+    };
     Ok(RunResult {
         instance: instance.to_string(),
         scheduler,
         plant,
         wall_s: started.elapsed().as_secs_f64(),
+        recording,
     })
 }
 

@@ -6,6 +6,7 @@ pub mod bench;
 pub mod compare;
 pub mod launch;
 pub mod plots;
+pub mod recording;
 
 use anyhow::Context;
 use backdrive_core::config::{Experiment, Mode, Override, plugin_search_dirs};
@@ -75,6 +76,58 @@ pub enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Describe a recording: channels, counts, duration, cycle range, gaps, embedded config.
+    Info {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Print as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Export a recording as the per-cycle trace CSV (same columns as `run --trace`).
+    Export {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Output CSV.
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// Replay a recording's sensor samples against a controller and compare the commands.
+    Replay {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Controller plug-in to replay against (default: the recorded one, with its changes).
+        #[arg(long)]
+        controller: Option<String>,
+        /// Its parameters (RON); with --controller, or alone to change the recorded one's.
+        #[arg(long)]
+        params: Option<String>,
+        /// Take the controller from this experiment file.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Record the replay as a new MCAP file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// (internal) Replay driver process.
+    #[command(hide = true)]
+    ReplayDriver {
+        /// Resolved experiment (JSON).
+        #[arg(long)]
+        config: PathBuf,
+        /// Recording.
+        #[arg(long)]
+        recording: PathBuf,
+        /// Instance.
+        #[arg(long)]
+        instance: String,
+        /// Where to write the received commands.
+        #[arg(long)]
+        commands_out: PathBuf,
+    },
     /// Run several experiments and write the paper's figures, metrics and traces into a folder.
     Compare {
         /// Experiment configs (RON); each becomes one method named after its file.
@@ -126,6 +179,9 @@ pub struct RunArgs {
     /// metrics and the figures (fig14/15/16, fig12 for observers).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Record every cycle (sensor, command, ground truth, loop statistics, events) to MCAP.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -147,6 +203,22 @@ pub struct RunArgs {
 pub fn main(cli: Cli) -> i32 {
     let r = match cli.command {
         Cmd::Run(a) => cmd_run(a),
+        Cmd::Info { file, json } => recording::info(&file, json),
+        Cmd::Export { file, csv } => recording::export(&file, &csv),
+        Cmd::Replay {
+            file,
+            controller,
+            params,
+            config,
+            out,
+            json,
+        } => cmd_replay(&file, controller, params, config, out, json),
+        Cmd::ReplayDriver {
+            config,
+            recording,
+            instance,
+            commands_out,
+        } => recording::replay_driver(&config, &recording, &instance, &commands_out).map(|_| 0),
         Cmd::Status { instance, json } => control_cmd(&instance, Request::Status, json),
         Cmd::List { instance, json } => control_cmd(&instance, Request::List, json),
         Cmd::Switch {
@@ -185,6 +257,100 @@ pub fn main(cli: Cli) -> i32 {
             1
         }
     }
+}
+
+fn cmd_replay(
+    file: &Path,
+    controller: Option<String>,
+    params: Option<String>,
+    config: Option<PathBuf>,
+    out: Option<PathBuf>,
+    json: bool,
+) -> anyhow::Result<i32> {
+    let rec = recording::Recording::read(file)?;
+    if let Some(e) = &rec.error {
+        eprintln!("warning: {} is truncated ({e}); replaying the complete part", file.display());
+    }
+    let mut exp = rec.experiment()?;
+    let recorded_controller = exp.controller.plugin.clone();
+    let n = rec
+        .sensor
+        .iter()
+        .enumerate()
+        .take_while(|(k, s)| s.cycle == *k as u64)
+        .count()
+        .min(rec.command.len());
+    if n == 0 {
+        anyhow::bail!("{} has no complete cycles to replay", file.display());
+    }
+    exp.mode = Mode::Lockstep;
+    exp.duration_s = n as f64 / exp.rate_hz;
+    exp.instance = None;
+    // The recorded swaps and parameter changes, at their cycles, unless a controller is given.
+    exp.schedule = recording::schedule_from_events(&rec.events)
+        .into_iter()
+        .filter(|c| c.cycle < n as u64)
+        .collect();
+    if let Some(c) = &config {
+        let e = Experiment::load(c)?;
+        exp.controller = e.controller;
+        exp.schedule.clear();
+    }
+    if let Some(c) = controller {
+        exp.controller.plugin = c;
+        exp.controller.params = serde_json::json!({});
+        exp.schedule.clear();
+    }
+    if let Some(p) = &params {
+        let v = backdrive_core::config::ron_to_json(p).map_err(|e| anyhow::anyhow!("--params `{p}`: {e}"))?;
+        exp.controller.params = if v.is_null() { serde_json::json!({}) } else { v };
+        exp.schedule.clear();
+    }
+    exp.validate("replay")?;
+    let instance = exp.instance_or_default();
+    let tmp = std::env::temp_dir().join(format!("backdrive-replay-{}-commands.bin", std::process::id()));
+    let opts = LaunchOptions {
+        plugin_dirs: plugin_search_dirs(&exp, None),
+        forward_stderr: !json,
+        record: out.clone(),
+        driver: launch::Driver::Replay {
+            recording: file.to_path_buf(),
+            commands_out: tmp.clone(),
+        },
+        ..Default::default()
+    };
+    let stop = stop_flag();
+    let r = launch(&exp, &instance, &opts, &stop).with_context(|| format!("replaying {}", file.display()))?;
+    let replayed = recording::read_commands(&tmp)?;
+    let _ = std::fs::remove_file(&tmp);
+    let (cycles, first, max) = recording::compare_commands(&rec.command[..n], &replayed);
+    let v = serde_json::json!({
+        "recording": file,
+        "recorded_controller": recorded_controller,
+        "controller": exp.controller.plugin,
+        "params": exp.controller.params,
+        "replayed_changes": exp.schedule.len(),
+        "cycles": cycles,
+        "first_difference_cycle": first,
+        "max_abs_difference": max,
+        "identical": first.is_none() && cycles == n,
+        "out": out,
+        "scheduler": r.scheduler,
+    });
+    if json {
+        println!("{v}");
+    } else {
+        println!("replay of {} against {} {}", file.display(), exp.controller.plugin, exp.controller.params);
+        println!("  cycles             {cycles} (with {} recorded changes applied)", exp.schedule.len());
+        match first {
+            None => println!("  commands           bit-identical to the recording"),
+            Some(c) => println!("  commands           differ from cycle {c} on; max |Δ torque_ref| = {max:.6e} Nm"),
+        }
+        if let Some(o) = &out {
+            println!("  replay recorded to {}", o.display());
+        }
+    }
+    Ok(0)
 }
 
 fn switch_request(
@@ -368,11 +534,14 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create trace directory {}", dir.display()))?;
     }
+    let record = a.record.clone().or_else(|| exp.outputs.record.clone());
     let opts = LaunchOptions {
         trace: trace.clone(),
         extended_trace: a.out.is_some() && a.trace.is_none(),
         plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
         forward_stderr: !a.json,
+        record,
+        ..Default::default()
     };
     let stop = stop_flag();
     let r = launch(&exp, &instance, &opts, &stop)
@@ -406,6 +575,12 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
             let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
             println!("  figures        {} (and .svg)", names.join(", "));
         }
+    }
+    if let Some(rec) = &r.recording
+        && let Some(p) = &rec.problem
+    {
+        eprintln!("warning: recording {}: {p}", rec.file.display());
+        return Ok(3);
     }
     Ok(if r.scheduler.interrupted || r.plant.interrupted {
         130
@@ -503,6 +678,13 @@ fn print_summary(
     );
     if let Some(t) = trace {
         println!("  trace          {}", t.display());
+    }
+    if let Some(rec) = &r.recording {
+        println!(
+            "  recording      {}{}",
+            rec.file.display(),
+            if rec.finalized { "" } else { " (NOT finalised: see warning)" }
+        );
     }
 }
 
