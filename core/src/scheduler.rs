@@ -766,7 +766,10 @@ fn rt_loop(
     let node = node(&format!("backdrive-scheduler-{instance}"))?;
     let ports = SchedulerPorts::open(&node, &names, exp.wait)?;
     let stats_out = publisher::<LoopStats>(&node, &names.service("loop_stats"))?;
-    let progress_in = crate::transport::subscriber::<RecorderProgress>(&node, &names.service("recorder_progress"))?;
+    let progress_in = crate::transport::subscriber::<RecorderProgress>(
+        &node,
+        &names.service("recorder_progress"),
+    )?;
     let n = exp.cycles();
     let period_ns = (exp.period_s() * 1e9).round() as u64;
     let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
@@ -809,7 +812,8 @@ fn rt_loop(
         while let Ok(Some(p)) = progress_in.receive() {
             recorded = Some(p.cycles_recorded);
         }
-        if let (Mode::Lockstep, Some(r), true, Some(l)) = (exp.mode, recorded, recorder_alive, last_cycle)
+        if let (Mode::Lockstep, Some(r), true, Some(l)) =
+            (exp.mode, recorded, recorder_alive, last_cycle)
             && l + 1 > r + pace_lag
         {
             // Pace on the recorder; a recorder that stops progressing for 2 s is taken as dead

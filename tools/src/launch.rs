@@ -318,7 +318,11 @@ pub fn launch(
                 format!(
                     "recorder ended with {} before the run finished{}",
                     r.status.map_or("no status".into(), |s| s.to_string()),
-                    if msg.is_empty() { String::new() } else { format!(": {msg}") }
+                    if msg.is_empty() {
+                        String::new()
+                    } else {
+                        format!(": {msg}")
+                    }
                 )
             }),
         }

@@ -269,7 +269,10 @@ fn cmd_replay(
 ) -> anyhow::Result<i32> {
     let rec = recording::Recording::read(file)?;
     if let Some(e) = &rec.error {
-        eprintln!("warning: {} is truncated ({e}); replaying the complete part", file.display());
+        eprintln!(
+            "warning: {} is truncated ({e}); replaying the complete part",
+            file.display()
+        );
     }
     let mut exp = rec.experiment()?;
     let recorded_controller = exp.controller.plugin.clone();
@@ -302,13 +305,21 @@ fn cmd_replay(
         exp.schedule.clear();
     }
     if let Some(p) = &params {
-        let v = backdrive_core::config::ron_to_json(p).map_err(|e| anyhow::anyhow!("--params `{p}`: {e}"))?;
-        exp.controller.params = if v.is_null() { serde_json::json!({}) } else { v };
+        let v = backdrive_core::config::ron_to_json(p)
+            .map_err(|e| anyhow::anyhow!("--params `{p}`: {e}"))?;
+        exp.controller.params = if v.is_null() {
+            serde_json::json!({})
+        } else {
+            v
+        };
         exp.schedule.clear();
     }
     exp.validate("replay")?;
     let instance = exp.instance_or_default();
-    let tmp = std::env::temp_dir().join(format!("backdrive-replay-{}-commands.bin", std::process::id()));
+    let tmp = std::env::temp_dir().join(format!(
+        "backdrive-replay-{}-commands.bin",
+        std::process::id()
+    ));
     let opts = LaunchOptions {
         plugin_dirs: plugin_search_dirs(&exp, None),
         forward_stderr: !json,
@@ -320,7 +331,8 @@ fn cmd_replay(
         ..Default::default()
     };
     let stop = stop_flag();
-    let r = launch(&exp, &instance, &opts, &stop).with_context(|| format!("replaying {}", file.display()))?;
+    let r = launch(&exp, &instance, &opts, &stop)
+        .with_context(|| format!("replaying {}", file.display()))?;
     let replayed = recording::read_commands(&tmp)?;
     let _ = std::fs::remove_file(&tmp);
     let (cycles, first, max) = recording::compare_commands(&rec.command[..n], &replayed);
@@ -340,11 +352,21 @@ fn cmd_replay(
     if json {
         println!("{v}");
     } else {
-        println!("replay of {} against {} {}", file.display(), exp.controller.plugin, exp.controller.params);
-        println!("  cycles             {cycles} (with {} recorded changes applied)", exp.schedule.len());
+        println!(
+            "replay of {} against {} {}",
+            file.display(),
+            exp.controller.plugin,
+            exp.controller.params
+        );
+        println!(
+            "  cycles             {cycles} (with {} recorded changes applied)",
+            exp.schedule.len()
+        );
         match first {
             None => println!("  commands           bit-identical to the recording"),
-            Some(c) => println!("  commands           differ from cycle {c} on; max |Δ torque_ref| = {max:.6e} Nm"),
+            Some(c) => println!(
+                "  commands           differ from cycle {c} on; max |Δ torque_ref| = {max:.6e} Nm"
+            ),
         }
         if let Some(o) = &out {
             println!("  replay recorded to {}", o.display());
@@ -683,7 +705,11 @@ fn print_summary(
         println!(
             "  recording      {}{}",
             rec.file.display(),
-            if rec.finalized { "" } else { " (NOT finalised: see warning)" }
+            if rec.finalized {
+                ""
+            } else {
+                " (NOT finalised: see warning)"
+            }
         );
     }
 }

@@ -91,7 +91,10 @@ pub fn from_bytes<T: Pod>(b: &[u8]) -> Option<T> {
 
 /// Arguments of the recorder process.
 #[derive(Debug, clap::Parser)]
-#[command(name = "backdrive-recorder", about = "Records a bench's services to MCAP")]
+#[command(
+    name = "backdrive-recorder",
+    about = "Records a bench's services to MCAP"
+)]
 pub struct RecorderArgs {
     /// Resolved experiment (JSON from the launcher, or RON).
     #[arg(long)]
@@ -178,10 +181,22 @@ pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64)
     };
-    let mut tracks: Vec<Track> = (0..4).map(|_| Track { next: None, count: 0, gaps: 0 }).collect();
+    let mut tracks: Vec<Track> = (0..4)
+        .map(|_| Track {
+            next: None,
+            count: 0,
+            gaps: 0,
+        })
+        .collect();
     let mut n_events = 0u64;
     let mut buf = Vec::with_capacity(1024);
-    let mut write = |w: &mut mcap::Writer<_>, chan: u16, cycle: u64, log: u64, body: &[u8], json: bool| -> anyhow::Result<()> {
+    let mut write = |w: &mut mcap::Writer<_>,
+                     chan: u16,
+                     cycle: u64,
+                     log: u64,
+                     body: &[u8],
+                     json: bool|
+     -> anyhow::Result<()> {
         buf.clear();
         if !json {
             buf.extend_from_slice(&CDR_LE);
@@ -208,25 +223,53 @@ pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
         while let Ok(Some(s)) = sensor.receive() {
             got = true;
             if tracks[0].accept(s.cycle) {
-                write(&mut w, ch[0], s.cycle, (s.time * 1e9).round() as u64, bytes_of(&*s), false)?;
+                write(
+                    &mut w,
+                    ch[0],
+                    s.cycle,
+                    (s.time * 1e9).round() as u64,
+                    bytes_of(&*s),
+                    false,
+                )?;
             }
         }
         while let Ok(Some(s)) = truth.receive() {
             got = true;
             if tracks[2].accept(s.cycle) {
-                write(&mut w, ch[2], s.cycle, (s.time * 1e9).round() as u64, bytes_of(&*s), false)?;
+                write(
+                    &mut w,
+                    ch[2],
+                    s.cycle,
+                    (s.time * 1e9).round() as u64,
+                    bytes_of(&*s),
+                    false,
+                )?;
             }
         }
         while let Ok(Some(s)) = command.receive() {
             got = true;
             if tracks[1].accept(s.cycle) {
-                write(&mut w, ch[1], s.cycle, s.cycle * period_ns, bytes_of(&*s), false)?;
+                write(
+                    &mut w,
+                    ch[1],
+                    s.cycle,
+                    s.cycle * period_ns,
+                    bytes_of(&*s),
+                    false,
+                )?;
             }
         }
         while let Ok(Some(s)) = stats.receive() {
             got = true;
             if tracks[3].accept(s.cycle) {
-                write(&mut w, ch[3], s.cycle, s.cycle * period_ns, bytes_of(&*s), false)?;
+                write(
+                    &mut w,
+                    ch[3],
+                    s.cycle,
+                    s.cycle * period_ns,
+                    bytes_of(&*s),
+                    false,
+                )?;
             }
         }
         while let Ok(Some(e)) = events.receive() {
@@ -239,14 +282,25 @@ pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
                 4 => "fault",
                 _ => "unknown",
             };
-            let detail: serde_json::Value = serde_json::from_str(&e.detail_text()).unwrap_or_default();
-            let j = serde_json::json!({"cycle": e.cycle, "kind": kind, "detail": detail}).to_string();
-            write(&mut w, ch[4], e.cycle, e.cycle * period_ns, j.as_bytes(), true)?;
+            let detail: serde_json::Value =
+                serde_json::from_str(&e.detail_text()).unwrap_or_default();
+            let j =
+                serde_json::json!({"cycle": e.cycle, "kind": kind, "detail": detail}).to_string();
+            write(
+                &mut w,
+                ch[4],
+                e.cycle,
+                e.cycle * period_ns,
+                j.as_bytes(),
+                true,
+            )?;
         }
         // Every command below this cycle is in the file (or counted as a gap).
         let done = tracks[1].next.unwrap_or(0);
         if done != reported {
-            let _ = progress.send_copy(RecorderProgress { cycles_recorded: done });
+            let _ = progress.send_copy(RecorderProgress {
+                cycles_recorded: done,
+            });
             reported = done;
         }
         if last_flush.elapsed() > Duration::from_millis(100) {
@@ -306,26 +360,38 @@ pub struct Recording {
 impl Recording {
     /// Reads `path`; a truncated or damaged file gives what was complete plus `error`.
     pub fn read(path: &Path) -> anyhow::Result<Self> {
-        let data = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let data =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
         if data.len() < 8 || &data[..8] != mcap::MAGIC {
-            bail!("{} is not an MCAP file (no MCAP magic at its start)", path.display());
+            bail!(
+                "{} is not an MCAP file (no MCAP magic at its start)",
+                path.display()
+            );
         }
         let mut r = Recording::default();
+        // A damaged record or chunk header can claim terabytes; find the first one before
+        // handing anything to the MCAP reader, and read only what precedes it.
+        let (cut, damage) = sane_prefix(&data);
+        let data = &data[..cut];
         let opts = enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic);
-        let lin = mcap::read::LinearReader::new_with_options(&data, opts)
-            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
-        for rec in lin {
-            match rec {
-                Ok(mcap::records::Record::Metadata(m)) => {
-                    r.metadata.insert(m.name, m.metadata);
+        if let Ok(lin) = mcap::read::LinearReader::new_with_options(data, opts) {
+            for rec in lin {
+                match rec {
+                    Ok(mcap::records::Record::Metadata(m)) => {
+                        r.metadata.insert(m.name, m.metadata);
+                    }
+                    Ok(mcap::records::Record::Footer(_)) => r.finalized = true,
+                    Ok(_) => {}
+                    Err(_) => break, // the message pass below reports it
                 }
-                Ok(mcap::records::Record::Footer(_)) => r.finalized = true,
-                Ok(_) => {}
-                Err(_) => break, // the message pass below reports it
             }
         }
-        let stream = mcap::MessageStream::new_with_options(&data, opts)
-            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        // Chunk CRCs catch a damaged chunk before any of its messages are believed.
+        let stream = mcap::MessageStream::new_with_options(
+            data,
+            opts | mcap::read::Options::ValidateChunkCrcs,
+        )
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
         for (i, m) in stream.enumerate() {
             let m = match m {
                 Ok(m) => m,
@@ -336,23 +402,39 @@ impl Recording {
             };
             let topic = m.channel.topic.clone();
             *r.counts.entry(topic.clone()).or_default() += 1;
-            let body = |d: &[u8]| -> anyhow::Result<Vec<u8>> {
-                if d.len() < 4 || d[..4] != CDR_LE {
-                    bail!("{}: message {i} on `{topic}` is not little-endian CDR", path.display());
-                }
-                Ok(d[4..].to_vec())
-            };
-            let bad = |what: &str| anyhow!("{}: message {i} on `{topic}` has the wrong size for {what}", path.display());
-            match topic.as_str() {
-                "sensor" => r.sensor.push(from_bytes(&body(&m.data)?).ok_or_else(|| bad("SensorSample"))?),
-                "command" => r.command.push(from_bytes(&body(&m.data)?).ok_or_else(|| bad("ActuatorCommand"))?),
-                "truth" => r.truth.push(from_bytes(&body(&m.data)?).ok_or_else(|| bad("GroundTruth"))?),
-                "loop_stats" => r.stats.push(from_bytes(&body(&m.data)?).ok_or_else(|| bad("LoopStats"))?),
-                "events" => r.events.push(serde_json::from_slice(&m.data).unwrap_or_default()),
-                _ => {}
+            if let Err(e) = r.decode(&topic, &m.data) {
+                r.error = Some(format!("message {i} on `{topic}`: {e}"));
+                break;
             }
         }
+        if let Some(d) = damage {
+            r.finalized = false;
+            r.error = Some(match r.error.take() {
+                Some(e) => format!("{d}; {e}"),
+                None => d,
+            });
+        }
         Ok(r)
+    }
+
+    fn decode(&mut self, topic: &str, data: &[u8]) -> Result<(), String> {
+        fn pod<T: Pod>(d: &[u8], what: &str) -> Result<T, String> {
+            if d.len() < 4 || d[..4] != CDR_LE {
+                return Err("not little-endian CDR".into());
+            }
+            from_bytes(&d[4..]).ok_or_else(|| format!("wrong size for {what}"))
+        }
+        match topic {
+            "sensor" => self.sensor.push(pod(data, "SensorSample")?),
+            "command" => self.command.push(pod(data, "ActuatorCommand")?),
+            "truth" => self.truth.push(pod(data, "GroundTruth")?),
+            "loop_stats" => self.stats.push(pod(data, "LoopStats")?),
+            "events" => self
+                .events
+                .push(serde_json::from_slice(data).map_err(|e| format!("bad event JSON: {e}"))?),
+            _ => {}
+        }
+        Ok(())
     }
 
     /// The embedded experiment.
@@ -364,6 +446,98 @@ impl Recording {
             .ok_or_else(|| anyhow!("recording has no `backdrive` metadata with the config"))?;
         Ok(Experiment::from_ron_str(text, "<recorded config>")?)
     }
+}
+
+/// Walks the MCAP record framing (opcode u8, length u64, body) and returns the length of the
+/// prefix whose records are plausible, with a description of the first damage, if any.
+fn sane_prefix(data: &[u8]) -> (usize, Option<String>) {
+    const CHUNK: u8 = 0x06;
+    let mut at = mcap::MAGIC.len();
+    while at < data.len() {
+        if data[at..] == *mcap::MAGIC {
+            return (data.len(), None); // the closing magic
+        }
+        if data.len() - at < 9 {
+            // A partial record header: a truncated file.
+            return (
+                at,
+                Some(format!("file ends inside a record header at byte {at}")),
+            );
+        }
+        let op = data[at];
+        let len = u64::from_le_bytes(data[at + 1..at + 9].try_into().expect("8 bytes"));
+        let body = at + 9;
+        if len > (data.len() - body) as u64 {
+            return (
+                at,
+                Some(format!(
+                    "record at byte {at} (opcode {op:#04x}) claims {len} bytes, past the end of the file: truncated or damaged"
+                )),
+            );
+        }
+        if op == CHUNK
+            && let Err(why) = check_chunk(&data[body..body + len as usize])
+        {
+            return (at, Some(format!("chunk at byte {at} is damaged: {why}")));
+        }
+        at = body + len as usize;
+    }
+    (data.len(), None)
+}
+
+/// Checks one chunk record body: plausible sizes, and the CRC of its decompressed records
+/// (the MCAP reader would otherwise parse damaged records, whose lengths can be anything).
+fn check_chunk(b: &[u8]) -> Result<(), String> {
+    let u64_at = |o: usize| -> Result<u64, String> {
+        b.get(o..o + 8)
+            .map(|x| u64::from_le_bytes(x.try_into().expect("8 bytes")))
+            .ok_or_else(|| "chunk header cut short".to_string())
+    };
+    let uncompressed = u64_at(16)?;
+    let crc = b
+        .get(24..28)
+        .map(|x| u32::from_le_bytes(x.try_into().expect("4 bytes")))
+        .ok_or("chunk header cut short")?;
+    let clen = b
+        .get(28..32)
+        .map(|x| u32::from_le_bytes(x.try_into().expect("4 bytes")) as usize)
+        .ok_or("chunk header cut short")?;
+    let compression = b.get(32..32 + clen).ok_or("chunk header cut short")?;
+    let rlen = u64_at(32 + clen)? as usize;
+    let records = b
+        .get(40 + clen..40 + clen + rlen)
+        .ok_or("chunk records cut short")?;
+    if uncompressed > (256 * rlen as u64 + 4096).min(1 << 30) {
+        return Err(format!(
+            "claims {uncompressed} bytes uncompressed from {rlen}"
+        ));
+    }
+    let plain = match compression {
+        b"" => records.to_vec(),
+        b"lz4" => {
+            let mut out = Vec::with_capacity(uncompressed as usize);
+            let dec = lz4::Decoder::new(records).map_err(|e| format!("lz4: {e}"))?;
+            std::io::Read::read_to_end(&mut std::io::Read::take(dec, uncompressed + 1), &mut out)
+                .map_err(|e| format!("lz4: {e}"))?;
+            out
+        }
+        other => {
+            return Err(format!(
+                "unsupported compression `{}`",
+                String::from_utf8_lossy(other)
+            ));
+        }
+    };
+    if plain.len() as u64 != uncompressed {
+        return Err(format!(
+            "{} bytes decompressed, header says {uncompressed}",
+            plain.len()
+        ));
+    }
+    if crc != 0 && crc32fast::hash(&plain) != crc {
+        return Err("CRC mismatch".into());
+    }
+    Ok(())
 }
 
 /// Missing cycle indices in a sorted cycle sequence (between its first and last).
@@ -393,7 +567,19 @@ pub fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
         (Some(a), Some(b)) => b.time - a.time,
         _ => 0.0,
     };
-    let config = r.metadata.get("backdrive").and_then(|m| m.get("config")).cloned();
+    let config = r
+        .metadata
+        .get("backdrive")
+        .and_then(|m| m.get("config"))
+        .cloned();
+    // Cycles the loop itself skipped (real time, stale samples) are not recorder losses.
+    let loop_skipped: u64 = r.stats.iter().map(|s| s.skipped as u64).sum();
+    let (_, truth_missing) = gaps(r.truth.iter().map(|c| c.cycle));
+    let (_, stats_missing) = gaps(r.stats.iter().map(|c| c.cycle));
+    let lost = smissing
+        + truth_missing
+        + missing.saturating_sub(loop_skipped)
+        + stats_missing.saturating_sub(loop_skipped);
     let v = serde_json::json!({
         "file": path,
         "finalized": r.finalized,
@@ -407,6 +593,8 @@ pub fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
         "sensor_cycles": srange,
         "sensor_gaps": smissing,
         "events": r.events.len(),
+        "loop_skipped_cycles": loop_skipped,
+        "recorder_lost_messages": lost,
         "recorder": r.metadata.get("backdrive.recording"),
         "config": config,
     });
@@ -417,7 +605,9 @@ pub fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
         match &r.error {
             None if r.finalized => println!("  state      complete (finalised)"),
             None => println!("  state      not finalised, but every chunk read"),
-            Some(e) => println!("  state      TRUNCATED or damaged, read up to the last complete chunk: {e}"),
+            Some(e) => println!(
+                "  state      TRUNCATED or damaged, read up to the last complete chunk: {e}"
+            ),
         }
         println!("  version    {}", v["version"].as_str().unwrap_or("?"));
         for (t, n) in &r.counts {
@@ -425,11 +615,22 @@ pub fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
         }
         println!("  duration   {duration:.4} s of plant time");
         if let Some((a, b)) = range {
-            println!("  cycles     {a}..={b}, {missing} missing commands, {smissing} missing samples");
+            println!(
+                "  cycles     {a}..={b}, {missing} missing commands, {smissing} missing samples"
+            );
         }
+        println!(
+            "  gaps       recorder lost {lost} messages; the loop skipped {loop_skipped} cycles itself"
+        );
         println!("  events     {}", r.events.len());
         if let Some(c) = config {
-            println!("  config\n{}", c.lines().map(|l| format!("    {l}")).collect::<Vec<_>>().join("\n"));
+            println!(
+                "  config\n{}",
+                c.lines()
+                    .map(|l| format!("    {l}"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            );
         }
     }
     Ok(if r.error.is_some() { 3 } else { 0 })
@@ -438,14 +639,15 @@ pub fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
 /// Joins truth and commands by cycle into trace rows.
 pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::TraceRow>> {
     if r.truth.is_empty() {
-        bail!("the recording has no ground truth (it is not from the plant simulator), so there is no trace to export");
+        bail!(
+            "the recording has no ground truth (it is not from the plant simulator), so there is no trace to export"
+        );
     }
     let mut cmd: BTreeMap<u64, &ActuatorCommand> = BTreeMap::new();
     for c in &r.command {
         cmd.insert(c.cycle, c);
     }
-    Ok(r
-        .truth
+    Ok(r.truth
         .iter()
         .map(|g| {
             let j = &g.joints[0];
@@ -463,7 +665,9 @@ pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::Trac
                 d_l: j.d_l,
                 omega_model: j.omega_model,
                 d_hat: c.map_or(f64::NAN, |c| c.diag[0][backdrive_core::sample::DIAG_D_HAT]),
-                omega_l_ref: c.map_or(f64::NAN, |c| c.diag[0][backdrive_core::sample::DIAG_OMEGA_L_REF]),
+                omega_l_ref: c.map_or(f64::NAN, |c| {
+                    c.diag[0][backdrive_core::sample::DIAG_OMEGA_L_REF]
+                }),
             }
         })
         .collect())
@@ -472,13 +676,24 @@ pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::Trac
 /// `backdrive export`.
 pub fn export(path: &Path, csv: &Path) -> anyhow::Result<i32> {
     let r = Recording::read(path)?;
+    if let (Some(e), true) = (&r.error, r.truth.is_empty()) {
+        bail!(
+            "{} is truncated or damaged before its first complete chunk, nothing to export ({e})",
+            path.display()
+        );
+    }
     let rows = trace_rows(&r)?;
-    let extended = rows.iter().any(|x| x.d_hat.is_finite() || x.omega_l_ref.is_finite());
+    let extended = rows
+        .iter()
+        .any(|x| x.d_hat.is_finite() || x.omega_l_ref.is_finite());
     backdrive_plant_sim::write_trace(csv, &rows, extended)
         .with_context(|| format!("cannot write {}", csv.display()))?;
     eprintln!("wrote {} rows to {}", rows.len(), csv.display());
     if let Some(e) = &r.error {
-        eprintln!("warning: {} is truncated; exported what was complete ({e})", path.display());
+        eprintln!(
+            "warning: {} is truncated; exported what was complete ({e})",
+            path.display()
+        );
         return Ok(3);
     }
     Ok(0)
@@ -517,23 +732,39 @@ impl backdrive_core::driver::Backend for ReplayBackend {
 }
 
 /// Hidden `backdrive replay-driver`: runs the replay backend, writes the commands it got.
-pub fn replay_driver(config: &Path, recording: &Path, instance: &str, commands_out: &Path) -> anyhow::Result<()> {
+pub fn replay_driver(
+    config: &Path,
+    recording: &Path,
+    instance: &str,
+    commands_out: &Path,
+) -> anyhow::Result<()> {
     let exp = backdrive_plant_sim::read_experiment(config)?;
     let r = Recording::read(recording)?;
     let n = exp.cycles() as usize;
     let samples: Vec<SensorSample> = r.sensor.into_iter().take(n).collect();
     for (k, s) in samples.iter().enumerate() {
         if s.cycle != k as u64 {
-            bail!("{}: sensor samples are not contiguous at cycle {k} (found {}); replay needs every cycle", recording.display(), s.cycle);
+            bail!(
+                "{}: sensor samples are not contiguous at cycle {k} (found {}); replay needs every cycle",
+                recording.display(),
+                s.cycle
+            );
         }
     }
     let mut b = ReplayBackend::new(samples);
-    let report = backdrive_core::driver::run_driver(&mut b, &exp, instance, &format!("backdrive-replay-{instance}"))?;
-    let mut out = Vec::with_capacity(report.cycles as usize * std::mem::size_of::<ActuatorCommand>());
+    let report = backdrive_core::driver::run_driver(
+        &mut b,
+        &exp,
+        instance,
+        &format!("backdrive-replay-{instance}"),
+    )?;
+    let mut out =
+        Vec::with_capacity(report.cycles as usize * std::mem::size_of::<ActuatorCommand>());
     for c in &b.commands[..report.cycles as usize] {
         out.extend_from_slice(bytes_of(c));
     }
-    std::fs::write(commands_out, out).with_context(|| format!("cannot write {}", commands_out.display()))?;
+    std::fs::write(commands_out, out)
+        .with_context(|| format!("cannot write {}", commands_out.display()))?;
     Ok(())
 }
 
@@ -546,7 +777,9 @@ pub fn read_commands(path: &Path) -> anyhow::Result<Vec<ActuatorCommand>> {
 }
 
 /// Recorded swaps and parameter changes as a schedule for the replay.
-pub fn schedule_from_events(events: &[serde_json::Value]) -> Vec<backdrive_core::config::ScheduledChange> {
+pub fn schedule_from_events(
+    events: &[serde_json::Value],
+) -> Vec<backdrive_core::config::ScheduledChange> {
     use backdrive_core::config::{Change, ControllerConfig, ScheduledChange};
     let mut out = Vec::new();
     for e in events {
@@ -569,13 +802,20 @@ pub fn schedule_from_events(events: &[serde_json::Value]) -> Vec<backdrive_core:
 
 /// Compares replayed commands with recorded ones: (cycles compared, first differing cycle,
 /// max |Δ torque_ref|).
-pub fn compare_commands(recorded: &[ActuatorCommand], replayed: &[ActuatorCommand]) -> (usize, Option<u64>, f64) {
+pub fn compare_commands(
+    recorded: &[ActuatorCommand],
+    replayed: &[ActuatorCommand],
+) -> (usize, Option<u64>, f64) {
     let n = recorded.len().min(replayed.len());
     let mut first = None;
     let mut max = 0.0f64;
     for k in 0..n {
         let (a, b) = (&recorded[k], &replayed[k]);
-        let same = a.torque_ref.iter().zip(&b.torque_ref).all(|(x, y)| x.to_bits() == y.to_bits());
+        let same = a
+            .torque_ref
+            .iter()
+            .zip(&b.torque_ref)
+            .all(|(x, y)| x.to_bits() == y.to_bits());
         if !same {
             first.get_or_insert(a.cycle);
             for (x, y) in a.torque_ref.iter().zip(&b.torque_ref) {

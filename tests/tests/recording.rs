@@ -1,0 +1,266 @@
+//! Record and replay through real processes.
+
+use backdrive_e2e::*;
+use std::time::Duration;
+
+fn info(file: &std::path::Path) -> (Option<i32>, serde_json::Value) {
+    let out = Reaped::spawn(backdrive(&["info", file.to_str().unwrap(), "--json"])).wait(TIMEOUT);
+    let v = serde_json::from_str(out.stdout.trim())
+        .unwrap_or_else(|e| panic!("{e}: {} {}", out.stdout, out.stderr));
+    (out.status.code(), v)
+}
+
+fn replay(file: &std::path::Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["replay", file.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+    assert!(out.status.success(), "{}", out.stderr);
+    serde_json::from_str(out.stdout.trim()).unwrap()
+}
+
+#[test]
+fn recording_has_every_cycle_export_matches_trace_and_replay_is_bit_identical() {
+    let dir = scratch("rec");
+    let (rec, trace, csv) = (dir.join("r.mcap"), dir.join("t.csv"), dir.join("e.csv"));
+    run_json(
+        "paper/proposed.ron",
+        &[
+            "--record",
+            rec.to_str().unwrap(),
+            "--trace",
+            trace.to_str().unwrap(),
+        ],
+    );
+    let (code, v) = info(&rec);
+    assert_eq!(code, Some(0), "{v}");
+    assert_eq!(v["finalized"], true);
+    for ch in ["sensor", "command", "truth", "loop_stats"] {
+        assert_eq!(v["channels"][ch], 5000, "{ch}: {v}");
+    }
+    assert_eq!(v["command_cycles"], serde_json::json!([0, 4999]));
+    assert_eq!(v["command_gaps"], 0);
+    assert_eq!(v["recorder_lost_messages"], 0);
+    assert!(v["config"].as_str().unwrap().contains("pd_torsional"));
+
+    let out = Reaped::spawn(backdrive(&[
+        "export",
+        rec.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]))
+    .wait(TIMEOUT);
+    assert!(out.status.success(), "{}", out.stderr);
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap(),
+        std::fs::read_to_string(&trace).unwrap()
+    );
+
+    let same = replay(&rec, &[]);
+    assert_eq!(same["cycles"], 5000);
+    assert_eq!(same["identical"], true, "{same}");
+    assert!(same["first_difference_cycle"].is_null());
+    assert_eq!(same["max_abs_difference"], 0.0);
+
+    let changed = replay(
+        &rec,
+        &[
+            "--params",
+            "(k_p: 40.0, k_d: 0.243, derivative_cutoff_hz: 1000.0)",
+        ],
+    );
+    assert_eq!(changed["identical"], false);
+    let first = changed["first_difference_cycle"].as_u64().unwrap();
+    // Nothing moves before the load step at 0.05 s (cycle 500), so neither can the gain matter.
+    assert!((500..600).contains(&first), "first difference at {first}");
+    assert!(changed["max_abs_difference"].as_f64().unwrap() > 1e-4);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn same_config_twice_gives_identical_per_cycle_data() {
+    let dir = scratch("determinism");
+    let (a, b) = (dir.join("a.mcap"), dir.join("b.mcap"));
+    for f in [&a, &b] {
+        run_json("paper/conv1.ron", &["--record", f.to_str().unwrap()]);
+    }
+    let (ca, cb) = (dir.join("a.csv"), dir.join("b.csv"));
+    for (f, c) in [(&a, &ca), (&b, &cb)] {
+        let out = Reaped::spawn(backdrive(&[
+            "export",
+            f.to_str().unwrap(),
+            "--csv",
+            c.to_str().unwrap(),
+        ]))
+        .wait(TIMEOUT);
+        assert!(out.status.success(), "{}", out.stderr);
+    }
+    // Sensor data, commands (with observer diagnostics) and plant states, every cycle.
+    assert_eq!(
+        std::fs::read_to_string(&ca).unwrap(),
+        std::fs::read_to_string(&cb).unwrap()
+    );
+    // And the replay of one against the other's controller is bit-identical too.
+    assert_eq!(replay(&a, &[])["identical"], true);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn a_recording_with_a_live_swap_replays_the_swap_at_the_same_cycle() {
+    let dir = scratch("recswap");
+    let rec = dir.join("r.mcap");
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &["--duration", "600", "--record", rec.to_str().unwrap()],
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    let a = bench.call(switch("impedance_force", serde_json::json!({"k_p": 3.0})));
+    assert_eq!(a["ok"], true, "{a}");
+    let b = bench.call(set(serde_json::json!({"k_p": 2.0})));
+    assert_eq!(b["ok"], true, "{b}");
+    std::thread::sleep(Duration::from_millis(200));
+    bench.stop();
+    let (_, v) = info(&rec);
+    assert_eq!(v["events"], 2, "{v}");
+    let r = replay(&rec, &[]);
+    assert_eq!(r["replayed_changes"], 2, "{r}");
+    assert_eq!(r["identical"], true, "{r}");
+    assert_eq!(r["scheduler"]["swaps"], 1);
+    assert_eq!(r["scheduler"]["final_controller"], "impedance_force");
+    // Without the recorded swap the commands differ right after it: at the swap cycle itself
+    // the bumpless blend still outputs the old controller's command.
+    let plain = replay(
+        &rec,
+        &[
+            "--controller",
+            "pd_torsional",
+            "--params",
+            "(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)",
+        ],
+    );
+    assert_eq!(
+        plain["first_difference_cycle"].as_u64(),
+        a["active_cycle"].as_u64().map(|c| c + 1),
+        "{plain}"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn killing_the_recorder_leaves_the_loop_running_and_the_file_readable() {
+    let dir = scratch("kill");
+    let rec = dir.join("r.mcap");
+    let cfg = config("paper/proposed.ron");
+    let inst = instance("kill");
+    let child = Reaped::spawn(backdrive(&[
+        "run",
+        cfg.to_str().unwrap(),
+        "--json",
+        "--instance",
+        &inst,
+        "--duration",
+        "20",
+        "--record",
+        rec.to_str().unwrap(),
+    ]));
+    // Let it record a while (at least a couple of 100 ms chunk flushes), then SIGKILL it.
+    let t = std::time::Instant::now();
+    while std::fs::metadata(&rec).map(|m| m.len()).unwrap_or(0) < 2_000_000 {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "recording never grew"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pids = std::process::Command::new("pgrep")
+        .args(["-f", &format!("backdrive-recorder.*{inst}")])
+        .output()
+        .unwrap();
+    let pid: i32 = String::from_utf8_lossy(&pids.stdout)
+        .lines()
+        .next()
+        .expect("recorder pid")
+        .trim()
+        .parse()
+        .unwrap();
+    // SAFETY: kill(2) on the recorder process this test started (through backdrive run).
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let out = child.wait(TIMEOUT);
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "a lost recorder is reported: {}",
+        out.stderr
+    );
+    assert!(out.stderr.contains("recorder"), "{}", out.stderr);
+    let v: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    let s = &v["result"]["scheduler"];
+    assert_eq!(s["cycles"], 200_000, "the loop ran to the end: {s}");
+    assert_eq!(s["recorder_lost"], true);
+    assert_eq!(v["result"]["plant"]["cycles"], 200_000);
+
+    let (code, i) = info(&rec);
+    assert_eq!(code, Some(3), "{i}");
+    assert_eq!(i["finalized"], false);
+    assert!(i["error"].is_string(), "{i}");
+    let n = i["channels"]["command"].as_u64().unwrap();
+    assert!(n > 1000 && n < 200_000, "{n} commands survived");
+    // What survived is a clean prefix of the run.
+    let first = i["command_cycles"][0].as_u64().unwrap();
+    assert_eq!(first, 0);
+    assert_eq!(i["command_gaps"], 0);
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn truncated_corrupted_and_foreign_files_give_clear_errors() {
+    let dir = scratch("bad");
+    let rec = dir.join("r.mcap");
+    // 10 kHz: several chunks, so a file cut in half keeps complete ones.
+    run_json("paper/proposed.ron", &["--record", rec.to_str().unwrap()]);
+    let data = std::fs::read(&rec).unwrap();
+
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &data[..data.len() / 2]).unwrap();
+    let (code, v) = info(&cut);
+    assert_eq!(code, Some(3));
+    assert!(v["error"].is_string() && v["finalized"] == false, "{v}");
+
+    // Damage the middle of the first chunk's body (MCAP framing: opcode, u64 length, body).
+    let mut bad = data.clone();
+    let mut at = 8;
+    while bad[at] != 0x06 {
+        at += 9 + u64::from_le_bytes(bad[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    let len = u64::from_le_bytes(bad[at + 1..at + 9].try_into().unwrap()) as usize;
+    let mid = at + 9 + len / 2;
+    for b in &mut bad[mid..mid + 64] {
+        *b = 0xA5;
+    }
+    let broken = dir.join("broken.mcap");
+    std::fs::write(&broken, &bad).unwrap();
+    let (code, v) = info(&broken);
+    assert_eq!(code, Some(3), "a damaged chunk is a partial read: {v}");
+    assert!(v["error"].is_string(), "{v}");
+    let n = v["channels"]["sensor"].as_u64().unwrap_or(0);
+    assert!(n < 1000, "stopped at the damage: {n}");
+
+    let foreign = dir.join("foreign.mcap");
+    std::fs::write(&foreign, b"definitely not mcap").unwrap();
+    let out = Reaped::spawn(backdrive(&["info", foreign.to_str().unwrap()])).wait(TIMEOUT);
+    assert!(!out.status.success());
+    assert!(
+        out.stderr.contains("not an MCAP file") && out.stderr.contains("foreign.mcap"),
+        "{}",
+        out.stderr
+    );
+    let out = Reaped::spawn(backdrive(&[
+        "export",
+        cut.to_str().unwrap(),
+        "--csv",
+        dir.join("c.csv").to_str().unwrap(),
+    ]))
+    .wait(TIMEOUT);
+    assert_eq!(out.status.code(), Some(3), "{}", out.stderr);
+    assert!(out.stderr.contains("truncated"), "{}", out.stderr);
+    std::fs::remove_dir_all(dir).ok();
+}
