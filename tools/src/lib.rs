@@ -176,7 +176,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub trace: Option<PathBuf>,
     /// Write everything into this folder: `<name>.csv` (trace with `d_hat,omega_l_ref`),
-    /// metrics and the figures (fig14/15/16, fig12 for observers).
+    /// `<name>.mcap` (recording), metrics and the figures (fig14/15/16, fig12 for observers).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Record every cycle (sensor, command, ground truth, loop statistics, events) to MCAP.
@@ -201,6 +201,9 @@ pub struct RunArgs {
 
 /// Runs the command line; returns the process exit code.
 pub fn main(cli: Cli) -> i32 {
+    // Piping into `head` must end the program quietly, not with a print panic.
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread is started.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     let r = match cli.command {
         Cmd::Run(a) => cmd_run(a),
         Cmd::Info { file, json } => recording::info(&file, json),
@@ -556,7 +559,11 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create trace directory {}", dir.display()))?;
     }
-    let record = a.record.clone().or_else(|| exp.outputs.record.clone());
+    let record = a
+        .record
+        .clone()
+        .or_else(|| a.out.as_ref().map(|o| o.join(format!("{stem}.mcap"))))
+        .or_else(|| exp.outputs.record.clone());
     let opts = LaunchOptions {
         trace: trace.clone(),
         extended_trace: a.out.is_some() && a.trace.is_none(),
