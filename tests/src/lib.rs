@@ -120,6 +120,16 @@ impl Reaped {
 impl Drop for Reaped {
     fn drop(&mut self) {
         if let Some(mut c) = self.0.take() {
+            // SIGTERM first so a launcher stops and reaps its own children, then SIGKILL.
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_secs(10) {
+                if let Ok(Some(_)) = c.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
             let _ = c.kill();
             let _ = c.wait();
         }

@@ -108,6 +108,15 @@ impl Proc {
 
     fn spawn_with(name: &'static str, cmd: &mut Command, forward: bool) -> anyhow::Result<Self> {
         cmd.stdin(Stdio::null()).stderr(Stdio::piped());
+        // If the launcher dies (even by SIGKILL), its children get SIGTERM and shut down
+        // cleanly instead of running on as orphans.
+        // SAFETY: prctl is async-signal-safe and touches only the child being set up.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(cmd, || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
         let mut child = cmd
             .spawn()
             .with_context(|| format!("cannot start {name} ({:?})", cmd.get_program()))?;
