@@ -171,6 +171,16 @@ impl Default for NominalPlant {
     }
 }
 
+/// Table I load-side inertia J_L, the default model impedance inertia [kg m²].
+pub fn table1_j_l() -> f64 {
+    NominalPlant::default().j_l
+}
+
+/// Table I load-side viscosity D_L, the default model impedance viscosity [Nms/rad].
+pub fn table1_d_l() -> f64 {
+    NominalPlant::default().d_l
+}
+
 /// Which model the disturbance observer inverts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]

@@ -18,13 +18,6 @@ use backdrive_core::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
 
-fn default_j_model() -> f64 {
-    NominalPlant::default().j_l
-}
-fn default_d_model() -> f64 {
-    NominalPlant::default().d_l
-}
-
 /// Parameters of the DOB impedance controller.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -36,10 +29,10 @@ pub struct Params {
     /// Cutoff of Q [Hz].
     pub q_cutoff_hz: f64,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "default_j_model")]
+    #[serde(default = "backdrive_core::blocks::table1_j_l")]
     pub j_model: f64,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "default_d_model")]
+    #[serde(default = "backdrive_core::blocks::table1_d_l")]
     pub d_model: f64,
     /// Nominal plant of the observer.
     #[serde(default)]

@@ -9,17 +9,10 @@
 use backdrive_core::abi::{
     Controller, CreateInfo, parse_params, require_non_negative, require_positive,
 };
-use backdrive_core::blocks::{ImpedanceLaw, NominalPlant};
+use backdrive_core::blocks::ImpedanceLaw;
 use backdrive_core::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
-
-fn default_j_model() -> f64 {
-    NominalPlant::default().j_l
-}
-fn default_d_model() -> f64 {
-    NominalPlant::default().d_l
-}
 
 /// Parameters of the force-sensor impedance controller.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
@@ -28,10 +21,10 @@ pub struct Params {
     /// Velocity P gain K_p [Nms/rad].
     pub k_p: f64,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "default_j_model")]
+    #[serde(default = "backdrive_core::blocks::table1_j_l")]
     pub j_model: f64,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "default_d_model")]
+    #[serde(default = "backdrive_core::blocks::table1_d_l")]
     pub d_model: f64,
 }
 
@@ -125,3 +118,63 @@ impl Controller for ImpedanceForce {
 }
 
 backdrive_core::export_controller!(ImpedanceForce);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn moving(k: u64, w: f64) -> SensorSample {
+        let mut s = SensorSample {
+            cycle: k,
+            joint_count: 1,
+            ..Default::default()
+        };
+        s.joints[0].motor_angle = w * k as f64 * 1e-4;
+        s.joints[0].load_angle = w * k as f64 * 1e-4 - 0.001;
+        s
+    }
+
+    /// Swapped in while motor and load turn together at 2 rad/s, the controller continues the
+    /// motion: ω_L* starts at the load's velocity, so the first torque is small instead of
+    /// K_p · (0 − 2 rad/s) = −6 Nm.
+    #[test]
+    fn bumpless_start_continues_the_motion() {
+        let info = CreateInfo {
+            period_s: 1e-4,
+            joint_count: 1,
+            reserved: 0,
+        };
+        let mut c = ImpedanceForce::new(
+            ImpedanceForce::parse_params(r#"{"k_p": 3.0}"#).unwrap(),
+            &info,
+        )
+        .unwrap();
+        let history: Vec<SensorSample> = (0..4).map(|k| moving(k, 2.0)).collect();
+        c.start(&history, None).unwrap();
+        let s = moving(4, 2.0);
+        let mut out = ActuatorCommand::answering(&s);
+        c.process(&s, &mut out).unwrap();
+        // Only the model's own deceleration (no force applied) remains: K_p·ω·D_L·T/J_L ≈ 1.2 mNm.
+        assert!(
+            out.torque_ref[0].abs() < 2e-3,
+            "first torque {}",
+            out.torque_ref[0]
+        );
+        assert!((out.diag[0][DIAG_OMEGA_L_REF] - 2.0).abs() < 1e-3);
+
+        // Without the history it would have started from rest.
+        let mut cold = ImpedanceForce::new(
+            ImpedanceForce::parse_params(r#"{"k_p": 3.0}"#).unwrap(),
+            &info,
+        )
+        .unwrap();
+        cold.start(&history[3..], None).unwrap();
+        let mut out = ActuatorCommand::answering(&s);
+        cold.process(&s, &mut out).unwrap();
+        assert!(
+            out.torque_ref[0] < -5.0,
+            "cold start torque {}",
+            out.torque_ref[0]
+        );
+    }
+}
