@@ -4,6 +4,8 @@
 //! protocol, adds the sensors (encoder quantisation, force sensor) and keeps one trace row per
 //! control cycle in memory, preallocated, so the loop never allocates.
 
+#![warn(missing_docs)]
+
 pub mod model;
 
 use anyhow::Context;

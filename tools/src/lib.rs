@@ -1,6 +1,8 @@
 //! The `backdrive` command line and the `backdrive-scheduler` process, as a library so the
 //! binaries stay thin.
 
+#![warn(missing_docs)]
+
 pub mod analysis;
 pub mod bench;
 pub mod compare;
