@@ -21,12 +21,12 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// File could not be read.
-    #[error("cannot read config {path}: {source}")]
+    #[error("cannot read config {path}: {reason}")]
     Read {
         /// File.
         path: PathBuf,
-        /// IO error.
-        source: std::io::Error,
+        /// IO error (carried in the message, not as a source, so chains do not repeat it).
+        reason: std::io::Error,
     },
     /// RON syntax or schema error at a position.
     #[error("{file}:{line}:{col}: {message}")]
@@ -330,20 +330,29 @@ impl std::fmt::Display for Override {
 impl Experiment {
     /// Reads, parses and validates a RON file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let text = std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
             path: path.to_path_buf(),
-            source,
+            reason,
         })?;
         Self::from_ron_str(&text, &path.display().to_string())
     }
 
     /// Parses and validates RON text; `file` names it in errors.
     pub fn from_ron_str(text: &str, file: &str) -> Result<Self, ConfigError> {
-        let mut exp: Experiment = ron::from_str(text).map_err(|e| ConfigError::Parse {
-            file: file.to_string(),
-            line: e.span.start.line,
-            col: e.span.start.col,
-            message: e.code.to_string(),
+        let mut exp: Experiment = ron::from_str(text).map_err(|e| {
+            let (line, col) = (e.span.start.line, e.span.start.col);
+            let mut message = e.code.to_string();
+            if let Some(f) = field_at(text, line, col)
+                && !message.contains(&format!("`{f}`"))
+            {
+                message = format!("field `{f}`: {message}");
+            }
+            ConfigError::Parse {
+                file: file.to_string(),
+                line,
+                col,
+                message,
+            }
         })?;
         exp.normalize();
         exp.validate(file)?;
@@ -602,6 +611,22 @@ impl Experiment {
     pub fn controller_params_json(&self) -> String {
         self.controller.params.to_string()
     }
+}
+
+/// The field name written before `line:col` in RON text (`name:` on that line), if any.
+fn field_at(text: &str, line: usize, col: usize) -> Option<String> {
+    let l = text.lines().nth(line.checked_sub(1)?)?;
+    let upto: String = l.chars().take(col.saturating_sub(1)).collect();
+    let before = upto.rsplit_once(':')?.0.trim_end();
+    let name: String = before
+        .chars()
+        .rev()
+        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
+    (!name.is_empty() && !name.chars().next()?.is_ascii_digit()).then_some(name)
 }
 
 /// Parses an override value: RON (numbers, strings, lists, maps, structs, `None`, `Some(..)`,
@@ -875,6 +900,18 @@ mod tests {
             .to_string();
         assert!(err.starts_with("bad.ron:2:"), "{err}");
         assert!(err.contains("j_mm"), "{err}");
+    }
+
+    #[test]
+    fn type_errors_name_the_field() {
+        let text = "(\n  rate_hz: \"fast\",\n  mode: Lockstep, duration_s: 0.1,\n  controller: (plugin: \"none\"))";
+        let err = Experiment::from_ron_str(text, "t.ron")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("t.ron:2:") && err.contains("`rate_hz`"),
+            "{err}"
+        );
     }
 
     #[test]

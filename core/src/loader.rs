@@ -42,22 +42,22 @@ pub enum PluginError {
         searched: Vec<PathBuf>,
     },
     /// dlopen failed (missing file, not a shared library, ...).
-    #[error("cannot load plug-in file {path}: {source}")]
+    #[error("cannot load plug-in file {path}: {reason}")]
     Open {
         /// File.
         path: PathBuf,
         /// Loader error.
-        source: libloading::Error,
+        reason: libloading::Error,
     },
     /// The library has no entry symbol: it is not a backdrive plug-in.
-    #[error("{path} is not a backdrive plug-in: it exports no symbol '{symbol}' ({source})")]
+    #[error("{path} is not a backdrive plug-in: it exports no symbol '{symbol}' ({reason})")]
     NoEntry {
         /// File.
         path: PathBuf,
         /// Symbol looked for.
         symbol: &'static str,
         /// Loader error.
-        source: libloading::Error,
+        reason: libloading::Error,
     },
     /// The entry returned null (it panicked while building its table).
     #[error("plug-in {path}: entry '{ENTRY_SYMBOL}' returned no function table")]
@@ -126,11 +126,11 @@ impl PluginError {
     pub fn at(self, path: &Path) -> Self {
         let p = path.to_path_buf();
         match self {
-            PluginError::Open { source, .. } => PluginError::Open { path: p, source },
-            PluginError::NoEntry { symbol, source, .. } => PluginError::NoEntry {
+            PluginError::Open { reason, .. } => PluginError::Open { path: p, reason },
+            PluginError::NoEntry { symbol, reason, .. } => PluginError::NoEntry {
                 path: p,
                 symbol,
-                source,
+                reason,
             },
             PluginError::NullTable { .. } => PluginError::NullTable { path: p },
             PluginError::AbiVersion {
@@ -226,16 +226,16 @@ impl Plugin {
         // SAFETY: loading a library runs its initialisers; plug-ins are trusted code chosen by
         // the user's config. Nothing else from it is used before the checks below.
         let lib =
-            unsafe { libloading::Library::new(path) }.map_err(|source| PluginError::Open {
+            unsafe { libloading::Library::new(path) }.map_err(|reason| PluginError::Open {
                 path: path.to_path_buf(),
-                source,
+                reason,
             })?;
         // SAFETY: the symbol's type is fixed by the ABI contract (EntryFn).
         let entry: libloading::Symbol<EntryFn> = unsafe { lib.get(ENTRY_SYMBOL.as_bytes()) }
-            .map_err(|source| PluginError::NoEntry {
+            .map_err(|reason| PluginError::NoEntry {
                 path: path.to_path_buf(),
                 symbol: ENTRY_SYMBOL,
-                source,
+                reason,
             })?;
         // SAFETY: the entry takes no arguments and catches its own panics.
         let table = unsafe { entry() };

@@ -11,10 +11,10 @@
 
 use serde::{Deserialize, Serialize};
 
-const FINE_BUCKETS: usize = 2000; // 0.5 µs wide: 0 .. 1 ms
+const FINE_BUCKETS: usize = 4000; // 0.5 µs wide: 0 .. 2 ms (a 1 kHz period fits)
 const FINE_NS: u64 = 500;
-const COARSE_BUCKETS: usize = 1000; // 100 µs wide: 1 ms .. 101 ms
-const COARSE_NS: u64 = 100_000;
+const COARSE_BUCKETS: usize = 2000; // 10 µs wide: 2 ms .. 22 ms
+const COARSE_NS: u64 = 10_000;
 
 /// Fixed-bucket histogram of nanosecond durations; `record` never allocates.
 #[derive(Clone)]
@@ -110,7 +110,8 @@ impl Histogram {
     }
 }
 
-/// Distribution of a duration [µs]; quantiles are bucket upper edges (0.5 µs below 1 ms).
+/// Distribution of a duration [µs]; quantiles are bucket upper edges (0.5 µs wide below 2 ms,
+/// 10 µs up to 22 ms, beyond that the maximum).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct LatencySummary {
     /// Number of values.

@@ -1,6 +1,10 @@
 //! `backdrive-plant-sim`: the simulated bench process.
 use clap::Parser;
 
-fn main() -> anyhow::Result<()> {
-    backdrive_plant_sim::run(backdrive_plant_sim::Args::parse())
+fn main() {
+    if let Err(e) = backdrive_plant_sim::run(backdrive_plant_sim::Args::parse()) {
+        // One line with the whole cause chain; the launcher shows it to the user.
+        eprintln!("{e:#}");
+        std::process::exit(1);
+    }
 }

@@ -126,7 +126,7 @@ fn run_fails(extra: &[&str]) -> String {
 fn refusals_reach_the_user_with_their_reason() {
     let e = run_fails(&["--set", "controller.plugin=test_bad_abi"]);
     assert!(
-        e.contains("scheduler failed") && e.contains("ABI version 999"),
+        e.contains("ABI version 999") && e.contains("controller.plugin"),
         "{e}"
     );
     let e = run_fails(&["--set", "controller.params.kq=1"]);

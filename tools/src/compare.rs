@@ -373,6 +373,11 @@ pub fn run(configs: &[PathBuf], out: &Path, set: &[String], jobs: usize) -> anyh
     let mut methods = Vec::new();
     for (c, name) in configs.iter().zip(names) {
         let (exp, _) = load_experiment(c, set, None, None)?;
+        crate::preflight(
+            &exp,
+            &plugin_search_dirs(&exp, c.parent()),
+            &c.display().to_string(),
+        )?;
         methods.push(Method {
             name,
             config: c.clone(),

@@ -304,30 +304,57 @@ fn cmd_replay(
         exp.controller = e.controller;
         exp.schedule.clear();
     }
+    let controller_given = controller.is_some();
     if let Some(c) = controller {
         exp.controller.plugin = c;
         exp.controller.params = serde_json::json!({});
         exp.schedule.clear();
     }
+    let replace = controller_given || config.is_some();
     if let Some(p) = &params {
         let v = backdrive_core::config::ron_to_json(p)
             .map_err(|e| anyhow::anyhow!("--params `{p}`: {e}"))?;
-        exp.controller.params = if v.is_null() {
+        let v = if v.is_null() {
             serde_json::json!({})
         } else {
             v
         };
+        // Alone, --params changes the recorded controller's parameters; with --controller or
+        // --config it gives the new controller's parameters in full.
+        exp.controller.params = if replace {
+            v
+        } else {
+            let mut merged = exp.controller.params.clone();
+            if let (Some(m), Some(c)) = (merged.as_object_mut(), v.as_object()) {
+                for (k, x) in c {
+                    m.insert(k.clone(), x.clone());
+                }
+            }
+            merged
+        };
         exp.schedule.clear();
     }
     exp.validate("replay")?;
+    preflight(
+        &exp,
+        &plugin_search_dirs(&exp, None),
+        "replay (give --params for the controller)",
+    )?;
     let instance = exp.instance_or_default();
     let tmp = std::env::temp_dir().join(format!(
         "backdrive-replay-{}-commands.bin",
         std::process::id()
     ));
+    struct Remove(PathBuf);
+    impl Drop for Remove {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+    let _cleanup = Remove(tmp.clone());
     let opts = LaunchOptions {
         plugin_dirs: plugin_search_dirs(&exp, None),
-        forward_stderr: !json,
+        forward_stderr: false,
         record: out.clone(),
         driver: launch::Driver::Replay {
             recording: file.to_path_buf(),
@@ -339,8 +366,8 @@ fn cmd_replay(
     let r = launch(&exp, &instance, &opts, &stop)
         .with_context(|| format!("replaying {}", file.display()))?;
     let replayed = recording::read_commands(&tmp)?;
-    let _ = std::fs::remove_file(&tmp);
-    let (cycles, first, max) = recording::compare_commands(&rec.command[..n], &replayed);
+    let (cycles, first, max, bit_identical) =
+        recording::compare_commands(&rec.command[..n], &replayed);
     let v = serde_json::json!({
         "recording": file,
         "recorded_controller": recorded_controller,
@@ -351,6 +378,7 @@ fn cmd_replay(
         "first_difference_cycle": first,
         "max_abs_difference": max,
         "identical": first.is_none() && cycles == n,
+        "bit_identical": bit_identical && cycles == n,
         "out": out,
         "scheduler": r.scheduler,
     });
@@ -368,7 +396,12 @@ fn cmd_replay(
             exp.schedule.len()
         );
         match first {
-            None => println!("  commands           bit-identical to the recording"),
+            None if bit_identical => {
+                println!("  commands           bit-identical to the recording")
+            }
+            None => println!(
+                "  commands           equal to the recording (differing only in the sign of zeros)"
+            ),
             Some(c) => println!(
                 "  commands           differ from cycle {c} on; max |Δ torque_ref| = {max:.6e} Nm"
             ),
@@ -506,6 +539,33 @@ fn control_cmd(instance: &str, req: Request, json: bool) -> anyhow::Result<i32> 
     Ok(if ok { 0 } else { 2 })
 }
 
+/// Checks, before any process starts, that every controller the experiment names (active,
+/// fallback, scheduled) loads and accepts its parameters; errors name the config field.
+pub fn preflight(exp: &Experiment, dirs: &[PathBuf], origin: &str) -> anyhow::Result<()> {
+    use backdrive_core::config::Change;
+    let check =
+        |field: &str, cc: &backdrive_core::config::ControllerConfig| -> anyhow::Result<()> {
+            let path = backdrive_core::loader::resolve(&cc.plugin, dirs)
+                .map_err(|e| anyhow::anyhow!("{origin}: `{field}.plugin`: {e}"))?;
+            let plugin = backdrive_core::loader::Plugin::load(&path)
+                .map_err(|e| anyhow::anyhow!("{origin}: `{field}.plugin`: {e}"))?;
+            plugin
+                .parse_params(&cc.params.to_string())
+                .map_err(|e| anyhow::anyhow!("{origin}: `{field}.params`: {e}"))?;
+            Ok(())
+        };
+    check("controller", &exp.controller)?;
+    if let Some(f) = &exp.fallback {
+        check("fallback", f)?;
+    }
+    for (i, c) in exp.schedule.iter().enumerate() {
+        if let Change::Switch(cc) = &c.change {
+            check(&format!("schedule[{i}].change"), cc)?;
+        }
+    }
+    Ok(())
+}
+
 /// Loads a config and applies `--set`-style overrides (validated like the file).
 pub fn load_experiment(
     path: &Path,
@@ -542,6 +602,19 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
         exp.validate("--instance")?;
     }
     let instance = exp.instance_or_default();
+    let origin = if overrides.is_empty() {
+        a.config.display().to_string()
+    } else {
+        let o: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+        format!("{} with --set {}", a.config.display(), o.join(" "))
+    };
+    preflight(&exp, &plugin_search_dirs(&exp, a.config.parent()), &origin)?;
+    eprintln!(
+        "backdrive: running {} as instance `{instance}` ({} s, {:?}); control it with `backdrive status --instance {instance}`",
+        a.config.display(),
+        exp.duration_s,
+        exp.mode
+    );
     let stem = a
         .config
         .file_stem()
@@ -570,7 +643,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
         trace: trace.clone(),
         extended_trace: a.out.is_some() && a.trace.is_none(),
         plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
-        forward_stderr: !a.json,
+        forward_stderr: false,
         record,
         ..Default::default()
     };

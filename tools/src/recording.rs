@@ -800,28 +800,26 @@ pub fn schedule_from_events(
     out
 }
 
-/// Compares replayed commands with recorded ones: (cycles compared, first differing cycle,
-/// max |Δ torque_ref|).
+/// Compares replayed torque commands with recorded ones: (cycles compared, first cycle whose
+/// value differs, max |Δ torque_ref|, every bit equal). −0.0 and +0.0 count as the same value.
 pub fn compare_commands(
     recorded: &[ActuatorCommand],
     replayed: &[ActuatorCommand],
-) -> (usize, Option<u64>, f64) {
+) -> (usize, Option<u64>, f64, bool) {
     let n = recorded.len().min(replayed.len());
     let mut first = None;
     let mut max = 0.0f64;
+    let mut bits = true;
     for k in 0..n {
         let (a, b) = (&recorded[k], &replayed[k]);
-        let same = a
-            .torque_ref
-            .iter()
-            .zip(&b.torque_ref)
-            .all(|(x, y)| x.to_bits() == y.to_bits());
-        if !same {
-            first.get_or_insert(a.cycle);
-            for (x, y) in a.torque_ref.iter().zip(&b.torque_ref) {
+        for (x, y) in a.torque_ref.iter().zip(&b.torque_ref) {
+            bits &= x.to_bits() == y.to_bits();
+            let same = x == y || (x.is_nan() && y.is_nan());
+            if !same {
+                first.get_or_insert(a.cycle);
                 max = max.max((x - y).abs());
             }
         }
     }
-    (n, first, max)
+    (n, first, max, bits)
 }
