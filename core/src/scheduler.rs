@@ -634,6 +634,9 @@ impl ControlThread {
 /// Bumpless blend: an offset added to the new controller's output that decays to zero.
 struct Blend {
     offset: [f64; MAX_JOINTS],
+    // The old controller's output at the swap cycle, sent exactly (new + (old − new) need not
+    // round to old).
+    start: [f64; MAX_JOINTS],
     left: u32,
     total: u32,
 }
@@ -650,7 +653,10 @@ impl Blend {
     }
 
     fn apply(&mut self, cmd: &mut ActuatorCommand) {
-        if self.left > 0 {
+        if self.left > 0 && self.left == self.total {
+            cmd.torque_ref = self.start;
+            self.left -= 1;
+        } else if self.left > 0 {
             let w = self.left as f64 / self.total as f64;
             for j in 0..MAX_JOINTS {
                 cmd.torque_ref[j] += self.offset[j] * w;
@@ -800,6 +806,7 @@ fn rt_loop(
     let mut due: Option<(u64, RtChange)> = None;
     let mut blend = Blend {
         offset: [0.0; MAX_JOINTS],
+        start: [0.0; MAX_JOINTS],
         left: 0,
         total: blend_cycles.max(1),
     };
@@ -1098,6 +1105,7 @@ fn outgoing_blend(
         for ((o, old), new) in blend.offset.iter_mut().zip(u_old).zip(&cmd.torque_ref) {
             *o = old - new;
         }
+        blend.start = *u_old;
         blend.left = cycles;
         blend.total = cycles;
     }
