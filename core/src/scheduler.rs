@@ -1065,6 +1065,10 @@ fn rt_loop(
             skipped: last_cycle.map_or(0, |l| (k - l).saturating_sub(1) as u32),
         });
         summary.cycles += 1;
+        if last_cycle.is_none() {
+            // From here on the loop is in steady state: count what it allocates.
+            crate::rtcheck::enter();
+        }
         last_cycle = Some(k);
         history.copy_within(1.., 0);
         history[HISTORY - 1] = *s;
@@ -1081,6 +1085,8 @@ fn rt_loop(
         }
     }
     // ---- end of real-time path ----
+    crate::rtcheck::leave();
+    summary.rt_allocations = crate::rtcheck::count();
     // A scheduled change that never came due is handed back to be freed here.
     drop(due);
     summary.wall_s = (clock::now_ns() - t_first) as f64 * 1e-9;

@@ -166,6 +166,9 @@ pub struct SchedulerSummary {
     pub recorder_waits: u64,
     /// A recorder stopped progressing and the loop went on without it.
     pub recorder_lost: bool,
+    /// Heap allocations the host made on the real-time thread after the handshake (only
+    /// counted when the process installs `rtcheck::CountingAlloc`; plug-ins not included).
+    pub rt_allocations: Option<u64>,
     /// Wake-up lateness against each cycle's start (realtime only).
     pub lateness: LatencySummary,
     /// Time from one sample to the next (lockstep round trip through the plant).
