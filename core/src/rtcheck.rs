@@ -6,10 +6,10 @@
 //! have their own allocator (their own copy of std), so this counts the host side only.
 //!
 //! Measured: the loop's own code allocates nothing; iceoryx2 0.10 allocates one small `Rc` in
-//! every `loan` (`ChunkMutSharedState::new`), i.e. one per published sample. The scheduler
-//! publishes two per cycle (command, loop statistics), so a run reports exactly
-//! 2 × (cycles − 1) — the end-to-end tests hold it to that, so any allocation added to the loop
-//! shows up.
+//! every `loan` (`ChunkMutSharedState::new`), i.e. one per published sample, and a few more
+//! when a peer connects or disconnects. The scheduler publishes two samples per cycle (command,
+//! loop statistics), so a run reports 2 × (cycles − 1) plus at most a handful — the end-to-end
+//! tests hold it to that, so any allocation added to the loop shows up.
 //!
 //! ```
 //! use backdrive_core::rtcheck;

@@ -55,10 +55,15 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
     assert_eq!(s["refused_changes"], 0, "{s}");
     assert_eq!(s["faults"], 0, "{s}");
     assert_eq!(s["final_controller"], "pd_torsional");
-    // 400 changes applied on the loop thread without a single allocation of our own: only
-    // iceoryx2's one per loan, two loans per cycle.
+    // 400 changes applied on the loop thread without an allocation of our own: only
+    // iceoryx2's one per loan (two loans per cycle) and a few when a peer disconnects at the
+    // end (an allocation per change would add hundreds).
     let cycles = s["cycles"].as_u64().unwrap();
-    assert_eq!(s["rt_allocations"], 2 * (cycles - 1), "{s}");
+    let allocs = s["rt_allocations"].as_u64().unwrap();
+    assert!(
+        (2 * (cycles - 1)..=2 * (cycles - 1) + 8).contains(&allocs),
+        "{allocs}: {s}"
+    );
 
     // No gap: one trace row per cycle, each with the command the plant received for it.
     let t = column(&trace, "t");
