@@ -99,11 +99,17 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
         .filter(|&k| !special[k])
         .map(step)
         .fold(0.0, f64::max);
-    let worst_swap = swaps.iter().map(|&c| step(c as usize)).fold(0.0, f64::max);
+    // A swap that landed on cycle 0 (the bench answers requests before its first sample) has
+    // no previous command to continue.
+    let worst_swap = swaps
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| step(c as usize))
+        .fold(0.0, f64::max);
     eprintln!(
         "largest ordinary cycle-to-cycle change {normal:.4} Nm, largest at a swap {worst_swap:.4} Nm"
     );
-    for &c in &swaps {
+    for &c in swaps.iter().filter(|&&c| c > 0) {
         let c = c as usize;
         assert!(
             step(c) <= normal + 1e-12,
