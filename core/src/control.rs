@@ -311,6 +311,8 @@ pub enum RtRefusal {
     WrongPlugin,
     /// No controller is active (after a fault without fallback).
     NoActive,
+    /// The controller panicked in `swap_params`.
+    Panicked,
 }
 
 /// Outcome of an [`RtChange`] or a fault, reported by the real-time thread.

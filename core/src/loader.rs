@@ -325,7 +325,7 @@ impl Plugin {
                 params_json.as_ptr(),
                 params_json.len(),
                 &mut obj,
-                &mut buf.eb,
+                buf.eb(),
             )
         };
         if st != STATUS_OK || obj.is_null() {
@@ -370,12 +370,7 @@ impl Plugin {
         let mut ptr: *mut c_void = std::ptr::null_mut();
         // SAFETY: valid buffers for the call; the plug-in catches its panics.
         let st = unsafe {
-            (self.vt().parse_params)(
-                params_json.as_ptr(),
-                params_json.len(),
-                &mut ptr,
-                &mut buf.eb,
-            )
+            (self.vt().parse_params)(params_json.as_ptr(), params_json.len(), &mut ptr, buf.eb())
         };
         if st != STATUS_OK || ptr.is_null() {
             return Err(PluginError::Create {
@@ -398,16 +393,29 @@ struct MsgBuf {
 
 impl MsgBuf {
     fn new() -> Self {
-        let mut data = Box::new([0u8; 1024]);
-        let eb = ErrorBuf {
-            ptr: data.as_mut_ptr(),
-            cap: data.len(),
+        Self {
+            data: Box::new([0u8; 1024]),
+            eb: ErrorBuf {
+                ptr: std::ptr::null_mut(),
+                cap: 0,
+                len: 0,
+            },
+        }
+    }
+
+    /// The buffer descriptor for one call, its pointer taken fresh from `data` (a pointer kept
+    /// across moves of the box would not be a valid borrow).
+    fn eb(&mut self) -> &mut ErrorBuf {
+        self.eb = ErrorBuf {
+            ptr: self.data.as_mut_ptr(),
+            cap: self.data.len(),
             len: 0,
         };
-        Self { data, eb }
+        &mut self.eb
     }
+
     fn text(&self) -> String {
-        String::from_utf8_lossy(&self.data[..self.eb.len]).into_owned()
+        String::from_utf8_lossy(&self.data[..self.eb.len.min(self.data.len())]).into_owned()
     }
 }
 
@@ -461,16 +469,11 @@ impl ControllerInstance {
         history: &[SensorSample],
         last_command: &ActuatorCommand,
     ) -> Result<(), StepFault> {
-        self.msg.eb.len = 0;
-        // SAFETY: obj is live; pointers valid for the call; msg is our preallocated buffer.
+        let eb: *mut ErrorBuf = self.msg.eb();
+        // SAFETY: obj is live; pointers valid for the call; eb points into our preallocated
+        // message buffer, fresh for this call.
         let st = unsafe {
-            (self.plugin.vt().start)(
-                self.obj,
-                history.as_ptr(),
-                history.len(),
-                last_command,
-                &mut self.msg.eb,
-            )
+            (self.plugin.vt().start)(self.obj, history.as_ptr(), history.len(), last_command, eb)
         };
         match st {
             STATUS_OK => Ok(()),
@@ -494,7 +497,7 @@ impl ControllerInstance {
         let c = last_command.map_or(std::ptr::null(), |c| c as *const _);
         // SAFETY: obj is live; pointers valid or null for the call.
         let st = unsafe {
-            (self.plugin.vt().start)(self.obj, history.as_ptr(), history.len(), c, &mut buf.eb)
+            (self.plugin.vt().start)(self.obj, history.as_ptr(), history.len(), c, buf.eb())
         };
         self.check(st, "start", &buf)
     }
@@ -517,7 +520,7 @@ impl ControllerInstance {
     pub fn reset(&mut self) -> Result<(), PluginError> {
         let mut buf = MsgBuf::new();
         // SAFETY: obj is live.
-        let st = unsafe { (self.plugin.vt().reset)(self.obj, &mut buf.eb) };
+        let st = unsafe { (self.plugin.vt().reset)(self.obj, buf.eb()) };
         self.check(st, "reset", &buf)
     }
 
@@ -525,7 +528,7 @@ impl ControllerInstance {
     pub fn last_error(&self) -> String {
         let mut buf = MsgBuf::new();
         // SAFETY: obj is live; buf is valid.
-        unsafe { (self.plugin.vt().last_error)(self.obj, &mut buf.eb) };
+        unsafe { (self.plugin.vt().last_error)(self.obj, buf.eb()) };
         buf.text()
     }
 

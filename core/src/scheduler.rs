@@ -38,7 +38,7 @@ use crate::transport::{Names, Received, SchedulerPorts, TransportError, node, pu
 use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 /// Errors of a scheduler run.
@@ -235,6 +235,9 @@ struct ControlThread {
     handoff: Arc<Handoff>,
     live: Arc<LiveStatus>,
     active: ActiveMeta,
+    // The active controller as it will be once every queued change has applied: a `set` merges
+    // onto this, so two quick sets do not undo each other.
+    queued: ActiveMeta,
     fallback: Option<ActiveMeta>,
     pending: HashMap<u64, PendingChange>,
     schedule: VecDeque<(u64, u64, RtChange)>,
@@ -424,6 +427,7 @@ impl ControlThread {
                             drop(inst);
                             return self.refuse(req, "busy: too many changes in flight".into());
                         }
+                        self.queued = meta.clone();
                         self.pending.insert(
                             id,
                             PendingChange {
@@ -439,13 +443,13 @@ impl ControlThread {
                 if !params.is_object() {
                     return self.refuse(req, "set takes name=value pairs".into());
                 }
-                let Some(plugin) = self.active.plugin.clone() else {
+                let Some(plugin) = self.queued.plugin.clone() else {
                     return self.refuse(
                         req,
                         "no active controller (it faulted); switch to one first".into(),
                     );
                 };
-                let merged = merge(&self.active.params, &params);
+                let merged = merge(&self.queued.params, &params);
                 match plugin.parse_params(&merged.to_string()) {
                     Err(e) => self.refuse(req, e.to_string()),
                     Ok(prepared) => {
@@ -461,6 +465,7 @@ impl ControlThread {
                         {
                             return self.refuse(req, "busy: too many changes in flight".into());
                         }
+                        self.queued.params = merged.clone();
                         self.pending.insert(
                             id,
                             PendingChange {
@@ -532,6 +537,9 @@ impl ControlThread {
                             i.start_error()
                         )
                     }
+                    (RtRefusal::Panicked, _) => {
+                        "the controller panicked while taking the parameters".into()
+                    }
                     (RtRefusal::WrongPlugin, _) => {
                         "the active controller changed before the parameters could apply".into()
                     }
@@ -539,6 +547,8 @@ impl ControlThread {
                     _ => format!("{reason:?}"),
                 };
                 drop(retired);
+                // What was queued after the refused change no longer holds.
+                self.queued = self.active.clone();
                 self.report.refused += 1;
                 publish(
                     cycle,
@@ -562,15 +572,15 @@ impl ControlThread {
                 retired,
                 fallback,
             } => {
-                let msg = match &retired {
-                    Retired::Instance(i) => i.last_error(),
-                    _ => String::new(),
+                let (msg, name) = match &retired {
+                    Retired::Instance(i) => (i.last_error(), i.plugin().name().to_string()),
+                    _ => (String::new(), self.active.name.clone()),
                 };
                 let kind = match kind {
                     StepFault::Panic => "panic",
                     StepFault::Error => "error",
                 };
-                let text = format!("{kind} in controller '{}': {msg}", self.active.name);
+                let text = format!("{kind} in controller '{name}': {msg}");
                 if self.report.first_fault.is_none() {
                     self.report.first_fault = Some((cycle, text.clone()));
                 }
@@ -580,11 +590,10 @@ impl ControlThread {
                     serde_json::json!({"error": text, "fallback": fallback}),
                 );
                 drop(retired);
-                self.active = match (&self.fallback, fallback) {
-                    (Some(f), true) => ActiveMeta {
-                        since: cycle,
-                        ..f.clone()
-                    },
+                // A fallback that took over is used up.
+                let fb = if fallback { self.fallback.take() } else { None };
+                self.active = match fb {
+                    Some(f) => ActiveMeta { since: cycle, ..f },
                     _ => ActiveMeta {
                         plugin: None,
                         name: "none (zero torque after fault)".into(),
@@ -593,6 +602,7 @@ impl ControlThread {
                         since: cycle,
                     },
                 };
+                self.queued = self.active.clone();
             }
         }
     }
@@ -715,6 +725,7 @@ pub fn run_scheduler(
                 cache,
                 handoff: h2,
                 live: l2,
+                queued: active_meta.clone(),
                 active: active_meta,
                 fallback: fallback_meta,
                 pending: HashMap::new(),
@@ -734,9 +745,20 @@ pub fn run_scheduler(
             }
         })
         .expect("spawn control thread");
-    if let Ok(Some(e)) = ready_rx.recv() {
-        let _ = control.join();
-        return Err(e);
+    match ready_rx.recv() {
+        Ok(None) => {}
+        Ok(Some(e)) => {
+            let _ = control.join();
+            return Err(e);
+        }
+        Err(_) => {
+            let _ = control.join();
+            return Err(SchedulerError::Plugin(PluginError::Call {
+                plugin: exp.controller.plugin.clone(),
+                op: "prepare",
+                message: "the control thread died while preparing the schedule".into(),
+            }));
+        }
     }
 
     let summary = rt_loop(exp, instance, ctrl, fallback, &handoff, &live, &file);
@@ -811,7 +833,6 @@ fn rt_loop(
         total: blend_cycles.max(1),
     };
     let (mut t_anchor, mut t_first, mut t_prev) = (0u64, 0u64, 0u64);
-    let max_ordinary = AtomicU64::new(0);
     clock::tighten_timer_slack();
 
     // ---- real-time path: no allocation, no locks, no logging until the loop ends ----
@@ -824,7 +845,8 @@ fn rt_loop(
             && l + 1 > r + pace_lag
         {
             // Pace on the recorder; a recorder that stops progressing for 2 s is taken as dead
-            // and the loop goes on without it.
+            // and the loop goes on without it. Lockstep only: sleeping here is the one wait
+            // outside the transport, and real-time mode never reaches it.
             let since = clock::now_ns();
             let mut r = r;
             while l + 1 > r + pace_lag {
@@ -883,8 +905,8 @@ fn rt_loop(
         } else {
             t_first = t_start;
         }
-        if let (Mode::Realtime, Some(l)) = (exp.mode, last_cycle) {
-            let skipped = s.cycle - l - 1;
+        let skipped = last_cycle.map_or(0, |l| (s.cycle - l).saturating_sub(1));
+        if exp.mode == Mode::Realtime {
             summary.stale_samples += skipped;
             summary.missed_deadlines += skipped;
         }
@@ -952,13 +974,24 @@ fn rt_loop(
         }
 
         let mut cmd = ActuatorCommand::answering(s);
-        // The old controller's output of this cycle is the blend's starting point.
+        // The old controller's output of this cycle is the blend's starting point; if it fails,
+        // the last command (which already includes any running blend) is.
         let mut u_old = last_cmd.torque_ref;
-        if let Some((_, old)) = outgoing.as_mut() {
+        let mut old_ok = false;
+        let swapped = outgoing.is_some();
+        if let Some((id, mut old)) = outgoing.take() {
             let mut tmp = ActuatorCommand::answering(s);
             if old.step(s, &mut tmp).is_ok() {
                 u_old = tmp.torque_ref;
+                old_ok = true;
             }
+            // Reported before a possible fault of the new controller below, so the control
+            // thread sees the swap first.
+            let _ = handoff.done.push(RtDone::Applied {
+                id,
+                cycle: k,
+                retired: Retired::Instance(old),
+            });
         }
         let mut fault: Option<StepFault> = None;
         match active.as_mut() {
@@ -970,6 +1003,7 @@ fn rt_loop(
             None => {
                 cmd.status |= COMMAND_FAULT;
                 summary.faults += 1;
+                blend.left = 0;
             }
         }
         if let Some(f) = fault {
@@ -987,11 +1021,19 @@ fn rt_loop(
                     took_over = true;
                 } else {
                     cmd = ActuatorCommand::answering(s);
+                    // Freed on the control thread, like every retired instance.
+                    let _ = handoff.done.push(RtDone::Refused {
+                        id: 0,
+                        cycle: k,
+                        reason: RtRefusal::StartFailed(StepFault::Error),
+                        retired: Retired::Instance(fb),
+                    });
                 }
             }
             if !took_over {
                 // Safe fallback: zero torque, flagged, until a controller is switched in.
                 cmd.status |= COMMAND_FAULT;
+                blend.left = 0;
             }
             let _ = handoff.done.push(RtDone::Fault {
                 cycle: k,
@@ -1001,9 +1043,11 @@ fn rt_loop(
             });
             u_old = last_cmd.torque_ref;
             outgoing_blend(&mut blend, &u_old, &cmd, blend_cycles, took_over);
-        } else if outgoing.is_some() {
+        } else if swapped {
             // A swap during a running blend continues what was actually commanded.
-            blend.add_remaining(&mut u_old);
+            if old_ok {
+                blend.add_remaining(&mut u_old);
+            }
             outgoing_blend(&mut blend, &u_old, &cmd, blend_cycles, true);
         }
         blend.apply(&mut cmd);
@@ -1011,13 +1055,6 @@ fn rt_loop(
             cmd.status |= COMMAND_LAST;
         }
         ports.command.publish(cmd)?;
-        if let Some((id, old)) = outgoing.take() {
-            let _ = handoff.done.push(RtDone::Applied {
-                id,
-                cycle: k,
-                retired: Retired::Instance(old),
-            });
-        }
 
         let t_end = clock::now_ns();
         let dt = t_end - t_start;
@@ -1027,10 +1064,7 @@ fn rt_loop(
             live.max_change_compute_ns.fetch_max(dt, Ordering::Relaxed);
         } else {
             compute.record(dt);
-            if dt > max_ordinary.load(Ordering::Relaxed) {
-                max_ordinary.store(dt, Ordering::Relaxed);
-                live.max_compute_ns.store(dt, Ordering::Relaxed);
-            }
+            live.max_compute_ns.fetch_max(dt, Ordering::Relaxed);
         }
         let mut late = 0;
         match exp.mode {
@@ -1062,7 +1096,7 @@ fn rt_loop(
             compute_ns: dt,
             lateness_ns: late,
             flags,
-            skipped: last_cycle.map_or(0, |l| (k - l).saturating_sub(1) as u32),
+            skipped: skipped as u32,
         });
         summary.cycles += 1;
         if last_cycle.is_none() {

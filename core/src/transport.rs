@@ -57,16 +57,6 @@ pub enum TransportError {
         /// iceoryx2's error.
         message: String,
     },
-    /// No peer message within the timeout.
-    #[error("{what}: nothing on service `{service}` within {timeout_s:.1} s")]
-    Timeout {
-        /// What was awaited.
-        what: String,
-        /// Service.
-        service: String,
-        /// Timeout [s].
-        timeout_s: f64,
-    },
     /// SIGINT or SIGTERM arrived.
     #[error("interrupted by a signal")]
     Interrupted,
@@ -87,10 +77,6 @@ impl Names {
         Self {
             instance: instance.to_string(),
         }
-    }
-    /// The instance.
-    pub fn instance(&self) -> &str {
-        &self.instance
     }
     /// Full name of service `leaf`.
     pub fn service(&self, leaf: &str) -> String {
@@ -166,39 +152,42 @@ fn retry<T, E: Debug>(
 /// cycles without loss (lockstep paces the loop on the recorder's progress long before that).
 pub const SUBSCRIBER_BUFFER: usize = 2048;
 
-/// Opens (or creates) a publish-subscribe service with the bench's QoS and makes a publisher.
+/// Opens (or creates) the publish-subscribe service `name` with the bench's QoS; every
+/// process uses the same settings, so whoever comes first creates it.
+fn pubsub<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
+    TransportError,
+> {
+    let sn = service_name(name)?;
+    retry(name, || {
+        node.service_builder(&sn)
+            .publish_subscribe::<T>()
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .max_subscribers(8)
+            .max_publishers(2)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })
+}
+
+/// A publisher on service `name`.
 pub fn publisher<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<Publisher<Ipc, T, ()>, TransportError> {
-    let sn = service_name(name)?;
-    let svc = retry(name, || {
-        node.service_builder(&sn)
-            .publish_subscribe::<T>()
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .max_subscribers(8)
-            .max_publishers(2)
-            .enable_safe_overflow(true)
-            .open_or_create()
-    })?;
+    let svc = pubsub::<T>(node, name)?;
     retry(name, || svc.publisher_builder().create())
 }
 
-/// Opens (or creates) a publish-subscribe service with the bench's QoS and makes a subscriber.
+/// A subscriber on service `name`.
 pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
-    let sn = service_name(name)?;
-    let svc = retry(name, || {
-        node.service_builder(&sn)
-            .publish_subscribe::<T>()
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .max_subscribers(8)
-            .max_publishers(2)
-            .enable_safe_overflow(true)
-            .open_or_create()
-    })?;
+    let svc = pubsub::<T>(node, name)?;
     retry(name, || {
         svc.subscriber_builder()
             .buffer_size(SUBSCRIBER_BUFFER)

@@ -184,14 +184,17 @@ impl Plant {
                 let g = |y: &State| y[TH_M] - y[TH_L] - b;
                 let (mut lo, mut hi) = (0.0, 1.0);
                 let (mut glo, mut ghi) = (g(&x), g(&x1));
-                let mut xs = x1;
+                // The state at `hi`, just past the crossing: continuing from there keeps the
+                // clock and the state together and the rest of the substep smooth.
+                let mut x_hi = x1;
                 let mut side = 0i8;
                 for _ in 0..12 {
                     let s = (lo * ghi - hi * glo) / (ghi - glo);
-                    xs = self.rk4(&x, held, tt, s * rest);
+                    let xs = self.rk4(&x, held, tt, s * rest);
                     let gs = g(&xs);
                     if gs.abs() < 1e-16 {
-                        lo = s;
+                        hi = s;
+                        x_hi = xs;
                         break;
                     }
                     if (gs < 0.0) == (glo < 0.0) {
@@ -204,23 +207,20 @@ impl Plant {
                     } else {
                         hi = s;
                         ghi = gs;
+                        x_hi = xs;
                         if side == 1 {
                             glo *= 0.5;
                         }
                         side = 1;
                     }
                 }
-                let s = lo.max(1e-12);
-                if s >= 1.0 - 1e-12 {
+                if hi >= 1.0 - 1e-12 {
                     x = x1;
                     break;
                 }
-                if lo < 1e-12 {
-                    xs = self.rk4(&x, held, tt, s * rest);
-                }
-                x = xs;
-                tt += s * rest;
-                rest -= s * rest;
+                x = x_hi;
+                tt += hi * rest;
+                rest -= hi * rest;
             }
             self.x = x;
         }

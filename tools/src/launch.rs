@@ -309,6 +309,13 @@ pub fn launch(
         }
         std::thread::sleep(Duration::from_millis(2));
     };
+    if failure.is_some() {
+        // Stop the surviving peer first: a driver still republishing its handshake would keep
+        // the recorder from ever going idle.
+        for p in procs.iter_mut() {
+            p.stop(Duration::from_secs(3));
+        }
+    }
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
         let died_early = r.poll();

@@ -386,12 +386,9 @@ impl Recording {
                 }
             }
         }
-        // Chunk CRCs catch a damaged chunk before any of its messages are believed.
-        let stream = mcap::MessageStream::new_with_options(
-            data,
-            opts | mcap::read::Options::ValidateChunkCrcs,
-        )
-        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+        // Chunk sizes and CRCs were checked by `sane_prefix`.
+        let stream = mcap::MessageStream::new_with_options(data, opts)
+            .map_err(|e| anyhow!("{}: {e}", path.display()))?;
         for (i, m) in stream.enumerate() {
             let m = match m {
                 Ok(m) => m,
@@ -742,6 +739,13 @@ pub fn replay_driver(
     let r = Recording::read(recording)?;
     let n = exp.cycles() as usize;
     let samples: Vec<SensorSample> = r.sensor.into_iter().take(n).collect();
+    if samples.len() < n {
+        bail!(
+            "{}: {} sensor samples, the replay needs {n}",
+            recording.display(),
+            samples.len()
+        );
+    }
     for (k, s) in samples.iter().enumerate() {
         if s.cycle != k as u64 {
             bail!(
