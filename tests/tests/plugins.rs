@@ -147,3 +147,31 @@ fn refusals_reach_the_user_with_their_reason() {
         "{e}"
     );
 }
+
+/// The template plug-in does what its doc says: T = −b·ω_M with ω_M by backward difference.
+#[test]
+fn damper_template_opposes_motor_velocity() {
+    let p = Plugin::load(&bin_dir().join("libdamper.so")).unwrap();
+    let mut c = p.create(&info(), r#"{"b": 0.01}"#).unwrap();
+    c.start(&[], None).unwrap();
+    let mut last = 0.0;
+    for k in 0..5 {
+        let mut s = backdrive_core::sample::SensorSample {
+            cycle: k,
+            joint_count: 1,
+            ..Default::default()
+        };
+        s.joints[0].motor_angle = 2.0 * k as f64 * 1e-4; // 2 rad/s
+        let mut out = backdrive_core::sample::ActuatorCommand::answering(&s);
+        c.step(&s, &mut out).unwrap();
+        last = out.torque_ref[0];
+    }
+    assert!((last + 0.02).abs() < 1e-9, "{last}");
+    assert!(
+        p.create(&info(), r#"{"b": -1.0}"#)
+            .err()
+            .unwrap()
+            .to_string()
+            .contains("`b`")
+    );
+}
