@@ -245,6 +245,30 @@ impl ImpedanceLaw {
         self.model.retune(j_model, d_model, period_s);
     }
 
+    /// Bumpless start of joint `j` from the recent samples (oldest first, non-empty) and the
+    /// last command: the model continues from the last ω_L* if there was one, else from the
+    /// load's velocity, so the velocity loop starts near zero error.
+    pub fn start(
+        &mut self,
+        history: &[crate::sample::SensorSample],
+        last_command: Option<&crate::sample::ActuatorCommand>,
+        j: usize,
+        period_s: f64,
+    ) {
+        let Some(last) = history.last() else { return };
+        let w_ref = last_command
+            .map(|c| c.diag[j][crate::sample::DIAG_OMEGA_L_REF])
+            .filter(|v| v.is_finite())
+            .or_else(|| {
+                (history.len() >= 2).then(|| {
+                    let prev = &history[history.len() - 2];
+                    (last.joints[j].load_angle - prev.joints[j].load_angle) / period_s
+                })
+            })
+            .unwrap_or(0.0);
+        self.prime(last.joints[j].motor_angle, w_ref);
+    }
+
     /// Bumpless start: continue from the motor angle and a velocity reference.
     pub fn prime(&mut self, motor_angle: f64, omega_ref: f64) {
         self.vel_m.prime(motor_angle);

@@ -102,15 +102,8 @@ impl Controller for ImpedanceDob {
             let d_hat = last_command
                 .and_then(|c| finite(c.diag[j][DIAG_D_HAT]))
                 .unwrap_or(0.0);
-            // Continue the model from the last reference, or else from the load's velocity.
-            let w_ref = last_command
-                .and_then(|c| finite(c.diag[j][DIAG_OMEGA_L_REF]))
-                .or_else(|| {
-                    prev.map(|p| (last.joints[j].load_angle - p.joints[j].load_angle) / self.period)
-                })
-                .unwrap_or(0.0);
             self.dob[j].prime(prev.map(angles), angles(last), torque, d_hat);
-            self.law[j].prime(last.joints[j].motor_angle, w_ref);
+            self.law[j].start(history, last_command, j, self.period);
         }
         Ok(())
     }

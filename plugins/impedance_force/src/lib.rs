@@ -72,23 +72,9 @@ impl Controller for ImpedanceForce {
         history: &[SensorSample],
         last_command: Option<&ActuatorCommand>,
     ) -> Result<(), String> {
-        let Some(last) = history.last() else {
-            return Ok(());
-        };
-        for j in 0..(last.joint_count as usize).min(MAX_JOINTS) {
-            // Continue the model from the last reference, or else from the load's velocity,
-            // so the velocity loop starts near zero error.
-            let w_ref = last_command
-                .map(|c| c.diag[j][DIAG_OMEGA_L_REF])
-                .filter(|v| v.is_finite())
-                .or_else(|| {
-                    (history.len() >= 2).then(|| {
-                        let prev = &history[history.len() - 2];
-                        (last.joints[j].load_angle - prev.joints[j].load_angle) / self.period
-                    })
-                })
-                .unwrap_or(0.0);
-            self.law[j].prime(last.joints[j].motor_angle, w_ref);
+        let joints = history.last().map_or(0, |s| s.joint_count as usize);
+        for j in 0..joints.min(MAX_JOINTS) {
+            self.law[j].start(history, last_command, j, self.period);
         }
         Ok(())
     }
