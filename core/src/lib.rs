@@ -14,6 +14,7 @@ pub mod config;
 pub mod control;
 pub mod driver;
 pub mod loader;
+pub mod plugin_file;
 pub mod rtcheck;
 pub mod sample;
 pub mod scheduler;

@@ -1,0 +1,207 @@
+//! Checks a plug-in file before it is mapped: `dlopen` of a truncated or foreign file can
+//! kill the whole process with SIGBUS (a segment the kernel maps past the end of the file), so
+//! the host refuses anything that is not a complete ELF shared object for this machine.
+//!
+//! The check runs on the control thread or at start, never on the real-time path. It reads the
+//! file once; parsing uses the `object` crate (gimli-rs) rather than hand-written ELF code.
+
+use object::read::elf::{FileHeader, ProgramHeader, SectionHeader};
+use object::{Endianness, elf};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime};
+
+/// Why a file cannot be a loadable plug-in.
+#[derive(Debug, thiserror::Error)]
+pub enum PluginFileError {
+    /// The file cannot be read.
+    #[error("cannot read plug-in file {path}: {reason}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        reason: std::io::Error,
+    },
+    /// Not an ELF shared object of this machine, or incomplete.
+    #[error("plug-in file {path} is not a loadable shared object: {reason}")]
+    Invalid {
+        /// File.
+        path: PathBuf,
+        /// What is wrong, e.g. "truncated: segment 2 ends at byte 81920 of a 5000-byte file".
+        reason: String,
+    },
+    /// The file changed while it was read (a build still writing it).
+    #[error(
+        "plug-in file {path} is still being written (its size or modification time changed while it was read); try again when the build has finished"
+    )]
+    Unstable {
+        /// File.
+        path: PathBuf,
+    },
+}
+
+/// The ELF machine of the host, if it is one this check knows.
+fn host_machine() -> Option<elf::Machine> {
+    match std::env::consts::ARCH {
+        "x86_64" => Some(elf::EM_X86_64),
+        "aarch64" => Some(elf::EM_AARCH64),
+        "riscv64" => Some(elf::EM_RISCV),
+        _ => None,
+    }
+}
+
+/// Checks that `data` is a complete 64-bit little-endian ELF shared object for this machine:
+/// the header, every program header and section header, and every segment and section with
+/// file contents lie inside the data.
+pub fn check_elf(data: &[u8]) -> Result<(), String> {
+    if data.len() < 4 || &data[..4] != b"\x7fELF" {
+        return Err(format!("no ELF magic number ({} bytes)", data.len()));
+    }
+    let header = elf::FileHeader64::<Endianness>::parse(data).map_err(|e| format!("{e}"))?;
+    let endian = header.endian().map_err(|e| format!("{e}"))?;
+    let e_type = header.e_type(endian);
+    if e_type != elf::ET_DYN {
+        return Err(format!("ELF type {e_type}, not a shared object (ET_DYN)"));
+    }
+    let machine = header.e_machine(endian);
+    if let Some(host) = host_machine()
+        && machine != host
+    {
+        return Err(format!(
+            "built for ELF machine {machine}, this host is {} ({host})",
+            std::env::consts::ARCH
+        ));
+    }
+    let len = data.len() as u64;
+    let segments = header
+        .program_headers(endian, data)
+        .map_err(|e| format!("truncated program headers: {e}"))?;
+    for (i, p) in segments.iter().enumerate() {
+        let end = p.p_offset(endian).checked_add(p.p_filesz(endian));
+        if end.is_none_or(|end| end > len) {
+            return Err(format!(
+                "truncated: segment {i} ends at byte {} of a {len}-byte file",
+                end.map_or("overflow".to_string(), |e| e.to_string())
+            ));
+        }
+    }
+    let sections = header
+        .section_headers(endian, data)
+        .map_err(|e| format!("truncated section headers: {e}"))?;
+    for (i, s) in sections.iter().enumerate() {
+        if s.sh_type(endian) == elf::SHT_NOBITS {
+            continue;
+        }
+        let end = s.sh_offset(endian).checked_add(s.sh_size(endian));
+        if end.is_none_or(|end| end > len) {
+            return Err(format!(
+                "truncated: section {i} ends at byte {} of a {len}-byte file",
+                end.map_or("overflow".to_string(), |e| e.to_string())
+            ));
+        }
+    }
+    Ok(())
+}
+
+fn stamp(path: &Path) -> std::io::Result<(u64, SystemTime)> {
+    let m = std::fs::metadata(path)?;
+    Ok((m.len(), m.modified()?))
+}
+
+/// How long a file must have been left alone before it is trusted as finished.
+const SETTLE: Duration = Duration::from_millis(200);
+
+/// Reads `path` once it is stable and checks it is a complete shared object; returns its
+/// bytes so the caller can write its private copy from exactly what was checked.
+///
+/// A file modified less than [`SETTLE`] ago is read again after that time and refused if its
+/// size or modification time moved meanwhile.
+pub fn read_checked(path: &Path) -> Result<Vec<u8>, PluginFileError> {
+    let read_err = |reason| PluginFileError::Read {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let before = stamp(path).map_err(read_err)?;
+    let young = before.1.elapsed().is_ok_and(|age| age < SETTLE) || before.1.elapsed().is_err();
+    if young {
+        std::thread::sleep(SETTLE);
+    }
+    let data = std::fs::read(path).map_err(read_err)?;
+    let after = stamp(path).map_err(read_err)?;
+    if after != before || after.0 != data.len() as u64 {
+        return Err(PluginFileError::Unstable {
+            path: path.to_path_buf(),
+        });
+    }
+    check_elf(&data).map_err(|reason| PluginFileError::Invalid {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    Ok(data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The running test binary is an ELF file of this machine (a PIE, so `ET_DYN`), which
+    /// gives a real, complete shared object to cut up without building a plug-in.
+    fn own_image() -> Vec<u8> {
+        std::fs::read(std::env::current_exe().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn complete_image_passes() {
+        let data = own_image();
+        let header = elf::FileHeader64::<Endianness>::parse(&*data).unwrap();
+        if header.e_type(Endianness::Little) != elf::ET_DYN {
+            // A non-PIE test binary would be refused for its type, which is tested below.
+            assert!(check_elf(&data).unwrap_err().contains("ET_DYN"));
+            return;
+        }
+        check_elf(&data).unwrap();
+    }
+
+    #[test]
+    fn truncated_image_is_refused_at_every_cut() {
+        let data = own_image();
+        for cut in [0, 3, 5000, 64 * 1024, data.len() / 2, data.len() - 1] {
+            let e = check_elf(&data[..cut]).expect_err(&format!("cut at {cut} passed"));
+            assert!(!e.is_empty());
+        }
+        let e = check_elf(&data[..5000]).unwrap_err();
+        assert!(e.contains("truncated"), "{e}");
+    }
+
+    #[test]
+    fn foreign_files_are_refused_with_the_reason() {
+        assert!(check_elf(b"").unwrap_err().contains("no ELF magic"));
+        assert!(
+            check_elf(b"#!/bin/sh\necho hi\n")
+                .unwrap_err()
+                .contains("no ELF magic")
+        );
+        let mut data = own_image();
+        // e_machine at offset 18 (little-endian u16): pretend an ARM (40) build.
+        data[18] = 40;
+        data[19] = 0;
+        let e = check_elf(&data).unwrap_err();
+        assert!(e.contains("machine"), "{e}");
+        let mut data = own_image();
+        // e_type at offset 16: a relocatable object (1) is not a shared object.
+        data[16] = 1;
+        data[17] = 0;
+        assert!(check_elf(&data).unwrap_err().contains("ET_DYN"));
+    }
+
+    #[test]
+    fn read_checked_names_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("libtrunc.so");
+        std::fs::write(&p, &own_image()[..5000]).unwrap();
+        let e = read_checked(&p).unwrap_err().to_string();
+        assert!(e.contains("libtrunc.so") && e.contains("truncated"), "{e}");
+        let missing = dir.path().join("libmissing.so");
+        let e = read_checked(&missing).unwrap_err().to_string();
+        assert!(e.contains("libmissing.so"), "{e}");
+    }
+}
