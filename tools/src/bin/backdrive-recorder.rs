@@ -2,7 +2,7 @@
 use clap::Parser;
 
 fn main() {
-    let args = backdrive_tools::recording::RecorderArgs::parse();
+    let args = backdrive_tools::cli::RecorderArgs::parse();
     if let Err(e) = backdrive_tools::recording::recorder_main(args) {
         // One line with the whole cause chain; the launcher shows it to the user.
         eprintln!("{e:#}");

@@ -1,0 +1,207 @@
+//! The command-line definitions (clap) of `backdrive` and `backdrive-recorder`; the commands
+//! themselves live in [`crate::cmd`].
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// backdrive: a shared-memory real-time control middleware with plug-in controllers.
+#[derive(Debug, Parser)]
+#[command(name = "backdrive", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Cmd,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Cmd {
+    /// Run one experiment: start the plant simulator and the scheduler, print a summary.
+    Run(RunArgs),
+    /// Show a running bench: active controller, loop rate, cycles, lateness, faults.
+    Status {
+        /// Instance of the running bench (printed by `backdrive run`).
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// List loaded and available controller plug-ins of a running bench.
+    List {
+        /// Instance of the running bench.
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Swap the controller of a running bench (bumplessly, at a cycle boundary).
+    Switch {
+        /// Plug-in name or path (or take it from --config).
+        plugin: Option<String>,
+        /// Parameters as RON, e.g. --params "(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)"
+        #[arg(long)]
+        params: Option<String>,
+        /// Take plug-in and parameters from this experiment file's `controller` section.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Instance of the running bench.
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Change parameters of the active controller of a running bench: name=value...
+    Set {
+        /// Assignments, e.g. k_p=40 k_d=0.3
+        #[arg(required = true)]
+        assignments: Vec<String>,
+        /// Instance of the running bench.
+        #[arg(long, env = "BACKDRIVE_INSTANCE")]
+        instance: String,
+        /// Print the answer as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Describe a recording: channels, counts, duration, cycle range, gaps, embedded config.
+    Info {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Print as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Export a recording as the per-cycle trace CSV (same columns as `run --trace`).
+    Export {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Output CSV.
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// Replay a recording's sensor samples against a controller and compare the commands.
+    Replay {
+        /// The MCAP file.
+        file: PathBuf,
+        /// Controller plug-in to replay against (default: the recorded one, with its changes).
+        #[arg(long)]
+        controller: Option<String>,
+        /// Its parameters (RON); with --controller, or alone to change the recorded one's.
+        #[arg(long)]
+        params: Option<String>,
+        /// Take the controller from this experiment file.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Record the replay as a new MCAP file.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the result as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// (internal) Replay driver process.
+    #[command(hide = true)]
+    ReplayDriver {
+        /// Resolved experiment (JSON).
+        #[arg(long)]
+        config: PathBuf,
+        /// Recording.
+        #[arg(long)]
+        recording: PathBuf,
+        /// Instance.
+        #[arg(long)]
+        instance: String,
+        /// Where to write the received commands.
+        #[arg(long)]
+        commands_out: PathBuf,
+    },
+    /// Run several experiments and write the paper's figures, metrics and traces into a folder.
+    Compare {
+        /// Experiment configs (RON); each becomes one method named after its file.
+        #[arg(required = true)]
+        configs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a field in every config, e.g. --set rate_hz=1000
+        #[arg(long = "set", value_name = "FIELD.PATH=VALUE")]
+        set: Vec<String>,
+        /// Runs at once (default: number of CPUs).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+    /// Measure the loop's round trip against a bare iceoryx2 ping-pong of the same payloads.
+    Bench {
+        /// Round trips per measurement.
+        #[arg(long, default_value_t = 20000)]
+        cycles: u64,
+        /// Scenario whose plant, rate and wall time are measured.
+        #[arg(long, default_value = "configs/paper/proposed.ron")]
+        scenario: PathBuf,
+    },
+    /// (internal) Echo side of `backdrive bench`.
+    #[command(hide = true)]
+    BenchPong {
+        /// Instance.
+        #[arg(long)]
+        instance: String,
+        /// Wait strategy as JSON.
+        #[arg(long)]
+        wait: String,
+        /// Number of pings.
+        #[arg(long)]
+        count: u64,
+    },
+}
+
+/// Arguments of `backdrive run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Experiment config (RON).
+    pub config: PathBuf,
+    /// Write one CSV row per control cycle here.
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
+    /// Write everything into this folder: `<name>.csv` (trace with `d_hat,omega_l_ref`),
+    /// `<name>.mcap` (recording), metrics and the figures (fig14/15/16, fig12 for observers).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Record every cycle (sensor, command, ground truth, loop statistics, events) to MCAP.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Override a config field by its path, e.g. --set disturbance.step.amplitude=0.03
+    #[arg(long = "set", value_name = "FIELD.PATH=VALUE")]
+    pub set: Vec<String>,
+    /// Override the mode.
+    #[arg(long, value_parser = ["lockstep", "realtime"])]
+    pub mode: Option<String>,
+    /// Override the duration [s].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Instance name (service namespace); default from the config, else unique per run.
+    #[arg(long)]
+    pub instance: Option<String>,
+}
+
+/// Arguments of the recorder process.
+#[derive(Debug, Parser)]
+#[command(
+    name = "backdrive-recorder",
+    about = "Records a bench's services to MCAP"
+)]
+pub struct RecorderArgs {
+    /// Resolved experiment (JSON from the launcher, or RON).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Instance to record.
+    #[arg(long)]
+    pub instance: String,
+    /// Output file.
+    #[arg(long)]
+    pub out: PathBuf,
+}

@@ -1,0 +1,170 @@
+//! `backdrive compare`: run several experiments through the real processes and regenerate the
+//! paper's Section IV figures and a metrics table.
+
+use crate::experiment::{load_experiment, preflight};
+use crate::launch::{LaunchOptions, launch};
+use crate::paper::analysis::{Metrics, Trace};
+use crate::paper::{Method, write_figures, write_metrics};
+use anyhow::{Context, bail};
+use backdrive_core::config::plugin_search_dirs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+/// Method names from config paths: the file stem, prefixed with its folder where stems clash.
+pub fn method_names(configs: &[PathBuf]) -> Vec<String> {
+    let stem = |p: &Path| {
+        p.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "method".into())
+    };
+    let stems: Vec<String> = configs.iter().map(|p| stem(p)).collect();
+    configs
+        .iter()
+        .zip(&stems)
+        .map(|(p, s)| {
+            if stems.iter().filter(|t| *t == s).count() > 1 {
+                let dir = p
+                    .parent()
+                    .and_then(|d| d.file_name())
+                    .map(|d| d.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                format!("{dir}_{s}")
+            } else {
+                s.clone()
+            }
+        })
+        .collect()
+}
+
+struct Progress {
+    total: usize,
+    done: usize,
+    running: Vec<String>,
+}
+
+impl Progress {
+    fn draw(&self) {
+        let width = 30;
+        let filled = width * self.done / self.total.max(1);
+        eprint!(
+            "\r[{}{}] {}/{} {:<50}",
+            "#".repeat(filled),
+            "-".repeat(width - filled),
+            self.done,
+            self.total,
+            if self.running.is_empty() {
+                "done".to_string()
+            } else {
+                format!("running: {}", self.running.join(", "))
+            }
+        );
+        let _ = std::io::stderr().flush();
+    }
+}
+
+/// Runs `methods` (up to `jobs` at once), writing `<out>/<name>.csv` traces.
+fn run_all(methods: &[Method], out: &Path, jobs: usize) -> anyhow::Result<()> {
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let progress = Mutex::new(Progress {
+        total: methods.len(),
+        done: 0,
+        running: Vec::new(),
+    });
+    let errors = Mutex::new(Vec::<String>::new());
+    progress.lock().unwrap().draw();
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1) {
+            s.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(m) = methods.get(i) else { break };
+                    {
+                        let mut p = progress.lock().unwrap();
+                        p.running.push(m.name.clone());
+                        p.draw();
+                    }
+                    let opts = LaunchOptions {
+                        trace: Some(out.join(format!("{}.csv", m.name))),
+                        extended_trace: true,
+                        plugin_dirs: plugin_search_dirs(&m.exp, m.config.parent()),
+                        forward_stderr: false,
+                        ..Default::default()
+                    };
+                    let inst = format!("cmp{}-{i}", std::process::id());
+                    if let Err(e) = launch(&m.exp, &inst, &opts, &stop) {
+                        errors.lock().unwrap().push(format!(
+                            "{} ({}): {e:#}",
+                            m.name,
+                            m.config.display()
+                        ));
+                    }
+                    let mut p = progress.lock().unwrap();
+                    p.running.retain(|n| n != &m.name);
+                    p.done += 1;
+                    p.draw();
+                }
+            });
+        }
+    });
+    eprintln!();
+    let errors = errors.into_inner().unwrap();
+    if !errors.is_empty() {
+        bail!(
+            "{} of {} runs failed:\n{}",
+            errors.len(),
+            methods.len(),
+            errors.join("\n")
+        );
+    }
+    Ok(())
+}
+
+/// Runs the comparison and writes everything into `out`.
+pub fn run(configs: &[PathBuf], out: &Path, set: &[String], jobs: usize) -> anyhow::Result<()> {
+    if configs.is_empty() {
+        bail!("give at least one config");
+    }
+    let names = method_names(configs);
+    let mut methods = Vec::new();
+    for (c, name) in configs.iter().zip(names) {
+        let (exp, _) = load_experiment(c, set, None, None)?;
+        preflight(
+            &exp,
+            &plugin_search_dirs(&exp, c.parent()),
+            &c.display().to_string(),
+        )?;
+        methods.push(Method {
+            name,
+            config: c.clone(),
+            exp,
+        });
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    run_all(&methods, out, jobs)?;
+    let traces: Vec<Trace> = methods
+        .iter()
+        .map(|m| Trace::read(&out.join(format!("{}.csv", m.name))))
+        .collect::<Result<_, _>>()?;
+    let rows: Vec<(Method, Metrics)> = methods
+        .iter()
+        .zip(&traces)
+        .map(|(m, t)| (m.clone(), Metrics::of(t, m.exp.plant.backlash_eps)))
+        .collect();
+    let md = write_metrics(out, &rows)?;
+    let figs = write_figures(out, &methods, &traces)?;
+    println!("{md}");
+    println!(
+        "wrote {}: {}.{{png,svg}}, metrics.csv, metrics.md, {}",
+        out.display(),
+        figs.join(".{png,svg}, "),
+        methods
+            .iter()
+            .map(|m| format!("{}.csv", m.name))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}

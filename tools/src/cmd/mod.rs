@@ -1,0 +1,9 @@
+//! One module per `backdrive` subcommand (the control commands `status`, `list`, `switch` and
+//! `set` are in the crate root).
+
+pub mod bench;
+pub mod compare;
+pub mod export;
+pub mod info;
+pub mod replay;
+pub mod run;

@@ -1,0 +1,191 @@
+//! `backdrive replay`: a recording's sensor samples replayed in lockstep against a controller
+//! (the recorded one with its changes, or another), and the commands compared.
+
+use crate::experiment::preflight;
+use crate::launch::{self, LaunchOptions, RunResult, launch, stop_flag};
+use crate::recording::{self, Recording};
+use anyhow::Context;
+use backdrive_core::config::{Experiment, Mode, plugin_search_dirs};
+use backdrive_core::sample::ActuatorCommand;
+use std::path::{Path, PathBuf};
+
+/// Runs `backdrive replay`; returns the exit code.
+pub fn run(
+    file: &Path,
+    controller: Option<String>,
+    params: Option<String>,
+    config: Option<PathBuf>,
+    out: Option<PathBuf>,
+    json: bool,
+) -> anyhow::Result<i32> {
+    let rec = Recording::read(file)?;
+    if let Some(e) = &rec.error {
+        eprintln!(
+            "warning: {} is truncated ({e}); replaying the complete part",
+            file.display()
+        );
+    }
+    let mut exp = rec.experiment()?;
+    let recorded_controller = exp.controller.plugin.clone();
+    let n = complete_cycles(&rec);
+    if n == 0 {
+        anyhow::bail!("{} has no complete cycles to replay", file.display());
+    }
+    exp.mode = Mode::Lockstep;
+    exp.duration_s = n as f64 / exp.rate_hz;
+    exp.instance = None;
+    // The recorded swaps and parameter changes, at their cycles, unless a controller is given.
+    exp.schedule = recording::schedule_from_events(&rec.events)
+        .into_iter()
+        .filter(|c| c.cycle < n as u64)
+        .collect();
+    choose_controller(&mut exp, controller, params.as_deref(), config.as_deref())?;
+    exp.validate("replay")?;
+    preflight(
+        &exp,
+        &plugin_search_dirs(&exp, None),
+        "replay (give --params for the controller)",
+    )?;
+    let (r, replayed) = replay(&exp, file, out.clone())?;
+    let (cycles, first, max, bit_identical) =
+        recording::compare_commands(&rec.command[..n], &replayed);
+    if json {
+        let v = serde_json::json!({
+            "recording": file,
+            "recorded_controller": recorded_controller,
+            "controller": exp.controller.plugin,
+            "params": exp.controller.params,
+            "replayed_changes": exp.schedule.len(),
+            "cycles": cycles,
+            "first_difference_cycle": first,
+            "max_abs_difference": max,
+            "identical": first.is_none() && cycles == n,
+            "bit_identical": bit_identical && cycles == n,
+            "out": out,
+            "scheduler": r.scheduler,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "replay of {} against {} {}",
+            file.display(),
+            exp.controller.plugin,
+            exp.controller.params
+        );
+        println!(
+            "  cycles             {cycles} (with {} recorded changes applied)",
+            exp.schedule.len()
+        );
+        print_verdict(first, max, bit_identical);
+        if let Some(o) = &out {
+            println!("  replay recorded to {}", o.display());
+        }
+    }
+    Ok(0)
+}
+
+/// The replayable prefix: cycles numbered from 0 without a gap, that also have a command.
+fn complete_cycles(rec: &Recording) -> usize {
+    rec.sensor
+        .iter()
+        .enumerate()
+        .take_while(|(k, s)| s.cycle == *k as u64)
+        .count()
+        .min(rec.command.len())
+}
+
+/// Applies `--config`, `--controller` and `--params`; any of them drops the recorded schedule.
+fn choose_controller(
+    exp: &mut Experiment,
+    controller: Option<String>,
+    params: Option<&str>,
+    config: Option<&Path>,
+) -> anyhow::Result<()> {
+    if let Some(c) = config {
+        let e = Experiment::load(c)?;
+        exp.controller = e.controller;
+        exp.schedule.clear();
+    }
+    let controller_given = controller.is_some();
+    if let Some(c) = controller {
+        exp.controller.plugin = c;
+        exp.controller.params = serde_json::json!({});
+        exp.schedule.clear();
+    }
+    let replace = controller_given || config.is_some();
+    if let Some(p) = params {
+        let v = backdrive_core::config::ron_to_json(p)
+            .map_err(|e| anyhow::anyhow!("--params `{p}`: {e}"))?;
+        let v = if v.is_null() {
+            serde_json::json!({})
+        } else {
+            v
+        };
+        // Alone, --params changes the recorded controller's parameters; with --controller or
+        // --config it gives the new controller's parameters in full.
+        exp.controller.params = if replace {
+            v
+        } else {
+            let mut merged = exp.controller.params.clone();
+            if let (Some(m), Some(c)) = (merged.as_object_mut(), v.as_object()) {
+                for (k, x) in c {
+                    m.insert(k.clone(), x.clone());
+                }
+            }
+            merged
+        };
+        exp.schedule.clear();
+    }
+    Ok(())
+}
+
+/// Runs the scheduler against the replay driver of `file`; returns the run and the commands
+/// the driver received, cycle by cycle.
+fn replay(
+    exp: &Experiment,
+    file: &Path,
+    out: Option<PathBuf>,
+) -> anyhow::Result<(RunResult, Vec<ActuatorCommand>)> {
+    let instance = exp.instance_or_default();
+    let tmp = std::env::temp_dir().join(format!(
+        "backdrive-replay-{}-commands.bin",
+        std::process::id()
+    ));
+    struct Remove(PathBuf);
+    impl Drop for Remove {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+    let _cleanup = Remove(tmp.clone());
+    let opts = LaunchOptions {
+        plugin_dirs: plugin_search_dirs(exp, None),
+        forward_stderr: false,
+        record: out,
+        driver: launch::Driver::Replay {
+            recording: file.to_path_buf(),
+            commands_out: tmp.clone(),
+        },
+        ..Default::default()
+    };
+    let stop = stop_flag();
+    let r = launch(exp, &instance, &opts, &stop)
+        .with_context(|| format!("replaying {}", file.display()))?;
+    let replayed = recording::read_commands(&tmp)?;
+    Ok((r, replayed))
+}
+
+/// The comparison's line of the text output.
+fn print_verdict(first: Option<u64>, max: f64, bit_identical: bool) {
+    match first {
+        None if bit_identical => {
+            println!("  commands           bit-identical to the recording")
+        }
+        None => println!(
+            "  commands           equal to the recording (differing only in the sign of zeros)"
+        ),
+        Some(c) => println!(
+            "  commands           differ from cycle {c} on; max |Δ torque_ref| = {max:.6e} Nm"
+        ),
+    }
+}

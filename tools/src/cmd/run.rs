@@ -1,0 +1,154 @@
+//! `backdrive run`: one experiment through the real processes, with its summary, and with
+//! `--out` the paper's metrics and figures of that one run.
+
+use crate::cli::RunArgs;
+use crate::experiment::{load_experiment, preflight};
+use crate::launch::{LaunchOptions, RunResult, launch, stop_flag};
+use crate::paper::analysis::{Metrics, Trace};
+use crate::paper::{Method, write_figures, write_metrics};
+use crate::summary::print_summary;
+use anyhow::Context;
+use backdrive_core::config::{Experiment, Override, plugin_search_dirs};
+use std::path::{Path, PathBuf};
+
+/// Runs `backdrive run`; returns the exit code (3: recording problem, 130: interrupted).
+pub fn run(a: RunArgs) -> anyhow::Result<i32> {
+    let (mut exp, overrides) = load_experiment(&a.config, &a.set, a.mode.as_deref(), a.duration)?;
+    if let Some(i) = &a.instance {
+        exp.instance = Some(i.clone());
+        exp.validate("--instance")?;
+    }
+    let instance = exp.instance_or_default();
+    preflight(
+        &exp,
+        &plugin_search_dirs(&exp, a.config.parent()),
+        &origin(&a.config, &overrides),
+    )?;
+    eprintln!(
+        "backdrive: running {} as instance `{instance}` ({} s, {:?}); control it with `backdrive status --instance {instance}`",
+        a.config.display(),
+        exp.duration_s,
+        exp.mode
+    );
+    let stem = a
+        .config
+        .file_stem()
+        .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
+    let (trace, record) = output_files(&a, &exp, &stem)?;
+    let opts = LaunchOptions {
+        trace: trace.clone(),
+        extended_trace: a.out.is_some() && a.trace.is_none(),
+        plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
+        forward_stderr: false,
+        record,
+        ..Default::default()
+    };
+    let stop = stop_flag();
+    let r = launch(&exp, &instance, &opts, &stop)
+        .with_context(|| format!("running {}", a.config.display()))?;
+    let written = match (&a.out, &trace) {
+        (Some(o), Some(t)) => write_paper_output(o, t, &stem, &a.config, &exp)?,
+        _ => Vec::new(),
+    };
+    report(&a, &overrides, trace.as_deref(), &written, &exp, &r);
+    if let Some(rec) = &r.recording
+        && let Some(p) = &rec.problem
+    {
+        eprintln!("warning: recording {}: {p}", rec.file.display());
+        return Ok(3);
+    }
+    Ok(if r.scheduler.interrupted || r.plant.interrupted {
+        130
+    } else {
+        0
+    })
+}
+
+/// Where the config came from, for error messages: the file, and the overrides if any.
+fn origin(config: &Path, overrides: &[Override]) -> String {
+    if overrides.is_empty() {
+        config.display().to_string()
+    } else {
+        let o: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+        format!("{} with --set {}", config.display(), o.join(" "))
+    }
+}
+
+/// The trace and recording files (the flags first, then `--out`, then the config's
+/// `outputs`), with their folders created.
+fn output_files(
+    a: &RunArgs,
+    exp: &Experiment,
+    stem: &str,
+) -> anyhow::Result<(Option<PathBuf>, Option<PathBuf>)> {
+    if let Some(o) = &a.out {
+        std::fs::create_dir_all(o).with_context(|| format!("cannot create {}", o.display()))?;
+    }
+    let out_trace = a.out.as_ref().map(|o| o.join(format!("{stem}.csv")));
+    let trace = a
+        .trace
+        .clone()
+        .or(out_trace)
+        .or_else(|| exp.outputs.trace.clone());
+    if let Some(dir) = trace.as_deref().and_then(Path::parent)
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create trace directory {}", dir.display()))?;
+    }
+    let record = a
+        .record
+        .clone()
+        .or_else(|| a.out.as_ref().map(|o| o.join(format!("{stem}.mcap"))))
+        .or_else(|| exp.outputs.record.clone());
+    Ok((trace, record))
+}
+
+/// With `--out`: the metrics and figures of this run; returns the PNG files written.
+fn write_paper_output(
+    out: &Path,
+    trace: &Path,
+    stem: &str,
+    config: &Path,
+    exp: &Experiment,
+) -> anyhow::Result<Vec<PathBuf>> {
+    let tr = Trace::read(trace)?;
+    let method = Method {
+        name: stem.to_string(),
+        config: config.to_path_buf(),
+        exp: exp.clone(),
+    };
+    let m = Metrics::of(&tr, exp.plant.backlash_eps);
+    write_metrics(out, &[(method.clone(), m)])?;
+    Ok(write_figures(out, &[method], &[tr])?
+        .into_iter()
+        .map(|f| out.join(format!("{f}.png")))
+        .collect())
+}
+
+/// Prints the result: one JSON object with `--json`, else the summary and the figures.
+fn report(
+    a: &RunArgs,
+    overrides: &[Override],
+    trace: Option<&Path>,
+    written: &[PathBuf],
+    exp: &Experiment,
+    r: &RunResult,
+) {
+    if a.json {
+        let v = serde_json::json!({
+            "config": a.config,
+            "overrides": overrides.iter().map(|o| o.to_string()).collect::<Vec<_>>(),
+            "trace": trace,
+            "figures": written,
+            "result": r,
+        });
+        println!("{v}");
+    } else {
+        print_summary(&a.config, overrides, trace, exp, r);
+        if !written.is_empty() {
+            let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+            println!("  figures        {} (and .svg)", names.join(", "));
+        }
+    }
+}

@@ -1,0 +1,353 @@
+//! Starts the processes of one bench run, supervises them and collects their summaries.
+//!
+//! The plant simulator and the scheduler are separate OS processes that find each other through
+//! iceoryx2 services namespaced by the instance name. If either fails, the other is stopped
+//! (SIGTERM, then SIGKILL after a grace period) and the failing child's own message is
+//! returned. Every child is reaped before [`launch`] returns, whatever happens.
+
+mod process;
+
+use anyhow::{Context, anyhow, bail};
+use backdrive_core::config::Experiment;
+use backdrive_core::stats::{PlantSummary, SchedulerSummary};
+use process::Proc;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// What one run produced.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunResult {
+    /// Instance name used.
+    pub instance: String,
+    /// Scheduler's summary.
+    pub scheduler: SchedulerSummary,
+    /// Plant simulator's summary.
+    pub plant: PlantSummary,
+    /// Wall time of the whole run including process start [s].
+    pub wall_s: f64,
+    /// The recording, if one was made, and how the recorder ended.
+    pub recording: Option<RecordingResult>,
+}
+
+/// How a recording went.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecordingResult {
+    /// The file.
+    pub file: PathBuf,
+    /// The recorder exited cleanly and finalised the file.
+    pub finalized: bool,
+    /// What went wrong, if anything.
+    pub problem: Option<String>,
+}
+
+/// Options of one launch.
+#[derive(Debug, Clone, Default)]
+pub struct LaunchOptions {
+    /// Per-cycle trace CSV.
+    pub trace: Option<PathBuf>,
+    /// Add `d_hat,omega_l_ref` columns to the trace.
+    pub extended_trace: bool,
+    /// Plug-in directories for the scheduler.
+    pub plugin_dirs: Vec<PathBuf>,
+    /// Forward the children's stderr lines to ours, prefixed.
+    pub forward_stderr: bool,
+    /// Record every service to this MCAP file (a recorder process alongside).
+    pub record: Option<PathBuf>,
+    /// What drives the bench.
+    pub driver: Driver,
+}
+
+/// The driver process of a run.
+#[derive(Debug, Clone, Default)]
+pub enum Driver {
+    /// The plant simulator.
+    #[default]
+    PlantSim,
+    /// Recorded sensor samples, cycle by cycle (`backdrive replay`).
+    Replay {
+        /// The recording.
+        recording: PathBuf,
+        /// Where the driver writes the commands it received.
+        commands_out: PathBuf,
+    },
+}
+
+/// Directory holding this executable and its sibling binaries and plug-ins.
+pub fn exe_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the running executable")?;
+    Ok(exe
+        .parent()
+        .ok_or_else(|| anyhow!("executable {} has no directory", exe.display()))?
+        .to_path_buf())
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let p = exe_dir()?.join(name);
+    if !p.is_file() {
+        bail!(
+            "cannot find {} next to this executable (build the whole workspace: cargo build --release --workspace)",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+/// Runs `exp` as instance `instance` with `opts`; `stop` aborts it early (SIGTERM to children).
+pub fn launch(
+    exp: &Experiment,
+    instance: &str,
+    opts: &LaunchOptions,
+    stop: &AtomicBool,
+) -> anyhow::Result<RunResult> {
+    let started = Instant::now();
+    let dir = std::env::temp_dir().join(format!("backdrive-{instance}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let _cleanup = RemoveDir(dir.clone());
+    let cfg = dir.join("experiment.json");
+    std::fs::write(&cfg, exp.to_json()?)
+        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let plant_json = dir.join("plant.json");
+    let sched_json = dir.join("scheduler.json");
+    let sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
+    let (driver_name, plant_cmd) = driver_command(&cfg, instance, &plant_json, opts)?;
+    // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
+    let mut recorder = match &opts.record {
+        Some(file) => Some(start_recorder(
+            exp,
+            &cfg,
+            instance,
+            file,
+            opts.forward_stderr,
+        )?),
+        None => None,
+    };
+    let mut procs = [
+        Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
+        Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
+    ];
+    let (failure, interrupted) = supervise(&mut procs, stop);
+    if failure.is_some() {
+        // Stop the surviving peer first: a driver still republishing its handshake would keep
+        // the recorder from ever going idle.
+        for p in procs.iter_mut() {
+            p.stop(Duration::from_secs(3));
+        }
+    }
+    // The bench is done (or failed): let the recorder drain and finalise its file.
+    let recording = recorder
+        .as_mut()
+        .map(|r| finish_recording(r, opts.record.clone().unwrap_or_default()));
+    if let Some(i) = failure {
+        bail!(failure_message(&mut procs, i, interrupted));
+    }
+    for p in procs.iter_mut() {
+        p.message();
+    }
+    let scheduler: SchedulerSummary = read_json(&sched_json)?;
+    let plant: PlantSummary = match opts.driver {
+        Driver::PlantSim => read_json(&plant_json)?,
+        Driver::Replay { .. } => PlantSummary::default(),
+    };
+    Ok(RunResult {
+        instance: instance.to_string(),
+        scheduler,
+        plant,
+        wall_s: started.elapsed().as_secs_f64(),
+        recording,
+    })
+}
+
+/// The scheduler's command line.
+fn scheduler_command(
+    cfg: &Path,
+    instance: &str,
+    summary: &Path,
+    opts: &LaunchOptions,
+) -> anyhow::Result<Command> {
+    let mut c = Command::new(sibling("backdrive-scheduler")?);
+    c.arg("--config")
+        .arg(cfg)
+        .arg("--instance")
+        .arg(instance)
+        .arg("--summary")
+        .arg(summary);
+    for d in &opts.plugin_dirs {
+        c.arg("--plugin-dir").arg(d);
+    }
+    Ok(c)
+}
+
+/// The driver's name and command line: the plant simulator or the replay driver.
+fn driver_command(
+    cfg: &Path,
+    instance: &str,
+    summary: &Path,
+    opts: &LaunchOptions,
+) -> anyhow::Result<(&'static str, Command)> {
+    Ok(match &opts.driver {
+        Driver::PlantSim => {
+            let mut c = Command::new(sibling("backdrive-plant-sim")?);
+            c.arg("--config")
+                .arg(cfg)
+                .arg("--instance")
+                .arg(instance)
+                .arg("--summary")
+                .arg(summary);
+            if let Some(t) = &opts.trace {
+                c.arg("--trace").arg(t);
+                if opts.extended_trace {
+                    c.arg("--extended-trace");
+                }
+            }
+            ("plant-sim", c)
+        }
+        Driver::Replay {
+            recording,
+            commands_out,
+        } => {
+            let mut c = Command::new(sibling("backdrive")?);
+            c.arg("replay-driver")
+                .arg("--config")
+                .arg(cfg)
+                .arg("--recording")
+                .arg(recording)
+                .arg("--instance")
+                .arg(instance)
+                .arg("--commands-out")
+                .arg(commands_out);
+            ("replay-driver", c)
+        }
+    })
+}
+
+/// Starts the recorder and waits for its "ready" (it has subscribed to every service).
+fn start_recorder(
+    exp: &Experiment,
+    cfg: &Path,
+    instance: &str,
+    file: &Path,
+    forward_stderr: bool,
+) -> anyhow::Result<Proc> {
+    let mut c = Command::new(sibling("backdrive-recorder")?);
+    c.arg("--config")
+        .arg(cfg)
+        .arg("--instance")
+        .arg(instance)
+        .arg("--out")
+        .arg(file)
+        .stdout(Stdio::piped());
+    let mut p = Proc::spawn_with("recorder", &mut c, forward_stderr)?;
+    let out = p.child.stdout.take().expect("stdout is piped");
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(out).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    match rx.recv_timeout(Duration::from_secs_f64(exp.startup_timeout_s)) {
+        Ok(l) if l.trim() == "ready" => Ok(p),
+        _ => {
+            p.stop(Duration::from_secs(2));
+            bail!("recorder did not start: {}", p.message());
+        }
+    }
+}
+
+/// Waits until both children exit or one fails; `stop` sends them SIGTERM. Returns the index
+/// of the failed child, if one failed, and whether the run was interrupted.
+fn supervise(procs: &mut [Proc; 2], stop: &AtomicBool) -> (Option<usize>, bool) {
+    let mut interrupted = false;
+    let failure = loop {
+        if stop.load(Ordering::Relaxed) && !interrupted {
+            interrupted = true;
+            for p in procs.iter() {
+                p.signal(libc::SIGTERM);
+            }
+        }
+        let st: Vec<_> = procs.iter_mut().map(|p| p.poll()).collect();
+        if let Some(i) = st.iter().position(|s| s.is_some_and(|s| !s.success())) {
+            break Some(i);
+        }
+        if st.iter().all(|s| s.is_some()) {
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    (failure, interrupted)
+}
+
+/// Asks the recorder to drain and finalise `file` (SIGINT), waits for it, and says how it went.
+fn finish_recording(r: &mut Proc, file: PathBuf) -> RecordingResult {
+    let died_early = r.poll();
+    r.signal(libc::SIGINT);
+    let t = Instant::now();
+    while r.poll().is_none() && t.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    r.stop(Duration::from_secs(2));
+    let ok = died_early.is_none() && r.status.is_some_and(|s| s.success());
+    let msg = r.message();
+    RecordingResult {
+        file,
+        finalized: ok,
+        problem: (!ok).then(|| {
+            format!(
+                "recorder ended with {} before the run finished{}",
+                r.status.map_or("no status".into(), |s| s.to_string()),
+                if msg.is_empty() {
+                    String::new()
+                } else {
+                    format!(": {msg}")
+                }
+            )
+        }),
+    }
+}
+
+/// The error of a run whose child `i` failed: its message, and its peer's unless interrupted.
+fn failure_message(procs: &mut [Proc; 2], i: usize, interrupted: bool) -> String {
+    // Give the peer a moment to report its own view, then stop it.
+    for p in procs.iter_mut() {
+        p.stop(Duration::from_secs(3));
+    }
+    let msg = procs[i].message();
+    let code = procs[i].status.and_then(|s| s.code());
+    let other = procs[1 - i].message();
+    let mut text = format!(
+        "{} failed (exit {}): {}",
+        procs[i].name,
+        code.map_or("signal".to_string(), |c| c.to_string()),
+        if msg.is_empty() { "no message" } else { &msg }
+    );
+    if !other.is_empty() && !interrupted {
+        text.push_str(&format!("\n{} said: {}", procs[1 - i].name, other));
+    }
+    text
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(p)
+        .with_context(|| format!("child wrote no summary {}", p.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("bad summary {}", p.display()))
+}
+
+struct RemoveDir(PathBuf);
+
+impl Drop for RemoveDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A flag raised by SIGINT/SIGTERM to this process.
+pub fn stop_flag() -> Arc<AtomicBool> {
+    let f = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let _ = signal_hook::flag::register(sig, Arc::clone(&f));
+    }
+    f
+}

@@ -1,0 +1,118 @@
+//! One child process of a bench run: started with its stderr captured, polled, signalled,
+//! and always reaped.
+
+use anyhow::Context;
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// A supervised child; dropping it stops and reaps the child.
+pub(super) struct Proc {
+    pub(super) name: &'static str,
+    pub(super) child: Child,
+    stderr: Arc<Mutex<String>>,
+    reader: Option<std::thread::JoinHandle<()>>,
+    pub(super) status: Option<std::process::ExitStatus>,
+}
+
+impl Proc {
+    pub(super) fn spawn(
+        name: &'static str,
+        mut cmd: Command,
+        forward: bool,
+    ) -> anyhow::Result<Self> {
+        Self::spawn_with(name, cmd.stdout(Stdio::null()), forward)
+    }
+
+    pub(super) fn spawn_with(
+        name: &'static str,
+        cmd: &mut Command,
+        forward: bool,
+    ) -> anyhow::Result<Self> {
+        cmd.stdin(Stdio::null()).stderr(Stdio::piped());
+        // If the launcher dies (even by SIGKILL), its children get SIGTERM and shut down
+        // cleanly instead of running on as orphans.
+        // SAFETY: prctl is async-signal-safe and touches only the child being set up.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(cmd, || {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        let mut child = cmd
+            .spawn()
+            .with_context(|| format!("cannot start {name} ({:?})", cmd.get_program()))?;
+        let pipe = child.stderr.take().expect("stderr is piped");
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let sink = Arc::clone(&stderr);
+        let reader = std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                if forward {
+                    eprintln!("[{name}] {line}");
+                }
+                let mut s = sink.lock().unwrap_or_else(|e| e.into_inner());
+                s.push_str(&line);
+                s.push('\n');
+            }
+        });
+        Ok(Self {
+            name,
+            child,
+            stderr,
+            reader: Some(reader),
+            status: None,
+        })
+    }
+
+    pub(super) fn poll(&mut self) -> Option<std::process::ExitStatus> {
+        if self.status.is_none()
+            && let Ok(Some(st)) = self.child.try_wait()
+        {
+            self.status = Some(st);
+        }
+        self.status
+    }
+
+    pub(super) fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: kill(2) on our own child's pid; harmless if it already exited.
+            unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// Stops the child (SIGTERM, then SIGKILL after `grace`) and reaps it.
+    pub(super) fn stop(&mut self, grace: Duration) {
+        if self.poll().is_some() {
+            return;
+        }
+        self.signal(libc::SIGTERM);
+        let t = Instant::now();
+        while self.poll().is_none() && t.elapsed() < grace {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if self.poll().is_none() {
+            let _ = self.child.kill();
+            self.status = self.child.wait().ok();
+        }
+    }
+
+    pub(super) fn message(&mut self) -> String {
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        let s = self
+            .stderr
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        s.trim().to_string()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // Never leave a child behind, even on an early return or a panic in the caller.
+        self.stop(Duration::from_secs(2));
+    }
+}

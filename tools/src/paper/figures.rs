@@ -1,0 +1,206 @@
+//! The paper's Section IV figures from the traces of a comparison: Fig. 14 (load-side
+//! velocity), Fig. 15 (torsional angle), Fig. 16 (joint and load-side torque) and, when a
+//! disturbance-observer controller is among the methods, Fig. 12 (its force estimate).
+
+use super::Method;
+use super::analysis::Trace;
+use super::plots::{PALETTE, Panel, Series, figure};
+use plotters::style::RGBColor;
+use std::path::Path;
+
+fn series(
+    name: &str,
+    color: RGBColor,
+    dashed: bool,
+    t: &[f64],
+    y: impl Iterator<Item = f64>,
+) -> Series {
+    Series {
+        name: name.to_string(),
+        color,
+        dashed,
+        points: t.iter().copied().zip(y).collect(),
+    }
+}
+
+fn panel(title: &str, y_label: &str) -> Panel {
+    Panel {
+        title: title.into(),
+        y_label: y_label.into(),
+        series: Vec::new(),
+    }
+}
+
+/// The colour of method `i`.
+fn color(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
+const BLACK: RGBColor = RGBColor(0, 0, 0);
+const GREY: RGBColor = RGBColor(120, 120, 120);
+
+/// Writes the figures of `methods` (with their traces) into `out`; returns the figure names.
+pub fn write_figures(
+    out: &Path,
+    methods: &[Method],
+    traces: &[Trace],
+) -> anyhow::Result<Vec<String>> {
+    let mut written = Vec::new();
+    fig14(out, methods, traces)?;
+    written.push("fig14".to_string());
+    fig15(out, methods, traces)?;
+    written.push("fig15".to_string());
+    fig16(out, methods, traces)?;
+    written.push("fig16".to_string());
+    if fig12(out, methods, traces)? {
+        written.push("fig12".to_string());
+    }
+    Ok(written)
+}
+
+/// Fig. 14: ω_L and its error from the model response.
+fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
+    let t0 = traces[0].need("t")?;
+    let mut a = panel("(a) ω_L responses", "ω_L [rad/s]");
+    let mut b = panel(
+        "(b) ω_L errors from the model response",
+        "ω_L − ω_model [rad/s]",
+    );
+    for (i, (m, tr)) in methods.iter().zip(traces).enumerate() {
+        let t = tr.need("t")?;
+        let (wl, wm) = (tr.need("omega_l")?, tr.need("omega_model")?);
+        a.series
+            .push(series(&m.name, color(i), false, t, wl.iter().copied()));
+        b.series.push(series(
+            &m.name,
+            color(i),
+            false,
+            t,
+            wl.iter().zip(wm).map(|(x, y)| x - y),
+        ));
+    }
+    a.series.push(series(
+        "Model 1/(J_L s + D_L)",
+        BLACK,
+        true,
+        t0,
+        traces[0].need("omega_model")?.iter().copied(),
+    ));
+    figure(
+        &out.join("fig14"),
+        "Fig. 14 — load-side velocity",
+        "time [s]",
+        &[a, b],
+    )
+}
+
+/// Fig. 15: Δθ with the backlash limits.
+fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
+    let t0 = traces[0].need("t")?;
+    let mut p = panel("Δθ responses (dashed: ±ε)", "Δθ = θ_M − θ_L [mrad]");
+    for (i, (m, tr)) in methods.iter().zip(traces).enumerate() {
+        p.series.push(series(
+            &m.name,
+            color(i),
+            false,
+            tr.need("t")?,
+            tr.need("dtheta")?.iter().map(|x| x * 1e3),
+        ));
+    }
+    let eps = methods[0].exp.plant.backlash_eps * 1e3;
+    p.series
+        .push(series("+ε", GREY, true, t0, t0.iter().map(|_| eps)));
+    p.series
+        .push(series("−ε", GREY, true, t0, t0.iter().map(|_| -eps)));
+    figure(
+        &out.join("fig15"),
+        "Fig. 15 — torsional angle",
+        "time [s]",
+        &[p],
+    )
+}
+
+/// Fig. 16: shaft torque and load-side torque T_L = T_s + d_L.
+fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
+    let t0 = traces[0].need("t")?;
+    let mut a = panel("(a) joint torque T_s", "T_s [Nm]");
+    let mut b = panel("(b) load-side torque T_L = T_s + d_L", "T_L [Nm]");
+    for (i, (m, tr)) in methods.iter().zip(traces).enumerate() {
+        let t = tr.need("t")?;
+        let (ts, dl) = (tr.need("shaft_torque")?, tr.need("d_l")?);
+        a.series
+            .push(series(&m.name, color(i), false, t, ts.iter().copied()));
+        b.series.push(series(
+            &m.name,
+            color(i),
+            false,
+            t,
+            ts.iter().zip(dl).map(|(x, y)| x + y),
+        ));
+    }
+    b.series.push(series(
+        "d_L",
+        BLACK,
+        true,
+        t0,
+        traces[0].need("d_l")?.iter().copied(),
+    ));
+    figure(
+        &out.join("fig16"),
+        "Fig. 16 — joint and load-side torque",
+        "time [s]",
+        &[a, b],
+    )
+}
+
+/// Fig. 12: observer estimates against d_L, one panel per DOB method; false if there is none.
+fn fig12(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<bool> {
+    let mut panels = Vec::new();
+    let mut dobs: Vec<(usize, &Method, &Trace)> = methods
+        .iter()
+        .zip(traces)
+        .enumerate()
+        .filter(|(_, (m, _))| m.exp.controller.plugin == "impedance_dob")
+        .map(|(i, (m, t))| (i, m, t))
+        .collect();
+    // As in the paper: (a) rigid body model, (b) two-inertia model.
+    dobs.sort_by_key(|(_, m, _)| m.exp.controller.params["observer"] != "rigid");
+    for (i, m, tr) in dobs {
+        let observer = m.exp.controller.params["observer"]
+            .as_str()
+            .unwrap_or("?")
+            .replace('_', "-");
+        let t = tr.need("t")?;
+        let letter = (b'a' + panels.len() as u8) as char;
+        panels.push(Panel {
+            title: format!("({letter}) {} — {observer} model based DOB", m.name),
+            y_label: "torque [Nm]".into(),
+            series: vec![
+                series(
+                    "d_hat (estimate)",
+                    color(i),
+                    false,
+                    t,
+                    tr.need("d_hat")?.iter().copied(),
+                ),
+                series(
+                    "d_L (true)",
+                    BLACK,
+                    true,
+                    t,
+                    tr.need("d_l")?.iter().copied(),
+                ),
+            ],
+        });
+    }
+    if panels.is_empty() {
+        return Ok(false);
+    }
+    figure(
+        &out.join("fig12"),
+        "Fig. 12 — force estimation by DOB",
+        "time [s]",
+        &panels,
+    )?;
+    Ok(true)
+}

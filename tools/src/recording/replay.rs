@@ -1,0 +1,140 @@
+//! Replaying a recording: the driver that publishes recorded samples in place of the plant,
+//! the recorded changes as a schedule, and the comparison of replayed with recorded commands.
+
+use super::reader::Recording;
+use super::schema::{bytes_of, from_bytes};
+use anyhow::{Context, bail};
+use backdrive_core::sample::{ActuatorCommand, GroundTruth, SensorSample};
+use std::path::Path;
+
+/// Replay driver: publishes recorded samples in place of the plant.
+pub struct ReplayBackend {
+    samples: Vec<SensorSample>,
+    /// Commands received, by cycle.
+    pub commands: Vec<ActuatorCommand>,
+}
+
+impl ReplayBackend {
+    /// A driver replaying `samples` (cycle k at index k).
+    pub fn new(samples: Vec<SensorSample>) -> Self {
+        let n = samples.len();
+        Self {
+            samples,
+            commands: vec![ActuatorCommand::default(); n],
+        }
+    }
+}
+
+impl backdrive_core::driver::Backend for ReplayBackend {
+    fn sense(&mut self, cycle: u64, _time: f64) -> (SensorSample, Option<GroundTruth>) {
+        let mut s = self.samples[cycle as usize];
+        s.status &= !backdrive_core::sample::SENSOR_LAST; // the driver sets it itself
+        (s, None)
+    }
+    fn actuate(&mut self, cycle: u64, cmd: &ActuatorCommand) {
+        if let Some(c) = self.commands.get_mut(cycle as usize) {
+            *c = *cmd;
+        }
+    }
+    fn advance(&mut self, _dt: f64) {}
+}
+
+/// Hidden `backdrive replay-driver`: runs the replay backend, writes the commands it got.
+pub fn replay_driver(
+    config: &Path,
+    recording: &Path,
+    instance: &str,
+    commands_out: &Path,
+) -> anyhow::Result<()> {
+    let exp = backdrive_plant_sim::read_experiment(config)?;
+    let r = Recording::read(recording)?;
+    let n = exp.cycles() as usize;
+    let samples: Vec<SensorSample> = r.sensor.into_iter().take(n).collect();
+    if samples.len() < n {
+        bail!(
+            "{}: {} sensor samples, the replay needs {n}",
+            recording.display(),
+            samples.len()
+        );
+    }
+    for (k, s) in samples.iter().enumerate() {
+        if s.cycle != k as u64 {
+            bail!(
+                "{}: sensor samples are not contiguous at cycle {k} (found {}); replay needs every cycle",
+                recording.display(),
+                s.cycle
+            );
+        }
+    }
+    let mut b = ReplayBackend::new(samples);
+    let report = backdrive_core::driver::run_driver(
+        &mut b,
+        &exp,
+        instance,
+        &format!("backdrive-replay-{instance}"),
+    )?;
+    let mut out =
+        Vec::with_capacity(report.cycles as usize * std::mem::size_of::<ActuatorCommand>());
+    for c in &b.commands[..report.cycles as usize] {
+        out.extend_from_slice(bytes_of(c));
+    }
+    std::fs::write(commands_out, out)
+        .with_context(|| format!("cannot write {}", commands_out.display()))?;
+    Ok(())
+}
+
+/// Reads the commands file of a replay driver.
+pub fn read_commands(path: &Path) -> anyhow::Result<Vec<ActuatorCommand>> {
+    let b = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(b.chunks_exact(std::mem::size_of::<ActuatorCommand>())
+        .filter_map(from_bytes)
+        .collect())
+}
+
+/// Recorded swaps and parameter changes as a schedule for the replay.
+pub fn schedule_from_events(
+    events: &[serde_json::Value],
+) -> Vec<backdrive_core::config::ScheduledChange> {
+    use backdrive_core::config::{Change, ControllerConfig, ScheduledChange};
+    let mut out = Vec::new();
+    for e in events {
+        let cycle = e["cycle"].as_u64().unwrap_or(0);
+        let d = &e["detail"];
+        let change = match e["kind"].as_str() {
+            Some("switch") => Change::Switch(ControllerConfig {
+                plugin: d["plugin"].as_str().unwrap_or("").to_string(),
+                params: d["params"].clone(),
+            }),
+            Some("set") => Change::Set(d["params"].clone()),
+            _ => continue,
+        };
+        if cycle > 0 {
+            out.push(ScheduledChange { cycle, change });
+        }
+    }
+    out
+}
+
+/// Compares replayed torque commands with recorded ones: (cycles compared, first cycle whose
+/// value differs, max |Δ torque_ref|, every bit equal). −0.0 and +0.0 count as the same value.
+pub fn compare_commands(
+    recorded: &[ActuatorCommand],
+    replayed: &[ActuatorCommand],
+) -> (usize, Option<u64>, f64, bool) {
+    let n = recorded.len().min(replayed.len());
+    let mut first = None;
+    let mut max = 0.0f64;
+    let mut bits = true;
+    for k in 0..n {
+        let (a, b) = (&recorded[k], &replayed[k]);
+        for (x, y) in a.torque_ref.iter().zip(&b.torque_ref) {
+            bits &= x.to_bits() == y.to_bits();
+            let same = x == y || (x.is_nan() && y.is_nan());
+            if !same {
+                first.get_or_insert(a.cycle);
+                max = max.max((x - y).abs());
+            }
+        }
+    }
+    (n, first, max, bits)
+}

@@ -1,0 +1,124 @@
+//! The human-readable summary `backdrive run` prints at the end of a run.
+
+use crate::launch::RunResult;
+use backdrive_core::config::{Experiment, Mode, Override};
+use backdrive_core::stats::{PlantSummary, SchedulerSummary};
+use std::path::Path;
+
+/// Prints the summary of run `r` of `config` (with `overrides`) on stdout.
+pub fn print_summary(
+    config: &Path,
+    overrides: &[Override],
+    trace: Option<&Path>,
+    exp: &Experiment,
+    r: &RunResult,
+) {
+    let s = &r.scheduler;
+    println!(
+        "backdrive run {}  (instance {})",
+        config.display(),
+        r.instance
+    );
+    if !overrides.is_empty() {
+        let o: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
+        println!("  overrides      {}", o.join(" "));
+    }
+    println!("  controller     {} ({})", s.controller, s.controller_path);
+    print_loop(s, &r.plant, exp.mode);
+    println!(
+        "  wall time      {:.3} s (loop), {:.3} s (whole run)",
+        s.wall_s, r.wall_s
+    );
+    print_changes(s);
+    print_plant(&r.plant);
+    if let Some(t) = trace {
+        println!("  trace          {}", t.display());
+    }
+    if let Some(rec) = &r.recording {
+        println!(
+            "  recording      {}{}",
+            rec.file.display(),
+            if rec.finalized {
+                ""
+            } else {
+                " (NOT finalised: see warning)"
+            }
+        );
+    }
+}
+
+/// Rate, cycles and timing of the loop; lateness only in real time.
+fn print_loop(s: &SchedulerSummary, p: &PlantSummary, mode: Mode) {
+    println!(
+        "  loop           {:.0} Hz {}, {} cycles, {} missed deadlines{}",
+        s.rate_hz,
+        s.mode,
+        s.cycles,
+        s.missed_deadlines,
+        if s.interrupted { ", INTERRUPTED" } else { "" }
+    );
+    println!(
+        "  compute        p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
+        s.compute.p50_us, s.compute.p99_us, s.compute.max_us
+    );
+    println!(
+        "  cycle time     p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs  (sample to sample, through the plant)",
+        s.cycle_time.p50_us, s.cycle_time.p99_us, s.cycle_time.max_us
+    );
+    if mode == Mode::Realtime {
+        println!(
+            "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}, plant missed {} commands",
+            s.lateness.p50_us,
+            s.lateness.p99_us,
+            s.lateness.max_us,
+            s.stale_samples,
+            p.commands_missed
+        );
+    }
+}
+
+/// Controller changes and faults, when there were any.
+fn print_changes(s: &SchedulerSummary) {
+    if s.swaps + s.param_changes + s.refused_changes > 0 {
+        println!(
+            "  changes        {} swaps, {} parameter changes, {} refused; request-to-active ≤ {} cycles (mean {:.1}); worst compute {:.1} µs on change cycles vs {:.1} µs ordinary; active at end: {}",
+            s.swaps,
+            s.param_changes,
+            s.refused_changes,
+            s.change_latency_cycles_max,
+            s.change_latency_cycles_mean,
+            s.change_compute.max_us,
+            s.compute.max_us,
+            s.final_controller
+        );
+    }
+    if let Some((k, m)) = &s.first_fault {
+        println!(
+            "  FAULT          {} faulted cycles, first at cycle {k}: {m}",
+            s.faults
+        );
+    }
+}
+
+/// How the plant moved: backlash and load-side velocity against the model.
+fn print_plant(p: &PlantSummary) {
+    println!(
+        "  backlash       max |Δθ| {:.3} mrad vs ε {:.3} mrad: {}",
+        p.max_abs_dtheta * 1e3,
+        p.backlash_eps * 1e3,
+        if p.within_backlash {
+            "stays within"
+        } else {
+            "LEAVES the backlash"
+        }
+    );
+    let rel = if p.omega_model_peak > 0.0 {
+        100.0 * p.omega_l_max_error / p.omega_model_peak
+    } else {
+        0.0
+    };
+    println!(
+        "  ω_L vs model   RMS error {:.3e} rad/s, max {:.3e} rad/s ({:.2} % of the model's peak {:.3} rad/s)",
+        p.omega_l_rms_error, p.omega_l_max_error, rel, p.omega_model_peak
+    );
+}
