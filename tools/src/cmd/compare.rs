@@ -168,3 +168,25 @@ pub fn run(configs: &[PathBuf], out: &Path, set: &[String], jobs: usize) -> anyh
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::method_names;
+    use std::path::PathBuf;
+
+    #[test]
+    fn methods_are_named_by_stem_and_by_folder_where_stems_clash() {
+        let configs: Vec<PathBuf> = [
+            "paper/proposed.ron",
+            "paper/1khz/proposed.ron",
+            "x/conv1.ron",
+        ]
+        .iter()
+        .map(PathBuf::from)
+        .collect();
+        assert_eq!(
+            method_names(&configs),
+            ["paper_proposed", "1khz_proposed", "conv1"]
+        );
+    }
+}

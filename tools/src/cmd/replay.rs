@@ -189,3 +189,79 @@ fn print_verdict(first: Option<u64>, max: f64, bit_identical: bool) {
         ),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use backdrive_core::config::{Change, ScheduledChange};
+    use backdrive_core::sample::SensorSample;
+
+    /// The paper's DOB experiment with one recorded parameter change.
+    fn recorded() -> Experiment {
+        let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/conv1.ron");
+        let mut exp = Experiment::load(&cfg).unwrap();
+        exp.schedule = vec![ScheduledChange {
+            cycle: 10,
+            change: Change::Set(serde_json::json!({"k_p": 1.0})),
+        }];
+        exp
+    }
+
+    #[test]
+    fn params_alone_change_the_recorded_controllers_and_drop_the_schedule() {
+        let mut exp = recorded();
+        let before = exp.controller.params.clone();
+        choose_controller(&mut exp, None, Some("(k_p: 9.5)"), None).unwrap();
+        assert_eq!(exp.controller.plugin, "impedance_dob");
+        assert_eq!(exp.controller.params["k_p"], 9.5);
+        assert_eq!(exp.controller.params["observer"], before["observer"]);
+        assert!(exp.schedule.is_empty());
+    }
+
+    #[test]
+    fn a_controller_with_params_replaces_the_recorded_one_in_full() {
+        let mut exp = recorded();
+        choose_controller(
+            &mut exp,
+            Some("pd_torsional".into()),
+            Some("(k_p: 2.0)"),
+            None,
+        )
+        .unwrap();
+        assert_eq!(exp.controller.plugin, "pd_torsional");
+        assert_eq!(exp.controller.params, serde_json::json!({"k_p": 2.0}));
+        assert!(exp.schedule.is_empty());
+    }
+
+    #[test]
+    fn nothing_given_keeps_the_recorded_controller_and_its_changes() {
+        let mut exp = recorded();
+        let before = exp.controller.clone();
+        choose_controller(&mut exp, None, None, None).unwrap();
+        assert_eq!(exp.controller, before);
+        assert_eq!(exp.schedule.len(), 1);
+    }
+
+    #[test]
+    fn bad_params_are_refused_with_the_text() {
+        let mut exp = recorded();
+        let e = choose_controller(&mut exp, None, Some("(k_p: "), None).unwrap_err();
+        assert!(e.to_string().contains("--params `(k_p: `"), "{e}");
+    }
+
+    #[test]
+    fn only_the_gapless_prefix_with_commands_is_replayed() {
+        let sample = |cycle| SensorSample {
+            cycle,
+            ..Default::default()
+        };
+        let mut rec = Recording {
+            sensor: [0, 1, 2, 4, 5].into_iter().map(sample).collect(),
+            command: vec![ActuatorCommand::default(); 5],
+            ..Default::default()
+        };
+        assert_eq!(complete_cycles(&rec), 3);
+        rec.command.truncate(2);
+        assert_eq!(complete_cycles(&rec), 2);
+    }
+}

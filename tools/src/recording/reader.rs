@@ -265,3 +265,27 @@ pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::Trac
         })
         .collect())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::gaps;
+
+    #[test]
+    fn gaps_gives_the_range_and_the_missing_cycles() {
+        assert_eq!(gaps([2u64, 3, 6, 7, 9].into_iter()), (Some((2, 9)), 3));
+        assert_eq!(gaps([5u64].into_iter()), (Some((5, 5)), 0));
+        assert_eq!(gaps(std::iter::empty()), (None, 0));
+    }
+
+    #[test]
+    fn a_file_that_is_not_mcap_is_refused_by_name() {
+        let p = std::env::temp_dir().join(format!("backdrive-not-mcap-{}.txt", std::process::id()));
+        std::fs::write(&p, "hello, world").unwrap();
+        let e = super::Recording::read(&p).unwrap_err().to_string();
+        std::fs::remove_file(&p).unwrap();
+        assert!(
+            e.contains("is not an MCAP file") && e.contains(&*p.to_string_lossy()),
+            "{e}"
+        );
+    }
+}

@@ -138,3 +138,87 @@ pub fn compare_commands(
     }
     (n, first, max, bits)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use backdrive_core::config::Change;
+
+    fn command(cycle: u64, torque: f64) -> ActuatorCommand {
+        let mut c = ActuatorCommand {
+            cycle,
+            ..Default::default()
+        };
+        c.torque_ref[0] = torque;
+        c
+    }
+
+    #[test]
+    fn equal_commands_compare_bit_identical() {
+        let a = [command(0, 0.5), command(1, -1.25)];
+        assert_eq!(compare_commands(&a, &a), (2, None, 0.0, true));
+    }
+
+    #[test]
+    fn signed_zeros_are_equal_but_not_bit_identical() {
+        let (n, first, max, bits) = compare_commands(
+            &[command(0, 0.0), command(1, f64::NAN)],
+            &[command(0, -0.0), command(1, f64::NAN)],
+        );
+        assert_eq!((n, first, bits), (2, None, false));
+        assert_eq!(max, 0.0);
+    }
+
+    #[test]
+    fn first_difference_and_largest_are_reported() {
+        let rec = [command(0, 1.0), command(1, 2.0), command(2, 3.0)];
+        let rep = [command(0, 1.0), command(1, 2.5), command(2, 1.0)];
+        let (n, first, max, bits) = compare_commands(&rec, &rep);
+        assert_eq!((n, first, bits), (3, Some(1), false));
+        assert_relative_eq!(max, 2.0);
+    }
+
+    #[test]
+    fn a_shorter_replay_is_compared_over_its_length() {
+        let rec = [command(0, 1.0), command(1, 2.0)];
+        assert_eq!(compare_commands(&rec, &rec[..1]).0, 1);
+    }
+
+    #[test]
+    fn swaps_and_sets_become_the_schedule_and_other_events_do_not() {
+        let events: Vec<serde_json::Value> = vec![
+            serde_json::json!({"cycle": 0, "kind": "switch", "detail": {"plugin": "a", "params": {}}}),
+            serde_json::json!({"cycle": 10, "kind": "switch", "detail": {"plugin": "pd", "params": {"k_p": 2.0}}}),
+            serde_json::json!({"cycle": 20, "kind": "refused", "detail": {"reason": "x"}}),
+            serde_json::json!({"cycle": 30, "kind": "set", "detail": {"params": {"k_d": 0.5}}}),
+            serde_json::json!({"cycle": 40, "kind": "fault", "detail": {}}),
+        ];
+        let s = schedule_from_events(&events);
+        assert_eq!(s.len(), 2);
+        assert_eq!(s[0].cycle, 10);
+        match &s[0].change {
+            Change::Switch(c) => {
+                assert_eq!(c.plugin, "pd");
+                assert_eq!(c.params, serde_json::json!({"k_p": 2.0}));
+            }
+            other => panic!("expected a switch, got {other:?}"),
+        }
+        assert_eq!(s[1].cycle, 30);
+        assert_eq!(s[1].change, Change::Set(serde_json::json!({"k_d": 0.5})));
+    }
+
+    #[test]
+    fn commands_file_round_trips() {
+        let p =
+            std::env::temp_dir().join(format!("backdrive-test-{}-cmds.bin", std::process::id()));
+        let cmds = [command(0, 1.5), command(1, -2.0)];
+        let bytes: Vec<u8> = cmds.iter().flat_map(|c| bytes_of(c).to_vec()).collect();
+        std::fs::write(&p, bytes).unwrap();
+        let back = read_commands(&p).unwrap();
+        std::fs::remove_file(&p).unwrap();
+        assert_eq!(back.len(), 2);
+        assert_eq!(back[1].cycle, 1);
+        assert_eq!(back[1].torque_ref[0], -2.0);
+    }
+}

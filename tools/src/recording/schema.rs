@@ -73,3 +73,32 @@ pub fn from_bytes<T: Pod>(b: &[u8]) -> Option<T> {
     // the buffer's alignment.
     Some(unsafe { std::ptr::read_unaligned(b.as_ptr().cast::<T>()) })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_payload_round_trips_through_its_bytes() {
+        let mut s = SensorSample {
+            cycle: 42,
+            time: 0.125,
+            joint_count: 1,
+            status: 3,
+            ..Default::default()
+        };
+        s.joints[0].force = -7.5;
+        let b = bytes_of(&s);
+        assert_eq!(b.len(), std::mem::size_of::<SensorSample>());
+        let back: SensorSample = from_bytes(b).unwrap();
+        assert_eq!((back.cycle, back.time, back.status), (42, 0.125, 3));
+        assert_eq!(back.joints[0].force, -7.5);
+    }
+
+    #[test]
+    fn bytes_of_the_wrong_size_are_refused() {
+        let s = SensorSample::default();
+        assert!(from_bytes::<SensorSample>(&bytes_of(&s)[1..]).is_none());
+        assert!(from_bytes::<LoopStats>(bytes_of(&s)).is_none());
+    }
+}

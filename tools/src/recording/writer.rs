@@ -295,3 +295,145 @@ pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
     }
     sink.finish()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::Recording;
+
+    const N: u64 = 20_000;
+
+    /// A recording of `N` sensor samples, one command and one event, written by [`Sink`].
+    fn write_recording(path: &Path) -> Experiment {
+        let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/proposed.ron");
+        let exp = Experiment::load(&cfg).unwrap();
+        let mut sink = Sink::create(&exp, "writer-test", path).unwrap();
+        for k in 0..N {
+            let mut s = SensorSample {
+                cycle: k,
+                time: k as f64 * exp.period_s(),
+                joint_count: 1,
+                ..Default::default()
+            };
+            // Values that do not compress away, so the file has several chunks.
+            s.joints[0].motor_angle = (k as f64 * 0.37).sin();
+            s.joints[0].load_angle = (k as f64 * 0.11).cos();
+            assert!(sink.tracks[SENSOR].accept(k));
+            sink.write(SENSOR, k, plant_ns(s.time), bytes_of(&s), false)
+                .unwrap();
+        }
+        let c = ActuatorCommand {
+            cycle: 3,
+            ..Default::default()
+        };
+        sink.write(COMMAND, 3, 3 * sink.period_ns, bytes_of(&c), false)
+            .unwrap();
+        let ev = br#"{"cycle":5,"kind":"set","detail":{"params":{"k_p":1.0}}}"#;
+        sink.write(EVENTS, 5, 5 * sink.period_ns, ev, true).unwrap();
+        sink.n_events += 1;
+        sink.finish().unwrap();
+        exp
+    }
+
+    fn temp_file(name: &str) -> std::path::PathBuf {
+        std::env::temp_dir().join(format!("backdrive-{name}-{}.mcap", std::process::id()))
+    }
+
+    #[test]
+    fn the_reader_reads_back_what_the_writer_wrote() {
+        let path = temp_file("writer-roundtrip");
+        let exp = write_recording(&path);
+        let r = Recording::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(r.finalized);
+        assert_eq!(r.error, None);
+        assert_eq!(r.sensor.len() as u64, N);
+        assert_eq!(r.sensor[7].cycle, 7);
+        assert_eq!(r.sensor[7].joints[0].motor_angle, (7.0f64 * 0.37).sin());
+        assert_eq!(r.command.len(), 1);
+        assert_eq!(r.command[0].cycle, 3);
+        assert_eq!(r.events[0]["kind"], "set");
+        assert_eq!(r.counts["sensor"], N);
+        let meta = &r.metadata["backdrive"];
+        assert_eq!(meta["instance"], "writer-test");
+        assert_eq!(
+            r.metadata["backdrive.recording"]["sensor.count"],
+            N.to_string()
+        );
+        assert_eq!(r.metadata["backdrive.recording"]["events.count"], "1");
+        assert_eq!(r.experiment().unwrap().rate_hz, exp.rate_hz);
+    }
+
+    #[test]
+    fn a_cut_recording_keeps_its_complete_chunks() {
+        let path = temp_file("writer-cut");
+        write_recording(&path);
+        let data = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &data[..data.len() / 2]).unwrap();
+        let r = Recording::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(!r.finalized);
+        assert!(r.error.is_some());
+        let n = r.sensor.len() as u64;
+        assert!(n > 0 && n < N, "{n} of {N} samples survive");
+        assert!(
+            r.sensor
+                .iter()
+                .enumerate()
+                .all(|(k, s)| s.cycle == k as u64)
+        );
+    }
+
+    #[test]
+    fn a_damaged_chunk_is_reported_and_what_precedes_it_kept() {
+        let path = temp_file("writer-damaged");
+        write_recording(&path);
+        let mut data = std::fs::read(&path).unwrap();
+        // The last byte of the second chunk's compressed records: covered by its CRC.
+        let mut at = mcap::MAGIC.len();
+        let mut chunks = 0;
+        let end = loop {
+            let len = u64::from_le_bytes(data[at + 1..at + 9].try_into().unwrap()) as usize;
+            if data[at] == 0x06 {
+                chunks += 1;
+                if chunks == 2 {
+                    break at + 9 + len;
+                }
+            }
+            at += 9 + len;
+        };
+        data[end - 1] ^= 0xff;
+        std::fs::write(&path, &data).unwrap();
+        let r = Recording::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(!r.finalized);
+        let e = r.error.expect("the damage is reported");
+        assert!(e.contains("damaged"), "{e}");
+        let n = r.sensor.len() as u64;
+        assert!(
+            n > 0 && n < N,
+            "{n} of {N} samples kept: the first chunk, not the damaged one"
+        );
+    }
+
+    #[test]
+    fn a_track_counts_each_cycle_once_and_the_gaps_between() {
+        let mut t = Track::default();
+        assert!(t.accept(0));
+        assert!(
+            !t.accept(0),
+            "the handshake's repeat of sample 0 is dropped"
+        );
+        assert!(t.accept(1));
+        assert!(t.accept(4));
+        assert!(!t.accept(2), "a late, older cycle is dropped");
+        assert_eq!((t.count, t.gaps, t.next), (3, 2, Some(5)));
+    }
+
+    #[test]
+    fn a_track_starting_late_counts_the_missed_start_as_gaps() {
+        let mut t = Track::default();
+        assert!(t.accept(3));
+        assert_eq!((t.count, t.gaps), (1, 3));
+    }
+}
