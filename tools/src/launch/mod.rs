@@ -161,6 +161,14 @@ pub fn launch(
     })
 }
 
+/// The command line of sibling binary `program` joining the bench: `--config <cfg>
+/// --instance <instance>`.
+fn peer_command(program: &str, cfg: &Path, instance: &str) -> anyhow::Result<Command> {
+    let mut c = Command::new(sibling(program)?);
+    c.arg("--config").arg(cfg).arg("--instance").arg(instance);
+    Ok(c)
+}
+
 /// The scheduler's command line.
 fn scheduler_command(
     cfg: &Path,
@@ -168,13 +176,8 @@ fn scheduler_command(
     summary: &Path,
     opts: &LaunchOptions,
 ) -> anyhow::Result<Command> {
-    let mut c = Command::new(sibling("backdrive-scheduler")?);
-    c.arg("--config")
-        .arg(cfg)
-        .arg("--instance")
-        .arg(instance)
-        .arg("--summary")
-        .arg(summary);
+    let mut c = peer_command("backdrive-scheduler", cfg, instance)?;
+    c.arg("--summary").arg(summary);
     for d in &opts.plugin_dirs {
         c.arg("--plugin-dir").arg(d);
     }
@@ -190,13 +193,8 @@ fn driver_command(
 ) -> anyhow::Result<(&'static str, Command)> {
     Ok(match &opts.driver {
         Driver::PlantSim => {
-            let mut c = Command::new(sibling("backdrive-plant-sim")?);
-            c.arg("--config")
-                .arg(cfg)
-                .arg("--instance")
-                .arg(instance)
-                .arg("--summary")
-                .arg(summary);
+            let mut c = peer_command("backdrive-plant-sim", cfg, instance)?;
+            c.arg("--summary").arg(summary);
             if let Some(t) = &opts.trace {
                 c.arg("--trace").arg(t);
                 if opts.extended_trace {
@@ -232,14 +230,8 @@ fn start_recorder(
     file: &Path,
     forward_stderr: bool,
 ) -> anyhow::Result<Proc> {
-    let mut c = Command::new(sibling("backdrive-recorder")?);
-    c.arg("--config")
-        .arg(cfg)
-        .arg("--instance")
-        .arg(instance)
-        .arg("--out")
-        .arg(file)
-        .stdout(Stdio::piped());
+    let mut c = peer_command("backdrive-recorder", cfg, instance)?;
+    c.arg("--out").arg(file).stdout(Stdio::piped());
     let mut p = Proc::spawn_with("recorder", &mut c, forward_stderr)?;
     let out = p.child.stdout.take().expect("stdout is piped");
     let (tx, rx) = std::sync::mpsc::channel();
