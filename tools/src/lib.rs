@@ -2,6 +2,7 @@
 //! `backdrive-scheduler` process, as a library so the binaries stay thin.
 //!
 //! Layout: [`cli`] holds the clap definitions, [`cmd`] one module per subcommand,
+//! [`experiment`] a config with the command line's overrides and its preflight check,
 //! [`summary`] the text summary of a run, [`launch`] starts and supervises a bench's
 //! processes, [`recording`] writes, reads and replays MCAP recordings, and [`paper`] holds the
 //! paper's metrics and figures. This crate may depend on `backdrive-core` (runtime, config,
