@@ -7,15 +7,13 @@
 
 #![warn(missing_docs)]
 
-pub mod abi;
-pub mod blocks;
+pub use backdrive_sdk::{abi, blocks, sample};
 pub mod clock;
 pub mod config;
 pub mod control;
 pub mod driver;
 pub mod loader;
 pub mod rtcheck;
-pub mod sample;
 pub mod scheduler;
 pub mod stats;
 pub mod transport;

@@ -1,26 +1,32 @@
-//! Test plug-in `test_bad_abi`: a plug-in built for another ABI version (999). Its table is
-//! not a `PluginVTable` at all, only the common header, so a host that called anything in it
-//! would crash: the host must refuse it from the header alone.
+//! Test plug-in `test_bad_abi`: a plug-in built against ABI version 1. Its table is a v1
+//! header (version 1, v1 table size) followed by garbage, not a v2 `PluginVTable`, so a host
+//! that called anything in it would crash: the host must refuse it from the version prefix
+//! alone, naming the file and both versions.
 
-use backdrive_core::abi::VTableHeader;
-
-/// A table of a made-up future ABI: same header, different body.
+/// The version-1 header: the two fields every version's table starts with.
 #[repr(C)]
-pub struct FutureTable {
-    header: VTableHeader,
-    something_else: [u64; 4],
+pub struct V1Header {
+    abi_version: u32,
+    vtable_size: u32,
 }
 
-static TABLE: FutureTable = FutureTable {
-    header: VTableHeader {
-        abi_version: 999,
-        vtable_size: std::mem::size_of::<FutureTable>() as u32,
+/// What a v1 table looks like from the outside: the header, then a body (here zeros).
+#[repr(C)]
+pub struct V1Table {
+    header: V1Header,
+    body: [u64; 120],
+}
+
+static TABLE: V1Table = V1Table {
+    header: V1Header {
+        abi_version: 1,
+        vtable_size: std::mem::size_of::<V1Table>() as u32,
     },
-    something_else: [0; 4],
+    body: [0; 120],
 };
 
-/// Entry point with the standard name but a future table.
+/// Entry point with the standard name but a v1 table; cannot panic.
 #[unsafe(no_mangle)]
-pub extern "C" fn backdrive_plugin_entry() -> *const FutureTable {
+pub extern "C" fn backdrive_plugin_entry() -> *const V1Table {
     &TABLE
 }

@@ -1,17 +1,20 @@
 //! Payload types shared by every process of a bench.
 //!
-//! All three are `#[repr(C)]`, `Copy` and [`ZeroCopySend`], so they live directly in
-//! iceoryx2 shared memory and cross the plug-in ABI by pointer. iceoryx2 matches services by
-//! type name, size and alignment, so every process must take them from this one crate.
+//! All are `#[repr(C)]` and `Copy`, so they cross the plug-in ABI by pointer; with the
+//! `iceoryx2` feature (which the runtime turns on) they also derive iceoryx2's `ZeroCopySend`
+//! and live directly in shared memory. iceoryx2 matches services by type name
+//! (`backdrive_sdk::sample::...`), size and alignment, so every process must take them from
+//! this one crate.
 //!
 //! ```
-//! use backdrive_core::sample::{SensorSample, ActuatorCommand};
+//! use backdrive_sdk::sample::{SensorSample, ActuatorCommand};
 //! let s = SensorSample::default();
 //! let mut c = ActuatorCommand::answering(&s);
 //! c.torque_ref[0] = 0.1;
 //! assert_eq!(c.cycle, s.cycle);
 //! ```
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::*;
 
 /// Largest number of joints one sample can carry; the bench uses one.
@@ -40,7 +43,8 @@ pub const COMMAND_LAST: u32 = 1 << 1;
 
 /// Readings of one joint at the sample instant, in SI units.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct JointSensor {
     /// Motor-side encoder angle θ_M [rad] (quantised like the encoder).
     pub motor_angle: f64,
@@ -54,7 +58,8 @@ pub struct JointSensor {
 
 /// One sensor sample, published by a driver once per control period.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct SensorSample {
     /// Control cycle index k (0-based) this sample opens.
     pub cycle: u64,
@@ -70,7 +75,8 @@ pub struct SensorSample {
 
 /// The actuator command answering one [`SensorSample`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct ActuatorCommand {
     /// The sensor cycle this command answers.
     pub cycle: u64,
@@ -102,7 +108,8 @@ impl ActuatorCommand {
 
 /// True plant states of one joint, only a simulator can publish them.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct JointTruth {
     /// True motor angle θ_M [rad].
     pub theta_m: f64,
@@ -124,7 +131,8 @@ pub struct JointTruth {
 
 /// Simulator-only ground truth at the instant of the sensor sample with the same cycle.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct GroundTruth {
     /// Cycle index of the matching [`SensorSample`].
     pub cycle: u64,
@@ -140,7 +148,8 @@ pub struct GroundTruth {
 
 /// Loop statistics of one cycle, published by the scheduler for recorders.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct LoopStats {
     /// Cycle index.
     pub cycle: u64,
@@ -165,7 +174,8 @@ pub const STATS_FAULT: u32 = 1 << 2;
 
 /// How far a recorder has got: every cycle below `cycles_recorded` is in its file.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct RecorderProgress {
     /// Number of leading cycles recorded completely.
     pub cycles_recorded: u64,

@@ -1,0 +1,288 @@
+//! Host side of the plug-in ABI ([`backdrive_sdk::abi`]): finds, loads and checks controller
+//! plug-ins, and calls them.
+//!
+//! ```no_run
+//! use backdrive_core::abi::CreateInfo;
+//! use backdrive_core::loader::Plugin;
+//! use backdrive_core::sample::{ActuatorCommand, SensorSample};
+//!
+//! let plugin = Plugin::load("target/release/libpd_torsional.so".as_ref())?;
+//! let info = CreateInfo { period_s: 1e-4, joint_count: 1, reserved: 0 };
+//! let params = r#"{"k_p": 31.2, "k_d": 0.243, "derivative_cutoff_hz": 1000.0}"#;
+//! let mut ctrl = plugin.create(&info, params)?;
+//! let s = SensorSample::default();
+//! let mut c = ActuatorCommand::answering(&s);
+//! ctrl.start(&[], None)?;
+//! ctrl.step(&s, &mut c).ok();
+//! # Ok::<(), backdrive_core::loader::PluginError>(())
+//! ```
+//!
+//! [`Plugin::load`] checks, before any call into the plug-in other than its entry symbol: the
+//! ABI major version, that the table is at least as large as the host's (a newer minor may
+//! append entry points), that it was not built with `panic = "abort"`, and the layout (name,
+//! size, alignment, per-field offset hash) of every type that crosses the boundary.
+//!
+//! The library stays mapped while any [`Plugin`] handle or [`ControllerInstance`] made from it
+//! lives: each instance holds an `Arc` to its plug-in.
+
+mod error;
+mod instance;
+mod msg;
+
+pub use error::PluginError;
+pub use instance::{ControllerInstance, StepFault};
+
+use crate::abi::{
+    ABI_VERSION, BUILD_PANIC_ABORT, CreateInfo, ENTRY_SYMBOL, EntryFn, LayoutFingerprint,
+    PluginVTable, STATUS_OK, VTableHeader, VersionPrefix, controller_id, cstr_field,
+};
+use msg::MsgBuf;
+use std::ffi::c_void;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// File name of plug-in `name` on this platform (`libname.so` on Linux).
+pub fn plugin_file_name(name: &str) -> String {
+    format!(
+        "{}{}{}",
+        std::env::consts::DLL_PREFIX,
+        name,
+        std::env::consts::DLL_SUFFIX
+    )
+}
+
+/// Resolves a plug-in given by name (searched in `dirs`) or by path (contains a `/`).
+pub fn resolve(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, PluginError> {
+    if name.contains('/') {
+        return Ok(PathBuf::from(name));
+    }
+    let file = plugin_file_name(name);
+    for d in dirs {
+        let p = d.join(&file);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    Err(PluginError::NotFound {
+        name: name.to_string(),
+        file,
+        searched: dirs.to_vec(),
+    })
+}
+
+/// A loaded, checked plug-in library.
+pub struct Plugin {
+    vtable: *const PluginVTable,
+    name: String,
+    version: String,
+    minor: u32,
+    path: PathBuf,
+    // Dropped last: the vtable points into it.
+    _lib: libloading::Library,
+}
+
+// SAFETY: the vtable is immutable static data of the library and its functions are
+// thread-agnostic entry points; the Library handle itself is Send + Sync.
+unsafe impl Send for Plugin {}
+// SAFETY: as above, nothing in Plugin is mutated after load.
+unsafe impl Sync for Plugin {}
+
+impl std::fmt::Debug for Plugin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "Plugin({} {} from {})",
+            self.name,
+            self.version,
+            self.path.display()
+        )
+    }
+}
+
+impl Plugin {
+    /// Loads `path` and checks it (see the module doc) before any call but the entry symbol.
+    pub fn load(path: &Path) -> Result<Arc<Plugin>, PluginError> {
+        // SAFETY: loading a library runs its initialisers; plug-ins are trusted code chosen by
+        // the user's config. Nothing else from it is used before the checks below.
+        let lib =
+            unsafe { libloading::Library::new(path) }.map_err(|reason| PluginError::Open {
+                path: path.to_path_buf(),
+                reason,
+            })?;
+        // SAFETY: the symbol's type is fixed by the ABI contract (EntryFn).
+        let entry: libloading::Symbol<EntryFn> = unsafe { lib.get(ENTRY_SYMBOL.as_bytes()) }
+            .map_err(|reason| PluginError::NoEntry {
+                path: path.to_path_buf(),
+                symbol: ENTRY_SYMBOL,
+                reason,
+            })?;
+        // SAFETY: the entry takes no arguments and cannot unwind (it returns a static).
+        let table = unsafe { entry() };
+        if table.is_null() {
+            return Err(PluginError::NullTable {
+                path: path.to_path_buf(),
+            });
+        }
+        // SAFETY: non-null, and every ABI version's table starts with these two fields.
+        let prefix = unsafe { std::ptr::read(table.cast::<VersionPrefix>()) };
+        check_table(path, prefix)?;
+        // SAFETY: same major version and at least our size: the table starts with our layout,
+        // and we read nothing past it.
+        let vt = unsafe { &*table };
+        check_build(path, &vt.header, &vt.layout)?;
+        Ok(Arc::new(Plugin {
+            vtable: table,
+            name: cstr_field(&vt.name),
+            version: cstr_field(&vt.plugin_version),
+            minor: vt.header.minor,
+            path: path.to_path_buf(),
+            _lib: lib,
+        }))
+    }
+
+    /// The minor ABI version the plug-in was built for (may be newer than the host's).
+    pub fn abi_minor(&self) -> u32 {
+        self.minor
+    }
+
+    /// The controller's name as the plug-in reports it.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The plug-in crate's version.
+    pub fn version(&self) -> &str {
+        &self.version
+    }
+
+    /// The file it was loaded from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn vt(&self) -> &PluginVTable {
+        // SAFETY: checked in load; valid while the library is mapped, i.e. while self lives.
+        unsafe { &*self.vtable }
+    }
+
+    /// Creates a controller instance from JSON parameters.
+    pub fn create(
+        self: &Arc<Self>,
+        info: &CreateInfo,
+        params_json: &str,
+    ) -> Result<ControllerInstance, PluginError> {
+        let mut buf = MsgBuf::new();
+        let mut obj: *mut c_void = std::ptr::null_mut();
+        // SAFETY: all pointers are valid for the call; the plug-in catches its panics.
+        let st = unsafe {
+            (self.vt().create)(
+                info,
+                params_json.as_ptr(),
+                params_json.len(),
+                &mut obj,
+                buf.eb(),
+            )
+        };
+        if st != STATUS_OK || obj.is_null() {
+            return Err(PluginError::Create {
+                plugin: self.name.clone(),
+                message: buf.text(),
+            });
+        }
+        Ok(ControllerInstance {
+            obj,
+            id: controller_id(&self.name),
+            period_s: info.period_s,
+            last_cycle: None,
+            msg: MsgBuf::new(),
+            plugin: Arc::clone(self),
+        })
+    }
+}
+
+/// Major version and size: only the prefix is read until both are known to be good.
+fn check_table(path: &Path, prefix: VersionPrefix) -> Result<(), PluginError> {
+    if prefix.abi_version != ABI_VERSION {
+        return Err(PluginError::AbiVersion {
+            path: path.to_path_buf(),
+            found: prefix.abi_version,
+            expected: ABI_VERSION,
+        });
+    }
+    let expected = std::mem::size_of::<PluginVTable>() as u32;
+    if prefix.vtable_size < expected {
+        return Err(PluginError::TableSize {
+            path: path.to_path_buf(),
+            found: prefix.vtable_size,
+            expected,
+        });
+    }
+    Ok(())
+}
+
+/// How the plug-in was built: its panic strategy and the layout of every shared type.
+fn check_build(
+    path: &Path,
+    header: &VTableHeader,
+    layout: &LayoutFingerprint,
+) -> Result<(), PluginError> {
+    if header.build_flags & BUILD_PANIC_ABORT != 0 {
+        return Err(PluginError::PanicAbort {
+            path: path.to_path_buf(),
+        });
+    }
+    for (which, p, h) in layout.pairs(&LayoutFingerprint::CURRENT) {
+        if p != h {
+            return Err(PluginError::Layout {
+                path: path.to_path_buf(),
+                which,
+                plugin: format!("{p:?}"),
+                host: format!("{h:?}"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Parameters parsed and validated by a plug-in, ready to be swapped into one of its instances.
+pub struct PreparedParams {
+    ptr: *mut c_void,
+    plugin: Arc<Plugin>,
+}
+
+// SAFETY: Controller::Params is required Send; the host moves but never shares it.
+unsafe impl Send for PreparedParams {}
+
+impl Drop for PreparedParams {
+    fn drop(&mut self) {
+        // SAFETY: ptr came from this plug-in's parse_params and is freed once; the library is
+        // mapped while self.plugin lives.
+        unsafe { (self.plugin.vt().free_params)(self.ptr) };
+    }
+}
+
+impl Plugin {
+    /// Parses and validates parameters (JSON) without touching any instance.
+    pub fn parse_params(
+        self: &Arc<Self>,
+        params_json: &str,
+    ) -> Result<PreparedParams, PluginError> {
+        let mut buf = MsgBuf::new();
+        let mut ptr: *mut c_void = std::ptr::null_mut();
+        // SAFETY: valid buffers for the call; the plug-in catches its panics.
+        let st = unsafe {
+            (self.vt().parse_params)(params_json.as_ptr(), params_json.len(), &mut ptr, buf.eb())
+        };
+        if st != STATUS_OK || ptr.is_null() {
+            return Err(PluginError::Create {
+                plugin: self.name.clone(),
+                message: buf.text(),
+            });
+        }
+        Ok(PreparedParams {
+            ptr,
+            plugin: Arc::clone(self),
+        })
+    }
+}
+
