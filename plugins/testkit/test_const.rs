@@ -2,31 +2,39 @@
 // `test_const`, built twice with a different constant, to stand in for "the same plug-in
 // rebuilt with a change" in the reload test.
 
-use backdrive_core::abi::{Controller, CreateInfo, parse_params};
-use backdrive_core::sample::{ActuatorCommand, SensorSample};
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate};
+use backdrive_sdk::sample::{ActuatorCommand, SensorSample};
 
 /// No parameters.
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {}
 
+impl Validate for Params {}
+
 /// Outputs `VALUE` mNm.
-pub struct TestConst;
+pub struct TestConst {
+    p: Params,
+}
 
 impl Controller for TestConst {
     const NAME: &'static str = "test_const";
     type Params = Params;
-    fn parse_params(json: &str) -> Result<Params, String> {
-        parse_params(json)
+    fn new(p: Params, _info: &CreateInfo) -> Result<Self, String> {
+        Ok(TestConst { p })
     }
-    fn new(_p: Params, _info: &CreateInfo) -> Result<Self, String> {
-        Ok(TestConst)
-    }
-    fn process(&mut self, _input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+    fn process(
+        &mut self,
+        _ctx: &StepContext,
+        _input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
         out.torque_ref[0] = VALUE * 1e-3;
         Ok(())
     }
-    fn swap_params(&mut self, _p: &mut Params) {}
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
+    }
 }
 
-backdrive_core::export_controller!(TestConst);
+backdrive_sdk::export_controller!(TestConst);

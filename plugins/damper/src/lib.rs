@@ -3,11 +3,11 @@
 //!
 //! Copy this crate, rename it, add it to the workspace members, `cargo build --release
 //! --workspace`, and run it with `--set controller.plugin=<name>`. Parameters: `(b: 0.005)`
-//! [Nms/rad].
+//! [Nms/rad]. The crate depends on `backdrive-sdk` and `serde` only.
 
-use backdrive_core::abi::{Controller, CreateInfo, parse_params, require_non_negative};
-use backdrive_core::blocks::BackwardDiff;
-use backdrive_core::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate, require_non_negative};
+use backdrive_sdk::blocks::BackwardDiff;
+use backdrive_sdk::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 
 /// Parameters, parsed and validated off the real-time thread.
 #[derive(Debug, Clone, Copy, serde::Deserialize)]
@@ -15,6 +15,12 @@ use backdrive_core::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 pub struct Params {
     /// Damping [Nms/rad].
     pub b: f64,
+}
+
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_non_negative("b", self.b)
+    }
 }
 
 /// The damper: one differentiator per joint, nothing allocated per step.
@@ -26,12 +32,6 @@ pub struct Damper {
 impl Controller for Damper {
     const NAME: &'static str = "damper";
     type Params = Params;
-
-    fn parse_params(json: &str) -> Result<Params, String> {
-        let p: Params = parse_params(json)?;
-        require_non_negative("b", p.b)?;
-        Ok(p)
-    }
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
         Ok(Self {
@@ -54,16 +54,56 @@ impl Controller for Damper {
         Ok(())
     }
 
-    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+    fn process(
+        &mut self,
+        ctx: &StepContext,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
         for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
-            out.torque_ref[j] = -self.p.b * self.vel[j].step(input.joints[j].motor_angle);
+            out.torque_ref[j] = -self.p.b * self.vel[j].step(input.joints[j].motor_angle, ctx);
         }
         Ok(())
     }
 
-    fn swap_params(&mut self, params: &mut Params) {
-        std::mem::swap(&mut self.p, params);
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
     }
 }
 
-backdrive_core::export_controller!(Damper);
+backdrive_sdk::export_controller!(Damper);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// A motor turning at a constant 2 rad/s, sampled with gaps: the damping torque stays
+    /// −b·2 rad/s on every sample, where a nominal-period difference would jump (skipped + 1)×.
+    #[test]
+    fn damping_torque_has_no_spike_over_skipped_samples() {
+        let (t, w, b) = (1e-4, 2.0, 0.01);
+        let info = CreateInfo {
+            period_s: t,
+            joint_count: 1,
+            reserved: 0,
+        };
+        let mut c = Damper::new(Damper::parse_params(r#"{"b": 0.01}"#).unwrap(), &info).unwrap();
+        let mut cycle = 0u64;
+        for (i, skipped) in [0, 0, 2, 0, 6, 0, 1, 0].into_iter().enumerate() {
+            cycle += skipped + 1;
+            let mut s = SensorSample {
+                cycle,
+                joint_count: 1,
+                ..Default::default()
+            };
+            s.joints[0].motor_angle = w * cycle as f64 * t;
+            let mut out = ActuatorCommand::answering(&s);
+            c.process(&StepContext::after_skipping(t, skipped), &s, &mut out)
+                .unwrap();
+            if i > 0 {
+                assert_relative_eq!(out.torque_ref[0], -b * w, max_relative = 1e-9);
+            }
+        }
+    }
+}

@@ -10,11 +10,11 @@
 //! `j_model`, `d_model` and `nominal` default to Table I (nominal may differ from the plant to
 //! study modelling error).
 
-use backdrive_core::abi::{
-    Controller, CreateInfo, parse_params, require_non_negative, require_positive,
+use backdrive_sdk::abi::{
+    Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
-use backdrive_core::blocks::{DisturbanceObserver, ImpedanceLaw, NominalPlant, ObserverModel};
-use backdrive_core::sample::{
+use backdrive_sdk::blocks::{DisturbanceObserver, ImpedanceLaw, NominalPlant, ObserverModel};
+use backdrive_sdk::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
 
@@ -29,28 +29,23 @@ pub struct Params {
     /// Cutoff of Q [Hz].
     pub q_cutoff_hz: f64,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "backdrive_core::blocks::table1_j_l")]
+    #[serde(default = "backdrive_sdk::blocks::table1_j_l")]
     pub j_model: f64,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "backdrive_core::blocks::table1_d_l")]
+    #[serde(default = "backdrive_sdk::blocks::table1_d_l")]
     pub d_model: f64,
     /// Nominal plant of the observer.
     #[serde(default)]
     pub nominal: NominalPlant,
 }
 
-impl Params {
-    fn parse(json: &str) -> Result<Self, String> {
-        let p: Params = parse_params(json)?;
-        require_non_negative("k_p", p.k_p)?;
-        require_positive("q_cutoff_hz", p.q_cutoff_hz)?;
-        require_positive("j_model", p.j_model)?;
-        require_non_negative("d_model", p.d_model)?;
-        require_positive("nominal.j_m", p.nominal.j_m)?;
-        require_positive("nominal.j_l", p.nominal.j_l)?;
-        require_non_negative("nominal.d_m", p.nominal.d_m)?;
-        require_non_negative("nominal.d_l", p.nominal.d_l)?;
-        Ok(p)
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_non_negative("k_p", self.k_p)?;
+        require_positive("q_cutoff_hz", self.q_cutoff_hz)?;
+        require_positive("j_model", self.j_model)?;
+        require_non_negative("d_model", self.d_model)?;
+        self.nominal.validate("nominal")
     }
 }
 
@@ -78,10 +73,6 @@ impl Controller for ImpedanceDob {
     const NAME: &'static str = "impedance_dob";
     type Params = Params;
 
-    fn parse_params(params_json: &str) -> Result<Params, String> {
-        Params::parse(params_json)
-    }
-
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
         Ok(Self::with(params, info.period_s))
     }
@@ -108,17 +99,26 @@ impl Controller for ImpedanceDob {
         Ok(())
     }
 
-    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+    fn process(
+        &mut self,
+        ctx: &StepContext,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
         for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
             let js = &input.joints[j];
-            let d_hat = self.dob[j].step(js.motor_angle, js.load_angle);
-            let (torque, w_ref) = self.law[j].step(d_hat, js.motor_angle);
+            let d_hat = self.dob[j].step(js.motor_angle, js.load_angle, ctx);
+            let (torque, w_ref) = self.law[j].step(d_hat, js.motor_angle, ctx);
             self.dob[j].applied(torque);
             out.torque_ref[j] = torque;
             out.diag[j][DIAG_D_HAT] = d_hat;
             out.diag[j][DIAG_OMEGA_L_REF] = w_ref;
         }
         Ok(())
+    }
+
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
     }
 
     fn swap_params(&mut self, params: &mut Params) {
@@ -130,9 +130,6 @@ impl Controller for ImpedanceDob {
         }
     }
 
-    fn reset(&mut self) {
-        *self = Self::with(self.p, self.period);
-    }
 }
 
-backdrive_core::export_controller!(ImpedanceDob);
+backdrive_sdk::export_controller!(ImpedanceDob);

@@ -6,11 +6,11 @@
 //!
 //! Parameters: `(k_p: 3.0, j_model: 0.870e-3, d_model: 1.71e-3)`; the model defaults to Table I.
 
-use backdrive_core::abi::{
-    Controller, CreateInfo, parse_params, require_non_negative, require_positive,
+use backdrive_sdk::abi::{
+    Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
-use backdrive_core::blocks::ImpedanceLaw;
-use backdrive_core::sample::{
+use backdrive_sdk::blocks::ImpedanceLaw;
+use backdrive_sdk::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
 
@@ -21,20 +21,18 @@ pub struct Params {
     /// Velocity P gain K_p [Nms/rad].
     pub k_p: f64,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "backdrive_core::blocks::table1_j_l")]
+    #[serde(default = "backdrive_sdk::blocks::table1_j_l")]
     pub j_model: f64,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "backdrive_core::blocks::table1_d_l")]
+    #[serde(default = "backdrive_sdk::blocks::table1_d_l")]
     pub d_model: f64,
 }
 
-impl Params {
-    fn parse(json: &str) -> Result<Self, String> {
-        let p: Params = parse_params(json)?;
-        require_non_negative("k_p", p.k_p)?;
-        require_positive("j_model", p.j_model)?;
-        require_non_negative("d_model", p.d_model)?;
-        Ok(p)
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_non_negative("k_p", self.k_p)?;
+        require_positive("j_model", self.j_model)?;
+        require_non_negative("d_model", self.d_model)
     }
 }
 
@@ -59,10 +57,6 @@ impl Controller for ImpedanceForce {
     const NAME: &'static str = "impedance_force";
     type Params = Params;
 
-    fn parse_params(params_json: &str) -> Result<Params, String> {
-        Params::parse(params_json)
-    }
-
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
         Ok(Self::with(params, info.period_s))
     }
@@ -79,15 +73,24 @@ impl Controller for ImpedanceForce {
         Ok(())
     }
 
-    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+    fn process(
+        &mut self,
+        ctx: &StepContext,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
         for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
             let js = &input.joints[j];
-            let (torque, w_ref) = self.law[j].step(js.force, js.motor_angle);
+            let (torque, w_ref) = self.law[j].step(js.force, js.motor_angle, ctx);
             out.torque_ref[j] = torque;
             out.diag[j][DIAG_D_HAT] = js.force;
             out.diag[j][DIAG_OMEGA_L_REF] = w_ref;
         }
         Ok(())
+    }
+
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
     }
 
     fn swap_params(&mut self, params: &mut Params) {
@@ -98,12 +101,9 @@ impl Controller for ImpedanceForce {
         }
     }
 
-    fn reset(&mut self) {
-        *self = Self::with(self.p, self.period);
-    }
 }
 
-backdrive_core::export_controller!(ImpedanceForce);
+backdrive_sdk::export_controller!(ImpedanceForce);
 
 #[cfg(test)]
 mod tests {
@@ -139,7 +139,7 @@ mod tests {
         c.start(&history, None).unwrap();
         let s = moving(4, 2.0);
         let mut out = ActuatorCommand::answering(&s);
-        c.process(&s, &mut out).unwrap();
+        c.process(&StepContext::nominal(1e-4), &s, &mut out).unwrap();
         // Only the model's own deceleration (no force applied) remains: K_p·ω·D_L·T/J_L ≈ 1.2 mNm.
         assert!(
             out.torque_ref[0].abs() < 2e-3,
@@ -156,7 +156,7 @@ mod tests {
         .unwrap();
         cold.start(&history[3..], None).unwrap();
         let mut out = ActuatorCommand::answering(&s);
-        cold.process(&s, &mut out).unwrap();
+        cold.process(&StepContext::nominal(1e-4), &s, &mut out).unwrap();
         assert!(
             out.torque_ref[0] < -5.0,
             "cold start torque {}",

@@ -8,11 +8,11 @@
 //! Parameters (RON in the experiment, all required):
 //! `(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)` — K' [Nm/rad], K_d [Nms/rad], cutoff [Hz].
 
-use backdrive_core::abi::{
-    Controller, CreateInfo, parse_params, require_non_negative, require_positive,
+use backdrive_sdk::abi::{
+    Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
-use backdrive_core::blocks::{BackwardDiff, LowPass};
-use backdrive_core::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
+use backdrive_sdk::blocks::{BackwardDiff, LowPass};
+use backdrive_sdk::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 
 /// Gains of the torsional PD.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
@@ -26,13 +26,11 @@ pub struct Params {
     pub derivative_cutoff_hz: f64,
 }
 
-impl Params {
-    fn parse(json: &str) -> Result<Self, String> {
-        let p: Params = parse_params(json)?;
-        require_non_negative("k_p", p.k_p)?;
-        require_non_negative("k_d", p.k_d)?;
-        require_positive("derivative_cutoff_hz", p.derivative_cutoff_hz)?;
-        Ok(p)
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_non_negative("k_p", self.k_p)?;
+        require_non_negative("k_d", self.k_d)?;
+        require_positive("derivative_cutoff_hz", self.derivative_cutoff_hz)
     }
 }
 
@@ -59,10 +57,6 @@ impl Controller for PdTorsional {
     const NAME: &'static str = "pd_torsional";
     type Params = Params;
 
-    fn parse_params(params_json: &str) -> Result<Params, String> {
-        Params::parse(params_json)
-    }
-
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
         Ok(Self::with(params, info.period_s))
     }
@@ -88,15 +82,24 @@ impl Controller for PdTorsional {
         Ok(())
     }
 
-    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+    fn process(
+        &mut self,
+        ctx: &StepContext,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
         for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
             let js = &input.joints[j];
             let dtheta = js.motor_angle - js.load_angle;
             // d/dt Δθ = ω_M − ω_L from the backward difference of the encoder angles.
-            let rate = self.lpf[j].step(self.diff[j].step(dtheta));
+            let rate = self.lpf[j].step(self.diff[j].step(dtheta, ctx), ctx);
             out.torque_ref[j] = -self.p.k_p * dtheta - self.p.k_d * rate;
         }
         Ok(())
+    }
+
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
     }
 
     fn swap_params(&mut self, params: &mut Params) {
@@ -105,13 +108,9 @@ impl Controller for PdTorsional {
             f.retune(self.p.derivative_cutoff_hz, self.period);
         }
     }
-
-    fn reset(&mut self) {
-        *self = Self::with(self.p, self.period);
-    }
 }
 
-backdrive_core::export_controller!(PdTorsional);
+backdrive_sdk::export_controller!(PdTorsional);
 
 #[cfg(test)]
 mod tests {
@@ -131,6 +130,10 @@ mod tests {
         PdTorsional::new(p, &info).unwrap()
     }
 
+    fn nominal() -> StepContext {
+        StepContext::nominal(1e-4)
+    }
+
     fn sample(theta_m: f64, theta_l: f64) -> SensorSample {
         let mut s = SensorSample {
             joint_count: 1,
@@ -146,7 +149,7 @@ mod tests {
         let mut c = ctrl();
         let s = sample(0.0, 0.002);
         let mut out = ActuatorCommand::answering(&s);
-        c.process(&s, &mut out).unwrap();
+        c.process(&nominal(), &s, &mut out).unwrap();
         // First step: no derivative yet, pure K'(θ_L − θ_M).
         assert_relative_eq!(out.torque_ref[0], 31.2 * 0.002, epsilon = 1e-12);
     }
@@ -160,7 +163,7 @@ mod tests {
         for k in 0..50 {
             let s = sample(0.0, rate * k as f64 * t);
             let mut out = ActuatorCommand::answering(&s);
-            c.process(&s, &mut out).unwrap();
+            c.process(&nominal(), &s, &mut out).unwrap();
             let d = if k == 0 { 0.0 } else { -rate };
             filt = a * filt + (1.0 - a) * d;
             let expect = -31.2 * (-rate * k as f64 * t) - 0.243 * filt;
@@ -174,7 +177,7 @@ mod tests {
         let (t, rate) = (1e-4, 0.5);
         for k in 0..20 {
             let s = sample(0.0, rate * k as f64 * t);
-            c.process(&s, &mut ActuatorCommand::answering(&s)).unwrap();
+            c.process(&nominal(), &s, &mut ActuatorCommand::answering(&s)).unwrap();
         }
         let filtered = c.lpf[0].output();
         let mut p = Params {
@@ -187,7 +190,7 @@ mod tests {
         assert_eq!(c.lpf[0].output(), filtered);
         let s = sample(0.0, rate * 20.0 * t);
         let mut out = ActuatorCommand::answering(&s);
-        c.process(&s, &mut out).unwrap();
+        c.process(&nominal(), &s, &mut out).unwrap();
         let a = (-2.0 * std::f64::consts::PI * 1000.0 * t).exp();
         let d = a * filtered + (1.0 - a) * -rate;
         assert_relative_eq!(
@@ -214,5 +217,33 @@ mod tests {
                 .err()
                 .unwrap();
         assert!(e.contains("k_p"), "{e}");
+    }
+
+    /// The load runs ahead at a constant rate and samples are skipped now and then: the
+    /// filtered derivative follows the continuous first-order response to the constant
+    /// rate −0.5 rad/s at every sample instant, with no (skipped + 1)× spike.
+    #[test]
+    fn derivative_term_has_no_spike_over_skipped_samples() {
+        let mut c = ctrl();
+        let (t, rate) = (1e-4, 0.5);
+        let w = 2.0 * std::f64::consts::PI * 1000.0;
+        let mut k = 0u64;
+        let gaps = [0, 0, 0, 3, 0, 0, 8, 0, 1, 0, 0, 25, 0];
+        for (i, skipped) in gaps.into_iter().enumerate() {
+            k += if i == 0 { 0 } else { skipped + 1 };
+            let s = sample(0.0, rate * k as f64 * t);
+            let mut out = ActuatorCommand::answering(&s);
+            c.process(&StepContext::after_skipping(t, skipped), &s, &mut out)
+                .unwrap();
+            // The rate input is −0.5 from the second sample (cycle 1) on, held in between.
+            let since = (k as f64 - 1.0).max(0.0) * t;
+            let filt = if k == 0 {
+                0.0
+            } else {
+                -rate * (1.0 - (-w * (since + t)).exp())
+            };
+            let expect = 31.2 * rate * k as f64 * t - 0.243 * filt;
+            assert_relative_eq!(out.torque_ref[0], expect, max_relative = 1e-9);
+        }
     }
 }

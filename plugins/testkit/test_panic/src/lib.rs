@@ -1,8 +1,9 @@
 //! Test plug-in `test_panic`: outputs `torque` and panics in `step` at cycle `panic_at`,
-//! or refuses to be created when `fail_create` is set.
+//! refuses to be created when `fail_create` is set, and panics in `stop` when
+//! `panic_in_stop` is set.
 
-use backdrive_core::abi::{Controller, CreateInfo, parse_params};
-use backdrive_core::sample::{ActuatorCommand, SensorSample};
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate};
+use backdrive_sdk::sample::{ActuatorCommand, SensorSample};
 
 /// Parameters of the test plug-in.
 #[derive(serde::Deserialize)]
@@ -13,7 +14,11 @@ pub struct Params {
     torque: f64,
     #[serde(default)]
     fail_create: bool,
+    #[serde(default)]
+    panic_in_stop: bool,
 }
+
+impl Validate for Params {}
 
 /// Panics on purpose.
 pub struct TestPanic {
@@ -24,10 +29,6 @@ impl Controller for TestPanic {
     const NAME: &'static str = "test_panic";
     type Params = Params;
 
-    fn parse_params(params_json: &str) -> Result<Params, String> {
-        parse_params(params_json)
-    }
-
     fn new(p: Params, _info: &CreateInfo) -> Result<Self, String> {
         if p.fail_create {
             return Err("fail_create is set".into());
@@ -35,17 +36,29 @@ impl Controller for TestPanic {
         Ok(Self { p })
     }
 
-    fn swap_params(&mut self, params: &mut Params) {
-        std::mem::swap(&mut self.p, params);
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
     }
 
-    fn process(&mut self, input: &SensorSample, out: &mut ActuatorCommand) -> Result<(), String> {
+    fn process(
+        &mut self,
+        _ctx: &StepContext,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
         if input.cycle == self.p.panic_at {
             panic!("test_panic: deliberate panic at cycle {}", input.cycle);
         }
         out.torque_ref[0] = self.p.torque;
         Ok(())
     }
+
+    fn stop(&mut self) -> Result<(), String> {
+        if self.p.panic_in_stop {
+            panic!("test_panic: deliberate panic in stop");
+        }
+        Ok(())
+    }
 }
 
-backdrive_core::export_controller!(TestPanic);
+backdrive_sdk::export_controller!(TestPanic);
