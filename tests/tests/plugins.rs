@@ -271,7 +271,9 @@ fn panic_in_stop_is_caught_when_the_instance_is_retired() {
         .unwrap();
     drop(c);
     // Still alive and the plug-in still usable.
-    let mut c = p.create(&info(), r#"{"panic_at": 1000, "torque": 0.5}"#).unwrap();
+    let mut c = p
+        .create(&info(), r#"{"panic_at": 1000, "torque": 0.5}"#)
+        .unwrap();
     let s = SensorSample {
         joint_count: 1,
         ..Default::default()

@@ -129,7 +129,6 @@ impl Controller for ImpedanceDob {
             law.retune(p.k_p, p.j_model, p.d_model, t);
         }
     }
-
 }
 
 backdrive_sdk::export_controller!(ImpedanceDob);

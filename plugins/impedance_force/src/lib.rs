@@ -100,7 +100,6 @@ impl Controller for ImpedanceForce {
             law.retune(p.k_p, p.j_model, p.d_model, t);
         }
     }
-
 }
 
 backdrive_sdk::export_controller!(ImpedanceForce);
@@ -139,7 +138,8 @@ mod tests {
         c.start(&history, None).unwrap();
         let s = moving(4, 2.0);
         let mut out = ActuatorCommand::answering(&s);
-        c.process(&StepContext::nominal(1e-4), &s, &mut out).unwrap();
+        c.process(&StepContext::nominal(1e-4), &s, &mut out)
+            .unwrap();
         // Only the model's own deceleration (no force applied) remains: K_p·ω·D_L·T/J_L ≈ 1.2 mNm.
         assert!(
             out.torque_ref[0].abs() < 2e-3,
@@ -156,7 +156,8 @@ mod tests {
         .unwrap();
         cold.start(&history[3..], None).unwrap();
         let mut out = ActuatorCommand::answering(&s);
-        cold.process(&StepContext::nominal(1e-4), &s, &mut out).unwrap();
+        cold.process(&StepContext::nominal(1e-4), &s, &mut out)
+            .unwrap();
         assert!(
             out.torque_ref[0] < -5.0,
             "cold start torque {}",

@@ -177,7 +177,8 @@ mod tests {
         let (t, rate) = (1e-4, 0.5);
         for k in 0..20 {
             let s = sample(0.0, rate * k as f64 * t);
-            c.process(&nominal(), &s, &mut ActuatorCommand::answering(&s)).unwrap();
+            c.process(&nominal(), &s, &mut ActuatorCommand::answering(&s))
+                .unwrap();
         }
         let filtered = c.lpf[0].output();
         let mut p = Params {

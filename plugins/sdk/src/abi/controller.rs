@@ -157,7 +157,10 @@ mod tests {
         let e = P::parse_params(r#"{"k": -2.0}"#).err().unwrap();
         assert!(e.contains("`k` must be a finite number > 0"), "{e}");
         let e = P::parse_params(r#"{"k": 1.0, "kk": 1.0}"#).err().unwrap();
-        assert!(e.starts_with("invalid parameters") && e.contains("kk"), "{e}");
+        assert!(
+            e.starts_with("invalid parameters") && e.contains("kk"),
+            "{e}"
+        );
         assert!(!e.contains("line"), "{e}");
     }
 

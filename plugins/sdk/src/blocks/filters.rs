@@ -213,7 +213,11 @@ mod tests {
         }
         let mut pure = ModelImpedance::new(j, 0.0, T);
         for k in 1..=10 {
-            assert_relative_eq!(pure.step(u, &ctx), u / j * k as f64 * T, max_relative = 1e-12);
+            assert_relative_eq!(
+                pure.step(u, &ctx),
+                u / j * k as f64 * T,
+                max_relative = 1e-12
+            );
         }
     }
 

@@ -70,4 +70,3 @@ impl ImpedanceLaw {
         self.model.set_output(omega_ref);
     }
 }
-
