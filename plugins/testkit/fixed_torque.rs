@@ -1,6 +1,6 @@
-// Shared source of the test plug-ins that export a hand-made table (`test_bad_layout`,
-// `test_abort`, `test_newer_minor`): a controller that outputs `TORQUE` on joint 0, so a test
-// that gets it loaded can see it run.
+// Shared source of the test plug-ins (`test_const_a`/`_b`, `test_bad_layout`, `test_abort`,
+// `test_newer_minor`): a controller named `NAME` that outputs `TORQUE` on joint 0, so a test
+// that gets it loaded can see it run. Each includer defines both constants.
 
 use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate};
 use backdrive_sdk::sample::{ActuatorCommand, SensorSample};

@@ -205,7 +205,7 @@ fn refused_changes_leave_the_loop_running_unchanged() {
     };
     let cases = [
         (switch("no_such_plugin", json!({})), "libno_such_plugin.so"),
-        (switch("test_bad_abi", json!({})), "ABI version 999"),
+        (switch("test_bad_abi", json!({})), "built for ABI version 1"),
         (set(json!({"k_p": -3.0})), "k_p"),
         (set(json!({"kq": 1.0})), "kq"),
         (

@@ -73,27 +73,14 @@ unsafe extern "C" fn create_shim<C: Controller>(
         let p = unsafe { text(params, params_len) }?;
         C::new(C::parse_params(p)?, info)
     });
-    match r {
-        Ok(Ok(ctrl)) => {
-            let b = Box::new(Instance {
-                ctrl,
-                last_error: String::new(),
-            });
-            // SAFETY: the host passes a valid out pointer.
-            unsafe { *out = Box::into_raw(b).cast() };
-            STATUS_OK
-        }
-        Ok(Err(e)) => {
-            // SAFETY: err is the host's buffer.
-            unsafe { write_err(err, &e) };
-            STATUS_ERROR
-        }
-        Err(p) => {
-            // SAFETY: err is the host's buffer.
-            unsafe { write_err(err, &panic_message(&*p)) };
-            STATUS_PANIC
-        }
-    }
+    let r = r.map(|made| {
+        made.map(|ctrl| Instance {
+            ctrl,
+            last_error: String::new(),
+        })
+    });
+    // SAFETY: the host passes a valid out pointer and error buffer.
+    unsafe { finish_boxed(r, out, err) }
 }
 
 unsafe extern "C" fn start_shim<C: Controller>(
@@ -153,23 +140,8 @@ unsafe extern "C" fn parse_params_shim<C: Controller>(
         let p = unsafe { text(params, params_len) }?;
         C::parse_params(p)
     });
-    match r {
-        Ok(Ok(p)) => {
-            // SAFETY: the host passes a valid out pointer.
-            unsafe { *out = Box::into_raw(Box::new(p)).cast() };
-            STATUS_OK
-        }
-        Ok(Err(e)) => {
-            // SAFETY: err is the host's buffer.
-            unsafe { write_err(err, &e) };
-            STATUS_ERROR
-        }
-        Err(p) => {
-            // SAFETY: err is the host's buffer.
-            unsafe { write_err(err, &panic_message(&*p)) };
-            STATUS_PANIC
-        }
-    }
+    // SAFETY: the host passes a valid out pointer and error buffer.
+    unsafe { finish_boxed(r, out, err) }
 }
 
 unsafe extern "C" fn swap_params_shim<C: Controller>(obj: *mut c_void, params: *mut c_void) -> i32 {
@@ -214,6 +186,25 @@ unsafe extern "C" fn destroy_shim<C: Controller>(obj: *mut c_void) {
         // SAFETY: obj came from Box::into_raw in create_shim::<C> and is destroyed once.
         drop(unsafe { Box::from_raw(obj.cast::<Instance<C>>()) });
     });
+}
+
+/// Like [`finish`], and on success moves the value to the heap and hands it to the host
+/// through `out` (the host gives it back to the matching free/destroy shim).
+///
+/// # Safety
+/// `out` is valid for a write; `err` is null or a valid [`ErrorBuf`].
+unsafe fn finish_boxed<T>(
+    r: std::thread::Result<Result<T, String>>,
+    out: *mut *mut c_void,
+    err: *mut ErrorBuf,
+) -> i32 {
+    let r = r.map(|made| {
+        made.map(|v| {
+            // SAFETY: the caller guarantees `out` is valid for a write.
+            unsafe { *out = Box::into_raw(Box::new(v)).cast() };
+        })
+    });
+    finish(r, err)
 }
 
 fn finish(r: std::thread::Result<Result<(), String>>, err: *mut ErrorBuf) -> i32 {

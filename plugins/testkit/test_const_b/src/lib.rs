@@ -1,4 +1,7 @@
-//! Test plug-in `test_const`, build "b": outputs 2.0 mNm.
+//! Test plug-in `test_const`, build "b": outputs 2.0 mNm. With `test_const_a` it stands in
+//! for "the same plug-in rebuilt with a change" in the reload test.
 
-const VALUE: f64 = 2.0;
-include!("../../test_const.rs");
+const NAME: &str = "test_const";
+const TORQUE: f64 = 2.0e-3;
+include!("../../fixed_torque.rs");
+backdrive_sdk::export_controller!(FixedTorque);
