@@ -1,8 +1,8 @@
 //! Layout check data: what each type crossing the ABI looks like in the build that made it.
 //!
 //! For every type the table carries its name, size, alignment and an FNV-1a hash over each
-//! field's name, `offset_of!` and size, all computed at compile time by [`type_layout!`]
-//! (crate::type_layout). Two builds whose structs differ in any field's place, size or name
+//! field's name, `offset_of!` and size, all computed at compile time by
+//! [`type_layout!`](crate::type_layout). Two builds whose structs differ in any field's place, size or name
 //! disagree on the hash, and the host refuses the plug-in naming the type.
 
 use crate::abi::types::{CreateInfo, StepContext};
