@@ -7,8 +7,7 @@
 
 #![warn(missing_docs)]
 
-pub mod abi;
-pub mod blocks;
+pub use backdrive_sdk::{abi, blocks, sample};
 pub mod clock;
 pub mod config;
 pub mod control;
@@ -16,7 +15,6 @@ pub mod driver;
 pub mod loader;
 pub mod plugin_file;
 pub mod rtcheck;
-pub mod sample;
 pub mod scheduler;
 pub mod stats;
 pub mod transport;
