@@ -1,0 +1,40 @@
+//! Experiment configs: the generic schema, loading (JSON or RON), validation, `--set`
+//! overrides and the RON-to-JSON value parser they use.
+//!
+//! ```
+//! use backdrive_core::config::Experiment;
+//! let text = r#"(
+//!     rate_hz: 10000.0, mode: Lockstep, duration_s: 0.5,
+//!     plant: (backlash_eps: 0.006),
+//!     controller: (plugin: "none", params: ()),
+//! )"#;
+//! let mut exp = Experiment::from_ron_str(text, "inline.ron").unwrap();
+//! exp = exp.with_overrides(&["plant.backlash_eps=0.004".parse().unwrap()]).unwrap();
+//! assert_eq!(exp.driver["plant"]["backlash_eps"], 0.004);
+//! ```
+//!
+//! Core's structs deny unknown fields. Top-level keys that are not core's are the driver's
+//! sections ([`DriverSections`]), kept as JSON values and never read here: the driver crate
+//! (e.g. the plant simulator) parses, validates and resolves them. Parse errors name the file
+//! and `line:column`; validation and override errors name the file and the dotted field path.
+
+mod error;
+mod load;
+mod overrides;
+mod ron_json;
+mod schema;
+mod sections;
+mod validate;
+
+pub use error::ConfigError;
+pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
+pub use overrides::{Override, merge_params};
+pub use ron_json::{parse_override_value, ron_to_json};
+pub use schema::{
+    Change, ControllerConfig, DEFAULT_BLEND_CYCLES, DEFAULT_STARTUP_TIMEOUT_S, DEFAULT_WAIT,
+    DriverSections, Experiment, Mode, OutputsConfig, ScheduledChange, WaitStrategy,
+};
+pub use validate::{finite, non_negative, positive};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,184 @@
+//! The generic experiment schema: loop, controller, schedule and outputs.
+//!
+//! What the driver needs (a simulator's plant, a hardware bus) is not described here: it sits in
+//! [`DriverSections`], opaque to core and handed to the driver unread.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// How the driver advances time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Mode {
+    /// Advance exactly one control period per received command; deterministic.
+    Lockstep,
+    /// Advance by the wall clock.
+    Realtime,
+}
+
+/// How a process waits for the peer's next message.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum WaitStrategy {
+    /// Busy-poll: lowest latency, occupies a core.
+    Spin,
+    /// Block on an iceoryx2 event after every publish.
+    Event,
+    /// Busy-poll up to `spin_us`, then block on the event.
+    SpinThenWait {
+        /// Spin budget before blocking [µs].
+        spin_us: u32,
+    },
+}
+
+/// Which plug-in runs and with which parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Plug-in name (file `lib<name>.so` in the plug-in directories) or a path.
+    pub plugin: String,
+    /// The plug-in's own parameters; it validates them.
+    #[serde(default = "empty_params")]
+    pub params: serde_json::Value,
+}
+
+/// `{}`: no parameters.
+pub(crate) fn empty_params() -> serde_json::Value {
+    serde_json::Value::Object(Default::default())
+}
+
+/// Where results go.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputsConfig {
+    /// Per-cycle CSV trace.
+    pub trace: Option<PathBuf>,
+    /// MCAP recording of every service.
+    pub record: Option<PathBuf>,
+}
+
+/// A change applied by the scheduler at the start of cycle `cycle`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledChange {
+    /// Cycle at which it takes effect.
+    pub cycle: u64,
+    /// What changes.
+    pub change: Change,
+}
+
+/// A controller change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Change {
+    /// Swap to another controller.
+    Switch(ControllerConfig),
+    /// Change parameters of the active controller (merged into its current ones).
+    Set(serde_json::Value),
+}
+
+/// The driver's own top-level sections (e.g. the simulator's `plant:` and `disturbance:`), by
+/// key, as JSON values. Core never reads them: the driver crate parses and validates its typed
+/// sections itself and stores them back resolved, so the experiment handed to child processes
+/// and recorded in MCAP carries them in full.
+pub type DriverSections = BTreeMap<String, serde_json::Value>;
+
+/// One experiment: loop, controller, schedule, outputs, and the driver's sections.
+///
+/// (De)serialised by hand (see `sections.rs`) because the driver's keys sit at the top level
+/// beside core's, and RON does not support `#[serde(flatten)]` into a struct.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Experiment {
+    /// Namespace of every service of this bench; unique per running bench.
+    pub instance: Option<String>,
+    /// Control rate [Hz].
+    pub rate_hz: f64,
+    /// Lockstep or real time.
+    pub mode: Mode,
+    /// Length of the run [s].
+    pub duration_s: f64,
+    /// How the scheduler waits for samples.
+    pub wait: WaitStrategy,
+    /// How long each process waits for its peer at start [s].
+    pub startup_timeout_s: f64,
+    /// The driver's sections, unread by core.
+    pub driver: DriverSections,
+    /// Active controller.
+    pub controller: ControllerConfig,
+    /// Controller that takes over when the active one faults (default: zero torque).
+    pub fallback: Option<ControllerConfig>,
+    /// Cycles over which the command blends from the old controller's output to the new one's
+    /// after a swap (0: the new output applies at once).
+    pub blend_cycles: u32,
+    /// Controller swaps and parameter changes at given cycles (deterministic, e.g. for replay).
+    pub schedule: Vec<ScheduledChange>,
+    /// Extra directories searched for plug-ins (before the executable's own directory).
+    pub plugin_dirs: Vec<PathBuf>,
+    /// Output files.
+    pub outputs: OutputsConfig,
+}
+
+/// Default of [`Experiment::wait`].
+pub const DEFAULT_WAIT: WaitStrategy = WaitStrategy::SpinThenWait { spin_us: 20 };
+/// Default of [`Experiment::startup_timeout_s`].
+pub const DEFAULT_STARTUP_TIMEOUT_S: f64 = 20.0;
+/// Default of [`Experiment::blend_cycles`].
+pub const DEFAULT_BLEND_CYCLES: u32 = 20;
+
+impl Experiment {
+    /// Core's own top-level keys; every other key is a driver section.
+    pub const FIELDS: &'static [&'static str] = &[
+        "instance",
+        "rate_hz",
+        "mode",
+        "duration_s",
+        "wait",
+        "startup_timeout_s",
+        "controller",
+        "fallback",
+        "blend_cycles",
+        "schedule",
+        "plugin_dirs",
+        "outputs",
+    ];
+
+    /// Number of control cycles in the run.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+
+    /// Control period [s].
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// The instance name, or a per-process unique default.
+    pub fn instance_or_default(&self) -> String {
+        self.instance
+            .clone()
+            .unwrap_or_else(|| format!("bd{}", std::process::id()))
+    }
+
+    /// The controller's parameters as the JSON text plug-ins receive.
+    pub fn controller_params_json(&self) -> String {
+        self.controller.params.to_string()
+    }
+
+    /// RON's `()` reads as JSON null: treat it as "no parameters".
+    pub(crate) fn normalize(&mut self) {
+        let fix = |p: &mut serde_json::Value| {
+            if p.is_null() {
+                *p = empty_params();
+            }
+        };
+        fix(&mut self.controller.params);
+        if let Some(f) = &mut self.fallback {
+            fix(&mut f.params);
+        }
+        for c in &mut self.schedule {
+            match &mut c.change {
+                Change::Switch(cc) => fix(&mut cc.params),
+                Change::Set(v) => fix(v),
+            }
+        }
+    }
+}

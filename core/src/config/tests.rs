@@ -1,0 +1,133 @@
+//! Core's schema end to end: parse, positions, validation, overrides, round trips.
+
+use super::*;
+
+const MIN: &str = r#"(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,
+        plant: (encoder_bits: Some(20), force_sensor: (seed: 3)), disturbance: (step: None),
+    controller: (plugin: "pd_torsional", params: (k_p: 31.2, k_d: 0.243)))"#;
+
+#[test]
+fn parses_params_as_json_object() {
+    let e = Experiment::from_ron_str(MIN, "t.ron").unwrap();
+    assert_eq!(e.controller.params["k_p"], serde_json::json!(31.2));
+    assert_eq!(e.cycles(), 100);
+}
+
+#[test]
+fn unknown_field_of_a_core_struct_names_file_position_and_field() {
+    let text = "(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,\n controller: (plugin: \"none\", prams: ()))";
+    let err = Experiment::from_ron_str(text, "bad.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(err.starts_with("bad.ron:2:"), "{err}");
+    assert!(err.contains("prams"), "{err}");
+}
+
+#[test]
+fn other_top_level_keys_are_kept_unread_as_driver_sections() {
+    let e = Experiment::from_ron_str(MIN, "t.ron").unwrap();
+    assert_eq!(
+        e.driver.keys().collect::<Vec<_>>(),
+        ["disturbance", "plant"]
+    );
+    assert_eq!(e.driver["plant"]["encoder_bits"], serde_json::json!(20));
+    assert_eq!(e.driver["disturbance"]["step"], serde_json::Value::Null);
+    let err = Experiment::from_ron_str("(rate_hz: 1.0, mode: Lockstep, duration_s: 1.0)", "m.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("m.ron") && err.contains("controller"), "{err}");
+    let dup = "(rate_hz: 1.0, rate_hz: 2.0, mode: Lockstep, duration_s: 1.0, controller: (plugin: \"none\"))";
+    let err = Experiment::from_ron_str(dup, "d.ron").unwrap_err().to_string();
+    assert!(err.contains("duplicate") && err.contains("rate_hz"), "{err}");
+}
+
+#[test]
+fn type_errors_name_the_field() {
+    let text = "(\n  rate_hz: \"fast\",\n  mode: Lockstep, duration_s: 0.1,\n  controller: (plugin: \"none\"))";
+    let err = Experiment::from_ron_str(text, "t.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.starts_with("t.ron:2:") && err.contains("`rate_hz`"),
+        "{err}"
+    );
+}
+
+#[test]
+fn validation_names_field() {
+    let text = MIN.replace("duration_s: 0.1", "duration_s: -1.0");
+    let err = Experiment::from_ron_str(&text, "x.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("x.ron") && err.contains("duration_s"), "{err}");
+}
+
+#[test]
+fn overrides_apply_and_validate() {
+    let e = Experiment::from_ron_str(MIN, "t.ron").unwrap();
+    let o: Vec<Override> = [
+        "rate_hz=10000",
+        "mode=Realtime",
+        "wait=SpinThenWait(spin_us: 5)",
+        "controller.params.k_p=40",
+        "disturbance.step=(amplitude: 0.03, start_s: 0.0, end_s: 1.0)",
+    ]
+    .iter()
+    .map(|s| s.parse().unwrap())
+    .collect();
+    let e2 = e.with_overrides(&o).unwrap();
+    assert_eq!(e2.rate_hz, 10000.0);
+    assert_eq!(e2.mode, Mode::Realtime);
+    assert_eq!(e2.wait, WaitStrategy::SpinThenWait { spin_us: 5 });
+    assert_eq!(e2.controller.params["k_p"], serde_json::json!(40));
+    assert_eq!(e2.driver["disturbance"]["step"]["amplitude"], 0.03);
+    let e3 = e
+        .with_overrides(&[
+            r#"schedule=[(cycle: 5, change: Switch((plugin: "none", params: ()))), (cycle: 9, change: Set((k_p: 2)))]"#.parse().unwrap(),
+            r#"plugin_dirs=["/a", "/b"]"#.parse().unwrap(),
+            "plant.encoder_bits=None".parse().unwrap(),
+        ])
+        .unwrap();
+    assert_eq!(e3.schedule.len(), 2);
+    assert_eq!(
+        e3.schedule[0].change,
+        Change::Switch(ControllerConfig {
+            plugin: "none".into(),
+            params: serde_json::json!({})
+        })
+    );
+    assert_eq!(
+        e3.schedule[1].change,
+        Change::Set(serde_json::json!({"k_p": 2}))
+    );
+    assert_eq!(e3.plugin_dirs.len(), 2);
+    assert_eq!(e3.driver["plant"]["encoder_bits"], serde_json::Value::Null);
+    let bad = e
+        .with_overrides(&["plant.nope=1".parse().unwrap()])
+        .unwrap_err()
+        .to_string();
+    assert!(bad.contains("nope") && bad.contains("plant"), "{bad}");
+    let bad = e
+        .with_overrides(&["rate_hz=-5".parse().unwrap()])
+        .unwrap_err()
+        .to_string();
+    assert!(bad.contains("rate_hz"), "{bad}");
+    let bad = e
+        .with_overrides(&["mode=Sideways".parse().unwrap()])
+        .unwrap_err()
+        .to_string();
+    assert!(bad.contains("Sideways"), "{bad}");
+}
+
+#[test]
+fn json_round_trip_is_lossless() {
+    let e = Experiment::from_ron_str(MIN, "t.ron").unwrap();
+    let back = Experiment::from_json_str(&e.to_json().unwrap(), "j").unwrap();
+    assert_eq!(e, back);
+    let ron = e.to_ron().unwrap();
+    let ron_back = Experiment::from_ron_str(&ron, "r").unwrap();
+    assert_eq!(e, ron_back);
+    // Driver sections are written as RON structs, readable by the driver's typed structs.
+    assert!(ron.contains("force_sensor: (") && ron.contains("seed: 3"), "{ron}");
+}
+
