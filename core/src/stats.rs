@@ -184,30 +184,3 @@ pub struct SchedulerSummary {
     /// Wall time of the loop [s].
     pub wall_s: f64,
 }
-
-/// What the plant simulator reports at the end of a run.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct PlantSummary {
-    /// Cycles simulated.
-    pub cycles: u64,
-    /// RK4 substeps per control period.
-    pub substeps: u32,
-    /// Backlash half-width ε [rad].
-    pub backlash_eps: f64,
-    /// max |Δθ| over the run [rad].
-    pub max_abs_dtheta: f64,
-    /// max |Δθ| < ε.
-    pub within_backlash: bool,
-    /// RMS of ω_L − ω_model [rad/s].
-    pub omega_l_rms_error: f64,
-    /// max |ω_L − ω_model| [rad/s].
-    pub omega_l_max_error: f64,
-    /// max |ω_model| [rad/s].
-    pub omega_model_peak: f64,
-    /// max |ω_L| [rad/s].
-    pub omega_l_peak: f64,
-    /// Periods in which no fresh command arrived (realtime).
-    pub commands_missed: u64,
-    /// Stopped by a signal before the end.
-    pub interrupted: bool,
-}

@@ -6,16 +6,24 @@
 
 #![warn(missing_docs)]
 
+pub mod config;
+pub mod metrics;
 pub mod model;
+pub mod summary;
+pub mod table1;
+
+pub use config::{
+    DisturbanceConfig, ForceSensorConfig, PlantConfig, SimConfig, SineProfile, StepProfile,
+};
+pub use summary::{PlantSummary, summarize};
 
 use anyhow::Context;
-use backdrive_core::config::{Experiment, ForceSensorConfig};
+use backdrive_core::config::{ConfigError, Experiment, Override, is_json, read_text};
 use backdrive_core::driver::{Backend, run_driver};
 use backdrive_core::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, GroundTruth, JointSensor, JointTruth,
     SensorSample,
 };
-use backdrive_core::stats::PlantSummary;
 use model::{Plant, quantise};
 use std::collections::VecDeque;
 use std::io::Write;
@@ -93,13 +101,13 @@ pub struct Sim {
 }
 
 impl Sim {
-    /// A bench for experiment `exp`, with room for every cycle's trace row.
-    pub fn new(exp: &Experiment) -> Self {
+    /// A bench for experiment `exp` with sections `sim`, with room for every cycle's trace row.
+    pub fn new(exp: &Experiment, sim: &SimConfig) -> Self {
         let n = exp.cycles() as usize;
-        let f = exp.plant.force_sensor.clone();
+        let f = sim.plant.force_sensor.clone();
         Self {
-            plant: Plant::new(&exp.plant, &exp.disturbance, exp.period_s()),
-            encoder_bits: exp.plant.encoder_bits,
+            plant: Plant::new(&sim.plant, &sim.disturbance, exp.period_s()),
+            encoder_bits: sim.plant.encoder_bits,
             force_delay: VecDeque::with_capacity(f.delay_samples as usize + 1),
             noise: Noise::new(f.seed),
             force: f,
@@ -136,30 +144,6 @@ impl Sim {
     pub fn summary(&self, eps: f64) -> PlantSummary {
         summarize(&self.rows, eps, self.plant.substeps())
     }
-}
-
-/// Metrics of a trace: max |Δθ| against ε, ω_L error against the model.
-pub fn summarize(rows: &[TraceRow], eps: f64, substeps: u32) -> PlantSummary {
-    let mut s = PlantSummary {
-        cycles: rows.len() as u64,
-        substeps,
-        backlash_eps: eps,
-        ..Default::default()
-    };
-    let mut sq = 0.0;
-    for r in rows {
-        s.max_abs_dtheta = s.max_abs_dtheta.max(r.dtheta.abs());
-        let e = r.omega_l - r.omega_model;
-        sq += e * e;
-        s.omega_l_max_error = s.omega_l_max_error.max(e.abs());
-        s.omega_model_peak = s.omega_model_peak.max(r.omega_model.abs());
-        s.omega_l_peak = s.omega_l_peak.max(r.omega_l.abs());
-    }
-    if !rows.is_empty() {
-        s.omega_l_rms_error = (sq / rows.len() as f64).sqrt();
-    }
-    s.within_backlash = s.max_abs_dtheta < eps;
-    s
 }
 
 impl Backend for Sim {
@@ -232,18 +216,15 @@ impl Backend for Sim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use backdrive_core::config::Experiment;
 
     fn sim_with(force: ForceSensorConfig) -> Sim {
-        let mut exp = Experiment::from_ron_str(
-            r#"(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,
+        let text = r#"(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,
                 disturbance: (step: Some((amplitude: 0.02, start_s: 0.01, end_s: 0.05)), lowpass_hz: None),
-                controller: (plugin: "none"))"#,
-            "t.ron",
-        )
-        .unwrap();
-        exp.plant.force_sensor = force;
-        Sim::new(&exp)
+                controller: (plugin: "none"))"#;
+        let exp = Experiment::from_ron_str(text, "t.ron").unwrap();
+        let mut sim = SimConfig::from_ron(text, "t.ron").unwrap();
+        sim.plant.force_sensor = force;
+        Sim::new(&exp, &sim)
     }
 
     fn readings(sim: &mut Sim) -> Vec<(f64, f64)> {
@@ -352,22 +333,40 @@ pub struct Args {
     pub summary: Option<PathBuf>,
 }
 
-/// Reads an experiment file as JSON (from the launcher) or RON (by hand).
-pub fn read_experiment(path: &Path) -> anyhow::Result<Experiment> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read config {}", path.display()))?;
-    let name = path.display().to_string();
-    Ok(if text.trim_start().starts_with('{') {
-        Experiment::from_json_str(&text, &name)?
+/// Loads an experiment file (JSON from the launcher or RON by hand) with the simulator's
+/// sections checked (from the RON text itself, so errors have positions) and stored back
+/// resolved, defaults included, ready for `--set` and for the child processes.
+pub fn load_experiment(path: &Path) -> Result<Experiment, ConfigError> {
+    let text = read_text(path)?;
+    let file = path.display().to_string();
+    let mut exp = Experiment::from_str_any(&text, &file)?;
+    let sim = if is_json(&text) {
+        SimConfig::from_experiment(&exp, &file)?
     } else {
-        Experiment::from_ron_str(&text, &name)?
-    })
+        SimConfig::from_ron(&text, &file)?
+    };
+    sim.store(&mut exp)?;
+    Ok(exp)
+}
+
+/// Applies `--set` overrides (core's and the simulator's fields) and checks the result.
+pub fn with_overrides(exp: &Experiment, overrides: &[Override]) -> Result<Experiment, ConfigError> {
+    let exp = exp.with_overrides(overrides)?;
+    SimConfig::from_experiment(&exp, "--set")?;
+    Ok(exp)
+}
+
+/// The backlash half-width ε of a loaded experiment's plant (Table I's if it has none).
+pub fn backlash_eps(exp: &Experiment) -> f64 {
+    SimConfig::from_experiment(exp, "experiment")
+        .map_or(table1::BACKLASH_EPS, |s| s.plant.backlash_eps)
 }
 
 /// Runs the simulator process: the driver loop, then trace and summary.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let exp = read_experiment(&args.config)?;
-    let mut sim = Sim::new(&exp);
+    let exp = load_experiment(&args.config)?;
+    let sections = SimConfig::from_experiment(&exp, &args.config.display().to_string())?;
+    let mut sim = Sim::new(&exp, &sections);
     let node = format!("backdrive-plant-sim-{}", args.instance);
     let result = run_driver(&mut sim, &exp, &args.instance, &node);
     // Whatever happened, keep what was simulated: the trace is written before any error.
@@ -376,7 +375,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write trace {}", t.display()))?;
     }
     let report = result.context("plant simulator")?;
-    let mut summary = sim.summary(exp.plant.backlash_eps);
+    let mut summary = sim.summary(sections.plant.backlash_eps);
     summary.commands_missed = report.commands_missed;
     summary.interrupted = report.interrupted;
     let json = serde_json::to_string_pretty(&summary)?;

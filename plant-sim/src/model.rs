@@ -18,14 +18,14 @@
 //!
 //! ```
 //! use backdrive_plant_sim::model::Plant;
-//! use backdrive_core::config::{PlantConfig, DisturbanceConfig};
+//! use backdrive_plant_sim::config::{PlantConfig, DisturbanceConfig};
 //! let mut p = Plant::new(&PlantConfig::default(), &DisturbanceConfig::default(), 1e-4);
 //! p.set_command(0.01);
 //! p.advance();
 //! assert!(p.omega_m() > 0.0);
 //! ```
 
-use backdrive_core::config::{DisturbanceConfig, PlantConfig};
+use crate::config::{DisturbanceConfig, PlantConfig};
 use nalgebra::SVector;
 use std::f64::consts::PI;
 
@@ -287,7 +287,7 @@ pub fn quantise(angle: f64, bits: Option<u32>) -> f64 {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use backdrive_core::config::StepProfile;
+    use crate::config::StepProfile;
 
     fn constant(d: f64) -> DisturbanceConfig {
         DisturbanceConfig {

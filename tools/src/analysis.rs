@@ -1,15 +1,17 @@
-//! Reading traces back and computing the comparison metrics of Section IV.
+//! Reading traces back for the comparison metrics of Section IV, computed by the simulator's
+//! one [`Metrics`] implementation (the same numbers `backdrive run` reports).
 //!
 //! ```
 //! use backdrive_tools::analysis::{Trace, Metrics};
 //! let csv = "t,dtheta,omega_l,omega_model,shaft_torque,d_l,d_hat\n0,0,0,0,0,0,NaN\n0.1,0.007,1,1.1,0.1,0.02,NaN\n";
 //! let tr = Trace::parse(csv, "inline").unwrap();
-//! let m = Metrics::of(&tr, 0.006);
+//! let m = Metrics::of(tr.points(), 0.006);
 //! assert_eq!(m.impacts, 1);
 //! assert!(!m.within_backlash);
 //! ```
 
 use anyhow::{Context, anyhow, bail};
+pub use backdrive_plant_sim::metrics::{Metrics, Point};
 use std::path::Path;
 
 /// A trace CSV as named columns.
@@ -78,81 +80,22 @@ impl Trace {
     }
 }
 
-/// Per-method metrics of the paper's comparison.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct Metrics {
-    /// max |Δθ| [rad].
-    pub max_abs_dtheta: f64,
-    /// max |Δθ| < ε.
-    pub within_backlash: bool,
-    /// Time with |Δθ| > ε [s].
-    pub time_in_contact_s: f64,
-    /// Entries into contact.
-    pub impacts: u32,
-    /// RMS of ω_L − ω_model [rad/s].
-    pub omega_l_rms_error: f64,
-    /// max |ω_L − ω_model| [rad/s].
-    pub omega_l_max_error: f64,
-    /// max |T_s| [Nm].
-    pub peak_shaft_torque: f64,
-    /// RMS of d̂_L − d_L where the method has an estimate [Nm].
-    pub d_hat_rms_error: Option<f64>,
-}
-
-impl Metrics {
-    /// Computes the metrics of `t` for backlash half-width `eps`.
-    pub fn of(t: &Trace, eps: f64) -> Self {
-        let z: Vec<f64> = Vec::new();
-        let get = |n: &str| t.col(n).unwrap_or(&z);
-        let (time, dth, wl, wm) = (get("t"), get("dtheta"), get("omega_l"), get("omega_model"));
-        let (ts, dl, dh) = (get("shaft_torque"), get("d_l"), get("d_hat"));
-        let dt = if time.len() > 1 {
-            time[1] - time[0]
-        } else {
-            0.0
-        };
-        let mut m = Metrics {
-            max_abs_dtheta: 0.0,
-            within_backlash: true,
-            time_in_contact_s: 0.0,
-            impacts: 0,
-            omega_l_rms_error: 0.0,
-            omega_l_max_error: 0.0,
-            peak_shaft_torque: 0.0,
-            d_hat_rms_error: None,
-        };
-        let mut in_contact = false;
-        for &d in dth {
-            m.max_abs_dtheta = m.max_abs_dtheta.max(d.abs());
-            let c = d.abs() > eps;
-            if c {
-                m.time_in_contact_s += dt;
-                if !in_contact {
-                    m.impacts += 1;
-                }
-            }
-            in_contact = c;
-        }
-        m.within_backlash = m.max_abs_dtheta < eps;
-        let mut sq = 0.0;
-        for (a, b) in wl.iter().zip(wm) {
-            let e = a - b;
-            sq += e * e;
-            m.omega_l_max_error = m.omega_l_max_error.max(e.abs());
-        }
-        if !wl.is_empty() {
-            m.omega_l_rms_error = (sq / wl.len() as f64).sqrt();
-        }
-        m.peak_shaft_torque = ts.iter().fold(0.0, |a, &b| a.max(b.abs()));
-        let pairs: Vec<f64> = dh
-            .iter()
-            .zip(dl)
-            .filter(|(h, _)| h.is_finite())
-            .map(|(h, d)| (h - d) * (h - d))
-            .collect();
-        if !pairs.is_empty() {
-            m.d_hat_rms_error = Some((pairs.iter().sum::<f64>() / pairs.len() as f64).sqrt());
-        }
-        m
+impl Trace {
+    /// The rows as the metrics read them (NaN for a column the trace lacks).
+    pub fn points(&self) -> impl Iterator<Item = Point> + '_ {
+        let col = |n: &str| self.col(n);
+        let (t, dtheta, omega_l) = (col("t"), col("dtheta"), col("omega_l"));
+        let (omega_model, shaft_torque) = (col("omega_model"), col("shaft_torque"));
+        let (d_l, d_hat) = (col("d_l"), col("d_hat"));
+        let at = |c: Option<&[f64]>, i: usize| c.and_then(|c| c.get(i).copied()).unwrap_or(f64::NAN);
+        (0..self.len()).map(move |i| Point {
+            t: at(t, i),
+            dtheta: at(dtheta, i),
+            omega_l: at(omega_l, i),
+            omega_model: at(omega_model, i),
+            shaft_torque: at(shaft_torque, i),
+            d_l: at(d_l, i),
+            d_hat: at(d_hat, i),
+        })
     }
 }

@@ -261,7 +261,7 @@ pub fn write_figures(
             tr.need("dtheta")?.iter().map(|x| x * 1e3),
         ));
     }
-    let eps = methods[0].exp.plant.backlash_eps * 1e3;
+    let eps = backdrive_plant_sim::backlash_eps(&methods[0].exp) * 1e3;
     p.series
         .push(series("+ε", GREY, true, t0, t0.iter().map(|_| eps)));
     p.series
@@ -393,7 +393,7 @@ pub fn run(configs: &[PathBuf], out: &Path, set: &[String], jobs: usize) -> anyh
     let rows: Vec<(Method, Metrics)> = methods
         .iter()
         .zip(&traces)
-        .map(|(m, t)| (m.clone(), Metrics::of(t, m.exp.plant.backlash_eps)))
+        .map(|(m, t)| (m.clone(), Metrics::of(t.points(), backdrive_plant_sim::backlash_eps(&m.exp))))
         .collect();
     let md = write_metrics(out, &rows)?;
     let figs = write_figures(out, &methods, &traces)?;

@@ -7,7 +7,8 @@
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
-use backdrive_core::stats::{PlantSummary, SchedulerSummary};
+use backdrive_core::stats::SchedulerSummary;
+use backdrive_plant_sim::PlantSummary;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -393,11 +394,5 @@ impl Drop for RemoveDir {
     }
 }
 
-/// A flag raised by SIGINT/SIGTERM to this process.
-pub fn stop_flag() -> Arc<AtomicBool> {
-    let f = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        let _ = signal_hook::flag::register(sig, Arc::clone(&f));
-    }
-    f
-}
+/// The flag raised by SIGINT/SIGTERM to this process (core's, shared with every loop).
+pub use backdrive_core::transport::termination_flag as stop_flag;

@@ -300,7 +300,7 @@ fn cmd_replay(
         .filter(|c| c.cycle < n as u64)
         .collect();
     if let Some(c) = &config {
-        let e = Experiment::load(c)?;
+        let e = backdrive_plant_sim::load_experiment(c)?;
         exp.controller = e.controller;
         exp.schedule.clear();
     }
@@ -420,7 +420,7 @@ fn switch_request(
 ) -> anyhow::Result<Request> {
     let (mut plugin, mut p) = (plugin, serde_json::json!({}));
     if let Some(c) = &config {
-        let exp = Experiment::load(c)?;
+        let exp = backdrive_plant_sim::load_experiment(c)?;
         plugin = plugin.or(Some(exp.controller.plugin.clone()));
         p = exp.controller.params.clone();
     }
@@ -573,7 +573,7 @@ pub fn load_experiment(
     mode: Option<&str>,
     duration: Option<f64>,
 ) -> anyhow::Result<(Experiment, Vec<Override>)> {
-    let exp = Experiment::load(path)?;
+    let exp = backdrive_plant_sim::load_experiment(path)?;
     let mut overrides: Vec<Override> = set.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
     if let Some(m) = mode {
         let v = if m == "realtime" {
@@ -589,7 +589,7 @@ pub fn load_experiment(
     let exp = if overrides.is_empty() {
         exp
     } else {
-        exp.with_overrides(&overrides)
+        backdrive_plant_sim::with_overrides(&exp, &overrides)
             .with_context(|| format!("applying overrides to {}", path.display()))?
     };
     Ok((exp, overrides))
@@ -658,7 +658,7 @@ fn cmd_run(a: RunArgs) -> anyhow::Result<i32> {
             config: a.config.clone(),
             exp: exp.clone(),
         };
-        let m = analysis::Metrics::of(&tr, exp.plant.backlash_eps);
+        let m = analysis::Metrics::of(tr.points(), backdrive_plant_sim::backlash_eps(&exp));
         compare::write_metrics(o, &[(method.clone(), m)])?;
         for f in compare::write_figures(o, &[method], &[tr])? {
             written.push(o.join(format!("{f}.png")));
@@ -819,14 +819,7 @@ pub struct SchedulerArgs {
 
 /// Runs the scheduler process.
 pub fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.config)
-        .with_context(|| format!("cannot read config {}", a.config.display()))?;
-    let name = a.config.display().to_string();
-    let exp = if text.trim_start().starts_with('{') {
-        Experiment::from_json_str(&text, &name)?
-    } else {
-        Experiment::from_ron_str(&text, &name)?
-    };
+    let exp = Experiment::load(&a.config)?;
     let dirs = if a.plugin_dirs.is_empty() {
         plugin_search_dirs(&exp, a.config.parent())
     } else {

@@ -136,7 +136,7 @@ impl Track {
 
 /// Runs the recorder until SIGINT/SIGTERM, then drains what is queued and finalises the file.
 pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
-    let exp = backdrive_plant_sim::read_experiment(&a.config)?;
+    let exp = backdrive_plant_sim::load_experiment(&a.config)?;
     let names = Names::new(&a.instance);
     let node = node(&format!("backdrive-recorder-{}", a.instance))?;
     let sensor = subscriber::<SensorSample>(&node, &names.service("sensor"))?;
@@ -735,7 +735,7 @@ pub fn replay_driver(
     instance: &str,
     commands_out: &Path,
 ) -> anyhow::Result<()> {
-    let exp = backdrive_plant_sim::read_experiment(config)?;
+    let exp = backdrive_plant_sim::load_experiment(config)?;
     let r = Recording::read(recording)?;
     let n = exp.cycles() as usize;
     let samples: Vec<SensorSample> = r.sensor.into_iter().take(n).collect();

@@ -1,0 +1,64 @@
+//! What the simulator process reports at the end of a run.
+
+use crate::TraceRow;
+use crate::metrics::{Metrics, Point};
+use serde::{Deserialize, Serialize};
+
+/// What the plant simulator reports at the end of a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PlantSummary {
+    /// Cycles simulated.
+    pub cycles: u64,
+    /// RK4 substeps per control period.
+    pub substeps: u32,
+    /// Backlash half-width ε [rad].
+    pub backlash_eps: f64,
+    /// max |Δθ| over the run [rad].
+    pub max_abs_dtheta: f64,
+    /// max |Δθ| < ε.
+    pub within_backlash: bool,
+    /// RMS of ω_L − ω_model [rad/s].
+    pub omega_l_rms_error: f64,
+    /// max |ω_L − ω_model| [rad/s].
+    pub omega_l_max_error: f64,
+    /// max |ω_model| [rad/s].
+    pub omega_model_peak: f64,
+    /// max |ω_L| [rad/s].
+    pub omega_l_peak: f64,
+    /// Periods in which no fresh command arrived (realtime).
+    pub commands_missed: u64,
+    /// Stopped by a signal before the end.
+    pub interrupted: bool,
+}
+
+impl From<&TraceRow> for Point {
+    fn from(r: &TraceRow) -> Self {
+        Point {
+            t: r.t,
+            dtheta: r.dtheta,
+            omega_l: r.omega_l,
+            omega_model: r.omega_model,
+            shaft_torque: r.shaft_torque,
+            d_l: r.d_l,
+            d_hat: r.d_hat,
+        }
+    }
+}
+
+/// The summary of trace `rows` for backlash half-width `eps` (see [`Metrics`]).
+pub fn summarize(rows: &[TraceRow], eps: f64, substeps: u32) -> PlantSummary {
+    let m = Metrics::of(rows.iter().map(Point::from), eps);
+    PlantSummary {
+        cycles: rows.len() as u64,
+        substeps,
+        backlash_eps: eps,
+        max_abs_dtheta: m.max_abs_dtheta,
+        within_backlash: m.within_backlash,
+        omega_l_rms_error: m.omega_l_rms_error,
+        omega_l_max_error: m.omega_l_max_error,
+        omega_model_peak: m.omega_model_peak,
+        omega_l_peak: m.omega_l_peak,
+        commands_missed: 0,
+        interrupted: false,
+    }
+}
