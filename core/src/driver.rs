@@ -89,128 +89,161 @@ pub fn run_driver<B: Backend>(
     let names = Names::new(instance);
     let node = node(node_name)?;
     let ports = DriverPorts::open(&node, &names, exp.wait)?;
-    let n = exp.cycles();
-    let period = exp.period_s();
-    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
-    let mut report = DriverReport::default();
-    let last_flag = |k: u64| if k + 1 == n { SENSOR_LAST } else { 0 };
-
-    // Handshake: publish sample 0 until the scheduler answers it.
-    let (mut s0, g0) = backend.sense(0, 0.0);
-    s0.status |= last_flag(0);
-    if let Some(g) = g0 {
-        ports.publish_truth(g);
-    }
-    let start = Instant::now();
-    let first = loop {
-        ports.sensor.publish(s0)?;
-        match ports
-            .command
-            .wait_for(Duration::from_millis(20), |c| c.cycle == 0)
-        {
-            Received::Message(c) => break *c,
-            Received::Interrupted => {
-                report.interrupted = true;
-                return Ok(report);
-            }
-            Received::Timeout if start.elapsed() > timeout => {
-                return Err(DriverError::NoScheduler {
-                    service: ports.command.service().to_string(),
-                    instance: instance.to_string(),
-                    timeout_s: exp.startup_timeout_s,
-                });
-            }
-            Received::Timeout => {}
-        }
+    let mut run = Run {
+        backend,
+        ports: &ports,
+        n: exp.cycles(),
+        period: exp.period_s(),
+        timeout_s: exp.startup_timeout_s,
+        report: DriverReport::default(),
     };
-
+    let Some(first) = run.handshake(instance)? else {
+        return Ok(run.report);
+    };
     // ---- real-time path from here: no allocation, no logging ----
     match exp.mode {
-        Mode::Lockstep => {
-            let mut cmd = first;
-            for k in 0..n {
-                if k > 0 {
-                    match ports.command.wait_for(timeout, |c| c.cycle == k) {
-                        Received::Message(c) => cmd = *c,
-                        Received::Interrupted => {
-                            report.interrupted = true;
-                            break;
-                        }
-                        Received::Timeout => {
-                            return Err(DriverError::SchedulerLost {
-                                service: ports.command.service().to_string(),
-                                cycle: k,
-                                timeout_s: exp.startup_timeout_s,
-                            });
-                        }
-                    }
-                }
-                backend.actuate(k, &cmd);
-                backend.advance(period);
-                report.cycles += 1;
-                if k + 1 < n {
-                    let (mut s, g) = backend.sense(k + 1, (k + 1) as f64 * period);
-                    s.status |= last_flag(k + 1);
-                    if let Some(g) = g {
-                        ports.publish_truth(g);
-                    }
-                    ports.sensor.publish(s)?;
-                }
-            }
+        Mode::Lockstep => run.lockstep(first)?,
+        Mode::Realtime => run.realtime(first)?,
+    }
+    Ok(run.report)
+}
+
+/// One driver run: the backend, the ports and what has happened so far.
+struct Run<'a, B> {
+    backend: &'a mut B,
+    ports: &'a DriverPorts,
+    n: u64,
+    period: f64,
+    timeout_s: f64,
+    report: DriverReport,
+}
+
+impl<B: Backend> Run<'_, B> {
+    fn last_flag(&self, k: u64) -> u32 {
+        if k + 1 == self.n { SENSOR_LAST } else { 0 }
+    }
+
+    /// Senses cycle `k` and publishes the sample (and ground truth, if any) with `status`.
+    fn publish_sample(&mut self, k: u64, status: u32) -> Result<(), DriverError> {
+        let (mut s, g) = self.backend.sense(k, k as f64 * self.period);
+        s.status |= self.last_flag(k) | status;
+        if let Some(g) = g {
+            self.ports.publish_truth(g);
         }
-        Mode::Realtime => {
-            clock::tighten_timer_slack();
-            let stop = crate::transport::termination_flag();
-            let period_ns = (period * 1e9).round() as u64;
-            let t0 = clock::now_ns();
-            let mut held = first;
-            let mut since_fresh = 0u64;
-            for k in 1..=n {
-                clock::sleep_until(t0 + k * period_ns, 50_000);
-                if stop.load(std::sync::atomic::Ordering::Relaxed) {
-                    report.interrupted = true;
-                    break;
+        self.ports.sensor.publish(s)?;
+        Ok(())
+    }
+
+    /// Publishes sample 0 until the scheduler answers it; `None` if a signal stopped us first.
+    fn handshake(&mut self, instance: &str) -> Result<Option<ActuatorCommand>, DriverError> {
+        let (mut s0, g0) = self.backend.sense(0, 0.0);
+        s0.status |= self.last_flag(0);
+        if let Some(g) = g0 {
+            self.ports.publish_truth(g);
+        }
+        let timeout = Duration::from_secs_f64(self.timeout_s);
+        let start = Instant::now();
+        loop {
+            self.ports.sensor.publish(s0)?;
+            match self
+                .ports
+                .command
+                .wait_for(Duration::from_millis(20), |c| c.cycle == 0)
+            {
+                Received::Message(c) => return Ok(Some(*c)),
+                Received::Interrupted => {
+                    self.report.interrupted = true;
+                    return Ok(None);
                 }
-                let fresh = match ports.command.newest() {
-                    Some(c) if c.cycle == k - 1 => Some(*c),
-                    Some(c) => {
-                        held = *c;
-                        None
-                    }
-                    None => None,
-                };
-                let missed = match fresh {
-                    Some(c) => {
-                        held = c;
-                        since_fresh = 0;
-                        false
-                    }
-                    None if k == 1 => false, // the handshake already delivered command 0
-                    None => {
-                        since_fresh += 1;
-                        report.commands_missed += 1;
-                        if since_fresh >= WATCHDOG_PERIODS {
-                            held.torque_ref = [0.0; crate::sample::MAX_JOINTS];
-                        }
-                        true
-                    }
-                };
-                backend.actuate(k - 1, &held);
-                backend.advance(period);
-                report.cycles += 1;
-                if k < n {
-                    let (mut s, g) = backend.sense(k, k as f64 * period);
-                    s.status |= last_flag(k);
-                    if missed {
-                        s.status |= SENSOR_COMMAND_MISSED;
-                    }
-                    if let Some(g) = g {
-                        ports.publish_truth(g);
-                    }
-                    ports.sensor.publish(s)?;
+                Received::Timeout if start.elapsed() > timeout => {
+                    return Err(DriverError::NoScheduler {
+                        service: self.ports.command.service().to_string(),
+                        instance: instance.to_string(),
+                        timeout_s: self.timeout_s,
+                    });
                 }
+                Received::Timeout => {}
             }
         }
     }
-    Ok(report)
+
+    /// Each command is applied over one period, then the next sample goes out.
+    fn lockstep(&mut self, first: ActuatorCommand) -> Result<(), DriverError> {
+        let timeout = Duration::from_secs_f64(self.timeout_s);
+        let mut cmd = first;
+        for k in 0..self.n {
+            if k > 0 {
+                match self.ports.command.wait_for(timeout, |c| c.cycle == k) {
+                    Received::Message(c) => cmd = *c,
+                    Received::Interrupted => {
+                        self.report.interrupted = true;
+                        break;
+                    }
+                    Received::Timeout => {
+                        return Err(DriverError::SchedulerLost {
+                            service: self.ports.command.service().to_string(),
+                            cycle: k,
+                            timeout_s: self.timeout_s,
+                        });
+                    }
+                }
+            }
+            self.backend.actuate(k, &cmd);
+            self.backend.advance(self.period);
+            self.report.cycles += 1;
+            if k + 1 < self.n {
+                self.publish_sample(k + 1, 0)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Ticks on the wall clock, holding the last command when a fresh one is late.
+    fn realtime(&mut self, first: ActuatorCommand) -> Result<(), DriverError> {
+        clock::tighten_timer_slack();
+        let stop = crate::transport::termination_flag();
+        let period_ns = (self.period * 1e9).round() as u64;
+        let t0 = clock::now_ns();
+        let mut held = first;
+        let mut since_fresh = 0u64;
+        for k in 1..=self.n {
+            clock::sleep_until(t0 + k * period_ns, 50_000);
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                self.report.interrupted = true;
+                break;
+            }
+            let fresh = match self.ports.command.newest() {
+                Some(c) if c.cycle == k - 1 => Some(*c),
+                Some(c) => {
+                    held = *c;
+                    None
+                }
+                None => None,
+            };
+            let missed = match fresh {
+                Some(c) => {
+                    held = c;
+                    since_fresh = 0;
+                    false
+                }
+                None if k == 1 => false, // the handshake already delivered command 0
+                None => {
+                    since_fresh += 1;
+                    self.report.commands_missed += 1;
+                    if since_fresh >= WATCHDOG_PERIODS {
+                        held.torque_ref = [0.0; crate::sample::MAX_JOINTS];
+                    }
+                    true
+                }
+            };
+            self.backend.actuate(k - 1, &held);
+            self.backend.advance(self.period);
+            self.report.cycles += 1;
+            if k < self.n {
+                let status = if missed { SENSOR_COMMAND_MISSED } else { 0 };
+                self.publish_sample(k, status)?;
+            }
+        }
+        Ok(())
+    }
 }
