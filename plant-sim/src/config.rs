@@ -6,9 +6,7 @@
 //! to child processes and recorded in MCAP carries the whole plant.
 
 use crate::table1;
-use backdrive_core::config::{
-    ConfigError, Experiment, finite, non_negative, positive, ron_error,
-};
+use backdrive_core::config::{ConfigError, Experiment, finite, non_negative, positive, ron_error};
 use serde::de::{self, IgnoredAny, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -140,11 +138,18 @@ impl SimConfig {
     /// Reads the sections from an experiment's driver sections (e.g. after `--set`, or from the
     /// launcher's JSON); `origin` names where they came from in errors.
     pub fn from_experiment(exp: &Experiment, origin: &str) -> Result<Self, ConfigError> {
-        if let Some(k) = exp.driver.keys().find(|k| !Self::SECTIONS.contains(&k.as_str())) {
+        if let Some(k) = exp
+            .driver
+            .keys()
+            .find(|k| !Self::SECTIONS.contains(&k.as_str()))
+        {
             return Err(ConfigError::invalid(
                 origin,
                 k,
-                format!("unknown section (the plant simulator has {:?})", Self::SECTIONS),
+                format!(
+                    "unknown section (the plant simulator has {:?})",
+                    Self::SECTIONS
+                ),
             ));
         }
         let sim = SimConfig {
@@ -189,7 +194,11 @@ impl SimConfig {
                 format!("must be 1..=40 or None, got {b}"),
             ));
         }
-        non_negative(file, "plant.force_sensor.noise_std", p.force_sensor.noise_std)?;
+        non_negative(
+            file,
+            "plant.force_sensor.noise_std",
+            p.force_sensor.noise_std,
+        )?;
         self.validate_disturbance(file)
     }
 

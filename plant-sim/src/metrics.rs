@@ -195,6 +195,12 @@ mod tests {
     #[test]
     fn empty_run_has_zero_metrics() {
         let m = Metrics::of(Vec::new(), 0.006);
-        assert_eq!(m, Metrics { within_backlash: true, ..Metrics::default() });
+        assert_eq!(
+            m,
+            Metrics {
+                within_backlash: true,
+                ..Metrics::default()
+            }
+        );
     }
 }

@@ -286,8 +286,8 @@ pub fn quantise(angle: f64, bits: Option<u32>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use approx::assert_relative_eq;
     use crate::config::StepProfile;
+    use approx::assert_relative_eq;
 
     fn constant(d: f64) -> DisturbanceConfig {
         DisturbanceConfig {

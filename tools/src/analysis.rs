@@ -87,7 +87,8 @@ impl Trace {
         let (t, dtheta, omega_l) = (col("t"), col("dtheta"), col("omega_l"));
         let (omega_model, shaft_torque) = (col("omega_model"), col("shaft_torque"));
         let (d_l, d_hat) = (col("d_l"), col("d_hat"));
-        let at = |c: Option<&[f64]>, i: usize| c.and_then(|c| c.get(i).copied()).unwrap_or(f64::NAN);
+        let at =
+            |c: Option<&[f64]>, i: usize| c.and_then(|c| c.get(i).copied()).unwrap_or(f64::NAN);
         (0..self.len()).map(move |i| Point {
             t: at(t, i),
             dtheta: at(dtheta, i),

@@ -393,7 +393,12 @@ pub fn run(configs: &[PathBuf], out: &Path, set: &[String], jobs: usize) -> anyh
     let rows: Vec<(Method, Metrics)> = methods
         .iter()
         .zip(&traces)
-        .map(|(m, t)| (m.clone(), Metrics::of(t.points(), backdrive_plant_sim::backlash_eps(&m.exp))))
+        .map(|(m, t)| {
+            (
+                m.clone(),
+                Metrics::of(t.points(), backdrive_plant_sim::backlash_eps(&m.exp)),
+            )
+        })
         .collect();
     let md = write_metrics(out, &rows)?;
     let figs = write_figures(out, &methods, &traces)?;

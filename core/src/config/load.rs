@@ -15,7 +15,7 @@ pub fn read_text(path: &Path) -> Result<String, ConfigError> {
 
 /// Whether config text is JSON (the launcher's resolved form) rather than RON.
 pub fn is_json(text: &str) -> bool {
-    text.trim_start().starts_with('{')
+    text.trim_start().starts_with("{")
 }
 
 /// A RON error of `text` as a [`ConfigError::Parse`] naming `file`, `line:column` and, when the
@@ -97,8 +97,8 @@ impl Experiment {
     /// `implicit_some` (declared in the text), because driver sections are held as JSON values,
     /// which do not say which numbers were `Some(..)`.
     pub fn to_ron(&self) -> Result<String, ConfigError> {
-        let pretty =
-            ron::ser::PrettyConfig::default().extensions(ron::extensions::Extensions::IMPLICIT_SOME);
+        let pretty = ron::ser::PrettyConfig::default()
+            .extensions(ron::extensions::Extensions::IMPLICIT_SOME);
         ron::ser::to_string_pretty(self, pretty).map_err(|e| ConfigError::Serialize(e.to_string()))
     }
 }

@@ -84,7 +84,11 @@ fn apply(tree: &mut Value, o: &Override) -> Result<(), ConfigError> {
                     "`{here}` is None; set it as a whole, e.g. --set '{here}=(...)'"
                 )));
             }
-            _ => return Err(err(format!("`{here}` is a value, it has no field `{part}`"))),
+            _ => {
+                return Err(err(format!(
+                    "`{here}` is a value, it has no field `{part}`"
+                )));
+            }
         };
     }
     *node = parse_override_value(&o.value);

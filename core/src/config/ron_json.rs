@@ -100,7 +100,9 @@ impl RonParser<'_> {
             self.i += 1;
         }
         if self.i > start && !self.s[start].is_ascii_digit() {
-            Ok(Some(String::from_utf8_lossy(&self.s[start..self.i]).into_owned()))
+            Ok(Some(
+                String::from_utf8_lossy(&self.s[start..self.i]).into_owned(),
+            ))
         } else {
             self.i = start;
             Ok(None)
@@ -123,7 +125,10 @@ impl RonParser<'_> {
         if self.eat(close)? {
             return Ok(true);
         }
-        Err(format!("expected `,` or `{}` at byte {}", close as char, self.i))
+        Err(format!(
+            "expected `,` or `{}` at byte {}",
+            close as char, self.i
+        ))
     }
 
     fn seq(&mut self, close: u8) -> Result<Vec<Value>, String> {
@@ -230,8 +235,7 @@ impl RonParser<'_> {
         {
             // A sign only starts the number or follows an exponent.
             let c = self.s[self.i];
-            if (c == b'+' || c == b'-') && self.i > start && !b"eE".contains(&self.s[self.i - 1])
-            {
+            if (c == b'+' || c == b'-') && self.i > start && !b"eE".contains(&self.s[self.i - 1]) {
                 break;
             }
             self.i += 1;
@@ -261,7 +265,9 @@ impl RonParser<'_> {
             c => c,
         };
         if self.next_char(start)? != '\'' {
-            return Err(format!("char at byte {start} holds more than one character"));
+            return Err(format!(
+                "char at byte {start} holds more than one character"
+            ));
         }
         Ok(c)
     }

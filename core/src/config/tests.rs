@@ -37,8 +37,13 @@ fn other_top_level_keys_are_kept_unread_as_driver_sections() {
         .to_string();
     assert!(err.contains("m.ron") && err.contains("controller"), "{err}");
     let dup = "(rate_hz: 1.0, rate_hz: 2.0, mode: Lockstep, duration_s: 1.0, controller: (plugin: \"none\"))";
-    let err = Experiment::from_ron_str(dup, "d.ron").unwrap_err().to_string();
-    assert!(err.contains("duplicate") && err.contains("rate_hz"), "{err}");
+    let err = Experiment::from_ron_str(dup, "d.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("duplicate") && err.contains("rate_hz"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -128,6 +133,8 @@ fn json_round_trip_is_lossless() {
     let ron_back = Experiment::from_ron_str(&ron, "r").unwrap();
     assert_eq!(e, ron_back);
     // Driver sections are written as RON structs, readable by the driver's typed structs.
-    assert!(ron.contains("force_sensor: (") && ron.contains("seed: 3"), "{ron}");
+    assert!(
+        ron.contains("force_sensor: (") && ron.contains("seed: 3"),
+        "{ron}"
+    );
 }
-
