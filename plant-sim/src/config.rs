@@ -276,3 +276,7 @@ impl<'de> Visitor<'de> for SimVisitor {
         Ok(sim)
     }
 }
+
+#[cfg(test)]
+#[path = "config_tests.rs"]
+mod tests;

@@ -1,8 +1,16 @@
-//! The plant simulator process: a two-inertia motor bench with backlash as a backdrive driver.
+//! The plant simulator: a two-inertia motor bench with backlash as a backdrive driver, and the
+//! simulator's (and the paper's) content kept out of the middleware.
 //!
-//! [`model`] holds the physics; [`Sim`] wraps it as a [`Backend`] for the shared driver
-//! protocol, adds the sensors (encoder quantisation, force sensor) and keeps one trace row per
-//! control cycle in memory, preallocated, so the loop never allocates.
+//! * [`config`]: its own experiment sections, `plant:` and `disturbance:`, which core carries
+//!   unread; [`load_experiment`] and [`with_overrides`] read and check them beside core's part.
+//! * [`table1`]: the paper's Table I, once.
+//! * [`model`]: the physics; [`Sim`] wraps it as a [`Backend`] for the shared driver protocol,
+//!   adds the sensors (encoder quantisation, force sensor) and keeps one trace row per control
+//!   cycle in memory, preallocated, so the loop never allocates.
+//! * [`metrics`]: the one metrics implementation `run` ([`PlantSummary`]) and `compare` use.
+//!
+//! May depend on `backdrive-core` (driver protocol, generic config) and on no other workspace
+//! crate.
 
 #![warn(missing_docs)]
 
