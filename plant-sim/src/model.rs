@@ -18,14 +18,14 @@
 //!
 //! ```
 //! use backdrive_plant_sim::model::Plant;
-//! use backdrive_core::config::{PlantConfig, DisturbanceConfig};
+//! use backdrive_plant_sim::config::{PlantConfig, DisturbanceConfig};
 //! let mut p = Plant::new(&PlantConfig::default(), &DisturbanceConfig::default(), 1e-4);
 //! p.set_command(0.01);
 //! p.advance();
 //! assert!(p.omega_m() > 0.0);
 //! ```
 
-use backdrive_core::config::{DisturbanceConfig, PlantConfig};
+use crate::config::{DisturbanceConfig, PlantConfig};
 use nalgebra::SVector;
 use std::f64::consts::PI;
 
@@ -286,8 +286,8 @@ pub fn quantise(angle: f64, bits: Option<u32>) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::StepProfile;
     use approx::assert_relative_eq;
-    use backdrive_core::config::StepProfile;
 
     fn constant(d: f64) -> DisturbanceConfig {
         DisturbanceConfig {

@@ -39,7 +39,7 @@ pub fn load_experiment(
     mode: Option<&str>,
     duration: Option<f64>,
 ) -> anyhow::Result<(Experiment, Vec<Override>)> {
-    let exp = Experiment::load(path)?;
+    let exp = backdrive_plant_sim::load_experiment(path)?;
     let mut overrides: Vec<Override> = set.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
     if let Some(m) = mode {
         let v = if m == "realtime" {
@@ -55,7 +55,7 @@ pub fn load_experiment(
     let exp = if overrides.is_empty() {
         exp
     } else {
-        exp.with_overrides(&overrides)
+        backdrive_plant_sim::with_overrides(&exp, &overrides)
             .with_context(|| format!("applying overrides to {}", path.display()))?
     };
     Ok((exp, overrides))

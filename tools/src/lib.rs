@@ -101,7 +101,7 @@ fn switch_request(
 ) -> anyhow::Result<Request> {
     let (mut plugin, mut p) = (plugin, serde_json::json!({}));
     if let Some(c) = &config {
-        let exp = Experiment::load(c)?;
+        let exp = backdrive_plant_sim::load_experiment(c)?;
         plugin = plugin.or(Some(exp.controller.plugin.clone()));
         p = exp.controller.params.clone();
     }
@@ -243,14 +243,7 @@ pub struct SchedulerArgs {
 
 /// Runs the scheduler process.
 pub fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.config)
-        .with_context(|| format!("cannot read config {}", a.config.display()))?;
-    let name = a.config.display().to_string();
-    let exp = if text.trim_start().starts_with('{') {
-        Experiment::from_json_str(&text, &name)?
-    } else {
-        Experiment::from_ron_str(&text, &name)?
-    };
+    let exp = Experiment::load(&a.config)?;
     let dirs = if a.plugin_dirs.is_empty() {
         plugin_search_dirs(&exp, a.config.parent())
     } else {

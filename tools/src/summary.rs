@@ -2,7 +2,8 @@
 
 use crate::launch::RunResult;
 use backdrive_core::config::{Experiment, Mode, Override};
-use backdrive_core::stats::{PlantSummary, SchedulerSummary};
+use backdrive_core::stats::SchedulerSummary;
+use backdrive_plant_sim::PlantSummary;
 use std::path::Path;
 
 /// Prints the summary of run `r` of `config` (with `overrides`) on stdout.

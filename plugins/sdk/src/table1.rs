@@ -13,3 +13,5 @@ pub const K: f64 = 99.0;
 pub const J_L: f64 = 0.870e-3;
 /// Load-side viscosity D_L [Nms/rad].
 pub const D_L: f64 = 1.71e-3;
+/// Backlash half-width ε of the paper's simulation (Section IV) [rad].
+pub const BACKLASH_EPS: f64 = 6.0e-3;

@@ -102,7 +102,7 @@ fn choose_controller(
     config: Option<&Path>,
 ) -> anyhow::Result<()> {
     if let Some(c) = config {
-        let e = Experiment::load(c)?;
+        let e = backdrive_plant_sim::load_experiment(c)?;
         exp.controller = e.controller;
         exp.schedule.clear();
     }

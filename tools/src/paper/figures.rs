@@ -107,7 +107,7 @@ fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
             tr.need("dtheta")?.iter().map(|x| x * 1e3),
         ));
     }
-    let eps = methods[0].exp.plant.backlash_eps * 1e3;
+    let eps = backdrive_plant_sim::backlash_eps(&methods[0].exp) * 1e3;
     p.series
         .push(series("+ε", GREY, true, t0, t0.iter().map(|_| eps)));
     p.series

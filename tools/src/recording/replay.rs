@@ -46,7 +46,7 @@ pub fn replay_driver(
     instance: &str,
     commands_out: &Path,
 ) -> anyhow::Result<()> {
-    let exp = backdrive_plant_sim::read_experiment(config)?;
+    let exp = backdrive_plant_sim::load_experiment(config)?;
     let r = Recording::read(recording)?;
     let n = exp.cycles() as usize;
     let samples: Vec<SensorSample> = r.sensor.into_iter().take(n).collect();

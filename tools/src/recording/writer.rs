@@ -248,7 +248,7 @@ fn drain(inputs: &Inputs, sink: &mut Sink) -> anyhow::Result<bool> {
 
 /// Runs the recorder until SIGINT/SIGTERM, then drains what is queued and finalises the file.
 pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
-    let exp = backdrive_plant_sim::read_experiment(&a.config)?;
+    let exp = backdrive_plant_sim::load_experiment(&a.config)?;
     let names = Names::new(&a.instance);
     let node = node(&format!("backdrive-recorder-{}", a.instance))?;
     let inputs = Inputs {
