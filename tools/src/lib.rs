@@ -6,13 +6,15 @@
 pub mod analysis;
 pub mod bench;
 pub mod compare;
+pub mod control_cli;
 pub mod launch;
 pub mod plots;
 pub mod recording;
 
 use anyhow::Context;
 use backdrive_core::config::{Experiment, Mode, Override, plugin_search_dirs};
-use backdrive_core::control::{ControlClient, Request};
+use backdrive_core::control::Request;
+use control_cli::{control_cmd, set_request, switch_request};
 use clap::{Parser, Subcommand};
 use launch::{LaunchOptions, RunResult, launch, stop_flag};
 use std::path::{Path, PathBuf};
@@ -413,132 +415,6 @@ fn cmd_replay(
     Ok(0)
 }
 
-fn switch_request(
-    plugin: Option<String>,
-    params: Option<String>,
-    config: Option<PathBuf>,
-) -> anyhow::Result<Request> {
-    let (mut plugin, mut p) = (plugin, serde_json::json!({}));
-    if let Some(c) = &config {
-        let exp = Experiment::load(c)?;
-        plugin = plugin.or(Some(exp.controller.plugin.clone()));
-        p = exp.controller.params.clone();
-    }
-    if let Some(text) = &params {
-        let v = backdrive_core::config::ron_to_json(text)
-            .map_err(|e| anyhow::anyhow!("--params `{text}`: {e}"))?;
-        p = if v.is_null() {
-            serde_json::json!({})
-        } else {
-            v
-        };
-    }
-    let plugin = plugin.ok_or_else(|| anyhow::anyhow!("give a plug-in name or --config <file>"))?;
-    Ok(Request::Switch { plugin, params: p })
-}
-
-fn set_request(assignments: &[String]) -> anyhow::Result<Request> {
-    let mut m = serde_json::Map::new();
-    for a in assignments {
-        let (k, v) = a
-            .split_once('=')
-            .ok_or_else(|| anyhow::anyhow!("`{a}`: expected name=value"))?;
-        m.insert(
-            k.trim().to_string(),
-            backdrive_core::config::parse_override_value(v),
-        );
-    }
-    Ok(Request::Set {
-        params: serde_json::Value::Object(m),
-    })
-}
-
-fn control_cmd(instance: &str, req: Request, json: bool) -> anyhow::Result<i32> {
-    let client = ControlClient::connect(instance)?;
-    let answer = client.call(&req, std::time::Duration::from_secs(10))?;
-    let ok = answer["ok"].as_bool().unwrap_or(false);
-    if json {
-        println!("{answer}");
-    } else if !ok {
-        eprintln!("refused: {}", answer["error"].as_str().unwrap_or("?"));
-    } else {
-        match req {
-            Request::Status => {
-                let a = &answer["active"];
-                println!(
-                    "instance      {}",
-                    answer["instance"].as_str().unwrap_or("")
-                );
-                println!(
-                    "active        {} {} since cycle {} ({})",
-                    a["plugin"].as_str().unwrap_or(""),
-                    a["params"],
-                    a["since_cycle"],
-                    a["state"].as_str().unwrap_or("")
-                );
-                if let Some(f) = answer["fallback"].as_object() {
-                    println!(
-                        "fallback      {} {}",
-                        f["plugin"].as_str().unwrap_or(""),
-                        f["params"]
-                    );
-                }
-                println!(
-                    "loop          {} Hz {}, cycle {}, {} missed deadlines",
-                    answer["rate_hz"],
-                    answer["mode"].as_str().unwrap_or(""),
-                    answer["cycle"],
-                    answer["missed_deadlines"]
-                );
-                println!(
-                    "compute max   {:.1} µs ordinary cycles, {:.1} µs change cycles",
-                    answer["max_compute_us"].as_f64().unwrap_or(0.0),
-                    answer["max_change_compute_us"].as_f64().unwrap_or(0.0)
-                );
-                println!(
-                    "changes       {} swaps, {} parameter changes, {} refused",
-                    answer["swaps"], answer["param_changes"], answer["refused"]
-                );
-                println!(
-                    "faults        {} {}",
-                    answer["faults"],
-                    if answer["first_fault"].is_null() {
-                        String::new()
-                    } else {
-                        answer["first_fault"].to_string()
-                    }
-                );
-            }
-            Request::List => {
-                for l in answer["loaded"].as_array().into_iter().flatten() {
-                    println!(
-                        "loaded     {:<18} {}  {}",
-                        l["plugin"].as_str().unwrap_or(""),
-                        l["state"].as_str().unwrap_or(""),
-                        l["file"].as_str().unwrap_or("")
-                    );
-                }
-                for a in answer["available"].as_array().into_iter().flatten() {
-                    println!(
-                        "available  {:<18} {}  {}",
-                        a["name"].as_str().unwrap_or(""),
-                        a["abi"].as_str().unwrap_or(""),
-                        a["file"].as_str().unwrap_or("")
-                    );
-                }
-            }
-            _ => println!(
-                "done: {} {} active from cycle {} (requested at cycle {})",
-                answer["plugin"].as_str().unwrap_or(""),
-                answer["params"],
-                answer["active_cycle"],
-                answer["requested_cycle"]
-            ),
-        }
-    }
-    Ok(if ok { 0 } else { 2 })
-}
-
 /// Checks, before any process starts, that every controller the experiment names (active,
 /// fallback, scheduled) loads and accepts its parameters; errors name the config field.
 pub fn preflight(exp: &Experiment, dirs: &[PathBuf], origin: &str) -> anyhow::Result<()> {
@@ -794,52 +670,4 @@ fn print_summary(
             }
         );
     }
-}
-
-/// Arguments of the `backdrive-scheduler` process.
-#[derive(Debug, Parser)]
-#[command(
-    name = "backdrive-scheduler",
-    about = "The backdrive control loop process"
-)]
-pub struct SchedulerArgs {
-    /// Resolved experiment (JSON from `backdrive run`, or RON).
-    #[arg(long)]
-    pub config: PathBuf,
-    /// Instance name (service namespace).
-    #[arg(long)]
-    pub instance: String,
-    /// Write the summary JSON here (else stdout).
-    #[arg(long)]
-    pub summary: Option<PathBuf>,
-    /// Plug-in directories (default: the config's, $BACKDRIVE_PLUGIN_PATH, this executable's).
-    #[arg(long = "plugin-dir")]
-    pub plugin_dirs: Vec<PathBuf>,
-}
-
-/// Runs the scheduler process.
-pub fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.config)
-        .with_context(|| format!("cannot read config {}", a.config.display()))?;
-    let name = a.config.display().to_string();
-    let exp = if text.trim_start().starts_with('{') {
-        Experiment::from_json_str(&text, &name)?
-    } else {
-        Experiment::from_ron_str(&text, &name)?
-    };
-    let dirs = if a.plugin_dirs.is_empty() {
-        plugin_search_dirs(&exp, a.config.parent())
-    } else {
-        a.plugin_dirs.clone()
-    };
-    let summary =
-        backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs).context("scheduler")?;
-    let json = serde_json::to_string_pretty(&summary)?;
-    match &a.summary {
-        Some(p) => {
-            std::fs::write(p, json).with_context(|| format!("cannot write {}", p.display()))?
-        }
-        None => println!("{json}"),
-    }
-    Ok(())
 }

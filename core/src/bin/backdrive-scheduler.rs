@@ -1,0 +1,71 @@
+//! `backdrive-scheduler`: the process that owns the control loop of one bench instance.
+//!
+//! Started by `backdrive run` (the launcher finds it next to its own executable) with the
+//! resolved experiment; writes its [`SchedulerSummary`](backdrive_core::stats::SchedulerSummary)
+//! as JSON at the end.
+
+use anyhow::Context;
+use backdrive_core::config::{Experiment, plugin_search_dirs};
+use clap::Parser;
+use std::path::PathBuf;
+
+// Counts heap allocations on the real-time thread (reported as `rt_allocations`).
+#[global_allocator]
+static ALLOC: backdrive_core::rtcheck::CountingAlloc = backdrive_core::rtcheck::CountingAlloc;
+
+/// Arguments of the `backdrive-scheduler` process.
+#[derive(Debug, Parser)]
+#[command(
+    name = "backdrive-scheduler",
+    about = "The backdrive control loop process"
+)]
+struct SchedulerArgs {
+    /// Resolved experiment (JSON from `backdrive run`, or RON).
+    #[arg(long)]
+    config: PathBuf,
+    /// Instance name (service namespace).
+    #[arg(long)]
+    instance: String,
+    /// Write the summary JSON here (else stdout).
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Plug-in directories (default: the config's, $BACKDRIVE_PLUGIN_PATH, this executable's).
+    #[arg(long = "plugin-dir")]
+    plugin_dirs: Vec<PathBuf>,
+}
+
+/// Runs the scheduler process.
+fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.config)
+        .with_context(|| format!("cannot read config {}", a.config.display()))?;
+    let name = a.config.display().to_string();
+    let exp = if text.trim_start().starts_with('{') {
+        Experiment::from_json_str(&text, &name)?
+    } else {
+        Experiment::from_ron_str(&text, &name)?
+    };
+    let dirs = if a.plugin_dirs.is_empty() {
+        plugin_search_dirs(&exp, a.config.parent())
+    } else {
+        a.plugin_dirs.clone()
+    };
+    let summary =
+        backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs).context("scheduler")?;
+    let json = serde_json::to_string_pretty(&summary)?;
+    match &a.summary {
+        Some(p) => {
+            std::fs::write(p, json).with_context(|| format!("cannot write {}", p.display()))?
+        }
+        None => println!("{json}"),
+    }
+    Ok(())
+}
+
+fn main() {
+    backdrive_core::rtcheck::installed();
+    if let Err(e) = scheduler_main(SchedulerArgs::parse()) {
+        // One line with the whole cause chain; the launcher shows it to the user.
+        eprintln!("{e:#}");
+        std::process::exit(1);
+    }
+}

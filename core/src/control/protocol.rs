@@ -1,0 +1,399 @@
+//! The typed control protocol: requests, answers, status and plug-in listings.
+//!
+//! One set of serde types shared by the scheduler's control thread (server), the `backdrive`
+//! command line and the tests, so a misspelt key is a compile error, not a silent `null`.
+//! The wire form is JSON. Every answer carries `"ok"` (as the untyped protocol did) and an
+//! `"answer"` tag naming its kind; the remaining keys are those of the untyped protocol, so a
+//! client reading `answer["active"]["plugin"]` keeps working.
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// A request to a running scheduler.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "op", rename_all = "snake_case")]
+pub enum Request {
+    /// Active controller, loop statistics, faults.
+    Status,
+    /// Loaded and available plug-ins.
+    List,
+    /// Swap to another controller.
+    Switch {
+        /// Plug-in name or path.
+        plugin: String,
+        /// Its parameters (a JSON object).
+        #[serde(default = "empty")]
+        params: serde_json::Value,
+    },
+    /// Change parameters of the active controller (merged into its current ones).
+    Set {
+        /// Changed parameters (a JSON object).
+        params: serde_json::Value,
+    },
+}
+
+fn empty() -> serde_json::Value {
+    serde_json::Value::Object(Default::default())
+}
+
+/// Which kind of change a [`ChangeDone`] reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChangeOp {
+    /// A controller swap.
+    Switch,
+    /// A parameter change.
+    Set,
+}
+
+/// A switch or set that took effect.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChangeDone {
+    /// Switch or set.
+    pub op: ChangeOp,
+    /// The controller active after the change.
+    pub plugin: String,
+    /// Its full parameters after the change.
+    pub params: serde_json::Value,
+    /// First cycle the change affected.
+    pub active_cycle: u64,
+    /// Cycle the loop was at when the request arrived (absent for scheduled changes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub requested_cycle: Option<u64>,
+}
+
+/// A request that was not carried out; the loop went on unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Refusal {
+    /// Why, naming what was wrong.
+    pub error: String,
+    /// Cycle of the attempt, when the real-time thread refused it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle: Option<u64>,
+}
+
+/// State of a controller in [`Status`] and [`Listing`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ControllerState {
+    /// Running the loop.
+    #[serde(rename = "active")]
+    Active,
+    /// The active controller faulted without a fallback: the loop commands zero torque.
+    #[serde(rename = "faulted (zero torque)")]
+    Faulted,
+    /// The configured fallback, waiting (in [`Status`]).
+    #[serde(rename = "configured")]
+    Configured,
+    /// The configured fallback, waiting (in [`Listing`]).
+    #[serde(rename = "configured (fallback)")]
+    Fallback,
+}
+
+/// The active controller in [`Status`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActiveStatus {
+    /// Controller name.
+    pub plugin: String,
+    /// Its plug-in file.
+    pub file: PathBuf,
+    /// Its parameters.
+    pub params: serde_json::Value,
+    /// Cycle it became active.
+    pub since_cycle: u64,
+    /// Active or faulted.
+    pub state: ControllerState,
+}
+
+/// The configured fallback in [`Status`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FallbackStatus {
+    /// Controller name.
+    pub plugin: String,
+    /// Its parameters.
+    pub params: serde_json::Value,
+    /// Always [`ControllerState::Configured`].
+    pub state: ControllerState,
+}
+
+/// Answer to [`Request::Status`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// Instance served.
+    pub instance: String,
+    /// Control rate [Hz].
+    pub rate_hz: f64,
+    /// "Lockstep" or "Realtime".
+    pub mode: String,
+    /// Cycle index of the last sample.
+    pub cycle: u64,
+    /// Cycles completed.
+    pub cycles: u64,
+    /// Missed deadlines so far.
+    pub missed_deadlines: u64,
+    /// Faulted cycles so far.
+    pub faults: u64,
+    /// First fault: cycle and message.
+    pub first_fault: Option<(u64, String)>,
+    /// Worst compute time of an ordinary cycle [µs].
+    pub max_compute_us: f64,
+    /// Worst compute time of a cycle that applied a change [µs].
+    pub max_change_compute_us: f64,
+    /// Swaps applied.
+    pub swaps: u64,
+    /// Parameter changes applied.
+    pub param_changes: u64,
+    /// Changes refused.
+    pub refused: u64,
+    /// The active controller.
+    pub active: ActiveStatus,
+    /// The configured fallback, if any is left.
+    pub fallback: Option<FallbackStatus>,
+}
+
+/// A controller the scheduler holds, in [`Listing`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoadedPlugin {
+    /// Controller name.
+    pub plugin: String,
+    /// Its plug-in file.
+    pub file: PathBuf,
+    /// Active, faulted or fallback.
+    pub state: ControllerState,
+}
+
+/// A plug-in file found in a search directory, in [`Listing`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AvailablePlugin {
+    /// Name to switch to (the file name without prefix and suffix).
+    pub name: String,
+    /// The file.
+    pub file: PathBuf,
+    /// Controller name inside, if it loaded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<String>,
+    /// Its version, if it loaded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub version: Option<String>,
+    /// "ok", or why the loader refused it.
+    pub abi: String,
+}
+
+/// Answer to [`Request::List`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Listing {
+    /// Controllers held: active and fallback.
+    pub loaded: Vec<LoadedPlugin>,
+    /// Plug-in files in the search directories.
+    pub available: Vec<AvailablePlugin>,
+    /// The search directories.
+    pub dirs: Vec<PathBuf>,
+}
+
+/// Any answer of the scheduler.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Answer {
+    /// A switch or set took effect.
+    Done(ChangeDone),
+    /// The request was refused.
+    Refused(Refusal),
+    /// Status.
+    Status(Box<Status>),
+    /// Plug-in listing.
+    List(Listing),
+}
+
+// The wire form: the tagged answer with `ok` beside it.
+#[derive(Serialize, Deserialize)]
+struct Wire {
+    ok: bool,
+    #[serde(flatten)]
+    body: Tagged,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(tag = "answer", rename_all = "snake_case")]
+enum Tagged {
+    Done(ChangeDone),
+    Refused(Refusal),
+    Status(Box<Status>),
+    List(Listing),
+}
+
+impl Answer {
+    /// A refusal without a cycle.
+    pub fn refused(error: impl Into<String>) -> Self {
+        Answer::Refused(Refusal {
+            error: error.into(),
+            cycle: None,
+        })
+    }
+
+    /// Whether the request was carried out.
+    pub fn is_ok(&self) -> bool {
+        !matches!(self, Answer::Refused(_))
+    }
+
+    /// The JSON text sent on the wire.
+    pub fn to_json(&self) -> String {
+        let body = match self.clone() {
+            Answer::Done(d) => Tagged::Done(d),
+            Answer::Refused(r) => Tagged::Refused(r),
+            Answer::Status(s) => Tagged::Status(s),
+            Answer::List(l) => Tagged::List(l),
+        };
+        let wire = Wire {
+            ok: self.is_ok(),
+            body,
+        };
+        // Serialising plain data with string keys cannot fail.
+        serde_json::to_string(&wire).unwrap_or_default()
+    }
+
+    /// Parses the JSON text of an answer.
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        let wire: Wire = serde_json::from_str(text)?;
+        Ok(match wire.body {
+            Tagged::Done(d) => Answer::Done(d),
+            Tagged::Refused(r) => Answer::Refused(r),
+            Tagged::Status(s) => Answer::Status(s),
+            Tagged::List(l) => Answer::List(l),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn round_trip(a: Answer) -> serde_json::Value {
+        let text = a.to_json();
+        assert_eq!(Answer::from_json(&text).unwrap(), a, "{text}");
+        serde_json::from_str(&text).unwrap()
+    }
+
+    #[test]
+    fn requests_round_trip_in_the_wire_form_of_the_untyped_protocol() {
+        let cases = [
+            (Request::Status, json!({"op": "status"})),
+            (Request::List, json!({"op": "list"})),
+            (
+                Request::Switch {
+                    plugin: "pd".into(),
+                    params: json!({"k_p": 1.5}),
+                },
+                json!({"op": "switch", "plugin": "pd", "params": {"k_p": 1.5}}),
+            ),
+            (
+                Request::Set {
+                    params: json!({"k_d": 0.25}),
+                },
+                json!({"op": "set", "params": {"k_d": 0.25}}),
+            ),
+        ];
+        for (req, wire) in cases {
+            assert_eq!(serde_json::to_value(&req).unwrap(), wire);
+            assert_eq!(serde_json::from_value::<Request>(wire).unwrap(), req);
+        }
+        // A switch without params means empty params.
+        let r: Request = serde_json::from_str(r#"{"op":"switch","plugin":"x"}"#).unwrap();
+        assert_eq!(
+            r,
+            Request::Switch {
+                plugin: "x".into(),
+                params: json!({})
+            }
+        );
+    }
+
+    #[test]
+    fn change_answers_round_trip_and_keep_the_old_keys() {
+        let v = round_trip(Answer::Done(ChangeDone {
+            op: ChangeOp::Set,
+            plugin: "pd".into(),
+            params: json!({"k_p": 2.0}),
+            active_cycle: 17,
+            requested_cycle: Some(15),
+        }));
+        assert_eq!(v["ok"], true);
+        assert_eq!(v["op"], "set");
+        assert_eq!(v["active_cycle"], 17);
+        assert_eq!(v["requested_cycle"], 15);
+        assert_eq!(v["params"]["k_p"], 2.0);
+        let v = round_trip(Answer::Refused(Refusal {
+            error: "k_p must be positive".into(),
+            cycle: Some(3),
+        }));
+        assert_eq!(v["ok"], false);
+        assert_eq!(v["error"], "k_p must be positive");
+        let v = round_trip(Answer::refused("busy"));
+        assert!(v.get("cycle").is_none(), "{v}");
+    }
+
+    #[test]
+    fn status_and_listing_round_trip() {
+        let v = round_trip(Answer::Status(Box::new(Status {
+            instance: "demo".into(),
+            rate_hz: 1000.0,
+            mode: "Lockstep".into(),
+            cycle: 9,
+            cycles: 10,
+            missed_deadlines: 1,
+            faults: 2,
+            first_fault: Some((4, "panic in controller 'x': boom".into())),
+            max_compute_us: 1.5,
+            max_change_compute_us: 7.25,
+            swaps: 3,
+            param_changes: 4,
+            refused: 5,
+            active: ActiveStatus {
+                plugin: "none (zero torque after fault)".into(),
+                file: PathBuf::new(),
+                params: json!({}),
+                since_cycle: 4,
+                state: ControllerState::Faulted,
+            },
+            fallback: Some(FallbackStatus {
+                plugin: "pd".into(),
+                params: json!({"k_p": 1.0}),
+                state: ControllerState::Configured,
+            }),
+        })));
+        assert_eq!(v["active"]["state"], "faulted (zero torque)");
+        assert_eq!(v["fallback"]["state"], "configured");
+        assert_eq!(v["first_fault"][0], 4);
+        let v = round_trip(Answer::List(Listing {
+            loaded: vec![LoadedPlugin {
+                plugin: "pd".into(),
+                file: "/p/libpd.so".into(),
+                state: ControllerState::Fallback,
+            }],
+            available: vec![
+                AvailablePlugin {
+                    name: "pd".into(),
+                    file: "/p/libpd.so".into(),
+                    controller: Some("pd".into()),
+                    version: Some("0.1.0".into()),
+                    abi: "ok".into(),
+                },
+                AvailablePlugin {
+                    name: "bad".into(),
+                    file: "/p/libbad.so".into(),
+                    controller: None,
+                    version: None,
+                    abi: "ABI version 999".into(),
+                },
+            ],
+            dirs: vec!["/p".into()],
+        }));
+        assert_eq!(v["loaded"][0]["state"], "configured (fallback)");
+        assert!(v["available"][1].get("controller").is_none());
+    }
+
+    #[test]
+    fn an_answer_of_the_wrong_shape_is_an_error() {
+        assert!(Answer::from_json(r#"{"ok": true, "answer": "done"}"#).is_err());
+        assert!(Answer::from_json(r#"{"ok": true, "answer": "nonsense"}"#).is_err());
+        assert!(Answer::from_json("not json").is_err());
+    }
+}

@@ -1,0 +1,343 @@
+//! The scheduler's control thread: serves requests, prepares the schedule, and hands ready
+//! changes to the real-time thread. Everything that allocates, loads or parses happens here.
+
+use super::SchedulerError;
+use super::cache::{PluginCache, create};
+use super::handoff::{Handoff, LiveStatus, RtChange};
+use super::plan::{ActiveMeta, Plan};
+use crate::config::{Change, ControllerConfig, Experiment};
+use crate::control::{
+    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Listing, Request,
+    Status, respond,
+};
+use crate::loader::{Plugin, PluginError};
+use crate::transport::{Ipc, Names, node, publisher};
+use std::collections::{HashMap, VecDeque};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// Who asked for a change.
+pub(super) enum Origin {
+    /// A client, at the given cycle; answered when the change applied or was refused.
+    Client(ActiveRequest, u64),
+    /// The experiment's schedule.
+    Schedule,
+}
+
+/// A change handed to the real-time thread, waiting for its outcome.
+pub(super) struct PendingChange {
+    pub(super) origin: Origin,
+    /// The controller a switch brings in (none for a set).
+    pub(super) switch_to: Option<ActiveMeta>,
+    /// The full parameters a set brings in.
+    pub(super) set: Option<serde_json::Value>,
+}
+
+/// Counters the control thread reports at the end.
+#[derive(Debug, Default)]
+pub(super) struct ControlReport {
+    pub(super) first_fault: Option<(u64, String)>,
+    pub(super) swaps: u64,
+    pub(super) param_changes: u64,
+    pub(super) refused: u64,
+    pub(super) latency_cycles: Vec<u64>,
+}
+
+/// The publisher of control events.
+pub(super) type Events = iceoryx2::port::publisher::Publisher<Ipc, ControlEvent, ()>;
+
+/// What the control thread starts from; sent to its thread (the thread's own state is not
+/// `Send`: it holds iceoryx2 requests).
+pub(super) struct ControlParts {
+    pub(super) exp: Experiment,
+    pub(super) instance: String,
+    pub(super) cache: PluginCache,
+    pub(super) handoff: Arc<Handoff>,
+    pub(super) live: Arc<LiveStatus>,
+    pub(super) plan: Plan,
+}
+
+/// State of the control thread.
+pub(super) struct ControlThread {
+    pub(super) exp: Experiment,
+    pub(super) instance: String,
+    pub(super) cache: PluginCache,
+    pub(super) handoff: Arc<Handoff>,
+    pub(super) live: Arc<LiveStatus>,
+    pub(super) plan: Plan,
+    pub(super) pending: HashMap<u64, PendingChange>,
+    pub(super) schedule: VecDeque<(u64, RtChange)>,
+    pub(super) next_id: u64,
+    pub(super) report: ControlReport,
+}
+
+impl ControlThread {
+    /// A control thread from its parts, with nothing pending.
+    pub(super) fn new(parts: ControlParts) -> Self {
+        let ControlParts {
+            exp,
+            instance,
+            cache,
+            handoff,
+            live,
+            plan,
+        } = parts;
+        Self {
+            exp,
+            instance,
+            cache,
+            handoff,
+            live,
+            plan,
+            pending: HashMap::new(),
+            schedule: VecDeque::new(),
+            next_id: 0,
+            report: ControlReport::default(),
+        }
+    }
+
+    fn id(&mut self) -> u64 {
+        self.next_id += 1;
+        self.next_id
+    }
+
+    /// Prepares every scheduled change up front, tracking which plug-in will be active.
+    pub(super) fn prepare_schedule(&mut self) -> Result<(), SchedulerError> {
+        let mut planned = self.plan.active.clone();
+        let schedule = self.exp.schedule.clone();
+        for (index, sc) in schedule.iter().enumerate() {
+            let id = self.id();
+            let err = |source| SchedulerError::Schedule {
+                index,
+                cycle: sc.cycle,
+                source,
+            };
+            let (change, pending) = match &sc.change {
+                Change::Switch(cc) => {
+                    let (inst, file) = create(&mut self.cache, cc, &self.exp).map_err(err)?;
+                    let meta = ActiveMeta {
+                        since: sc.cycle,
+                        ..ActiveMeta::of(&inst, file, cc.params.clone())
+                    };
+                    planned = meta.clone();
+                    (RtChange::Switch { id, inst }, (Some(meta), None))
+                }
+                Change::Set(changes) => {
+                    let merged = super::plan::merge(&planned.params, changes);
+                    let plugin = planned.plugin.clone().ok_or_else(|| {
+                        err(PluginError::Call {
+                            plugin: planned.name.clone(),
+                            op: "set",
+                            message: "no active controller".into(),
+                        })
+                    })?;
+                    let params = plugin.parse_params(&merged.to_string()).map_err(err)?;
+                    planned.params = merged.clone();
+                    (RtChange::Params { id, params }, (None, Some(merged)))
+                }
+            };
+            self.pending.insert(
+                id,
+                PendingChange {
+                    origin: Origin::Schedule,
+                    switch_to: pending.0,
+                    set: pending.1,
+                },
+            );
+            self.schedule.push_back((sc.cycle, change));
+        }
+        Ok(())
+    }
+
+    /// Moves prepared scheduled changes into the hand-off queue as far as it takes them.
+    fn feed_schedule(&mut self) {
+        while let Some(item) = self.schedule.pop_front() {
+            if let Err(item) = self.handoff.scheduled.push(item) {
+                self.schedule.push_front(item);
+                break;
+            }
+        }
+    }
+
+    fn status(&self) -> Answer {
+        let l = &self.live;
+        let us = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed) as f64 / 1e3;
+        Answer::Status(Box::new(Status {
+            instance: self.instance.clone(),
+            rate_hz: self.exp.rate_hz,
+            mode: format!("{:?}", self.exp.mode),
+            cycle: l.cycle.load(Ordering::Relaxed),
+            cycles: l.cycles.load(Ordering::Relaxed),
+            missed_deadlines: l.missed.load(Ordering::Relaxed),
+            faults: l.faults.load(Ordering::Relaxed),
+            first_fault: self.report.first_fault.clone(),
+            max_compute_us: us(&l.max_compute_ns),
+            max_change_compute_us: us(&l.max_change_compute_ns),
+            swaps: self.report.swaps,
+            param_changes: self.report.param_changes,
+            refused: self.report.refused,
+            active: self.plan.active_status(),
+            fallback: self.plan.fallback_status(),
+        }))
+    }
+
+    fn list(&self) -> Answer {
+        let available = self.cache.dirs().iter().flat_map(|d| available_in(d)).collect();
+        Answer::List(Listing {
+            loaded: self.plan.loaded(),
+            available,
+            dirs: self.cache.dirs().to_vec(),
+        })
+    }
+
+    pub(super) fn refuse(&mut self, req: ActiveRequest, why: impl Into<String>) {
+        self.report.refused += 1;
+        respond(req, &Answer::refused(why));
+    }
+
+    fn handle(&mut self, req: ActiveRequest, body: Result<Request, String>) {
+        let now = self.live.cycle.load(Ordering::Relaxed);
+        let body = match body {
+            Ok(b) => b,
+            Err(e) => return self.refuse(req, e),
+        };
+        match body {
+            Request::Status => respond(req, &self.status()),
+            Request::List => respond(req, &self.list()),
+            Request::Switch { plugin, params } => self.switch(req, now, plugin, params),
+            Request::Set { params } => self.set(req, now, &params),
+        }
+    }
+
+    fn switch(&mut self, req: ActiveRequest, now: u64, plugin: String, params: serde_json::Value) {
+        let params = if params.is_null() {
+            serde_json::json!({})
+        } else {
+            params
+        };
+        if !params.is_object() {
+            return self.refuse(req, "params must be a struct like (k_p: 1.0)");
+        }
+        let cc = ControllerConfig { plugin, params };
+        let (inst, file) = match create(&mut self.cache, &cc, &self.exp) {
+            Ok(x) => x,
+            Err(e) => return self.refuse(req, e.to_string()),
+        };
+        let id = self.id();
+        let meta = ActiveMeta::of(&inst, file, cc.params);
+        if let Err(busy) = self.handoff.offer(RtChange::Switch { id, inst }) {
+            return self.refuse(req, busy);
+        }
+        self.plan.queue_switch(meta.clone());
+        self.pend(id, Origin::Client(req, now), Some(meta), None);
+    }
+
+    fn set(&mut self, req: ActiveRequest, now: u64, changes: &serde_json::Value) {
+        let merged = match self.plan.merged_set(changes) {
+            Ok(m) => m,
+            Err(e) => return self.refuse(req, e),
+        };
+        let Some(plugin) = self.plan.queued.plugin.clone() else {
+            return self.refuse(req, "no active controller (it faulted); switch to one first");
+        };
+        let params = match plugin.parse_params(&merged.to_string()) {
+            Ok(p) => p,
+            Err(e) => return self.refuse(req, e.to_string()),
+        };
+        let id = self.id();
+        if let Err(busy) = self.handoff.offer(RtChange::Params { id, params }) {
+            return self.refuse(req, busy);
+        }
+        self.plan.queue_set(merged.clone());
+        self.pend(id, Origin::Client(req, now), None, Some(merged));
+    }
+
+    fn pend(
+        &mut self,
+        id: u64,
+        origin: Origin,
+        switch_to: Option<ActiveMeta>,
+        set: Option<serde_json::Value>,
+    ) {
+        let p = PendingChange {
+            origin,
+            switch_to,
+            set,
+        };
+        self.pending.insert(id, p);
+    }
+
+    /// Serves until the real-time loop has finished, then answers what never applied.
+    pub(super) fn run(mut self) -> Result<ControlReport, SchedulerError> {
+        let node = node(&format!("backdrive-control-{}", self.instance))?;
+        let server = ControlServer::create(&node, &self.instance)?;
+        let events =
+            publisher::<ControlEvent>(&node, &Names::new(&self.instance).service("events"))?;
+        loop {
+            self.feed_schedule();
+            while let Some(d) = self.handoff.done.pop() {
+                self.done(d, &events);
+            }
+            while let Some((req, body)) = server.receive() {
+                self.handle(req, body);
+            }
+            if self.live.finished.load(Ordering::Acquire) {
+                while let Some(d) = self.handoff.done.pop() {
+                    self.done(d, &events);
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        for (_, p) in self.pending.drain() {
+            if let Origin::Client(req, _) = p.origin {
+                respond(
+                    req,
+                    &Answer::refused("the run ended before the change could apply"),
+                );
+            }
+        }
+        Ok(self.report)
+    }
+}
+
+/// The plug-in files in `dir`, each loaded once to check its ABI (plug-in directories hold
+/// trusted code).
+fn available_in(dir: &std::path::Path) -> Vec<AvailablePlugin> {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut files: Vec<PathBuf> = rd.flatten().map(|e| e.path()).collect();
+    files.sort();
+    let mut out = Vec::new();
+    for file in files {
+        let name = file
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let Some(stem) = name
+            .strip_prefix(std::env::consts::DLL_PREFIX)
+            .and_then(|n| n.strip_suffix(std::env::consts::DLL_SUFFIX))
+        else {
+            continue;
+        };
+        let (controller, version, abi) = match Plugin::load(&file) {
+            Ok(p) => (
+                Some(p.name().to_string()),
+                Some(p.version().to_string()),
+                "ok".to_string(),
+            ),
+            Err(e) => (None, None, e.to_string()),
+        };
+        out.push(AvailablePlugin {
+            name: stem.to_string(),
+            file,
+            controller,
+            version,
+            abi,
+        });
+    }
+    out
+}

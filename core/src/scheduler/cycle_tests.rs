@@ -1,0 +1,480 @@
+//! The per-cycle logic with a mock controller: no processes, no plug-in files.
+
+use super::cycle::{CycleLogic, CycleOutcome};
+use super::handoff::{BUSY, CHANGE_QUEUE, DONE_QUEUE, Handoff, Retired, RtChange, RtDone};
+use super::handoff::{RtRefusal, Step};
+use crate::abi::HISTORY;
+use crate::loader::StepFault;
+use crate::sample::{ActuatorCommand, COMMAND_FAULT, SensorSample};
+use approx::assert_relative_eq;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Commands a constant torque `gain`; fails or panics at a given cycle.
+struct Mock {
+    id: u64,
+    gain: f64,
+    fail_at: Option<(u64, StepFault)>,
+    start_fails: bool,
+    // History length and last torque it was started from.
+    started: Option<(usize, f64)>,
+    _drops: DropCount,
+}
+
+struct MockParams {
+    owner: u64,
+    gain: f64,
+    panic: bool,
+}
+
+impl Step for Mock {
+    type Params = MockParams;
+    fn step(&mut self, s: &SensorSample, out: &mut ActuatorCommand) -> Result<(), StepFault> {
+        // Garbage on failure: the logic must not publish what a failed step wrote.
+        out.torque_ref[0] = self.gain;
+        out.controller_id = self.id;
+        match self.fail_at {
+            Some((k, f)) if k == s.cycle => {
+                out.torque_ref[0] = 999.0;
+                Err(f)
+            }
+            _ => Ok(()),
+        }
+    }
+    fn start_rt(&mut self, h: &[SensorSample], last: &ActuatorCommand) -> Result<(), StepFault> {
+        self.started = Some((h.len(), last.torque_ref[0]));
+        if self.start_fails {
+            Err(StepFault::Error)
+        } else {
+            Ok(())
+        }
+    }
+    fn swap_params(&mut self, p: &mut MockParams) -> Result<(), StepFault> {
+        if p.owner != self.id {
+            Err(StepFault::Error)
+        } else if p.panic {
+            Err(StepFault::Panic)
+        } else {
+            std::mem::swap(&mut self.gain, &mut p.gain);
+            Ok(())
+        }
+    }
+}
+
+/// Counts the drops of the mock holding it.
+struct DropCount(Arc<AtomicUsize>);
+
+impl Drop for DropCount {
+    fn drop(&mut self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// Makes mocks sharing one drop counter.
+#[derive(Default)]
+struct Factory {
+    drops: Arc<AtomicUsize>,
+}
+
+impl Factory {
+    fn mock(&self, id: u64, gain: f64) -> Mock {
+        Mock {
+            id,
+            gain,
+            fail_at: None,
+            start_fails: false,
+            started: None,
+            _drops: DropCount(Arc::clone(&self.drops)),
+        }
+    }
+    fn failing(&self, id: u64, gain: f64, k: u64, f: StepFault) -> Mock {
+        Mock {
+            fail_at: Some((k, f)),
+            ..self.mock(id, gain)
+        }
+    }
+    fn drops(&self) -> usize {
+        self.drops.load(Ordering::Relaxed)
+    }
+}
+
+/// An outcome in a comparable form: instances by id, parameters by gain.
+#[derive(Debug, PartialEq)]
+enum Seen {
+    Applied(u64, u64, Ret),
+    Refused(u64, u64, RtRefusal, Ret),
+    Fault(StepFault, u64, Ret, bool),
+}
+
+#[derive(Debug, PartialEq)]
+enum Ret {
+    Nothing,
+    Instance(u64),
+    Params(f64),
+}
+
+fn ret(r: Retired<Mock>) -> Ret {
+    match r {
+        Retired::Nothing => Ret::Nothing,
+        Retired::Instance(m) => Ret::Instance(m.id),
+        Retired::Params(p) => Ret::Params(p.gain),
+    }
+}
+
+fn seen(h: &Handoff<Mock>) -> Vec<Seen> {
+    std::iter::from_fn(|| h.done.pop())
+        .map(|d| match d {
+            RtDone::Applied { id, cycle, retired } => Seen::Applied(id, cycle, ret(retired)),
+            RtDone::Refused {
+                id,
+                cycle,
+                reason,
+                retired,
+            } => Seen::Refused(id, cycle, reason, ret(retired)),
+            RtDone::Fault {
+                kind,
+                cycle,
+                retired,
+                fallback,
+            } => Seen::Fault(kind, cycle, ret(retired), fallback),
+        })
+        .collect()
+}
+
+fn sample(k: u64) -> SensorSample {
+    SensorSample {
+        cycle: k,
+        joint_count: 1,
+        ..Default::default()
+    }
+}
+
+/// Runs cycle `k`; returns the torque, whether it was flagged faulted, and the outcome.
+fn run(logic: &mut CycleLogic<'_, Mock>, k: u64) -> (f64, bool, CycleOutcome) {
+    let mut cmd = ActuatorCommand::default();
+    let o = logic.cycle(&sample(k), &mut cmd);
+    assert_eq!(cmd.cycle, k);
+    (cmd.torque_ref[0], cmd.status & COMMAND_FAULT != 0, o)
+}
+
+fn torques(logic: &mut CycleLogic<'_, Mock>, ks: std::ops::Range<u64>) -> Vec<f64> {
+    ks.map(|k| run(logic, k).0).collect()
+}
+
+fn switch(id: u64, inst: Mock) -> RtChange<Mock> {
+    RtChange::Switch { id, inst }
+}
+
+fn params(id: u64, owner: u64, gain: f64, panic: bool) -> RtChange<Mock> {
+    RtChange::Params {
+        id,
+        params: MockParams { owner, gain, panic },
+    }
+}
+
+#[test]
+fn the_blend_ramp_has_the_right_value_on_every_blend_cycle() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 4);
+    assert_eq!(torques(&mut logic, 0..5), [10.0; 5]);
+    assert!(h.immediate.push(switch(7, f.mock(2, 2.0))).is_ok());
+    // Swap at cycle 5: the old output exactly, then old − new decaying as 3/4, 2/4, 1/4, 0.
+    let expect = [10.0, 2.0 + 8.0 * 0.75, 2.0 + 8.0 * 0.5, 2.0 + 8.0 * 0.25, 2.0, 2.0];
+    for (k, e) in (5..11).zip(expect) {
+        assert_relative_eq!(run(&mut logic, k).0, e, max_relative = 1e-15);
+        assert_eq!(logic.blending(), k < 8, "cycle {k}");
+    }
+    assert_eq!(seen(&h), [Seen::Applied(7, 5, Ret::Instance(1))]);
+    assert_eq!(logic.active().unwrap().started, Some((HISTORY, 10.0)));
+    assert_eq!(f.drops(), 1, "the old controller is freed with its outcome");
+}
+
+#[test]
+fn a_swap_during_a_blend_continues_what_was_commanded() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 4);
+    torques(&mut logic, 0..2);
+    assert!(h.immediate.push(switch(1, f.mock(2, 2.0))).is_ok());
+    // 10 (start), then 8: the blend has 2 of 4 cycles left when the next swap comes.
+    assert_eq!(torques(&mut logic, 2..4), [10.0, 8.0]);
+    assert!(h.immediate.push(switch(2, f.mock(3, 0.0))).is_ok());
+    // The old controller gives 2, plus the remaining offset 8·2/4 = 6: the new blend starts there.
+    let u = torques(&mut logic, 4..9);
+    let expect = [6.0, 4.5, 3.0, 1.5, 0.0];
+    for (u, e) in u.iter().zip(expect) {
+        assert_relative_eq!(*u, e, max_relative = 1e-15);
+    }
+}
+
+#[test]
+fn a_swap_on_cycle_0_starts_from_nothing() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 0);
+    assert!(h.immediate.push(switch(3, f.mock(2, 2.0))).is_ok());
+    let (u, faulted, o) = run(&mut logic, 0);
+    assert_eq!((u, faulted), (2.0, false));
+    assert_eq!(
+        o,
+        CycleOutcome {
+            changed: true,
+            fault: false
+        }
+    );
+    assert_eq!(logic.active().unwrap().started, Some((0, 0.0)));
+    assert_eq!(seen(&h), [Seen::Applied(3, 0, Ret::Instance(1))]);
+    assert_eq!(run(&mut logic, 1).2, CycleOutcome::default());
+}
+
+#[test]
+fn a_fault_on_the_swap_cycle_reports_the_swap_first_then_the_fault() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 4);
+    torques(&mut logic, 0..3);
+    let new = f.failing(2, 2.0, 3, StepFault::Error);
+    assert!(h.immediate.push(switch(5, new)).is_ok());
+    let (u, faulted, o) = run(&mut logic, 3);
+    assert_eq!((u, faulted), (0.0, true));
+    assert_eq!(
+        o,
+        CycleOutcome {
+            changed: true,
+            fault: true
+        }
+    );
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Applied(5, 3, Ret::Instance(1)),
+            Seen::Fault(StepFault::Error, 3, Ret::Instance(2), false),
+        ]
+    );
+    assert!(!logic.blending(), "no blend into zero torque");
+    assert!(logic.active().is_none());
+}
+
+#[test]
+fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.failing(1, 10.0, 2, StepFault::Panic), None, 4);
+    assert_eq!(torques(&mut logic, 0..2), [10.0, 10.0]);
+    let (u, faulted, o) = run(&mut logic, 2);
+    assert_eq!((u, faulted, o.fault), (0.0, true, true));
+    assert_eq!(
+        seen(&h),
+        [Seen::Fault(StepFault::Panic, 2, Ret::Instance(1), false)]
+    );
+    // Every following cycle is zero torque and counted as faulted, but is no new fault.
+    for k in 3..6 {
+        assert_eq!(run(&mut logic, k), (0.0, true, CycleOutcome::default()));
+    }
+    assert_eq!(logic.faults(), 4);
+    // A parameter change has nothing to go into.
+    assert!(h.immediate.push(params(8, 1, 1.0, false)).is_ok());
+    assert_eq!(run(&mut logic, 6).1, true);
+    assert_eq!(
+        seen(&h),
+        [Seen::Refused(8, 6, RtRefusal::NoActive, Ret::Params(1.0))]
+    );
+    // A switch brings a controller back, without a blend from zero torque.
+    assert!(h.immediate.push(switch(9, f.mock(2, 3.0))).is_ok());
+    assert_eq!(run(&mut logic, 7).0, 3.0);
+    assert_eq!(seen(&h), [Seen::Applied(9, 7, Ret::Nothing)]);
+    assert!(!logic.blending());
+}
+
+#[test]
+fn a_fault_with_a_fallback_blends_from_the_last_command_into_it() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let active = f.failing(1, 10.0, 2, StepFault::Error);
+    let mut logic = CycleLogic::new(&h, active, Some(f.mock(2, 4.0)), 3);
+    torques(&mut logic, 0..2);
+    let (u, faulted, o) = run(&mut logic, 2);
+    assert_eq!((u, faulted, o.fault), (10.0, false, true));
+    assert_eq!(logic.active().unwrap().started, Some((2, 10.0)));
+    let u = torques(&mut logic, 3..6);
+    for (u, e) in u.iter().zip([4.0 + 6.0 * 2.0 / 3.0, 4.0 + 6.0 / 3.0, 4.0]) {
+        assert_relative_eq!(*u, e, max_relative = 1e-15);
+    }
+    assert_eq!(
+        seen(&h),
+        [Seen::Fault(StepFault::Error, 2, Ret::Instance(1), true)]
+    );
+    assert_eq!(logic.faults(), 1);
+}
+
+#[test]
+fn a_second_fault_after_the_fallback_took_over_gives_zero_torque() {
+    // Today's behaviour: the fallback is used up once, so its own fault leaves zero torque.
+    let f = Factory::default();
+    let h = Handoff::default();
+    let active = f.failing(1, 10.0, 1, StepFault::Error);
+    let fallback = f.failing(2, 4.0, 3, StepFault::Panic);
+    let mut logic = CycleLogic::new(&h, active, Some(fallback), 0);
+    assert_eq!(torques(&mut logic, 0..3), [10.0, 4.0, 4.0]);
+    let (u, faulted, o) = run(&mut logic, 3);
+    assert_eq!((u, faulted, o.fault), (0.0, true, true));
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Fault(StepFault::Error, 1, Ret::Instance(1), true),
+            Seen::Fault(StepFault::Panic, 3, Ret::Instance(2), false),
+        ]
+    );
+    assert!(logic.active().is_none());
+}
+
+#[test]
+fn a_fallback_that_fails_to_start_is_returned_and_zero_torque_follows() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let fallback = Mock {
+        start_fails: true,
+        ..f.mock(2, 4.0)
+    };
+    let mut logic = CycleLogic::new(&h, f.failing(1, 10.0, 0, StepFault::Error), Some(fallback), 0);
+    let fault = CycleOutcome {
+        changed: false,
+        fault: true,
+    };
+    assert_eq!(run(&mut logic, 0), (0.0, true, fault));
+    assert_eq!(run(&mut logic, 1), (0.0, true, CycleOutcome::default()));
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Refused(0, 0, RtRefusal::StartFailed(StepFault::Error), Ret::Instance(2)),
+            Seen::Fault(StepFault::Error, 0, Ret::Instance(1), false),
+        ]
+    );
+}
+
+#[test]
+fn a_panic_in_swap_params_is_refused_and_retires_the_controller_like_a_fault() {
+    for with_fallback in [false, true] {
+        let f = Factory::default();
+        let h = Handoff::default();
+        let fallback = with_fallback.then(|| f.mock(2, 4.0));
+        let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), fallback, 0);
+        torques(&mut logic, 0..2);
+        assert!(h.immediate.push(params(4, 1, 20.0, true)).is_ok());
+        let (u, faulted, o) = run(&mut logic, 2);
+        let expect = if with_fallback { 4.0 } else { 0.0 };
+        assert_eq!(u, expect);
+        assert_eq!(faulted, !with_fallback);
+        assert_eq!(
+            o,
+            CycleOutcome {
+                changed: true,
+                fault: true
+            }
+        );
+        assert_eq!(
+            seen(&h),
+            [
+                Seen::Refused(4, 2, RtRefusal::Panicked, Ret::Params(20.0)),
+                Seen::Fault(StepFault::Panic, 2, Ret::Instance(1), with_fallback),
+            ]
+        );
+        assert_eq!(logic.faults(), 1);
+    }
+}
+
+#[test]
+fn parameters_swap_in_and_those_of_another_controller_are_refused() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 4);
+    assert!(h.immediate.push(params(1, 1, 12.0, false)).is_ok());
+    assert_eq!(torques(&mut logic, 0..2), [12.0, 12.0], "applied, not blended");
+    assert!(h.immediate.push(params(2, 9, 30.0, false)).is_ok());
+    assert_eq!(run(&mut logic, 2).0, 12.0);
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Applied(1, 0, Ret::Params(10.0)),
+            Seen::Refused(2, 2, RtRefusal::WrongPlugin, Ret::Params(30.0)),
+        ]
+    );
+}
+
+#[test]
+fn a_controller_that_fails_to_start_is_refused_and_the_old_one_stays() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 4);
+    let bad = Mock {
+        start_fails: true,
+        ..f.mock(2, 2.0)
+    };
+    assert!(h.immediate.push(switch(3, bad)).is_ok());
+    assert_eq!(run(&mut logic, 0).0, 10.0);
+    assert_eq!(
+        seen(&h),
+        [Seen::Refused(3, 0, RtRefusal::StartFailed(StepFault::Error), Ret::Instance(2))]
+    );
+    assert_eq!(logic.active().unwrap().id, 1);
+}
+
+#[test]
+fn one_change_per_cycle_and_a_scheduled_one_first_at_its_cycle() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 0);
+    assert!(h.scheduled.push((2, switch(1, f.mock(2, 2.0)))).is_ok());
+    for (id, gain) in [(2, 11.0), (3, 12.0), (4, 13.0)] {
+        assert!(h.immediate.push(params(id, 1, gain, false)).is_ok());
+    }
+    // Cycles 0 and 1 apply one immediate change each; cycle 2 the scheduled swap, although an
+    // immediate change still waits; cycle 3 that one, meant for the old controller.
+    assert_eq!(torques(&mut logic, 0..4), [11.0, 12.0, 2.0, 2.0]);
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Applied(2, 0, Ret::Params(10.0)),
+            Seen::Applied(3, 1, Ret::Params(11.0)),
+            Seen::Applied(1, 2, Ret::Instance(1)),
+            Seen::Refused(4, 3, RtRefusal::WrongPlugin, Ret::Params(13.0)),
+        ]
+    );
+}
+
+#[test]
+fn a_full_change_queue_refuses_and_frees_the_change() {
+    let f = Factory::default();
+    let h = Handoff::<Mock>::default();
+    for i in 0..CHANGE_QUEUE as u64 {
+        assert_eq!(h.offer(switch(i, f.mock(i, 1.0))), Ok(()));
+    }
+    assert_eq!(h.offer(switch(99, f.mock(99, 1.0))), Err(BUSY));
+    assert_eq!(f.drops(), 1, "the refused controller is freed by the caller");
+    // The loop takes them one per cycle.
+    let mut logic = CycleLogic::new(&h, f.mock(100, 10.0), None, 0);
+    assert_eq!(run(&mut logic, 0).0, 1.0);
+    assert_eq!(h.immediate.len(), CHANGE_QUEUE - 1);
+    assert_eq!(h.offer(switch(98, f.mock(98, 1.0))), Ok(()));
+}
+
+#[test]
+fn a_full_outcome_queue_does_not_stop_the_loop() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    for _ in 0..DONE_QUEUE {
+        let filler = RtDone::Applied {
+            id: 0,
+            cycle: 0,
+            retired: Retired::Nothing,
+        };
+        assert!(h.done.push(filler).is_ok());
+    }
+    let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 0);
+    assert!(h.immediate.push(switch(5, f.mock(2, 2.0))).is_ok());
+    // The swap applies; its outcome is lost and the old controller freed on this thread.
+    assert_eq!(run(&mut logic, 0).0, 2.0);
+    assert_eq!(f.drops(), 1);
+    assert_eq!(h.done.len(), DONE_QUEUE);
+}

@@ -1,0 +1,194 @@
+//! The scheduler: owns the control loop, runs the active controller plug-in every cycle, and
+//! swaps controllers or parameters at cycle boundaries without missing one.
+//!
+//! Each cycle the real-time thread takes the newest sensor sample, lets the controller compute
+//! the command, and publishes it. A control thread serves requests, loads and creates
+//! controllers, and hands ready objects to the real-time thread through lock-free queues. A swap
+//! is bumpless: the new controller is started from the last samples and command (each plug-in
+//! primes its filters from them), and for `blend_cycles` cycles the command moves linearly from
+//! the old controller's output to the new one's.
+//!
+//! The parts, one concern each:
+//! - [`cache`]: plug-in files loaded from private copies, controllers created from config;
+//! - [`control_thread`] (with `outcomes`, `plan`): requests, schedule, status and listing;
+//! - [`handoff`]: the lock-free queues between the two threads and the [`Step`] trait;
+//! - `rt_loop`: the real-time loop, moving samples in and out, keeping clock and statistics;
+//! - [`cycle`]: the per-cycle logic ([`CycleLogic::cycle`]): changes, swap, step, fault,
+//!   fallback, blend ([`blend`]); testable without processes or plug-in files.
+//!
+//! ```no_run
+//! use backdrive_core::{config::Experiment, scheduler};
+//! let exp = Experiment::load("configs/paper/proposed.ron".as_ref())?;
+//! let dirs = backdrive_core::config::plugin_search_dirs(&exp, None);
+//! let summary = scheduler::run_scheduler(&exp, "demo", &dirs)?;
+//! println!("{} cycles, {} missed", summary.cycles, summary.missed_deadlines);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+pub mod blend;
+pub mod cache;
+pub mod control_thread;
+pub mod cycle;
+pub mod handoff;
+mod outcomes;
+pub mod plan;
+mod rt_loop;
+
+#[cfg(test)]
+mod cycle_tests;
+
+pub use cache::{PluginCache, load_controller};
+pub use cycle::{CycleLogic, CycleOutcome};
+pub use handoff::{Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step};
+
+use crate::config::Experiment;
+use crate::loader::PluginError;
+use crate::stats::SchedulerSummary;
+use crate::transport::TransportError;
+use cache::create;
+use control_thread::{ControlParts, ControlReport, ControlThread};
+use plan::{ActiveMeta, Plan};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+/// Errors of a scheduler run.
+#[derive(Debug, thiserror::Error)]
+pub enum SchedulerError {
+    /// Finding, loading or creating the controller failed.
+    #[error(transparent)]
+    Plugin(#[from] PluginError),
+    /// Transport problem (names the service).
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// No driver published a first sample.
+    #[error(
+        "no driver appeared on `{service}` within {timeout_s:.1} s (is the plant simulator or a hardware driver running with instance `{instance}`?)"
+    )]
+    NoDriver {
+        /// Sensor service.
+        service: String,
+        /// Instance.
+        instance: String,
+        /// Timeout [s].
+        timeout_s: f64,
+    },
+    /// The driver stopped publishing mid-run.
+    #[error(
+        "driver stopped publishing on `{service}` after cycle {last_cycle} (waited {timeout_s:.1} s)"
+    )]
+    DriverLost {
+        /// Sensor service.
+        service: String,
+        /// Last cycle received.
+        last_cycle: u64,
+        /// Timeout [s].
+        timeout_s: f64,
+    },
+    /// A scheduled change could not be prepared.
+    #[error("schedule[{index}] (cycle {cycle}): {source}")]
+    Schedule {
+        /// Index in the schedule.
+        index: usize,
+        /// Its cycle.
+        cycle: u64,
+        /// Why.
+        source: PluginError,
+    },
+}
+
+/// Runs the loop of instance `instance` for the configured number of cycles.
+pub fn run_scheduler(
+    exp: &Experiment,
+    instance: &str,
+    plugin_dirs: &[PathBuf],
+) -> Result<SchedulerSummary, SchedulerError> {
+    let mut cache = PluginCache::new(plugin_dirs);
+    let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
+    ctrl.start(&[], None)?;
+    let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
+    let (fallback, fallback_meta) = match &exp.fallback {
+        Some(f) => {
+            let (inst, file) = create(&mut cache, f, exp)?;
+            let meta = ActiveMeta::of(&inst, file, f.params.clone());
+            (Some(inst), Some(meta))
+        }
+        None => (None, None),
+    };
+    let handoff = Arc::new(Handoff::default());
+    let live = Arc::new(LiveStatus::default());
+    let control = ControlParts {
+        exp: exp.clone(),
+        instance: instance.to_string(),
+        cache,
+        handoff: Arc::clone(&handoff),
+        live: Arc::clone(&live),
+        plan: Plan::new(active, fallback_meta),
+    };
+    let control = spawn_control(control, exp)?;
+    let summary = rt_loop::rt_loop(exp, instance, ctrl, fallback, &handoff, &live, &file);
+    live.finished.store(true, Ordering::Release);
+    let report = control
+        .join()
+        .unwrap_or_else(|_| Ok(ControlReport::default()));
+    let mut summary = summary?;
+    merge_report(&mut summary, report?);
+    Ok(summary)
+}
+
+/// Starts the control thread and waits until it prepared the schedule.
+fn spawn_control(
+    parts: ControlParts,
+    exp: &Experiment,
+) -> Result<std::thread::JoinHandle<Result<ControlReport, SchedulerError>>, SchedulerError> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    // The control thread's iceoryx2 ports are not Send, so they are made inside the thread.
+    let handle = std::thread::Builder::new()
+        .name("backdrive-control".into())
+        .spawn(move || {
+            let mut control = ControlThread::new(parts);
+            match control.prepare_schedule() {
+                Ok(()) => {
+                    let _ = ready_tx.send(None);
+                    control.run()
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Some(e));
+                    Ok(ControlReport::default())
+                }
+            }
+        })
+        .map_err(|e| PluginError::Call {
+            plugin: exp.controller.plugin.clone(),
+            op: "prepare",
+            message: format!("cannot start the control thread: {e}"),
+        })?;
+    match ready_rx.recv() {
+        Ok(None) => Ok(handle),
+        Ok(Some(e)) => {
+            let _ = handle.join();
+            Err(e)
+        }
+        Err(_) => {
+            let _ = handle.join();
+            Err(SchedulerError::Plugin(PluginError::Call {
+                plugin: exp.controller.plugin.clone(),
+                op: "prepare",
+                message: "the control thread died while preparing the schedule".into(),
+            }))
+        }
+    }
+}
+
+/// Adds the control thread's counters to the loop's summary.
+fn merge_report(summary: &mut SchedulerSummary, report: ControlReport) {
+    summary.first_fault = report.first_fault;
+    summary.swaps = report.swaps;
+    summary.param_changes = report.param_changes;
+    summary.refused_changes = report.refused;
+    if !report.latency_cycles.is_empty() {
+        let l = &report.latency_cycles;
+        summary.change_latency_cycles_max = l.iter().copied().max().unwrap_or(0);
+        summary.change_latency_cycles_mean = l.iter().sum::<u64>() as f64 / l.len() as f64;
+    }
+}

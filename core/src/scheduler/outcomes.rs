@@ -1,0 +1,140 @@
+//! The control thread's side of [`RtDone`]: free what the real-time thread retired, update the
+//! plan, publish the event and answer the client that asked.
+
+use super::control_thread::{ControlThread, Events, Origin, PendingChange};
+use super::handoff::{Retired, RtDone, RtRefusal};
+use crate::control::{Answer, ChangeDone, ChangeOp, ControlEvent, Event, Refusal, respond};
+use crate::loader::StepFault;
+
+fn publish(events: &Events, cycle: u64, event: &Event) {
+    let _ = events.send_copy(ControlEvent::of(cycle, event));
+}
+
+/// Why the real-time thread refused a change, naming the controller where one is known.
+pub(super) fn refusal_text(reason: RtRefusal, retired: &Retired) -> String {
+    match (reason, retired) {
+        (RtRefusal::StartFailed(_), Retired::Instance(i)) => format!(
+            "controller '{}' failed to start: {}",
+            i.plugin().name(),
+            i.start_error()
+        ),
+        (RtRefusal::Panicked, _) => "the controller panicked while taking the parameters".into(),
+        (RtRefusal::WrongPlugin, _) => {
+            "the active controller changed before the parameters could apply".into()
+        }
+        (RtRefusal::NoActive, _) => "no active controller".into(),
+        (reason, _) => format!("{reason:?}"),
+    }
+}
+
+impl ControlThread {
+    /// Handles one outcome of the real-time thread.
+    pub(super) fn done(&mut self, d: RtDone, events: &Events) {
+        match d {
+            RtDone::Applied { id, cycle, retired } => {
+                drop(retired); // freed here, off the real-time thread
+                if let Some(p) = self.pending.remove(&id) {
+                    self.applied(p, cycle, events);
+                }
+            }
+            RtDone::Refused {
+                id,
+                cycle,
+                reason,
+                retired,
+            } => {
+                let why = refusal_text(reason, &retired);
+                drop(retired);
+                self.plan.refused();
+                self.report.refused += 1;
+                publish(events, cycle, &Event::Refused { reason: why.clone() });
+                if let Some(PendingChange {
+                    origin: Origin::Client(req, _),
+                    ..
+                }) = self.pending.remove(&id)
+                {
+                    let r = Refusal {
+                        error: why,
+                        cycle: Some(cycle),
+                    };
+                    respond(req, &Answer::Refused(r));
+                }
+            }
+            RtDone::Fault {
+                kind,
+                cycle,
+                retired,
+                fallback,
+            } => self.fault(kind, cycle, retired, fallback, events),
+        }
+    }
+
+    fn applied(&mut self, p: PendingChange, cycle: u64, events: &Events) {
+        let done = if let Some(meta) = p.switch_to {
+            self.report.swaps += 1;
+            let (plugin, params) = (meta.name.clone(), meta.params.clone());
+            self.plan.switched(meta, cycle);
+            (ChangeOp::Switch, plugin, params)
+        } else {
+            let merged = p.set.unwrap_or_default();
+            self.report.param_changes += 1;
+            self.plan.set_applied(merged.clone());
+            (ChangeOp::Set, self.plan.active.name.clone(), merged)
+        };
+        let (op, plugin, params) = done;
+        let event = match op {
+            ChangeOp::Switch => Event::Switch {
+                plugin: plugin.clone(),
+                params: params.clone(),
+            },
+            ChangeOp::Set => Event::Set {
+                plugin: plugin.clone(),
+                params: params.clone(),
+            },
+        };
+        publish(events, cycle, &event);
+        if let Origin::Client(req, asked) = p.origin {
+            self.report.latency_cycles.push(cycle.saturating_sub(asked));
+            let d = ChangeDone {
+                op,
+                plugin,
+                params,
+                active_cycle: cycle,
+                requested_cycle: Some(asked),
+            };
+            respond(req, &Answer::Done(d));
+        }
+    }
+
+    fn fault(
+        &mut self,
+        kind: StepFault,
+        cycle: u64,
+        retired: Retired,
+        fallback: bool,
+        events: &Events,
+    ) {
+        let (msg, name) = match &retired {
+            Retired::Instance(i) => (i.last_error(), i.plugin().name().to_string()),
+            _ => (String::new(), self.plan.active.name.clone()),
+        };
+        let kind = match kind {
+            StepFault::Panic => "panic",
+            StepFault::Error => "error",
+        };
+        let text = format!("{kind} in controller '{name}': {msg}");
+        if self.report.first_fault.is_none() {
+            self.report.first_fault = Some((cycle, text.clone()));
+        }
+        publish(
+            events,
+            cycle,
+            &Event::Fault {
+                error: text,
+                fallback,
+            },
+        );
+        drop(retired);
+        self.plan.faulted(fallback, cycle);
+    }
+}

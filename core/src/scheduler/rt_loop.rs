@@ -1,0 +1,334 @@
+//! The real-time loop: moves samples in and out of the transport, keeps the clock and the
+//! statistics, and leaves everything else to [`CycleLogic`].
+//!
+//! The loop is triggered by the driver's samples (the driver's clock is the bench's clock, as
+//! with a fieldbus master); in real-time mode it keeps an ideal time grid anchored at the first
+//! sample and measures lateness and deadlines against it.
+//!
+//! Real-time path: from the first sample to the end, no allocation, no locks, no logging, no
+//! syscalls but the transport and the clock (the binary counts allocations, `rt_allocations`).
+
+use super::SchedulerError;
+use super::cycle::{CycleLogic, CycleOutcome};
+use super::handoff::{Handoff, LiveStatus};
+use crate::clock;
+use crate::config::{Experiment, Mode};
+use crate::loader::ControllerInstance;
+use crate::sample::{
+    ActuatorCommand, COMMAND_LAST, LoopStats, RecorderProgress, SENSOR_LAST, STATS_CHANGE,
+    STATS_FAULT, STATS_MISSED, SensorSample,
+};
+use crate::stats::{Histogram, SchedulerSummary};
+use crate::transport::{Ipc, Names, Received, SchedulerPorts, node, publisher, subscriber};
+use iceoryx2::port::{publisher::Publisher, subscriber::Subscriber};
+use std::path::Path;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+
+/// Lockstep waits for a recorder that falls this far behind, so the recording stays complete
+/// at any speed (well inside the subscriber queue depth).
+const PACE_LAG: u64 = (crate::transport::SUBSCRIBER_BUFFER / 4) as u64;
+
+/// Time grid, lateness and compute-time statistics of the loop.
+struct Timing {
+    period_ns: u64,
+    anchor: u64,
+    first: u64,
+    prev: u64,
+    compute: Histogram,
+    change_compute: Histogram,
+    lateness: Histogram,
+    cycle_time: Histogram,
+}
+
+impl Timing {
+    fn new(period_ns: u64) -> Self {
+        Self {
+            period_ns,
+            anchor: 0,
+            first: 0,
+            prev: 0,
+            compute: Histogram::new(),
+            change_compute: Histogram::new(),
+            lateness: Histogram::new(),
+            cycle_time: Histogram::new(),
+        }
+    }
+
+    /// Notes the arrival of sample `k` at `t_start`.
+    fn arrive(&mut self, k: u64, t_start: u64, first: bool) {
+        // The ideal grid is anchored at the earliest arrival seen (cycle 0 is the handshake and
+        // arrives before the driver's clock starts, so it does not count).
+        let ideal_zero = t_start.saturating_sub(k * self.period_ns);
+        if k == 1 || (k > 1 && ideal_zero < self.anchor) || first {
+            self.anchor = ideal_zero;
+        }
+        if first {
+            self.first = t_start;
+        } else {
+            self.cycle_time.record(t_start - self.prev);
+        }
+        self.prev = t_start;
+    }
+
+    /// Records cycle `k` (`t_start` to `t_end`); returns its lateness and whether it missed
+    /// its deadline.
+    fn finish(&mut self, mode: Mode, k: u64, t_start: u64, t_end: u64, change: bool) -> (u64, bool) {
+        let dt = t_end - t_start;
+        if change {
+            self.change_compute.record(dt);
+        } else {
+            self.compute.record(dt);
+        }
+        match mode {
+            Mode::Lockstep => (0, dt > self.period_ns),
+            Mode::Realtime => {
+                let ideal = self.anchor + k * self.period_ns;
+                let late = t_start.saturating_sub(ideal);
+                self.lateness.record(late);
+                (late, t_end > ideal + self.period_ns)
+            }
+        }
+    }
+
+    fn summarise(&self, s: &mut SchedulerSummary) {
+        s.wall_s = (clock::now_ns() - self.first) as f64 * 1e-9;
+        s.compute = self.compute.summary();
+        s.change_compute = self.change_compute.summary();
+        s.lateness = self.lateness.summary();
+        s.cycle_time = self.cycle_time.summary();
+    }
+}
+
+/// Lockstep pacing on a recorder's progress.
+struct Pace {
+    progress: Subscriber<Ipc, RecorderProgress, ()>,
+    recorded: Option<u64>,
+    alive: bool,
+}
+
+impl Pace {
+    /// Before the cycle after `last`: in lockstep, waits while the recorder lags too far.
+    fn wait(&mut self, mode: Mode, last: Option<u64>, summary: &mut SchedulerSummary) {
+        while let Ok(Some(p)) = self.progress.receive() {
+            self.recorded = Some(p.cycles_recorded);
+        }
+        let (Mode::Lockstep, Some(mut r), true, Some(l)) = (mode, self.recorded, self.alive, last)
+        else {
+            return;
+        };
+        if l + 1 <= r + PACE_LAG {
+            return;
+        }
+        // A recorder that stops progressing for 2 s is taken as dead and the loop goes on
+        // without it. Lockstep only: sleeping here is the one wait outside the transport, and
+        // real-time mode never reaches it.
+        let since = clock::now_ns();
+        while l + 1 > r + PACE_LAG {
+            std::thread::sleep(Duration::from_micros(50));
+            while let Ok(Some(p)) = self.progress.receive() {
+                r = p.cycles_recorded;
+            }
+            if clock::now_ns() - since > 2_000_000_000 {
+                self.alive = false;
+                summary.recorder_lost = true;
+                break;
+            }
+        }
+        self.recorded = Some(r);
+        summary.recorder_waits += 1;
+    }
+}
+
+/// The loop's ports.
+struct Ports {
+    io: SchedulerPorts,
+    stats: Publisher<Ipc, LoopStats, ()>,
+}
+
+/// Runs the loop of `instance` until the last cycle, a signal, or a lost driver.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn rt_loop(
+    exp: &Experiment,
+    instance: &str,
+    ctrl: ControllerInstance,
+    fallback: Option<ControllerInstance>,
+    handoff: &Handoff,
+    live: &LiveStatus,
+    file: &Path,
+) -> Result<SchedulerSummary, SchedulerError> {
+    let names = Names::new(instance);
+    let node = node(&format!("backdrive-scheduler-{instance}"))?;
+    let ports = Ports {
+        io: SchedulerPorts::open(&node, &names, exp.wait)?,
+        stats: publisher::<LoopStats>(&node, &names.service("loop_stats"))?,
+    };
+    let mut pace = Pace {
+        progress: subscriber::<RecorderProgress>(&node, &names.service("recorder_progress"))?,
+        recorded: None,
+        alive: true,
+    };
+    let mut summary = SchedulerSummary {
+        rate_hz: exp.rate_hz,
+        mode: format!("{:?}", exp.mode),
+        controller: ctrl.plugin().name().to_string(),
+        controller_path: file.display().to_string(),
+        ..Default::default()
+    };
+    let mut timing = Timing::new((exp.period_s() * 1e9).round() as u64);
+    let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles);
+    clock::tighten_timer_slack();
+    let r = run(exp, instance, &ports, &mut pace, &mut timing, &mut logic, live, &mut summary);
+    crate::rtcheck::leave();
+    r?;
+    summary.rt_allocations = crate::rtcheck::count();
+    timing.summarise(&mut summary);
+    if let Some(a) = logic.active() {
+        summary.final_controller = a.plugin().name().to_string();
+    }
+    // Controllers and a scheduled change that never came due are freed here, off the loop.
+    drop(logic);
+    Ok(summary)
+}
+
+/// The loop itself. Real-time path: no allocation, no locks, no logging.
+#[allow(clippy::too_many_arguments)]
+fn run(
+    exp: &Experiment,
+    instance: &str,
+    ports: &Ports,
+    pace: &mut Pace,
+    timing: &mut Timing,
+    logic: &mut CycleLogic<'_, ControllerInstance>,
+    live: &LiveStatus,
+    summary: &mut SchedulerSummary,
+) -> Result<(), SchedulerError> {
+    let n = exp.cycles();
+    let mut last_cycle: Option<u64> = None;
+    let mut cmd = ActuatorCommand::default();
+    loop {
+        pace.wait(exp.mode, last_cycle, summary);
+        let Some(sample) = receive(exp, instance, &ports.io, last_cycle)? else {
+            summary.interrupted = true;
+            return Ok(());
+        };
+        let t_start = clock::now_ns();
+        let s: &SensorSample = &sample;
+        let k = s.cycle;
+        timing.arrive(k, t_start, last_cycle.is_none());
+        let skipped = last_cycle.map_or(0, |l| (k - l).saturating_sub(1));
+        if exp.mode == Mode::Realtime {
+            summary.stale_samples += skipped;
+            summary.missed_deadlines += skipped;
+        }
+        let last = s.status & SENSOR_LAST != 0 || k + 1 >= n;
+
+        let outcome = logic.cycle(s, &mut cmd);
+        if last {
+            cmd.status |= COMMAND_LAST;
+        }
+        ports.io.command.publish(cmd)?;
+
+        let t_end = clock::now_ns();
+        let stats = account(exp.mode, timing, live, summary, k, t_start, t_end, outcome);
+        let _ = ports.stats.send_copy(LoopStats {
+            skipped: skipped as u32,
+            ..stats
+        });
+        summary.cycles += 1;
+        if last_cycle.is_none() {
+            // From here on the loop is in steady state: count what it allocates.
+            crate::rtcheck::enter();
+        }
+        last_cycle = Some(k);
+        summary.faults = logic.faults();
+        live.cycle.store(k, Ordering::Relaxed);
+        live.cycles.store(summary.cycles, Ordering::Relaxed);
+        live.missed
+            .store(summary.missed_deadlines, Ordering::Relaxed);
+        live.faults.store(summary.faults, Ordering::Relaxed);
+        drop(sample);
+        if last {
+            return Ok(());
+        }
+    }
+}
+
+/// The next new sample (in real time the newest; older ones count as skipped cycles), or
+/// `None` when a signal stopped the run.
+fn receive(
+    exp: &Experiment,
+    instance: &str,
+    io: &SchedulerPorts,
+    last_cycle: Option<u64>,
+) -> Result<Option<iceoryx2::sample::Sample<Ipc, SensorSample, ()>>, SchedulerError> {
+    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
+    let sample = match io
+        .sensor
+        .wait_for(timeout, |s| last_cycle.is_none_or(|l| s.cycle > l))
+    {
+        Received::Message(s) => s,
+        Received::Interrupted => return Ok(None),
+        Received::Timeout => {
+            let service = io.sensor.service().to_string();
+            let timeout_s = exp.startup_timeout_s;
+            return Err(match last_cycle {
+                None => SchedulerError::NoDriver {
+                    service,
+                    instance: instance.to_string(),
+                    timeout_s,
+                },
+                Some(l) => SchedulerError::DriverLost {
+                    service,
+                    last_cycle: l,
+                    timeout_s,
+                },
+            });
+        }
+    };
+    Ok(Some(match exp.mode {
+        Mode::Realtime => io.sensor.newest().unwrap_or(sample),
+        Mode::Lockstep => sample,
+    }))
+}
+
+/// Statistics of one finished cycle; returns its loop-statistics message (without `skipped`).
+#[allow(clippy::too_many_arguments)]
+fn account(
+    mode: Mode,
+    timing: &mut Timing,
+    live: &LiveStatus,
+    summary: &mut SchedulerSummary,
+    k: u64,
+    t_start: u64,
+    t_end: u64,
+    outcome: CycleOutcome,
+) -> LoopStats {
+    let dt = t_end - t_start;
+    let change = outcome.changed || outcome.fault;
+    if change {
+        live.max_change_compute_ns.fetch_max(dt, Ordering::Relaxed);
+    } else {
+        live.max_compute_ns.fetch_max(dt, Ordering::Relaxed);
+    }
+    let (late, missed) = timing.finish(mode, k, t_start, t_end, change);
+    let mut flags = 0;
+    if missed {
+        summary.missed_deadlines += 1;
+        flags |= STATS_MISSED;
+    }
+    if outcome.changed {
+        flags |= STATS_CHANGE;
+    }
+    if outcome.fault {
+        flags |= STATS_FAULT;
+    }
+    LoopStats {
+        cycle: k,
+        t_start_ns: t_start,
+        compute_ns: dt,
+        lateness_ns: late,
+        flags,
+        skipped: 0,
+    }
+}
