@@ -227,10 +227,39 @@ impl Bench {
     }
 
     /// One request; panics if there is no answer.
-    pub fn call(&self, req: backdrive_core::control::Request) -> serde_json::Value {
+    pub fn ask(&self, req: backdrive_core::control::Request) -> backdrive_core::control::Answer {
         self.client
             .call(&req, Duration::from_secs(60))
             .expect("answer")
+    }
+
+    /// One request, the answer in its wire JSON form.
+    pub fn call(&self, req: backdrive_core::control::Request) -> serde_json::Value {
+        serde_json::from_str(&self.ask(req).to_json()).expect("answer JSON")
+    }
+
+    /// A switch or set that must take effect; panics with the refusal otherwise.
+    pub fn change(&self, req: backdrive_core::control::Request) -> backdrive_core::control::ChangeDone {
+        match self.ask(req.clone()) {
+            backdrive_core::control::Answer::Done(d) => d,
+            other => panic!("{req:?} was answered {other:?}"),
+        }
+    }
+
+    /// A request that must be refused; returns the reason.
+    pub fn refusal(&self, req: backdrive_core::control::Request) -> String {
+        match self.ask(req.clone()) {
+            backdrive_core::control::Answer::Refused(r) => r.error,
+            other => panic!("{req:?} should be refused, was answered {other:?}"),
+        }
+    }
+
+    /// The scheduler's status.
+    pub fn status(&self) -> backdrive_core::control::Status {
+        match self.ask(backdrive_core::control::Request::Status) {
+            backdrive_core::control::Answer::Status(s) => *s,
+            other => panic!("status was answered {other:?}"),
+        }
     }
 
     /// Stops the run with SIGTERM and returns its JSON summary.

@@ -1,6 +1,7 @@
 //! Hot swap and parameter changes while the plant keeps running, through real processes.
 
 use backdrive_core::abi::CreateInfo;
+use backdrive_core::control::{Answer, ChangeOp, ControllerState};
 use backdrive_core::loader::Plugin;
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 use backdrive_e2e::*;
@@ -40,13 +41,14 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
         } else {
             ("pd_torsional", pd(), json!({"k_p": 30.0 + 0.01 * i as f64}))
         };
-        let a = bench.call(switch(plugin, params));
-        assert_eq!(a["ok"], true, "swap {i}: {a}");
-        swaps.push(a["active_cycle"].as_u64().unwrap());
-        let b = bench.call(set(change.clone()));
-        assert_eq!(b["ok"], true, "set {i}: {b}");
-        assert_eq!(b["params"]["k_p"], change["k_p"]);
-        sets.push(b["active_cycle"].as_u64().unwrap());
+        let a = bench.change(switch(plugin, params));
+        assert_eq!((a.op, a.plugin.as_str()), (ChangeOp::Switch, plugin), "swap {i}");
+        swaps.push(a.active_cycle);
+        let b = bench.change(set(change.clone()));
+        assert_eq!(b.op, ChangeOp::Set, "set {i}");
+        assert_eq!(b.params["k_p"], change["k_p"]);
+        assert!(b.active_cycle >= b.requested_cycle.unwrap());
+        sets.push(b.active_cycle);
     }
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
@@ -198,11 +200,7 @@ fn swap_at_cycle_n_equals_old_then_new_controller() {
 #[test]
 fn refused_changes_leave_the_loop_running_unchanged() {
     let bench = Bench::start("paper/proposed.ron", &["--duration", "600"]);
-    let cycle = |b: &Bench| {
-        b.call(backdrive_core::control::Request::Status)["cycle"]
-            .as_u64()
-            .unwrap()
-    };
+    let cycle = |b: &Bench| b.status().cycle;
     let cases = [
         (switch("no_such_plugin", json!({})), "libno_such_plugin.so"),
         (switch("test_bad_abi", json!({})), "ABI version 999"),
@@ -216,17 +214,16 @@ fn refused_changes_leave_the_loop_running_unchanged() {
     ];
     for (req, reason) in cases {
         let before = cycle(&bench);
-        let a = bench.call(req);
-        assert_eq!(a["ok"], false, "{a}");
-        let e = a["error"].as_str().unwrap();
+        let e = bench.refusal(req);
         assert!(e.contains(reason), "{e} should mention {reason}");
         let t = std::time::Instant::now();
         while cycle(&bench) <= before {
             assert!(t.elapsed().as_secs() < 60, "loop stopped after a refusal");
         }
-        let st = bench.call(backdrive_core::control::Request::Status);
-        assert_eq!(st["active"]["plugin"], "pd_torsional");
-        assert_eq!(st["active"]["params"], pd());
+        let st = bench.status();
+        assert_eq!(st.active.plugin, "pd_torsional");
+        assert_eq!(st.active.params, pd());
+        assert_eq!(st.active.state, ControllerState::Active);
     }
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
@@ -257,17 +254,12 @@ fn a_rebuilt_plugin_is_reloaded_without_restart() {
             trace.to_str().unwrap(),
         ],
     );
-    let a = bench.call(switch("test_const", json!({})));
-    assert_eq!(a["ok"], true, "{a}");
-    let first = a["active_cycle"].as_u64().unwrap() as usize;
+    let first = bench.change(switch("test_const", json!({}))).active_cycle as usize;
     // "Rebuild": a new file at the same path with a different constant.
     std::fs::remove_file(&target).unwrap();
     std::fs::copy(bin_dir().join("libtest_const_b.so"), &target).unwrap();
-    let b = bench.call(switch("test_const", json!({})));
-    assert_eq!(b["ok"], true, "{b}");
-    let second = b["active_cycle"].as_u64().unwrap() as usize;
-    let c = bench.call(switch("pd_torsional", pd()));
-    let third = c["active_cycle"].as_u64().unwrap() as usize;
+    let second = bench.change(switch("test_const", json!({}))).active_cycle as usize;
+    let third = bench.change(switch("pd_torsional", pd())).active_cycle as usize;
     bench.stop();
     let u = column(&trace, "torque_ref");
     assert!(u[first..second].iter().all(|&x| x == 1e-3), "old build");
@@ -313,9 +305,10 @@ fn swaps_from_another_process_in_realtime_at_1khz() {
         ]))
         .wait(TIMEOUT);
         assert!(out.status.success(), "{}", out.stderr);
-        let a: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
-        assert_eq!(a["ok"], true, "{a}");
-        assert_eq!(a["plugin"], plugin);
+        match Answer::from_json(out.stdout.trim()).unwrap() {
+            Answer::Done(d) => assert_eq!((d.op, d.plugin.as_str()), (ChangeOp::Switch, plugin)),
+            other => panic!("switch {i} answered {other:?}"),
+        }
     }
     let out = Reaped::spawn(backdrive(&[
         "status",
@@ -324,9 +317,11 @@ fn swaps_from_another_process_in_realtime_at_1khz() {
         "--json",
     ]))
     .wait(TIMEOUT);
-    let st: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
-    assert_eq!(st["swaps"], 10);
-    assert_eq!(st["active"]["plugin"], "pd_torsional");
+    let Answer::Status(st) = Answer::from_json(out.stdout.trim()).unwrap() else {
+        panic!("status answered {}", out.stdout)
+    };
+    assert_eq!(st.swaps, 10);
+    assert_eq!(st.active.plugin, "pd_torsional");
     let v = bench.stop();
     assert_eq!(v["result"]["scheduler"]["swaps"], 10);
     assert!(v["result"]["plant"]["cycles"].as_u64().unwrap() > 10);
