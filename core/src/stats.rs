@@ -110,6 +110,10 @@ impl Histogram {
     }
 }
 
+#[cfg(test)]
+#[path = "stats_tests.rs"]
+mod tests;
+
 /// Distribution of a duration [µs]; quantiles are bucket upper edges (0.5 µs wide below 2 ms,
 /// 10 µs up to 22 ms, beyond that the maximum).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

@@ -239,7 +239,10 @@ impl Bench {
     }
 
     /// A switch or set that must take effect; panics with the refusal otherwise.
-    pub fn change(&self, req: backdrive_core::control::Request) -> backdrive_core::control::ChangeDone {
+    pub fn change(
+        &self,
+        req: backdrive_core::control::Request,
+    ) -> backdrive_core::control::ChangeDone {
         match self.ask(req.clone()) {
             backdrive_core::control::Answer::Done(d) => d,
             other => panic!("{req:?} was answered {other:?}"),

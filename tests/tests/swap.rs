@@ -42,7 +42,11 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
             ("pd_torsional", pd(), json!({"k_p": 30.0 + 0.01 * i as f64}))
         };
         let a = bench.change(switch(plugin, params));
-        assert_eq!((a.op, a.plugin.as_str()), (ChangeOp::Switch, plugin), "swap {i}");
+        assert_eq!(
+            (a.op, a.plugin.as_str()),
+            (ChangeOp::Switch, plugin),
+            "swap {i}"
+        );
         swaps.push(a.active_cycle);
         let b = bench.change(set(change.clone()));
         assert_eq!(b.op, ChangeOp::Set, "set {i}");

@@ -14,8 +14,8 @@ pub mod recording;
 use anyhow::Context;
 use backdrive_core::config::{Experiment, Mode, Override, plugin_search_dirs};
 use backdrive_core::control::Request;
-use control_cli::{control_cmd, set_request, switch_request};
 use clap::{Parser, Subcommand};
+use control_cli::{control_cmd, set_request, switch_request};
 use launch::{LaunchOptions, RunResult, launch, stop_flag};
 use std::path::{Path, PathBuf};
 

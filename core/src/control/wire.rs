@@ -228,4 +228,3 @@ pub fn respond(req: ActiveRequest, answer: &Answer) {
         let _ = req.send_copy(m);
     }
 }
-

@@ -109,4 +109,3 @@ pub fn create(
     let ctrl = plugin.create(&create_info(exp), &cc.params.to_string())?;
     Ok((ctrl, path))
 }
-

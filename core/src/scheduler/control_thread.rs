@@ -7,8 +7,8 @@ use super::handoff::{Handoff, LiveStatus, RtChange};
 use super::plan::{ActiveMeta, Plan};
 use crate::config::{Change, ControllerConfig, Experiment};
 use crate::control::{
-    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Listing, Request,
-    Status, respond,
+    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Listing, Request, Status,
+    respond,
 };
 use crate::loader::{Plugin, PluginError};
 use crate::transport::{Ipc, Names, node, publisher};
@@ -184,7 +184,12 @@ impl ControlThread {
     }
 
     fn list(&self) -> Answer {
-        let available = self.cache.dirs().iter().flat_map(|d| available_in(d)).collect();
+        let available = self
+            .cache
+            .dirs()
+            .iter()
+            .flat_map(|d| available_in(d))
+            .collect();
         Answer::List(Listing {
             loaded: self.plan.loaded(),
             available,
@@ -240,7 +245,10 @@ impl ControlThread {
             Err(e) => return self.refuse(req, e),
         };
         let Some(plugin) = self.plan.queued.plugin.clone() else {
-            return self.refuse(req, "no active controller (it faulted); switch to one first");
+            return self.refuse(
+                req,
+                "no active controller (it faulted); switch to one first",
+            );
         };
         let params = match plugin.parse_params(&merged.to_string()) {
             Ok(p) => p,

@@ -47,7 +47,13 @@ impl ControlThread {
                 drop(retired);
                 self.plan.refused();
                 self.report.refused += 1;
-                publish(events, cycle, &Event::Refused { reason: why.clone() });
+                publish(
+                    events,
+                    cycle,
+                    &Event::Refused {
+                        reason: why.clone(),
+                    },
+                );
                 if let Some(PendingChange {
                     origin: Origin::Client(req, _),
                     ..

@@ -73,7 +73,14 @@ impl Timing {
 
     /// Records cycle `k` (`t_start` to `t_end`); returns its lateness and whether it missed
     /// its deadline.
-    fn finish(&mut self, mode: Mode, k: u64, t_start: u64, t_end: u64, change: bool) -> (u64, bool) {
+    fn finish(
+        &mut self,
+        mode: Mode,
+        k: u64,
+        t_start: u64,
+        t_end: u64,
+        change: bool,
+    ) -> (u64, bool) {
         let dt = t_end - t_start;
         if change {
             self.change_compute.record(dt);
@@ -178,7 +185,16 @@ pub(super) fn rt_loop(
     let mut timing = Timing::new((exp.period_s() * 1e9).round() as u64);
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles);
     clock::tighten_timer_slack();
-    let r = run(exp, instance, &ports, &mut pace, &mut timing, &mut logic, live, &mut summary);
+    let r = run(
+        exp,
+        instance,
+        &ports,
+        &mut pace,
+        &mut timing,
+        &mut logic,
+        live,
+        &mut summary,
+    );
     crate::rtcheck::leave();
     r?;
     summary.rt_allocations = crate::rtcheck::count();

@@ -1,176 +1,13 @@
 //! The per-cycle logic with a mock controller: no processes, no plug-in files.
 
+mod mock;
+
 use super::cycle::{CycleLogic, CycleOutcome};
-use super::handoff::{BUSY, CHANGE_QUEUE, DONE_QUEUE, Handoff, Retired, RtChange, RtDone};
-use super::handoff::{RtRefusal, Step};
+use super::handoff::{BUSY, CHANGE_QUEUE, DONE_QUEUE, Handoff, Retired, RtDone, RtRefusal};
 use crate::abi::HISTORY;
 use crate::loader::StepFault;
-use crate::sample::{ActuatorCommand, COMMAND_FAULT, SensorSample};
 use approx::assert_relative_eq;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-/// Commands a constant torque `gain`; fails or panics at a given cycle.
-struct Mock {
-    id: u64,
-    gain: f64,
-    fail_at: Option<(u64, StepFault)>,
-    start_fails: bool,
-    // History length and last torque it was started from.
-    started: Option<(usize, f64)>,
-    _drops: DropCount,
-}
-
-struct MockParams {
-    owner: u64,
-    gain: f64,
-    panic: bool,
-}
-
-impl Step for Mock {
-    type Params = MockParams;
-    fn step(&mut self, s: &SensorSample, out: &mut ActuatorCommand) -> Result<(), StepFault> {
-        // Garbage on failure: the logic must not publish what a failed step wrote.
-        out.torque_ref[0] = self.gain;
-        out.controller_id = self.id;
-        match self.fail_at {
-            Some((k, f)) if k == s.cycle => {
-                out.torque_ref[0] = 999.0;
-                Err(f)
-            }
-            _ => Ok(()),
-        }
-    }
-    fn start_rt(&mut self, h: &[SensorSample], last: &ActuatorCommand) -> Result<(), StepFault> {
-        self.started = Some((h.len(), last.torque_ref[0]));
-        if self.start_fails {
-            Err(StepFault::Error)
-        } else {
-            Ok(())
-        }
-    }
-    fn swap_params(&mut self, p: &mut MockParams) -> Result<(), StepFault> {
-        if p.owner != self.id {
-            Err(StepFault::Error)
-        } else if p.panic {
-            Err(StepFault::Panic)
-        } else {
-            std::mem::swap(&mut self.gain, &mut p.gain);
-            Ok(())
-        }
-    }
-}
-
-/// Counts the drops of the mock holding it.
-struct DropCount(Arc<AtomicUsize>);
-
-impl Drop for DropCount {
-    fn drop(&mut self) {
-        self.0.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-/// Makes mocks sharing one drop counter.
-#[derive(Default)]
-struct Factory {
-    drops: Arc<AtomicUsize>,
-}
-
-impl Factory {
-    fn mock(&self, id: u64, gain: f64) -> Mock {
-        Mock {
-            id,
-            gain,
-            fail_at: None,
-            start_fails: false,
-            started: None,
-            _drops: DropCount(Arc::clone(&self.drops)),
-        }
-    }
-    fn failing(&self, id: u64, gain: f64, k: u64, f: StepFault) -> Mock {
-        Mock {
-            fail_at: Some((k, f)),
-            ..self.mock(id, gain)
-        }
-    }
-    fn drops(&self) -> usize {
-        self.drops.load(Ordering::Relaxed)
-    }
-}
-
-/// An outcome in a comparable form: instances by id, parameters by gain.
-#[derive(Debug, PartialEq)]
-enum Seen {
-    Applied(u64, u64, Ret),
-    Refused(u64, u64, RtRefusal, Ret),
-    Fault(StepFault, u64, Ret, bool),
-}
-
-#[derive(Debug, PartialEq)]
-enum Ret {
-    Nothing,
-    Instance(u64),
-    Params(f64),
-}
-
-fn ret(r: Retired<Mock>) -> Ret {
-    match r {
-        Retired::Nothing => Ret::Nothing,
-        Retired::Instance(m) => Ret::Instance(m.id),
-        Retired::Params(p) => Ret::Params(p.gain),
-    }
-}
-
-fn seen(h: &Handoff<Mock>) -> Vec<Seen> {
-    std::iter::from_fn(|| h.done.pop())
-        .map(|d| match d {
-            RtDone::Applied { id, cycle, retired } => Seen::Applied(id, cycle, ret(retired)),
-            RtDone::Refused {
-                id,
-                cycle,
-                reason,
-                retired,
-            } => Seen::Refused(id, cycle, reason, ret(retired)),
-            RtDone::Fault {
-                kind,
-                cycle,
-                retired,
-                fallback,
-            } => Seen::Fault(kind, cycle, ret(retired), fallback),
-        })
-        .collect()
-}
-
-fn sample(k: u64) -> SensorSample {
-    SensorSample {
-        cycle: k,
-        joint_count: 1,
-        ..Default::default()
-    }
-}
-
-/// Runs cycle `k`; returns the torque, whether it was flagged faulted, and the outcome.
-fn run(logic: &mut CycleLogic<'_, Mock>, k: u64) -> (f64, bool, CycleOutcome) {
-    let mut cmd = ActuatorCommand::default();
-    let o = logic.cycle(&sample(k), &mut cmd);
-    assert_eq!(cmd.cycle, k);
-    (cmd.torque_ref[0], cmd.status & COMMAND_FAULT != 0, o)
-}
-
-fn torques(logic: &mut CycleLogic<'_, Mock>, ks: std::ops::Range<u64>) -> Vec<f64> {
-    ks.map(|k| run(logic, k).0).collect()
-}
-
-fn switch(id: u64, inst: Mock) -> RtChange<Mock> {
-    RtChange::Switch { id, inst }
-}
-
-fn params(id: u64, owner: u64, gain: f64, panic: bool) -> RtChange<Mock> {
-    RtChange::Params {
-        id,
-        params: MockParams { owner, gain, panic },
-    }
-}
+use mock::{Factory, Mock, Ret, Seen, params, run, seen, switch, torques};
 
 #[test]
 fn the_blend_ramp_has_the_right_value_on_every_blend_cycle() {
@@ -180,7 +17,14 @@ fn the_blend_ramp_has_the_right_value_on_every_blend_cycle() {
     assert_eq!(torques(&mut logic, 0..5), [10.0; 5]);
     assert!(h.immediate.push(switch(7, f.mock(2, 2.0))).is_ok());
     // Swap at cycle 5: the old output exactly, then old − new decaying as 3/4, 2/4, 1/4, 0.
-    let expect = [10.0, 2.0 + 8.0 * 0.75, 2.0 + 8.0 * 0.5, 2.0 + 8.0 * 0.25, 2.0, 2.0];
+    let expect = [
+        10.0,
+        2.0 + 8.0 * 0.75,
+        2.0 + 8.0 * 0.5,
+        2.0 + 8.0 * 0.25,
+        2.0,
+        2.0,
+    ];
     for (k, e) in (5..11).zip(expect) {
         assert_relative_eq!(run(&mut logic, k).0, e, max_relative = 1e-15);
         assert_eq!(logic.blending(), k < 8, "cycle {k}");
@@ -337,7 +181,12 @@ fn a_fallback_that_fails_to_start_is_returned_and_zero_torque_follows() {
         start_fails: true,
         ..f.mock(2, 4.0)
     };
-    let mut logic = CycleLogic::new(&h, f.failing(1, 10.0, 0, StepFault::Error), Some(fallback), 0);
+    let mut logic = CycleLogic::new(
+        &h,
+        f.failing(1, 10.0, 0, StepFault::Error),
+        Some(fallback),
+        0,
+    );
     let fault = CycleOutcome {
         changed: false,
         fault: true,
@@ -347,7 +196,12 @@ fn a_fallback_that_fails_to_start_is_returned_and_zero_torque_follows() {
     assert_eq!(
         seen(&h),
         [
-            Seen::Refused(0, 0, RtRefusal::StartFailed(StepFault::Error), Ret::Instance(2)),
+            Seen::Refused(
+                0,
+                0,
+                RtRefusal::StartFailed(StepFault::Error),
+                Ret::Instance(2)
+            ),
             Seen::Fault(StepFault::Error, 0, Ret::Instance(1), false),
         ]
     );
@@ -390,7 +244,11 @@ fn parameters_swap_in_and_those_of_another_controller_are_refused() {
     let h = Handoff::default();
     let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 4);
     assert!(h.immediate.push(params(1, 1, 12.0, false)).is_ok());
-    assert_eq!(torques(&mut logic, 0..2), [12.0, 12.0], "applied, not blended");
+    assert_eq!(
+        torques(&mut logic, 0..2),
+        [12.0, 12.0],
+        "applied, not blended"
+    );
     assert!(h.immediate.push(params(2, 9, 30.0, false)).is_ok());
     assert_eq!(run(&mut logic, 2).0, 12.0);
     assert_eq!(
@@ -415,7 +273,12 @@ fn a_controller_that_fails_to_start_is_refused_and_the_old_one_stays() {
     assert_eq!(run(&mut logic, 0).0, 10.0);
     assert_eq!(
         seen(&h),
-        [Seen::Refused(3, 0, RtRefusal::StartFailed(StepFault::Error), Ret::Instance(2))]
+        [Seen::Refused(
+            3,
+            0,
+            RtRefusal::StartFailed(StepFault::Error),
+            Ret::Instance(2)
+        )]
     );
     assert_eq!(logic.active().unwrap().id, 1);
 }
@@ -451,7 +314,11 @@ fn a_full_change_queue_refuses_and_frees_the_change() {
         assert_eq!(h.offer(switch(i, f.mock(i, 1.0))), Ok(()));
     }
     assert_eq!(h.offer(switch(99, f.mock(99, 1.0))), Err(BUSY));
-    assert_eq!(f.drops(), 1, "the refused controller is freed by the caller");
+    assert_eq!(
+        f.drops(),
+        1,
+        "the refused controller is freed by the caller"
+    );
     // The loop takes them one per cycle.
     let mut logic = CycleLogic::new(&h, f.mock(100, 10.0), None, 0);
     assert_eq!(run(&mut logic, 0).0, 1.0);

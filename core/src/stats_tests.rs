@@ -1,0 +1,91 @@
+//! Quantiles of the latency histogram against known distributions.
+
+use super::{COARSE_NS, FINE_NS, Histogram, LatencySummary};
+use approx::assert_relative_eq;
+
+/// The quantile lies in the bucket of the true value: at most one bucket width above it.
+fn assert_within_bucket(h: &Histogram, q: f64, truth: u64, width: u64) {
+    let got = h.quantile(q);
+    assert!(
+        truth <= got && got <= truth + width,
+        "q{q}: {got} ns, true {truth} ns, bucket {width} ns"
+    );
+}
+
+#[test]
+fn quantiles_of_a_uniform_distribution_in_the_fine_range() {
+    let mut h = Histogram::new();
+    for ns in 1..=100_000 {
+        h.record(ns);
+    }
+    for q in [0.01, 0.25, 0.5, 0.9, 0.99, 0.999] {
+        assert_within_bucket(&h, q, (q * 100_000.0) as u64, FINE_NS);
+    }
+    let s = h.summary();
+    assert_eq!(s.count, 100_000);
+    assert_relative_eq!(s.min_us, 0.001);
+    assert_relative_eq!(s.max_us, 100.0);
+    assert_relative_eq!(s.mean_us, 50.0005, max_relative = 1e-12);
+}
+
+#[test]
+fn quantiles_of_a_uniform_distribution_in_the_coarse_range() {
+    let mut h = Histogram::new();
+    // 2 ms to 12 ms in 100 ns steps.
+    let n = 100_000u64;
+    for i in 1..=n {
+        h.record(2_000_000 + i * 100);
+    }
+    for q in [0.1, 0.5, 0.99] {
+        let truth = 2_000_000 + (q * n as f64) as u64 * 100;
+        assert_within_bucket(&h, q, truth, COARSE_NS);
+    }
+}
+
+#[test]
+fn quantiles_of_an_exponential_distribution_across_both_ranges() {
+    // Inverse CDF at evenly spread probabilities: mean 400 µs, so p99.9 ≈ 2.76 ms.
+    let (n, mean) = (200_000usize, 400_000.0f64);
+    let mut h = Histogram::new();
+    for i in 0..n {
+        let p = (i as f64 + 0.5) / n as f64;
+        h.record((-mean * (1.0 - p).ln()) as u64);
+    }
+    for (q, width) in [(0.5, FINE_NS), (0.99, COARSE_NS), (0.999, COARSE_NS)] {
+        let truth = (-mean * (1.0f64 - q).ln()) as u64;
+        // The sample quantile differs from the true one by less than one sample spacing.
+        let slack = (mean / ((1.0 - q) * n as f64)) as u64 + 1;
+        let got = h.quantile(q);
+        assert!(
+            truth.saturating_sub(slack) <= got && got <= truth + width + slack,
+            "q{q}: {got} ns, true {truth} ns"
+        );
+    }
+    assert_relative_eq!(h.summary().mean_us, 400.0, max_relative = 1e-3);
+}
+
+#[test]
+fn a_rare_outlier_shows_in_the_tail_only() {
+    let mut h = Histogram::new();
+    for i in 0..1000 {
+        h.record(if i % 100 == 0 { 1_000_000 } else { 1_000 });
+    }
+    let s = h.summary();
+    // 1 µs lies in the bucket [1, 1.5) µs. Exactly 1% outliers: the 990th of 1000 values is
+    // still an ordinary one, the 999th an outlier, whose quantile is capped at the maximum.
+    assert_relative_eq!(s.p50_us, 1.5);
+    assert_relative_eq!(s.p99_us, 1.5);
+    assert_relative_eq!(s.p999_us, 1000.0);
+    assert_relative_eq!(s.max_us, 1000.0);
+}
+
+#[test]
+fn values_beyond_the_buckets_give_the_maximum() {
+    let mut h = Histogram::new();
+    for ns in [30_000_000, 40_000_000, 50_000_000] {
+        h.record(ns);
+    }
+    assert_eq!(h.quantile(0.5), 50_000_000);
+    assert_eq!(h.summary().min_us, 30_000.0);
+    assert_eq!(Histogram::new().summary(), LatencySummary::default());
+}
