@@ -124,7 +124,7 @@ impl Pace {
         else {
             return;
         };
-        if l + 1 <= r + PACE_LAG {
+        if l < r + PACE_LAG {
             return;
         }
         // A recorder that stops progressing for 2 s is taken as dead and the loop goes on

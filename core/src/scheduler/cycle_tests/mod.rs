@@ -119,7 +119,7 @@ fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
     assert_eq!(logic.faults(), 4);
     // A parameter change has nothing to go into.
     assert!(h.immediate.push(params(8, 1, 1.0, false)).is_ok());
-    assert_eq!(run(&mut logic, 6).1, true);
+    assert!(run(&mut logic, 6).1, "still zero torque");
     assert_eq!(
         seen(&h),
         [Seen::Refused(8, 6, RtRefusal::NoActive, Ret::Params(1.0))]
