@@ -61,12 +61,7 @@ pub(super) struct ControlParts {
 
 /// State of the control thread.
 pub(super) struct ControlThread {
-    pub(super) exp: Experiment,
-    pub(super) instance: String,
-    pub(super) cache: PluginCache,
-    pub(super) handoff: Arc<Handoff>,
-    pub(super) live: Arc<LiveStatus>,
-    pub(super) plan: Plan,
+    pub(super) setup: ControlParts,
     pub(super) pending: HashMap<u64, PendingChange>,
     pub(super) schedule: VecDeque<(u64, RtChange)>,
     pub(super) next_id: u64,
@@ -75,22 +70,9 @@ pub(super) struct ControlThread {
 
 impl ControlThread {
     /// A control thread from its parts, with nothing pending.
-    pub(super) fn new(parts: ControlParts) -> Self {
-        let ControlParts {
-            exp,
-            instance,
-            cache,
-            handoff,
-            live,
-            plan,
-        } = parts;
+    pub(super) fn new(setup: ControlParts) -> Self {
         Self {
-            exp,
-            instance,
-            cache,
-            handoff,
-            live,
-            plan,
+            setup,
             pending: HashMap::new(),
             schedule: VecDeque::new(),
             next_id: 0,
@@ -105,8 +87,8 @@ impl ControlThread {
 
     /// Prepares every scheduled change up front, tracking which plug-in will be active.
     pub(super) fn prepare_schedule(&mut self) -> Result<(), SchedulerError> {
-        let mut planned = self.plan.active.clone();
-        let schedule = self.exp.schedule.clone();
+        let mut planned = self.setup.plan.active.clone();
+        let schedule = self.setup.exp.schedule.clone();
         for (index, sc) in schedule.iter().enumerate() {
             let id = self.id();
             let err = |source| SchedulerError::Schedule {
@@ -116,7 +98,8 @@ impl ControlThread {
             };
             let (change, pending) = match &sc.change {
                 Change::Switch(cc) => {
-                    let (inst, file) = create(&mut self.cache, cc, &self.exp).map_err(err)?;
+                    let (inst, file) =
+                        create(&mut self.setup.cache, cc, &self.setup.exp).map_err(err)?;
                     let meta = ActiveMeta {
                         since: sc.cycle,
                         ..ActiveMeta::of(&inst, file, cc.params.clone())
@@ -154,7 +137,7 @@ impl ControlThread {
     /// Moves prepared scheduled changes into the hand-off queue as far as it takes them.
     fn feed_schedule(&mut self) {
         while let Some(item) = self.schedule.pop_front() {
-            if let Err(item) = self.handoff.scheduled.push(item) {
+            if let Err(item) = self.setup.handoff.scheduled.push(item) {
                 self.schedule.push_front(item);
                 break;
             }
@@ -162,12 +145,12 @@ impl ControlThread {
     }
 
     fn status(&self) -> Answer {
-        let l = &self.live;
+        let l = &self.setup.live;
         let us = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed) as f64 / 1e3;
         Answer::Status(Box::new(Status {
-            instance: self.instance.clone(),
-            rate_hz: self.exp.rate_hz,
-            mode: format!("{:?}", self.exp.mode),
+            instance: self.setup.instance.clone(),
+            rate_hz: self.setup.exp.rate_hz,
+            mode: format!("{:?}", self.setup.exp.mode),
             cycle: l.cycle.load(Ordering::Relaxed),
             cycles: l.cycles.load(Ordering::Relaxed),
             missed_deadlines: l.missed.load(Ordering::Relaxed),
@@ -178,22 +161,17 @@ impl ControlThread {
             swaps: self.report.swaps,
             param_changes: self.report.param_changes,
             refused: self.report.refused,
-            active: self.plan.active_status(),
-            fallback: self.plan.fallback_status(),
+            active: self.setup.plan.active_status(),
+            fallback: self.setup.plan.fallback_status(),
         }))
     }
 
     fn list(&self) -> Answer {
-        let available = self
-            .cache
-            .dirs()
-            .iter()
-            .flat_map(|d| available_in(d))
-            .collect();
+        let dirs = self.setup.cache.dirs();
         Answer::List(Listing {
-            loaded: self.plan.loaded(),
-            available,
-            dirs: self.cache.dirs().to_vec(),
+            loaded: self.setup.plan.loaded(),
+            available: dirs.iter().flat_map(|d| available_in(d)).collect(),
+            dirs: dirs.to_vec(),
         })
     }
 
@@ -203,7 +181,7 @@ impl ControlThread {
     }
 
     fn handle(&mut self, req: ActiveRequest, body: Result<Request, String>) {
-        let now = self.live.cycle.load(Ordering::Relaxed);
+        let now = self.setup.live.cycle.load(Ordering::Relaxed);
         let body = match body {
             Ok(b) => b,
             Err(e) => return self.refuse(req, e),
@@ -226,25 +204,25 @@ impl ControlThread {
             return self.refuse(req, "params must be a struct like (k_p: 1.0)");
         }
         let cc = ControllerConfig { plugin, params };
-        let (inst, file) = match create(&mut self.cache, &cc, &self.exp) {
+        let (inst, file) = match create(&mut self.setup.cache, &cc, &self.setup.exp) {
             Ok(x) => x,
             Err(e) => return self.refuse(req, e.to_string()),
         };
         let id = self.id();
         let meta = ActiveMeta::of(&inst, file, cc.params);
-        if let Err(busy) = self.handoff.offer(RtChange::Switch { id, inst }) {
+        if let Err(busy) = self.setup.handoff.offer(RtChange::Switch { id, inst }) {
             return self.refuse(req, busy);
         }
-        self.plan.queue_switch(meta.clone());
+        self.setup.plan.queue_switch(meta.clone());
         self.pend(id, Origin::Client(req, now), Some(meta), None);
     }
 
     fn set(&mut self, req: ActiveRequest, now: u64, changes: &serde_json::Value) {
-        let merged = match self.plan.merged_set(changes) {
+        let merged = match self.setup.plan.merged_set(changes) {
             Ok(m) => m,
             Err(e) => return self.refuse(req, e),
         };
-        let Some(plugin) = self.plan.queued.plugin.clone() else {
+        let Some(plugin) = self.setup.plan.queued.plugin.clone() else {
             return self.refuse(
                 req,
                 "no active controller (it faulted); switch to one first",
@@ -255,10 +233,10 @@ impl ControlThread {
             Err(e) => return self.refuse(req, e.to_string()),
         };
         let id = self.id();
-        if let Err(busy) = self.handoff.offer(RtChange::Params { id, params }) {
+        if let Err(busy) = self.setup.handoff.offer(RtChange::Params { id, params }) {
             return self.refuse(req, busy);
         }
-        self.plan.queue_set(merged.clone());
+        self.setup.plan.queue_set(merged.clone());
         self.pend(id, Origin::Client(req, now), None, Some(merged));
     }
 
@@ -279,20 +257,20 @@ impl ControlThread {
 
     /// Serves until the real-time loop has finished, then answers what never applied.
     pub(super) fn run(mut self) -> Result<ControlReport, SchedulerError> {
-        let node = node(&format!("backdrive-control-{}", self.instance))?;
-        let server = ControlServer::create(&node, &self.instance)?;
+        let node = node(&format!("backdrive-control-{}", self.setup.instance))?;
+        let server = ControlServer::create(&node, &self.setup.instance)?;
         let events =
-            publisher::<ControlEvent>(&node, &Names::new(&self.instance).service("events"))?;
+            publisher::<ControlEvent>(&node, &Names::new(&self.setup.instance).service("events"))?;
         loop {
             self.feed_schedule();
-            while let Some(d) = self.handoff.done.pop() {
+            while let Some(d) = self.setup.handoff.done.pop() {
                 self.done(d, &events);
             }
             while let Some((req, body)) = server.receive() {
                 self.handle(req, body);
             }
-            if self.live.finished.load(Ordering::Acquire) {
-                while let Some(d) = self.handoff.done.pop() {
+            if self.setup.live.finished.load(Ordering::Acquire) {
+                while let Some(d) = self.setup.handoff.done.pop() {
                     self.done(d, &events);
                 }
                 break;

@@ -45,7 +45,7 @@ impl ControlThread {
             } => {
                 let why = refusal_text(reason, &retired);
                 drop(retired);
-                self.plan.refused();
+                self.setup.plan.refused();
                 self.report.refused += 1;
                 publish(
                     events,
@@ -79,13 +79,13 @@ impl ControlThread {
         let done = if let Some(meta) = p.switch_to {
             self.report.swaps += 1;
             let (plugin, params) = (meta.name.clone(), meta.params.clone());
-            self.plan.switched(meta, cycle);
+            self.setup.plan.switched(meta, cycle);
             (ChangeOp::Switch, plugin, params)
         } else {
             let merged = p.set.unwrap_or_default();
             self.report.param_changes += 1;
-            self.plan.set_applied(merged.clone());
-            (ChangeOp::Set, self.plan.active.name.clone(), merged)
+            self.setup.plan.set_applied(merged.clone());
+            (ChangeOp::Set, self.setup.plan.active.name.clone(), merged)
         };
         let (op, plugin, params) = done;
         let event = match op {
@@ -122,7 +122,7 @@ impl ControlThread {
     ) {
         let (msg, name) = match &retired {
             Retired::Instance(i) => (i.last_error(), i.plugin().name().to_string()),
-            _ => (String::new(), self.plan.active.name.clone()),
+            _ => (String::new(), self.setup.plan.active.name.clone()),
         };
         let kind = match kind {
             StepFault::Panic => "panic",
@@ -141,6 +141,6 @@ impl ControlThread {
             },
         );
         drop(retired);
-        self.plan.faulted(fallback, cycle);
+        self.setup.plan.faulted(fallback, cycle);
     }
 }

@@ -7,6 +7,20 @@ use super::handoff::{BUSY, CHANGE_QUEUE, DONE_QUEUE, Handoff, Retired, RtDone, R
 use crate::abi::HISTORY;
 use crate::loader::StepFault;
 use approx::assert_relative_eq;
+/// Outcomes: a change was applied or refused, the controller faulted, or both.
+const CHANGE: CycleOutcome = CycleOutcome {
+    changed: true,
+    fault: false,
+};
+const FAULT: CycleOutcome = CycleOutcome {
+    changed: false,
+    fault: true,
+};
+const CHANGE_AND_FAULT: CycleOutcome = CycleOutcome {
+    changed: true,
+    fault: true,
+};
+
 use mock::{Factory, Mock, Ret, Seen, params, run, seen, switch, torques};
 
 #[test]
@@ -60,13 +74,7 @@ fn a_swap_on_cycle_0_starts_from_nothing() {
     assert!(h.immediate.push(switch(3, f.mock(2, 2.0))).is_ok());
     let (u, faulted, o) = run(&mut logic, 0);
     assert_eq!((u, faulted), (2.0, false));
-    assert_eq!(
-        o,
-        CycleOutcome {
-            changed: true,
-            fault: false
-        }
-    );
+    assert_eq!(o, CHANGE);
     assert_eq!(logic.active().unwrap().started, Some((0, 0.0)));
     assert_eq!(seen(&h), [Seen::Applied(3, 0, Ret::Instance(1))]);
     assert_eq!(run(&mut logic, 1).2, CycleOutcome::default());
@@ -82,13 +90,7 @@ fn a_fault_on_the_swap_cycle_reports_the_swap_first_then_the_fault() {
     assert!(h.immediate.push(switch(5, new)).is_ok());
     let (u, faulted, o) = run(&mut logic, 3);
     assert_eq!((u, faulted), (0.0, true));
-    assert_eq!(
-        o,
-        CycleOutcome {
-            changed: true,
-            fault: true
-        }
-    );
+    assert_eq!(o, CHANGE_AND_FAULT);
     assert_eq!(
         seen(&h),
         [
@@ -187,11 +189,7 @@ fn a_fallback_that_fails_to_start_is_returned_and_zero_torque_follows() {
         Some(fallback),
         0,
     );
-    let fault = CycleOutcome {
-        changed: false,
-        fault: true,
-    };
-    assert_eq!(run(&mut logic, 0), (0.0, true, fault));
+    assert_eq!(run(&mut logic, 0), (0.0, true, FAULT));
     assert_eq!(run(&mut logic, 1), (0.0, true, CycleOutcome::default()));
     assert_eq!(
         seen(&h),
@@ -220,13 +218,7 @@ fn a_panic_in_swap_params_is_refused_and_retires_the_controller_like_a_fault() {
         let expect = if with_fallback { 4.0 } else { 0.0 };
         assert_eq!(u, expect);
         assert_eq!(faulted, !with_fallback);
-        assert_eq!(
-            o,
-            CycleOutcome {
-                changed: true,
-                fault: true
-            }
-        );
+        assert_eq!(o, CHANGE_AND_FAULT);
         assert_eq!(
             seen(&h),
             [
