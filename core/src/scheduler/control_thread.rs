@@ -66,6 +66,8 @@ pub(super) struct ControlThread {
     pub(super) schedule: VecDeque<(u64, RtChange)>,
     pub(super) next_id: u64,
     pub(super) report: ControlReport,
+    /// Cycle of a panic in `swap_params`: the fault that follows has no step message.
+    pub(super) params_panic: Option<u64>,
 }
 
 impl ControlThread {
@@ -77,6 +79,7 @@ impl ControlThread {
             schedule: VecDeque::new(),
             next_id: 0,
             report: ControlReport::default(),
+            params_panic: None,
         }
     }
 

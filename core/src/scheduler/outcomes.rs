@@ -44,6 +44,9 @@ impl ControlThread {
                 retired,
             } => {
                 let why = refusal_text(reason, &retired);
+                if reason == RtRefusal::Panicked {
+                    self.params_panic = Some(cycle);
+                }
                 drop(retired);
                 self.setup.plan.refused();
                 self.report.refused += 1;
@@ -120,10 +123,13 @@ impl ControlThread {
         fallback: bool,
         events: &Events,
     ) {
-        let (msg, name) = match &retired {
+        let (mut msg, name) = match &retired {
             Retired::Instance(i) => (i.last_error(), i.plugin().name().to_string()),
             _ => (String::new(), self.setup.plan.active.name.clone()),
         };
+        if self.params_panic.take() == Some(cycle) {
+            msg = "it panicked in swap_params while taking new parameters".into();
+        }
         let kind = match kind {
             StepFault::Panic => "panic",
             StepFault::Error => "error",
