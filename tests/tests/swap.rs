@@ -1,7 +1,7 @@
 //! Hot swap and parameter changes while the plant keeps running, through real processes.
 
 use backdrive_core::abi::CreateInfo;
-use backdrive_core::control::{Answer, ChangeOp, ControllerState};
+use backdrive_core::control::{Answer, ChangeOp, ControllerState, Request};
 use backdrive_core::loader::Plugin;
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 use backdrive_e2e::*;
@@ -229,6 +229,21 @@ fn refused_changes_leave_the_loop_running_unchanged() {
         assert_eq!(st.active.params, pd());
         assert_eq!(st.active.state, ControllerState::Active);
     }
+    let Answer::List(list) = bench.ask(Request::List) else {
+        panic!("list was not answered with a listing")
+    };
+    assert_eq!(list.loaded.len(), 1, "{list:?}");
+    assert_eq!(list.loaded[0].plugin, "pd_torsional");
+    assert_eq!(list.loaded[0].state, ControllerState::Active);
+    let find = |name: &str| list.available.iter().find(|p| p.name == name).unwrap();
+    assert_eq!(find("pd_torsional").abi, "ok");
+    assert_eq!(
+        find("pd_torsional").controller.as_deref(),
+        Some("pd_torsional")
+    );
+    let bad = find("test_bad_abi");
+    assert!(bad.abi.contains("ABI version 999"), "{bad:?}");
+    assert_eq!(bad.controller, None);
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
     assert_eq!(s["swaps"], 0);

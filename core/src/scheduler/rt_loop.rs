@@ -21,6 +21,7 @@ use crate::sample::{
 use crate::stats::{Histogram, SchedulerSummary};
 use crate::transport::{Ipc, Names, Received, SchedulerPorts, node, publisher, subscriber};
 use iceoryx2::port::{publisher::Publisher, subscriber::Subscriber};
+use iceoryx2::sample::Sample;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -147,14 +148,19 @@ impl Pace {
     }
 }
 
-/// The loop's ports.
-struct Ports {
+/// The loop's ports, state and statistics.
+struct Loop<'a> {
+    exp: &'a Experiment,
+    instance: &'a str,
+    live: &'a LiveStatus,
     io: SchedulerPorts,
     stats: Publisher<Ipc, LoopStats, ()>,
+    pace: Pace,
+    timing: Timing,
+    summary: SchedulerSummary,
 }
 
 /// Runs the loop of `instance` until the last cycle, a signal, or a lost driver.
-#[allow(clippy::too_many_arguments)]
 pub(super) fn rt_loop(
     exp: &Experiment,
     instance: &str,
@@ -166,39 +172,34 @@ pub(super) fn rt_loop(
 ) -> Result<SchedulerSummary, SchedulerError> {
     let names = Names::new(instance);
     let node = node(&format!("backdrive-scheduler-{instance}"))?;
-    let ports = Ports {
-        io: SchedulerPorts::open(&node, &names, exp.wait)?,
-        stats: publisher::<LoopStats>(&node, &names.service("loop_stats"))?,
-    };
-    let mut pace = Pace {
-        progress: subscriber::<RecorderProgress>(&node, &names.service("recorder_progress"))?,
-        recorded: None,
-        alive: true,
-    };
-    let mut summary = SchedulerSummary {
-        rate_hz: exp.rate_hz,
-        mode: format!("{:?}", exp.mode),
-        controller: ctrl.plugin().name().to_string(),
-        controller_path: file.display().to_string(),
-        ..Default::default()
-    };
-    let mut timing = Timing::new((exp.period_s() * 1e9).round() as u64);
-    let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles);
-    clock::tighten_timer_slack();
-    let r = run(
+    let mut lp = Loop {
         exp,
         instance,
-        &ports,
-        &mut pace,
-        &mut timing,
-        &mut logic,
         live,
-        &mut summary,
-    );
+        io: SchedulerPorts::open(&node, &names, exp.wait)?,
+        stats: publisher::<LoopStats>(&node, &names.service("loop_stats"))?,
+        pace: Pace {
+            progress: subscriber::<RecorderProgress>(&node, &names.service("recorder_progress"))?,
+            recorded: None,
+            alive: true,
+        },
+        timing: Timing::new((exp.period_s() * 1e9).round() as u64),
+        summary: SchedulerSummary {
+            rate_hz: exp.rate_hz,
+            mode: format!("{:?}", exp.mode),
+            controller: ctrl.plugin().name().to_string(),
+            controller_path: file.display().to_string(),
+            ..Default::default()
+        },
+    };
+    let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles);
+    clock::tighten_timer_slack();
+    let r = lp.run(&mut logic);
     crate::rtcheck::leave();
     r?;
+    let mut summary = lp.summary;
     summary.rt_allocations = crate::rtcheck::count();
-    timing.summarise(&mut summary);
+    lp.timing.summarise(&mut summary);
     if let Some(a) = logic.active() {
         summary.final_controller = a.plugin().name().to_string();
     }
@@ -207,144 +208,132 @@ pub(super) fn rt_loop(
     Ok(summary)
 }
 
-/// The loop itself. Real-time path: no allocation, no locks, no logging.
-#[allow(clippy::too_many_arguments)]
-fn run(
-    exp: &Experiment,
-    instance: &str,
-    ports: &Ports,
-    pace: &mut Pace,
-    timing: &mut Timing,
-    logic: &mut CycleLogic<'_, ControllerInstance>,
-    live: &LiveStatus,
-    summary: &mut SchedulerSummary,
-) -> Result<(), SchedulerError> {
-    let n = exp.cycles();
-    let mut last_cycle: Option<u64> = None;
-    let mut cmd = ActuatorCommand::default();
-    loop {
-        pace.wait(exp.mode, last_cycle, summary);
-        let Some(sample) = receive(exp, instance, &ports.io, last_cycle)? else {
-            summary.interrupted = true;
-            return Ok(());
-        };
-        let t_start = clock::now_ns();
-        let s: &SensorSample = &sample;
-        let k = s.cycle;
-        timing.arrive(k, t_start, last_cycle.is_none());
-        let skipped = last_cycle.map_or(0, |l| (k - l).saturating_sub(1));
-        if exp.mode == Mode::Realtime {
-            summary.stale_samples += skipped;
-            summary.missed_deadlines += skipped;
-        }
-        let last = s.status & SENSOR_LAST != 0 || k + 1 >= n;
+impl Loop<'_> {
+    /// The loop itself. Real-time path: no allocation, no locks, no logging.
+    fn run(
+        &mut self,
+        logic: &mut CycleLogic<'_, ControllerInstance>,
+    ) -> Result<(), SchedulerError> {
+        let (exp, live) = (self.exp, self.live);
+        let n = exp.cycles();
+        let mut last_cycle: Option<u64> = None;
+        let mut cmd = ActuatorCommand::default();
+        loop {
+            self.pace.wait(exp.mode, last_cycle, &mut self.summary);
+            let Some(sample) = self.receive(last_cycle)? else {
+                self.summary.interrupted = true;
+                return Ok(());
+            };
+            let t_start = clock::now_ns();
+            let s: &SensorSample = &sample;
+            let k = s.cycle;
+            self.timing.arrive(k, t_start, last_cycle.is_none());
+            let skipped = last_cycle.map_or(0, |l| (k - l).saturating_sub(1));
+            if exp.mode == Mode::Realtime {
+                self.summary.stale_samples += skipped;
+                self.summary.missed_deadlines += skipped;
+            }
+            let last = s.status & SENSOR_LAST != 0 || k + 1 >= n;
 
-        let outcome = logic.cycle(s, &mut cmd);
-        if last {
-            cmd.status |= COMMAND_LAST;
-        }
-        ports.io.command.publish(cmd)?;
+            let outcome = logic.cycle(s, &mut cmd);
+            if last {
+                cmd.status |= COMMAND_LAST;
+            }
+            self.io.command.publish(cmd)?;
 
-        let t_end = clock::now_ns();
-        let stats = account(exp.mode, timing, live, summary, k, t_start, t_end, outcome);
-        let _ = ports.stats.send_copy(LoopStats {
-            skipped: skipped as u32,
-            ..stats
-        });
-        summary.cycles += 1;
-        if last_cycle.is_none() {
-            // From here on the loop is in steady state: count what it allocates.
-            crate::rtcheck::enter();
-        }
-        last_cycle = Some(k);
-        summary.faults = logic.faults();
-        live.cycle.store(k, Ordering::Relaxed);
-        live.cycles.store(summary.cycles, Ordering::Relaxed);
-        live.missed
-            .store(summary.missed_deadlines, Ordering::Relaxed);
-        live.faults.store(summary.faults, Ordering::Relaxed);
-        drop(sample);
-        if last {
-            return Ok(());
-        }
-    }
-}
-
-/// The next new sample (in real time the newest; older ones count as skipped cycles), or
-/// `None` when a signal stopped the run.
-fn receive(
-    exp: &Experiment,
-    instance: &str,
-    io: &SchedulerPorts,
-    last_cycle: Option<u64>,
-) -> Result<Option<iceoryx2::sample::Sample<Ipc, SensorSample, ()>>, SchedulerError> {
-    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
-    let sample = match io
-        .sensor
-        .wait_for(timeout, |s| last_cycle.is_none_or(|l| s.cycle > l))
-    {
-        Received::Message(s) => s,
-        Received::Interrupted => return Ok(None),
-        Received::Timeout => {
-            let service = io.sensor.service().to_string();
-            let timeout_s = exp.startup_timeout_s;
-            return Err(match last_cycle {
-                None => SchedulerError::NoDriver {
-                    service,
-                    instance: instance.to_string(),
-                    timeout_s,
-                },
-                Some(l) => SchedulerError::DriverLost {
-                    service,
-                    last_cycle: l,
-                    timeout_s,
-                },
+            let t_end = clock::now_ns();
+            let stats = self.account(k, t_start, t_end, outcome);
+            let _ = self.stats.send_copy(LoopStats {
+                skipped: skipped as u32,
+                ..stats
             });
+            self.summary.cycles += 1;
+            if last_cycle.is_none() {
+                // From here on the loop is in steady state: count what it allocates.
+                crate::rtcheck::enter();
+            }
+            last_cycle = Some(k);
+            self.summary.faults = logic.faults();
+            live.cycle.store(k, Ordering::Relaxed);
+            live.cycles.store(self.summary.cycles, Ordering::Relaxed);
+            live.missed
+                .store(self.summary.missed_deadlines, Ordering::Relaxed);
+            live.faults.store(self.summary.faults, Ordering::Relaxed);
+            drop(sample);
+            if last {
+                return Ok(());
+            }
         }
-    };
-    Ok(Some(match exp.mode {
-        Mode::Realtime => io.sensor.newest().unwrap_or(sample),
-        Mode::Lockstep => sample,
-    }))
-}
+    }
 
-/// Statistics of one finished cycle; returns its loop-statistics message (without `skipped`).
-#[allow(clippy::too_many_arguments)]
-fn account(
-    mode: Mode,
-    timing: &mut Timing,
-    live: &LiveStatus,
-    summary: &mut SchedulerSummary,
-    k: u64,
-    t_start: u64,
-    t_end: u64,
-    outcome: CycleOutcome,
-) -> LoopStats {
-    let dt = t_end - t_start;
-    let change = outcome.changed || outcome.fault;
-    if change {
-        live.max_change_compute_ns.fetch_max(dt, Ordering::Relaxed);
-    } else {
-        live.max_compute_ns.fetch_max(dt, Ordering::Relaxed);
+    /// The next new sample (in real time the newest; older ones count as skipped cycles), or
+    /// `None` when a signal stopped the run.
+    fn receive(
+        &self,
+        last_cycle: Option<u64>,
+    ) -> Result<Option<Sample<Ipc, SensorSample, ()>>, SchedulerError> {
+        let exp = self.exp;
+        let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
+        let sample = match self
+            .io
+            .sensor
+            .wait_for(timeout, |s| last_cycle.is_none_or(|l| s.cycle > l))
+        {
+            Received::Message(s) => s,
+            Received::Interrupted => return Ok(None),
+            Received::Timeout => {
+                let service = self.io.sensor.service().to_string();
+                let timeout_s = exp.startup_timeout_s;
+                return Err(match last_cycle {
+                    None => SchedulerError::NoDriver {
+                        service,
+                        instance: self.instance.to_string(),
+                        timeout_s,
+                    },
+                    Some(l) => SchedulerError::DriverLost {
+                        service,
+                        last_cycle: l,
+                        timeout_s,
+                    },
+                });
+            }
+        };
+        Ok(Some(match exp.mode {
+            Mode::Realtime => self.io.sensor.newest().unwrap_or(sample),
+            Mode::Lockstep => sample,
+        }))
     }
-    let (late, missed) = timing.finish(mode, k, t_start, t_end, change);
-    let mut flags = 0;
-    if missed {
-        summary.missed_deadlines += 1;
-        flags |= STATS_MISSED;
-    }
-    if outcome.changed {
-        flags |= STATS_CHANGE;
-    }
-    if outcome.fault {
-        flags |= STATS_FAULT;
-    }
-    LoopStats {
-        cycle: k,
-        t_start_ns: t_start,
-        compute_ns: dt,
-        lateness_ns: late,
-        flags,
-        skipped: 0,
+
+    /// Statistics of one finished cycle; returns its loop-statistics message (without
+    /// `skipped`).
+    fn account(&mut self, k: u64, t_start: u64, t_end: u64, outcome: CycleOutcome) -> LoopStats {
+        let dt = t_end - t_start;
+        let change = outcome.changed || outcome.fault;
+        let worst = if change {
+            &self.live.max_change_compute_ns
+        } else {
+            &self.live.max_compute_ns
+        };
+        worst.fetch_max(dt, Ordering::Relaxed);
+        let (late, missed) = self.timing.finish(self.exp.mode, k, t_start, t_end, change);
+        let mut flags = 0;
+        if missed {
+            self.summary.missed_deadlines += 1;
+            flags |= STATS_MISSED;
+        }
+        if outcome.changed {
+            flags |= STATS_CHANGE;
+        }
+        if outcome.fault {
+            flags |= STATS_FAULT;
+        }
+        LoopStats {
+            cycle: k,
+            t_start_ns: t_start,
+            compute_ns: dt,
+            lateness_ns: late,
+            flags,
+            skipped: 0,
+        }
     }
 }
