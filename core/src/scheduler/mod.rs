@@ -10,7 +10,7 @@
 //!
 //! The parts, one concern each:
 //! - [`cache`]: plug-in files loaded from private copies, controllers created from config;
-//! - [`control_thread`] (with `outcomes`, `plan`): requests, schedule, status and listing;
+//! - `control_thread` (with `outcomes`, `plan`): requests, schedule, status and listing;
 //! - [`handoff`]: the lock-free queues between the two threads and the [`Step`] trait;
 //! - `rt_loop`: the real-time loop, moving samples in and out, keeping clock and statistics;
 //! - [`cycle`]: the per-cycle logic ([`CycleLogic::cycle`]): changes, swap, step, fault,
@@ -27,11 +27,11 @@
 
 pub mod blend;
 pub mod cache;
-pub mod control_thread;
+mod control_thread;
 pub mod cycle;
 pub mod handoff;
 mod outcomes;
-pub mod plan;
+mod plan;
 mod rt_loop;
 
 #[cfg(test)]
