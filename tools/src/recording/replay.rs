@@ -96,16 +96,17 @@ pub fn schedule_from_events(
     events: &[serde_json::Value],
 ) -> Vec<backdrive_core::config::ScheduledChange> {
     use backdrive_core::config::{Change, ControllerConfig, ScheduledChange};
+    use backdrive_core::control::{Event, EventRecord};
     let mut out = Vec::new();
     for e in events {
-        let cycle = e["cycle"].as_u64().unwrap_or(0);
-        let d = &e["detail"];
-        let change = match e["kind"].as_str() {
-            Some("switch") => Change::Switch(ControllerConfig {
-                plugin: d["plugin"].as_str().unwrap_or("").to_string(),
-                params: d["params"].clone(),
-            }),
-            Some("set") => Change::Set(d["params"].clone()),
+        // Refusals, faults and lines this version cannot read are not changes to re-apply.
+        let Ok(EventRecord { cycle, event }) = serde_json::from_value::<EventRecord>(e.clone())
+        else {
+            continue;
+        };
+        let change = match event {
+            Event::Switch { plugin, params } => Change::Switch(ControllerConfig { plugin, params }),
+            Event::Set { params, .. } => Change::Set(params),
             _ => continue,
         };
         if cycle > 0 {
@@ -191,8 +192,8 @@ mod tests {
             serde_json::json!({"cycle": 0, "kind": "switch", "detail": {"plugin": "a", "params": {}}}),
             serde_json::json!({"cycle": 10, "kind": "switch", "detail": {"plugin": "pd", "params": {"k_p": 2.0}}}),
             serde_json::json!({"cycle": 20, "kind": "refused", "detail": {"reason": "x"}}),
-            serde_json::json!({"cycle": 30, "kind": "set", "detail": {"params": {"k_d": 0.5}}}),
-            serde_json::json!({"cycle": 40, "kind": "fault", "detail": {}}),
+            serde_json::json!({"cycle": 30, "kind": "set", "detail": {"plugin": "pd", "params": {"k_d": 0.5}}}),
+            serde_json::json!({"cycle": 40, "kind": "fault", "detail": {"error": "panic", "fallback": false}}),
         ];
         let s = schedule_from_events(&events);
         assert_eq!(s.len(), 2);

@@ -7,7 +7,7 @@ use super::schema::{CDR_LE, EVENT_SCHEMA, Pod, TOPICS, bytes_of, schemas};
 use crate::cli::RecorderArgs;
 use anyhow::Context;
 use backdrive_core::config::Experiment;
-use backdrive_core::control::ControlEvent;
+use backdrive_core::control::{ControlEvent, EventKind};
 use backdrive_core::sample::{
     ActuatorCommand, GroundTruth, LoopStats, RecorderProgress, SensorSample,
 };
@@ -197,13 +197,8 @@ fn drain_events(sub: &Subscriber<Ipc, ControlEvent, ()>, sink: &mut Sink) -> any
     while let Ok(Some(e)) = sub.receive() {
         got = true;
         sink.n_events += 1;
-        let kind = match e.kind {
-            1 => "switch",
-            2 => "set",
-            3 => "refused",
-            4 => "fault",
-            _ => "unknown",
-        };
+        // An unknown kind (a newer scheduler) is kept as "unknown" rather than dropped.
+        let kind = EventKind::try_from(e.kind).map_or("unknown", EventKind::name);
         let detail: serde_json::Value = serde_json::from_str(&e.detail_text()).unwrap_or_default();
         let j = serde_json::json!({"cycle": e.cycle, "kind": kind, "detail": detail}).to_string();
         let log = e.cycle * sink.period_ns;
