@@ -242,7 +242,7 @@ fn refused_changes_leave_the_loop_running_unchanged() {
         Some("pd_torsional")
     );
     let bad = find("test_bad_abi");
-    assert!(bad.abi.contains("ABI version 999"), "{bad:?}");
+    assert!(bad.abi.contains("built for ABI version 1"), "{bad:?}");
     assert_eq!(bad.controller, None);
     let v = bench.stop();
     let s = &v["result"]["scheduler"];

@@ -118,7 +118,7 @@ fn write_paper_output(
         config: config.to_path_buf(),
         exp: exp.clone(),
     };
-    let m = Metrics::of(tr.points(), backdrive_plant_sim::backlash_eps(&exp));
+    let m = Metrics::of(tr.points(), backdrive_plant_sim::backlash_eps(exp));
     write_metrics(out, &[(method.clone(), m)])?;
     Ok(write_figures(out, &[method], &[tr])?
         .into_iter()
