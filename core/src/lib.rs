@@ -1,9 +1,11 @@
-//! backdrive core: sample types, the controller plug-in ABI and loader, the scheduler loop,
-//! the driver protocol, configs and statistics.
+//! backdrive core: the runtime of a bench — transport, driver protocol, control protocol,
+//! scheduler, generic experiment config, statistics and incidents.
 //!
-//! The crate is shared by every process of a bench (scheduler, plant simulator, hardware
-//! drivers, tools) and linked into every controller plug-in, so sample layouts agree by
-//! construction; the plug-in loader still checks them ([`loader::Plugin::load`]).
+//! Every process of a bench (scheduler, plant simulator, hardware drivers, tools) links it.
+//! It may depend on `backdrive-sdk` (sample types, plug-in ABI, blocks; re-exported here as
+//! [`sample`], [`abi`] and [`blocks`] so all processes share one definition) and on iceoryx2;
+//! it knows nothing of a particular driver's physics or config (the simulator's `plant:`
+//! section is carried through unread). Controller plug-ins do not link it: they use the SDK.
 
 #![warn(missing_docs)]
 
@@ -12,6 +14,7 @@ pub mod clock;
 pub mod config;
 pub mod control;
 pub mod driver;
+pub mod incident;
 pub mod loader;
 pub mod plugin_file;
 pub mod rtcheck;

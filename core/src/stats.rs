@@ -183,6 +183,9 @@ pub struct SchedulerSummary {
     pub faults: u64,
     /// First fault: cycle and message.
     pub first_fault: Option<(u64, String)>,
+    /// Every fault, loss, resumption and refusal the scheduler saw, in order.
+    #[serde(default)]
+    pub incidents: Vec<crate::incident::Incident>,
     /// Stopped by a signal before the end.
     pub interrupted: bool,
     /// Wall time of the loop [s].
