@@ -126,13 +126,7 @@ fn choose_controller(
         exp.controller.params = if replace {
             v
         } else {
-            let mut merged = exp.controller.params.clone();
-            if let (Some(m), Some(c)) = (merged.as_object_mut(), v.as_object()) {
-                for (k, x) in c {
-                    m.insert(k.clone(), x.clone());
-                }
-            }
-            merged
+            backdrive_core::config::merge_params(&exp.controller.params, &v)
         };
         exp.schedule.clear();
     }
