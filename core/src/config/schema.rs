@@ -109,12 +109,45 @@ pub struct Experiment {
     /// Cycles over which the command blends from the old controller's output to the new one's
     /// after a swap (0: the new output applies at once).
     pub blend_cycles: u32,
+    /// What counts as a controller fault besides an error or panic, and when faults retire it.
+    pub faults: FaultConfig,
     /// Controller swaps and parameter changes at given cycles (deterministic, e.g. for replay).
     pub schedule: Vec<ScheduledChange>,
     /// Extra directories searched for plug-ins (before the executable's own directory).
     pub plugin_dirs: Vec<PathBuf>,
     /// Output files.
     pub outputs: OutputsConfig,
+}
+
+/// Controller fault detection and the retire rule (section `faults`). The defaults detect
+/// only what is never a valid command (error, panic, non-finite torque), so configs without
+/// the section behave as before.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultConfig {
+    /// A commanded |torque| above this on any joint is a fault [N·m] (0: no limit).
+    pub torque_limit: f64,
+    /// A `step` that takes longer than this is a fault [µs] (0: no budget).
+    pub step_budget_us: f64,
+    /// Non-panic faults of one controller within `retire_window` cycles that retire it (a
+    /// panic retires it at once).
+    pub retire_after: u32,
+    /// The window of `retire_after` [cycles].
+    pub retire_window: u64,
+}
+
+/// Largest [`FaultConfig::retire_after`]: the real-time thread keeps that many fault cycles.
+pub const MAX_RETIRE_AFTER: u32 = 16;
+
+impl Default for FaultConfig {
+    fn default() -> Self {
+        Self {
+            torque_limit: 0.0,
+            step_budget_us: 0.0,
+            retire_after: 3,
+            retire_window: 1000,
+        }
+    }
 }
 
 /// Default of [`Experiment::wait`].
@@ -136,6 +169,7 @@ impl Experiment {
         "controller",
         "fallback",
         "blend_cycles",
+        "faults",
         "schedule",
         "plugin_dirs",
         "outputs",

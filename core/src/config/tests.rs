@@ -138,3 +138,31 @@ fn json_round_trip_is_lossless() {
         "{ron}"
     );
 }
+
+#[test]
+fn the_faults_section_defaults_to_detecting_only_invalid_commands_and_is_validated() {
+    let e = Experiment::from_ron_str(MIN, "t.ron").unwrap();
+    assert_eq!(e.faults.torque_limit, 0.0, "no limit unless configured");
+    assert_eq!(e.faults.step_budget_us, 0.0, "no budget unless configured");
+    let text = MIN.replace(
+        "duration_s: 0.1,",
+        "duration_s: 0.1, faults: (torque_limit: 2.5, retire_after: 2),",
+    );
+    let e = Experiment::from_ron_str(&text, "t.ron").unwrap();
+    assert_eq!((e.faults.torque_limit, e.faults.retire_after), (2.5, 2));
+    assert_eq!(e.faults.retire_window, 1000);
+    let back = Experiment::from_json_str(&e.to_json().unwrap(), "j").unwrap();
+    assert_eq!(back.faults, e.faults);
+    for (set, field) in [
+        ("faults.torque_limit=-1", "faults.torque_limit"),
+        ("faults.retire_after=0", "faults.retire_after"),
+        ("faults.retire_after=17", "faults.retire_after"),
+        ("faults.retire_window=0", "faults.retire_window"),
+    ] {
+        let err = e
+            .with_overrides(&[set.parse().unwrap()])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(field), "{set}: {err}");
+    }
+}

@@ -2,7 +2,7 @@
 //! for their own sections.
 
 use super::error::ConfigError;
-use super::schema::{Change, Experiment};
+use super::schema::{Change, Experiment, MAX_RETIRE_AFTER};
 
 /// Checks that `v` is finite and > 0; the error names `file` and `field`.
 pub fn positive(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
@@ -45,6 +45,7 @@ impl Experiment {
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
         self.validate_loop(file)?;
         self.validate_controllers(file)?;
+        self.validate_faults(file)?;
         self.validate_schedule(file)
     }
 
@@ -104,6 +105,27 @@ impl Experiment {
                 file,
                 "fallback",
                 "needs a plug-in and struct parameters",
+            ));
+        }
+        Ok(())
+    }
+
+    fn validate_faults(&self, file: &str) -> Result<(), ConfigError> {
+        let f = &self.faults;
+        non_negative(file, "faults.torque_limit", f.torque_limit)?;
+        non_negative(file, "faults.step_budget_us", f.step_budget_us)?;
+        if !(1..=MAX_RETIRE_AFTER).contains(&f.retire_after) {
+            return Err(ConfigError::invalid(
+                file,
+                "faults.retire_after",
+                format!("must be 1 to {MAX_RETIRE_AFTER}, got {}", f.retire_after),
+            ));
+        }
+        if f.retire_window == 0 {
+            return Err(ConfigError::invalid(
+                file,
+                "faults.retire_window",
+                "must be at least 1 cycle",
             ));
         }
         Ok(())
