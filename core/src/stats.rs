@@ -164,8 +164,11 @@ pub struct SchedulerSummary {
     pub change_latency_cycles_max: u64,
     /// Mean request-to-active latency [cycles].
     pub change_latency_cycles_mean: f64,
-    /// Controller active at the end.
+    /// Controller active at the end (`none (zero torque after fault)` when a fault left none).
     pub final_controller: String,
+    /// The run ended with no controller active: a fault retired it and nothing took over.
+    #[serde(default)]
+    pub final_faulted: bool,
     /// Cycles the lockstep loop waited for a recorder to catch up.
     pub recorder_waits: u64,
     /// A recorder stopped progressing and the loop went on without it.
@@ -179,7 +182,8 @@ pub struct SchedulerSummary {
     pub cycle_time: LatencySummary,
     /// Cycles with no new sensor sample (realtime).
     pub stale_samples: u64,
-    /// Controller faults (error or panic in step).
+    /// Controller faults, each counted once: error or panic, non-finite or out-of-limit
+    /// torque, a step over its time budget.
     pub faults: u64,
     /// First fault: cycle and message.
     pub first_fault: Option<(u64, String)>,

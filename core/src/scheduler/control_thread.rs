@@ -7,9 +7,10 @@ use super::handoff::{Handoff, LiveStatus, RtChange};
 use super::plan::{ActiveMeta, Plan};
 use crate::config::{Change, ControllerConfig, Experiment};
 use crate::control::{
-    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Listing, Request, Status,
-    respond,
+    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Event, Listing, Request,
+    Status, respond,
 };
+use crate::incident::{Incident, IncidentKind};
 use crate::loader::{Plugin, PluginError};
 use crate::transport::{Ipc, Names, node, publisher};
 use std::collections::{HashMap, VecDeque};
@@ -35,10 +36,18 @@ pub(super) struct PendingChange {
     pub(super) set: Option<serde_json::Value>,
 }
 
+/// The process name in the scheduler's incidents.
+pub(super) const SCHEDULER: &str = "backdrive-scheduler";
+
 /// Counters the control thread reports at the end.
 #[derive(Debug, Default)]
 pub(super) struct ControlReport {
     pub(super) first_fault: Option<(u64, String)>,
+    /// Every fault, take-over and refusal, in the order they happened.
+    pub(super) incidents: Vec<Incident>,
+    /// The active controller at the end, and whether none was (zero torque after a fault).
+    pub(super) final_controller: String,
+    pub(super) final_faulted: bool,
     pub(super) swaps: u64,
     pub(super) param_changes: u64,
     pub(super) refused: u64,
@@ -68,6 +77,8 @@ pub(super) struct ControlThread {
     pub(super) report: ControlReport,
     /// Cycle of a panic in `swap_params`: the fault that follows has no step message.
     pub(super) params_panic: Option<u64>,
+    /// Refusals made here, to publish on `events` (the publisher lives in `run`).
+    refused_out: Vec<(u64, String)>,
 }
 
 impl ControlThread {
@@ -80,6 +91,7 @@ impl ControlThread {
             next_id: 0,
             report: ControlReport::default(),
             params_panic: None,
+            refused_out: Vec::new(),
         }
     }
 
@@ -178,9 +190,23 @@ impl ControlThread {
         })
     }
 
+    /// Refuses `req`, and records the refusal as an incident and for `events`.
     pub(super) fn refuse(&mut self, req: ActiveRequest, why: impl Into<String>) {
+        let why = why.into();
+        let cycle = self.setup.live.cycle.load(Ordering::Relaxed);
         self.report.refused += 1;
+        self.report
+            .incidents
+            .push(Incident::new(cycle, IncidentKind::Refused, SCHEDULER, &why));
+        self.refused_out.push((cycle, why.clone()));
         respond(req, &Answer::refused(why));
+    }
+
+    /// Publishes the refusals made since the last call.
+    fn publish_refusals(&mut self, events: &Events) {
+        for (cycle, reason) in self.refused_out.drain(..) {
+            super::outcomes::publish(events, cycle, &Event::Refused { reason });
+        }
     }
 
     fn handle(&mut self, req: ActiveRequest, body: Result<Request, String>) {
@@ -272,6 +298,7 @@ impl ControlThread {
             while let Some((req, body)) = server.receive() {
                 self.handle(req, body);
             }
+            self.publish_refusals(&events);
             if self.setup.live.finished.load(Ordering::Acquire) {
                 while let Some(d) = self.setup.handoff.done.pop() {
                     self.done(d, &events);
@@ -288,6 +315,9 @@ impl ControlThread {
                 );
             }
         }
+        let plan = &self.setup.plan;
+        self.report.final_controller = plan.active.name.clone();
+        self.report.final_faulted = plan.faulted_now();
         Ok(self.report)
     }
 }

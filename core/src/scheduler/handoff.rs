@@ -8,6 +8,7 @@
 //! The types are generic over [`Step`], the part of a controller the real-time thread uses, so
 //! the per-cycle logic can be tested with a mock controller instead of a plug-in file.
 
+use super::fault::FaultReason;
 use crate::loader::{ControllerInstance, PreparedParams, StepFault};
 use crate::sample::{ActuatorCommand, SensorSample};
 use std::sync::atomic::{AtomicBool, AtomicU64};
@@ -79,10 +80,12 @@ pub enum Retired<C: Step = ControllerInstance> {
 }
 
 /// Why the real-time thread could not apply a change.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RtRefusal {
     /// The new controller's bumpless start failed (or the fallback's, with request id 0).
     StartFailed(StepFault),
+    /// The fallback started but its first step faulted (request id 0); it is retired.
+    TakeoverFailed(FaultReason),
     /// Parameters belong to another plug-in than the active one (it changed meanwhile).
     WrongPlugin,
     /// No controller is active (after a fault without fallback).
@@ -113,17 +116,30 @@ pub enum RtDone<C: Step = ControllerInstance> {
         /// The change itself, returned.
         retired: Retired<C>,
     },
-    /// The active controller faulted in `cycle`.
+    /// The active controller faulted in `cycle`; that cycle got a safe output.
     Fault {
-        /// Error or panic.
-        kind: StepFault,
+        /// What was wrong.
+        reason: FaultReason,
         /// Cycle.
         cycle: u64,
-        /// The faulted controller.
+        /// The faulted controller if it was taken out of service (else it stays active).
         retired: Retired<C>,
-        /// Whether the configured fallback took over (else zero torque).
-        fallback: bool,
+        /// What commanded the cycle and what happens next.
+        outcome: FaultOutcome,
+        /// Whether a fallback is still armed (standing by or active) after this.
+        fallback_armed: bool,
     },
+}
+
+/// What a fault led to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FaultOutcome {
+    /// The fallback took over in the same cycle; the faulted controller is retired.
+    Fallback,
+    /// Zero torque for this cycle; the faulted controller stays active (below the retire rule).
+    Kept,
+    /// Zero torque from this cycle until a controller is switched in; the faulted one is retired.
+    Retired,
 }
 
 /// Capacity of each queue towards the real-time thread.
@@ -176,7 +192,7 @@ pub struct LiveStatus {
     pub cycle: AtomicU64,
     /// Missed deadlines.
     pub missed: AtomicU64,
-    /// Faulted cycles.
+    /// Controller faults (each fault once, not the zero-torque cycles after it).
     pub faults: AtomicU64,
     /// Worst compute time of an ordinary cycle [ns].
     pub max_compute_ns: AtomicU64,

@@ -14,7 +14,8 @@
 //! - [`handoff`]: the lock-free queues between the two threads and the [`Step`] trait;
 //! - `rt_loop`: the real-time loop, moving samples in and out, keeping clock and statistics;
 //! - [`cycle`]: the per-cycle logic ([`CycleLogic::cycle`]): changes, swap, step, fault,
-//!   fallback, blend ([`blend`]); testable without processes or plug-in files.
+//!   fallback, blend ([`blend`]); testable without processes or plug-in files;
+//! - [`fault`]: what makes a step a fault and the rule that retires a controller.
 //!
 //! ```no_run
 //! use backdrive_core::{config::Experiment, scheduler};
@@ -29,6 +30,7 @@ pub mod blend;
 pub mod cache;
 mod control_thread;
 pub mod cycle;
+pub mod fault;
 pub mod handoff;
 mod outcomes;
 mod plan;
@@ -39,7 +41,10 @@ mod cycle_tests;
 
 pub use cache::{PluginCache, load_controller};
 pub use cycle::{CycleLogic, CycleOutcome};
-pub use handoff::{Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step};
+pub use fault::{FaultPolicy, FaultReason};
+pub use handoff::{
+    FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step,
+};
 
 use crate::config::Experiment;
 use crate::loader::PluginError;
@@ -180,8 +185,15 @@ fn spawn_control(
     }
 }
 
-/// Adds the control thread's counters to the loop's summary.
+/// Adds the control thread's counters and incidents to the loop's summary.
 fn merge_report(summary: &mut SchedulerSummary, report: ControlReport) {
+    let own = std::mem::take(&mut summary.incidents);
+    summary.incidents = crate::incident::merge([own, report.incidents]);
+    // The control thread has taken every outcome of the loop by now, so its plan is final.
+    if !report.final_controller.is_empty() {
+        summary.final_controller = report.final_controller;
+    }
+    summary.final_faulted = report.final_faulted;
     summary.first_fault = report.first_fault;
     summary.swaps = report.swaps;
     summary.param_changes = report.param_changes;

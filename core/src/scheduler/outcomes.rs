@@ -1,12 +1,14 @@
 //! The control thread's side of [`RtDone`]: free what the real-time thread retired, update the
 //! plan, publish the event and answer the client that asked.
 
-use super::control_thread::{ControlThread, Events, Origin, PendingChange};
-use super::handoff::{Retired, RtDone, RtRefusal};
+use super::control_thread::{ControlThread, Events, Origin, PendingChange, SCHEDULER};
+use super::fault::FaultReason;
+use super::handoff::{FaultOutcome, Retired, RtDone, RtRefusal};
 use crate::control::{Answer, ChangeDone, ChangeOp, ControlEvent, Event, Refusal, respond};
-use crate::loader::StepFault;
+use crate::incident::{Incident, IncidentKind};
 
-fn publish(events: &Events, cycle: u64, event: &Event) {
+/// Publishes `event` on `events` (so recordings have it); a full or peerless service drops it.
+pub(super) fn publish(events: &Events, cycle: u64, event: &Event) {
     let _ = events.send_copy(ControlEvent::of(cycle, event));
 }
 
@@ -17,6 +19,11 @@ pub(super) fn refusal_text(reason: RtRefusal, retired: &Retired) -> String {
             "controller '{}' failed to start: {}",
             i.plugin().name(),
             i.start_error()
+        ),
+        (RtRefusal::TakeoverFailed(r), Retired::Instance(i)) => format!(
+            "fallback '{}' faulted taking over ({}): it is retired",
+            i.plugin().name(),
+            r.describe()
         ),
         (RtRefusal::Panicked, _) => "the controller panicked while taking the parameters".into(),
         (RtRefusal::WrongPlugin, _) => {
@@ -50,6 +57,9 @@ impl ControlThread {
                 drop(retired);
                 self.setup.plan.refused();
                 self.report.refused += 1;
+                self.report
+                    .incidents
+                    .push(Incident::new(cycle, IncidentKind::Refused, SCHEDULER, &why));
                 publish(
                     events,
                     cycle,
@@ -70,11 +80,16 @@ impl ControlThread {
                 }
             }
             RtDone::Fault {
-                kind,
+                reason,
                 cycle,
                 retired,
-                fallback,
-            } => self.fault(kind, cycle, retired, fallback, events),
+                outcome,
+                fallback_armed,
+            } => {
+                let text = self.fault_text(reason, cycle, &retired, outcome);
+                self.fault(cycle, text, outcome, fallback_armed, events);
+                drop(retired); // freed here, off the real-time thread
+            }
         }
     }
 
@@ -115,28 +130,60 @@ impl ControlThread {
         }
     }
 
-    fn fault(
+    /// What faulted, why, and what the cycle got instead, naming the plug-ins.
+    fn fault_text(
         &mut self,
-        kind: StepFault,
+        reason: FaultReason,
         cycle: u64,
-        retired: Retired,
-        fallback: bool,
-        events: &Events,
-    ) {
-        let (mut msg, name) = match &retired {
+        retired: &Retired,
+        outcome: FaultOutcome,
+    ) -> String {
+        let (mut msg, name) = match retired {
             Retired::Instance(i) => (i.last_error(), i.plugin().name().to_string()),
             _ => (String::new(), self.setup.plan.active.name.clone()),
         };
         if self.params_panic.take() == Some(cycle) {
             msg = "it panicked in swap_params while taking new parameters".into();
         }
-        let kind = match kind {
-            StepFault::Panic => "panic",
-            StepFault::Error => "error",
+        let what = if reason.retires_at_once() {
+            format!("{} in controller '{name}': {msg}", reason.describe())
+        } else {
+            format!("controller '{name}': {}", reason.describe())
         };
-        let text = format!("{kind} in controller '{name}': {msg}");
+        let then = match (outcome, &self.setup.plan.fallback) {
+            (FaultOutcome::Fallback, Some(f)) => format!("fallback '{}' took over", f.name),
+            (FaultOutcome::Kept, _) => "zero torque for this cycle, the controller stays".into(),
+            _ => "retired, zero torque until a controller is switched in".into(),
+        };
+        format!("{what}; {then}")
+    }
+
+    /// Records, publishes and applies to the plan a fault described by `text`.
+    fn fault(
+        &mut self,
+        cycle: u64,
+        text: String,
+        outcome: FaultOutcome,
+        fallback_armed: bool,
+        events: &Events,
+    ) {
         if self.report.first_fault.is_none() {
             self.report.first_fault = Some((cycle, text.clone()));
+        }
+        let fallback = outcome == FaultOutcome::Fallback;
+        let incidents = &mut self.report.incidents;
+        incidents.push(Incident::new(
+            cycle,
+            IncidentKind::ControllerFault,
+            SCHEDULER,
+            &text,
+        ));
+        if let (true, Some(f)) = (fallback, &self.setup.plan.fallback) {
+            let detail = format!(
+                "fallback '{}' took over from '{}'",
+                f.name, self.setup.plan.active.name
+            );
+            incidents.push(Incident::new(cycle, IncidentKind::Fallback, SCHEDULER, detail));
         }
         publish(
             events,
@@ -146,7 +193,6 @@ impl ControlThread {
                 fallback,
             },
         );
-        drop(retired);
-        self.setup.plan.faulted(fallback, cycle);
+        self.setup.plan.faulted(outcome, fallback_armed, cycle);
     }
 }

@@ -5,6 +5,7 @@
 //! before the first applied do not undo each other; a refusal on the real-time thread drops
 //! what was queued after it.
 
+use super::handoff::FaultOutcome;
 use crate::control::{ActiveStatus, ControllerState, FallbackStatus, LoadedPlugin};
 use crate::loader::{ControllerInstance, Plugin};
 use std::path::PathBuf;
@@ -67,7 +68,7 @@ pub struct Plan {
     pub active: ActiveMeta,
     /// Active once every queued change applied.
     pub queued: ActiveMeta,
-    /// Configured fallback, until used.
+    /// Configured fallback while it is armed (standing by or active).
     pub fallback: Option<ActiveMeta>,
 }
 
@@ -115,19 +116,31 @@ impl Plan {
         self.queued = self.active.clone();
     }
 
-    /// The active controller faulted at `cycle`; the fallback took over or zero torque.
-    pub fn faulted(&mut self, fallback_took_over: bool, cycle: u64) {
-        // A fallback that took over is used up.
-        let fb = if fallback_took_over {
-            self.fallback.take()
-        } else {
-            None
-        };
-        self.active = match fb {
-            Some(f) => ActiveMeta { since: cycle, ..f },
-            None => ActiveMeta::zero_torque(cycle),
-        };
-        self.queued = self.active.clone();
+    /// The active controller faulted at `cycle` with `outcome`; `fallback_armed` says whether
+    /// the fallback is still armed after it.
+    pub fn faulted(&mut self, outcome: FaultOutcome, fallback_armed: bool, cycle: u64) {
+        match (outcome, &self.fallback) {
+            (FaultOutcome::Kept, _) => {}
+            (FaultOutcome::Fallback, Some(f)) => {
+                self.active = ActiveMeta {
+                    since: cycle,
+                    ..f.clone()
+                };
+                self.queued = self.active.clone();
+            }
+            (FaultOutcome::Fallback | FaultOutcome::Retired, _) => {
+                self.active = ActiveMeta::zero_torque(cycle);
+                self.queued = self.active.clone();
+            }
+        }
+        if !fallback_armed {
+            self.fallback = None;
+        }
+    }
+
+    /// Whether no controller is active (zero torque after a fault).
+    pub fn faulted_now(&self) -> bool {
+        self.active.plugin.is_none()
     }
 
     /// The active controller in a status answer.
@@ -228,19 +241,26 @@ mod tests {
     }
 
     #[test]
-    fn a_fault_uses_up_the_fallback_or_leaves_zero_torque() {
+    fn the_fallback_stays_armed_until_the_loop_says_it_is_not() {
         let mut plan = Plan::new(meta("pd", json!({})), Some(meta("safe", json!({"d": 1.0}))));
         assert_eq!(plan.fallback_status().unwrap().plugin, "safe");
         assert_eq!(plan.loaded().len(), 2);
-        plan.faulted(true, 10);
+        plan.faulted(FaultOutcome::Fallback, true, 10);
         assert_eq!(plan.active.name, "safe");
         assert_eq!(plan.active.since, 10);
-        assert!(plan.fallback.is_none());
         assert_eq!(plan.queued.name, "safe");
-        plan.faulted(false, 20);
+        assert!(plan.fallback.is_some(), "armed for the next fault");
+        plan.switched(meta("imp", json!({})), 15);
+        plan.faulted(FaultOutcome::Fallback, true, 18);
+        assert_eq!((plan.active.name.as_str(), plan.active.since), ("safe", 18));
+        // A fault the controller survives changes nothing.
+        plan.faulted(FaultOutcome::Kept, true, 19);
+        assert_eq!(plan.active.name, "safe");
+        plan.faulted(FaultOutcome::Retired, false, 20);
         let st = plan.active_status();
         assert_eq!(st.state, ControllerState::Faulted);
         assert_eq!(st.since_cycle, 20);
         assert_eq!(plan.queued.name, st.plugin);
+        assert!(plan.fallback.is_none() && plan.faulted_now());
     }
 }

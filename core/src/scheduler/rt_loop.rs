@@ -192,7 +192,8 @@ pub(super) fn rt_loop(
             ..Default::default()
         },
     };
-    let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles);
+    let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
+        .with_policy(super::fault::FaultPolicy::of(&exp.faults));
     clock::tighten_timer_slack();
     let r = lp.run(&mut logic);
     crate::rtcheck::leave();

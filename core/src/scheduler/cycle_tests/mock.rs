@@ -3,15 +3,38 @@
 use crate::loader::StepFault;
 use crate::sample::{ActuatorCommand, COMMAND_FAULT, SensorSample};
 use crate::scheduler::cycle::{CycleLogic, CycleOutcome};
-use crate::scheduler::handoff::{Handoff, Retired, RtChange, RtDone, RtRefusal, Step};
+use crate::scheduler::fault::FaultReason;
+use crate::scheduler::handoff::{FaultOutcome, Handoff, Retired, RtChange, RtDone, RtRefusal, Step};
+use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// Commands a constant torque `gain`; fails or panics at a given cycle.
+thread_local! {
+    // The fake clock of this test thread [ns]; a slow mock step advances it.
+    static NOW: Cell<u64> = const { Cell::new(0) };
+}
+
+/// The fake clock a test's fault policy reads.
+pub(super) fn fake_now() -> u64 {
+    NOW.with(|n| n.get())
+}
+
+/// How a mock misbehaves at its fault cycles.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Bad {
+    /// Returns this fault (garbage in the output).
+    Step(StepFault),
+    /// Commands this torque and reports success.
+    Torque(f64),
+    /// Takes this long [ns] on the fake clock.
+    Slow(u64),
+}
+
+/// Commands a constant torque `gain`; misbehaves on cycles `from..from + count`.
 pub(super) struct Mock {
     pub(super) id: u64,
     pub(super) gain: f64,
-    pub(super) fail_at: Option<(u64, StepFault)>,
+    pub(super) fail_at: Option<(u64, u64, Bad)>,
     pub(super) start_fails: bool,
     // History length and last torque it was started from.
     pub(super) started: Option<(usize, f64)>,
@@ -31,10 +54,20 @@ impl Step for Mock {
         out.torque_ref[0] = self.gain;
         out.controller_id = self.id;
         match self.fail_at {
-            Some((k, f)) if k == s.cycle => {
-                out.torque_ref[0] = 999.0;
-                Err(f)
-            }
+            Some((from, count, bad)) if (from..from + count).contains(&s.cycle) => match bad {
+                Bad::Step(f) => {
+                    out.torque_ref[0] = 999.0;
+                    Err(f)
+                }
+                Bad::Torque(u) => {
+                    out.torque_ref[0] = u;
+                    Ok(())
+                }
+                Bad::Slow(ns) => {
+                    NOW.with(|n| n.set(n.get() + ns));
+                    Ok(())
+                }
+            },
             _ => Ok(()),
         }
     }
@@ -85,8 +118,11 @@ impl Factory {
         }
     }
     pub(super) fn failing(&self, id: u64, gain: f64, k: u64, f: StepFault) -> Mock {
+        self.bad(id, gain, k, 1, Bad::Step(f))
+    }
+    pub(super) fn bad(&self, id: u64, gain: f64, from: u64, count: u64, bad: Bad) -> Mock {
         Mock {
-            fail_at: Some((k, f)),
+            fail_at: Some((from, count, bad)),
             ..self.mock(id, gain)
         }
     }
@@ -100,7 +136,19 @@ impl Factory {
 pub(super) enum Seen {
     Applied(u64, u64, Ret),
     Refused(u64, u64, RtRefusal, Ret),
-    Fault(StepFault, u64, Ret, bool),
+    /// Reason (as [`kind`]), cycle, retired, outcome, fallback still armed.
+    Fault(&'static str, u64, Ret, FaultOutcome, bool),
+}
+
+/// A comparable name of a fault reason (a NaN torque is not equal to itself).
+pub(super) fn kind(r: FaultReason) -> &'static str {
+    match r {
+        FaultReason::Panic => "panic",
+        FaultReason::Error => "error",
+        FaultReason::NonFinite { .. } => "non-finite",
+        FaultReason::OverLimit { .. } => "over-limit",
+        FaultReason::OverBudget { .. } => "over-budget",
+    }
 }
 
 #[derive(Debug, PartialEq)]
@@ -129,11 +177,12 @@ pub(super) fn seen(h: &Handoff<Mock>) -> Vec<Seen> {
                 retired,
             } => Seen::Refused(id, cycle, reason, ret(retired)),
             RtDone::Fault {
-                kind,
+                reason,
                 cycle,
                 retired,
-                fallback,
-            } => Seen::Fault(kind, cycle, ret(retired), fallback),
+                outcome,
+                fallback_armed,
+            } => Seen::Fault(kind(reason), cycle, ret(retired), outcome, fallback_armed),
         })
         .collect()
 }

@@ -3,9 +3,12 @@
 mod mock;
 
 use super::cycle::{CycleLogic, CycleOutcome};
-use super::handoff::{BUSY, CHANGE_QUEUE, DONE_QUEUE, Handoff, Retired, RtDone, RtRefusal};
+use super::handoff::{
+    BUSY, CHANGE_QUEUE, DONE_QUEUE, FaultOutcome, Handoff, Retired, RtDone, RtRefusal,
+};
 use crate::abi::HISTORY;
 use crate::loader::StepFault;
+use super::fault::FaultPolicy;
 use approx::assert_relative_eq;
 /// Outcomes: a change was applied or refused, the controller faulted, or both.
 const CHANGE: CycleOutcome = CycleOutcome {
@@ -21,7 +24,8 @@ const CHANGE_AND_FAULT: CycleOutcome = CycleOutcome {
     fault: true,
 };
 
-use mock::{Factory, Mock, Ret, Seen, params, run, seen, switch, torques};
+use FaultOutcome::{Fallback, Kept, Retired as Gone};
+use mock::{Bad, Factory, Mock, Ret, Seen, params, run, seen, switch, torques};
 
 #[test]
 fn the_blend_ramp_has_the_right_value_on_every_blend_cycle() {
@@ -95,7 +99,7 @@ fn a_fault_on_the_swap_cycle_reports_the_swap_first_then_the_fault() {
         seen(&h),
         [
             Seen::Applied(5, 3, Ret::Instance(1)),
-            Seen::Fault(StepFault::Error, 3, Ret::Instance(2), false),
+            Seen::Fault("error", 3, Ret::Instance(2), Gone, false),
         ]
     );
     assert!(!logic.blending(), "no blend into zero torque");
@@ -112,13 +116,13 @@ fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
     assert_eq!((u, faulted, o.fault), (0.0, true, true));
     assert_eq!(
         seen(&h),
-        [Seen::Fault(StepFault::Panic, 2, Ret::Instance(1), false)]
+        [Seen::Fault("panic", 2, Ret::Instance(1), Gone, false)]
     );
-    // Every following cycle is zero torque and counted as faulted, but is no new fault.
+    // Every following cycle is zero torque flagged faulted, but is no new fault.
     for k in 3..6 {
         assert_eq!(run(&mut logic, k), (0.0, true, CycleOutcome::default()));
     }
-    assert_eq!(logic.faults(), 4);
+    assert_eq!(logic.faults(), 1, "one fault, not one per zero-torque cycle");
     // A parameter change has nothing to go into.
     assert!(h.immediate.push(params(8, 1, 1.0, false)).is_ok());
     assert!(run(&mut logic, 6).1, "still zero torque");
@@ -134,45 +138,191 @@ fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
 }
 
 #[test]
-fn a_fault_with_a_fallback_blends_from_the_last_command_into_it() {
+fn a_fault_with_a_fallback_gives_its_output_in_the_same_cycle_without_a_blend() {
     let f = Factory::default();
     let h = Handoff::default();
     let active = f.failing(1, 10.0, 2, StepFault::Error);
     let mut logic = CycleLogic::new(&h, active, Some(f.mock(2, 4.0)), 3);
     torques(&mut logic, 0..2);
     let (u, faulted, o) = run(&mut logic, 2);
-    assert_eq!((u, faulted, o.fault), (10.0, false, true));
+    assert_eq!((u, faulted, o.fault), (4.0, false, true));
     assert_eq!(logic.active().unwrap().started, Some((2, 10.0)));
-    let u = torques(&mut logic, 3..6);
-    for (u, e) in u.iter().zip([4.0 + 6.0 * 2.0 / 3.0, 4.0 + 6.0 / 3.0, 4.0]) {
-        assert_relative_eq!(*u, e, max_relative = 1e-15);
-    }
+    assert!(!logic.blending(), "nothing blends from a faulted controller");
+    assert_eq!(torques(&mut logic, 3..6), [4.0; 3]);
     assert_eq!(
         seen(&h),
-        [Seen::Fault(StepFault::Error, 2, Ret::Instance(1), true)]
+        [Seen::Fault("error", 2, Ret::Instance(1), Fallback, true)]
     );
     assert_eq!(logic.faults(), 1);
 }
 
 #[test]
-fn a_second_fault_after_the_fallback_took_over_gives_zero_torque() {
-    // Today's behaviour: the fallback is used up once, so its own fault leaves zero torque.
+fn the_fallback_stays_armed_for_a_second_fault() {
+    // Used to be `a_second_fault_after_the_fallback_took_over_gives_zero_torque`: the fallback
+    // was used up by the first fault.
+    let f = Factory::default();
+    let h = Handoff::default();
+    let active = f.failing(1, 10.0, 1, StepFault::Error);
+    let mut logic = CycleLogic::new(&h, active, Some(f.mock(2, 4.0)), 0);
+    assert_eq!(torques(&mut logic, 0..3), [10.0, 4.0, 4.0]);
+    // A switch replaces the fallback, which stands by again; the new controller faults too.
+    let second = f.bad(3, 7.0, 5, 1, Bad::Torque(f64::NAN));
+    assert!(h.immediate.push(switch(9, second)).is_ok());
+    assert_eq!(torques(&mut logic, 3..5), [7.0, 7.0]);
+    assert!(logic.fallback_armed());
+    let (u, faulted, o) = run(&mut logic, 5);
+    assert_eq!((u, faulted, o.fault), (4.0, false, true));
+    assert_eq!(logic.active().unwrap().id, 2);
+    assert_eq!(logic.active().unwrap().started, Some((HISTORY, 7.0)));
+    assert_eq!(f.drops(), 0, "faulted controllers are freed off the loop, not here");
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Fault("error", 1, Ret::Instance(1), Fallback, true),
+            Seen::Applied(9, 3, Ret::Nothing),
+            Seen::Fault("non-finite", 5, Ret::Instance(3), Fallback, true),
+        ]
+    );
+    assert_eq!(logic.faults(), 2);
+}
+
+#[test]
+fn a_host_detected_fault_of_the_active_fallback_gives_zero_torque_for_its_cycle() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let active = f.failing(1, 10.0, 1, StepFault::Error);
+    let fallback = f.bad(2, 4.0, 3, 1, Bad::Torque(f64::INFINITY));
+    let mut logic = CycleLogic::new(&h, active, Some(fallback), 0);
+    assert_eq!(torques(&mut logic, 0..3), [10.0, 4.0, 4.0]);
+    // Its own host-detected fault: zero torque for that cycle, and it goes on.
+    assert_eq!(run(&mut logic, 3), (0.0, true, FAULT));
+    assert_eq!(run(&mut logic, 4).0, 4.0);
+    assert_eq!(
+        seen(&h),
+        [
+            Seen::Fault("error", 1, Ret::Instance(1), Fallback, true),
+            Seen::Fault("non-finite", 3, Ret::Nothing, Kept, true),
+        ]
+    );
+}
+
+#[test]
+fn a_fallback_that_faults_itself_while_active_is_retired_on_a_panic() {
     let f = Factory::default();
     let h = Handoff::default();
     let active = f.failing(1, 10.0, 1, StepFault::Error);
     let fallback = f.failing(2, 4.0, 3, StepFault::Panic);
     let mut logic = CycleLogic::new(&h, active, Some(fallback), 0);
     assert_eq!(torques(&mut logic, 0..3), [10.0, 4.0, 4.0]);
-    let (u, faulted, o) = run(&mut logic, 3);
-    assert_eq!((u, faulted, o.fault), (0.0, true, true));
+    assert_eq!(run(&mut logic, 3), (0.0, true, FAULT));
+    assert_eq!(run(&mut logic, 4), (0.0, true, CycleOutcome::default()));
     assert_eq!(
         seen(&h),
         [
-            Seen::Fault(StepFault::Error, 1, Ret::Instance(1), true),
-            Seen::Fault(StepFault::Panic, 3, Ret::Instance(2), false),
+            Seen::Fault("error", 1, Ret::Instance(1), Fallback, true),
+            Seen::Fault("panic", 3, Ret::Instance(2), Gone, false),
         ]
     );
+    assert!(logic.active().is_none() && !logic.fallback_armed());
+}
+
+/// Limit 100 N·m, budget 50 µs on the fake clock, 3 faults within 10 cycles retire.
+fn strict(logic: CycleLogic<'_, Mock>) -> CycleLogic<'_, Mock> {
+    let c = crate::config::FaultConfig {
+        torque_limit: 100.0,
+        step_budget_us: 50.0,
+        retire_after: 3,
+        retire_window: 10,
+    };
+    logic.with_policy(FaultPolicy::of(&c).with_clock(mock::fake_now))
+}
+
+/// Every host-detected fault type and its name.
+const HOST_FAULTS: [(Bad, &str); 5] = [
+    (Bad::Torque(f64::NAN), "non-finite"),
+    (Bad::Torque(f64::INFINITY), "non-finite"),
+    (Bad::Torque(f64::NEG_INFINITY), "non-finite"),
+    (Bad::Torque(-1e6), "over-limit"),
+    (Bad::Slow(200_000), "over-budget"),
+];
+
+#[test]
+fn each_host_detected_fault_gets_zero_torque_in_its_cycle_without_a_fallback() {
+    for (bad, name) in HOST_FAULTS {
+        let f = Factory::default();
+        let h = Handoff::default();
+        let mut logic = strict(CycleLogic::new(&h, f.bad(1, 10.0, 2, 2, bad), None, 4));
+        assert_eq!(torques(&mut logic, 0..2), [10.0, 10.0]);
+        // Twice in a row: both cycles zero torque, flagged; the controller stays (2 < 3).
+        assert_eq!(run(&mut logic, 2), (0.0, true, FAULT), "{name}");
+        assert_eq!(run(&mut logic, 3), (0.0, true, FAULT), "{name}");
+        assert_eq!(run(&mut logic, 4), (10.0, false, CycleOutcome::default()));
+        assert_eq!(
+            seen(&h),
+            [
+                Seen::Fault(name, 2, Ret::Nothing, Kept, false),
+                Seen::Fault(name, 3, Ret::Nothing, Kept, false),
+            ]
+        );
+        assert_eq!(logic.faults(), 2);
+    }
+}
+
+#[test]
+fn each_fault_type_gets_the_fallbacks_output_in_its_cycle_twice_in_a_row() {
+    let all = HOST_FAULTS
+        .into_iter()
+        .chain([(Bad::Step(StepFault::Error), "error")])
+        .chain([(Bad::Step(StepFault::Panic), "panic")]);
+    for (bad, name) in all {
+        let f = Factory::default();
+        let h = Handoff::default();
+        let fallback = f.mock(2, 4.0);
+        let mut logic = strict(CycleLogic::new(&h, f.bad(1, 10.0, 2, 1, bad), Some(fallback), 4));
+        assert_eq!(torques(&mut logic, 0..2), [10.0, 10.0]);
+        assert_eq!(run(&mut logic, 2), (4.0, false, FAULT), "{name}");
+        // A second controller with the same fault: the fallback takes over again.
+        assert!(h.immediate.push(switch(1, f.bad(3, 8.0, 5, 1, bad))).is_ok());
+        torques(&mut logic, 3..5);
+        assert_eq!(run(&mut logic, 5), (4.0, false, FAULT), "{name}");
+        assert!(!logic.blending(), "{name}");
+        assert_eq!(
+            seen(&h),
+            [
+                Seen::Fault(name, 2, Ret::Instance(1), Fallback, true),
+                Seen::Applied(1, 3, Ret::Nothing),
+                Seen::Fault(name, 5, Ret::Instance(3), Fallback, true),
+            ]
+        );
+    }
+}
+
+#[test]
+fn a_fault_during_a_blend_gives_a_safe_output_not_the_blend() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    let mut logic = strict(CycleLogic::new(&h, f.mock(1, 10.0), None, 4));
+    torques(&mut logic, 0..2);
+    assert!(h.immediate.push(switch(1, f.bad(2, 2.0, 3, 1, Bad::Torque(500.0)))).is_ok());
+    assert_eq!(run(&mut logic, 2).0, 10.0, "the blend starts at the old output");
+    assert_eq!(run(&mut logic, 3), (0.0, true, FAULT));
+    assert!(!logic.blending());
+    assert_eq!(run(&mut logic, 4).0, 2.0, "no blend resumes after the fault");
+}
+
+#[test]
+fn host_detected_faults_retire_the_controller_by_the_rule() {
+    let f = Factory::default();
+    let h = Handoff::default();
+    // Faults at 2, 3 and 4: the third within 10 cycles retires it.
+    let mut logic = strict(CycleLogic::new(&h, f.bad(1, 10.0, 2, 3, Bad::Torque(f64::NAN)), None, 0));
+    torques(&mut logic, 0..4);
+    assert_eq!(run(&mut logic, 4), (0.0, true, FAULT));
+    assert_eq!(run(&mut logic, 5), (0.0, true, CycleOutcome::default()));
+    let s = seen(&h);
+    assert_eq!(s[2], Seen::Fault("non-finite", 4, Ret::Instance(1), Gone, false));
     assert!(logic.active().is_none());
+    assert_eq!(logic.faults(), 3);
 }
 
 #[test]
@@ -200,7 +350,7 @@ fn a_fallback_that_fails_to_start_is_returned_and_zero_torque_follows() {
                 RtRefusal::StartFailed(StepFault::Error),
                 Ret::Instance(2)
             ),
-            Seen::Fault(StepFault::Error, 0, Ret::Instance(1), false),
+            Seen::Fault("error", 0, Ret::Instance(1), Gone, false),
         ]
     );
 }
@@ -223,7 +373,13 @@ fn a_panic_in_swap_params_is_refused_and_retires_the_controller_like_a_fault() {
             seen(&h),
             [
                 Seen::Refused(4, 2, RtRefusal::Panicked, Ret::Params(20.0)),
-                Seen::Fault(StepFault::Panic, 2, Ret::Instance(1), with_fallback),
+                Seen::Fault(
+                    "panic",
+                    2,
+                    Ret::Instance(1),
+                    if with_fallback { Fallback } else { Gone },
+                    with_fallback
+                ),
             ]
         );
         assert_eq!(logic.faults(), 1);
