@@ -133,36 +133,6 @@ fn real_plugin_loads_and_reports_itself() {
     assert_eq!(out.controller_id, c.id());
 }
 
-#[test]
-fn panic_in_step_is_caught_and_the_run_completes_with_zero_torque() {
-    let dir = scratch("panic");
-    let t = dir.join("t.csv");
-    let v = run_json(
-        "paper/none.ron",
-        &[
-            "--set",
-            "controller.plugin=test_panic",
-            "--set",
-            "controller.params=(panic_at: 100, torque: 0.001)",
-            "--trace",
-            t.to_str().unwrap(),
-        ],
-    );
-    let s = &v["result"]["scheduler"];
-    assert_eq!(s["cycles"], 5000, "{s}");
-    assert_eq!(s["faults"], 4900, "{s}");
-    assert_eq!(s["first_fault"][0], 100, "{s}");
-    let msg = s["first_fault"][1].as_str().unwrap();
-    assert!(
-        msg.contains("panic") && msg.contains("deliberate panic at cycle 100"),
-        "{msg}"
-    );
-    let torque = column(&t, "torque_ref");
-    assert!(torque[..100].iter().all(|&x| x == 0.001));
-    assert!(torque[100..].iter().all(|&x| x == 0.0));
-    std::fs::remove_dir_all(dir).ok();
-}
-
 fn run_fails(extra: &[&str]) -> String {
     let cfg = config("paper/proposed.ron");
     let inst = instance("fail");

@@ -2,6 +2,7 @@
 
 use crate::launch::RunResult;
 use backdrive_core::config::{Experiment, Mode, Override};
+use backdrive_core::incident::Incident;
 use backdrive_core::stats::SchedulerSummary;
 use backdrive_plant_sim::PlantSummary;
 use std::path::Path;
@@ -94,9 +95,45 @@ fn print_changes(s: &SchedulerSummary) {
         );
     }
     if let Some((k, m)) = &s.first_fault {
+        let n = s.faults;
+        let plural = if n == 1 { "" } else { "s" };
+        println!("  FAULT          {n} fault{plural}, first at cycle {k}: {m}");
         println!(
-            "  FAULT          {} faulted cycles, first at cycle {k}: {m}",
-            s.faults
+            "  active at end  {}{}",
+            s.final_controller,
+            if s.final_faulted {
+                " (ENDED FAULTED)"
+            } else {
+                ""
+            }
+        );
+    }
+    print_incidents(&s.incidents);
+}
+
+/// Incidents shown in the text summary; `--json` has them all.
+const SHOWN_INCIDENTS: usize = 20;
+
+/// Every incident with its cycle, kind and process (the first [`SHOWN_INCIDENTS`]).
+fn print_incidents(incidents: &[Incident]) {
+    if incidents.is_empty() {
+        return;
+    }
+    println!("  incidents      {}", incidents.len());
+    for i in incidents.iter().take(SHOWN_INCIDENTS) {
+        let kind = serde_json::to_value(i.kind)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default();
+        println!(
+            "    cycle {:<8} {:<17} {}: {}",
+            i.cycle, kind, i.process, i.detail
+        );
+    }
+    if incidents.len() > SHOWN_INCIDENTS {
+        println!(
+            "    ... and {} more (all in --json)",
+            incidents.len() - SHOWN_INCIDENTS
         );
     }
 }

@@ -32,7 +32,8 @@ pub use overrides::{Override, merge_params};
 pub use ron_json::{parse_override_value, ron_to_json};
 pub use schema::{
     Change, ControllerConfig, DEFAULT_BLEND_CYCLES, DEFAULT_STARTUP_TIMEOUT_S, DEFAULT_WAIT,
-    DriverSections, Experiment, FaultConfig, MAX_RETIRE_AFTER, Mode, OutputsConfig, ScheduledChange, WaitStrategy,
+    DriverSections, Experiment, FaultConfig, MAX_RETIRE_AFTER, Mode, OutputsConfig,
+    ScheduledChange, WaitStrategy,
 };
 pub use validate::{finite, non_negative, positive};
 

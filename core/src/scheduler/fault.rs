@@ -127,7 +127,11 @@ impl FaultPolicy {
         s: &SensorSample,
         cmd: &mut ActuatorCommand,
     ) -> Result<(), FaultReason> {
-        let t0 = if self.budget_ns > 0 { (self.clock)() } else { 0 };
+        let t0 = if self.budget_ns > 0 {
+            (self.clock)()
+        } else {
+            0
+        };
         c.step(s, cmd)?;
         let joints = (s.joint_count as usize).min(MAX_JOINTS);
         for (joint, &torque) in cmd.torque_ref[..joints].iter().enumerate() {

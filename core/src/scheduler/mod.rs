@@ -42,9 +42,7 @@ mod cycle_tests;
 pub use cache::{PluginCache, load_controller};
 pub use cycle::{CycleLogic, CycleOutcome};
 pub use fault::{FaultPolicy, FaultReason};
-pub use handoff::{
-    FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step,
-};
+pub use handoff::{FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step};
 
 use crate::config::Experiment;
 use crate::loader::PluginError;

@@ -57,9 +57,12 @@ impl ControlThread {
                 drop(retired);
                 self.setup.plan.refused();
                 self.report.refused += 1;
-                self.report
-                    .incidents
-                    .push(Incident::new(cycle, IncidentKind::Refused, SCHEDULER, &why));
+                self.report.incidents.push(Incident::new(
+                    cycle,
+                    IncidentKind::Refused,
+                    SCHEDULER,
+                    &why,
+                ));
                 publish(
                     events,
                     cycle,
@@ -183,7 +186,12 @@ impl ControlThread {
                 "fallback '{}' took over from '{}'",
                 f.name, self.setup.plan.active.name
             );
-            incidents.push(Incident::new(cycle, IncidentKind::Fallback, SCHEDULER, detail));
+            incidents.push(Incident::new(
+                cycle,
+                IncidentKind::Fallback,
+                SCHEDULER,
+                detail,
+            ));
         }
         publish(
             events,

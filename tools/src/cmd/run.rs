@@ -11,7 +11,12 @@ use anyhow::Context;
 use backdrive_core::config::{Experiment, Override, plugin_search_dirs};
 use std::path::{Path, PathBuf};
 
-/// Runs `backdrive run`; returns the exit code (3: recording problem, 130: interrupted).
+/// Exit code of a run that completed but ended with no controller active (a fault retired it
+/// and no fallback took over, so the bench was at zero torque at the end).
+pub const EXIT_FAULTED: i32 = 4;
+
+/// Runs `backdrive run`; returns the exit code (3: recording problem, 130: interrupted,
+/// [`EXIT_FAULTED`]: ended faulted).
 pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     let (mut exp, overrides) = load_experiment(&a.config, &a.set, a.mode.as_deref(), a.duration)?;
     if let Some(i) = &a.instance {
@@ -59,9 +64,20 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     }
     Ok(if r.scheduler.interrupted || r.plant.interrupted {
         130
+    } else if r.scheduler.final_faulted {
+        eprintln!(
+            "backdrive: the run ended faulted ({}); see the incidents",
+            r.scheduler.final_controller
+        );
+        EXIT_FAULTED
     } else {
         0
     })
+}
+
+/// Every process's incidents merged by cycle (today the scheduler's).
+fn incidents(r: &RunResult) -> Vec<backdrive_core::incident::Incident> {
+    backdrive_core::incident::merge([r.scheduler.incidents.clone()])
 }
 
 /// Where the config came from, for error messages: the file, and the overrides if any.
@@ -142,6 +158,7 @@ fn report(
             "trace": trace,
             "figures": written,
             "result": r,
+            "incidents": incidents(r),
         });
         println!("{v}");
     } else {

@@ -4,7 +4,9 @@ use crate::loader::StepFault;
 use crate::sample::{ActuatorCommand, COMMAND_FAULT, SensorSample};
 use crate::scheduler::cycle::{CycleLogic, CycleOutcome};
 use crate::scheduler::fault::FaultReason;
-use crate::scheduler::handoff::{FaultOutcome, Handoff, Retired, RtChange, RtDone, RtRefusal, Step};
+use crate::scheduler::handoff::{
+    FaultOutcome, Handoff, Retired, RtChange, RtDone, RtRefusal, Step,
+};
 use std::cell::Cell;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};

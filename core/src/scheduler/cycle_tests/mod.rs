@@ -3,12 +3,12 @@
 mod mock;
 
 use super::cycle::{CycleLogic, CycleOutcome};
+use super::fault::FaultPolicy;
 use super::handoff::{
     BUSY, CHANGE_QUEUE, DONE_QUEUE, FaultOutcome, Handoff, Retired, RtDone, RtRefusal,
 };
 use crate::abi::HISTORY;
 use crate::loader::StepFault;
-use super::fault::FaultPolicy;
 use approx::assert_relative_eq;
 /// Outcomes: a change was applied or refused, the controller faulted, or both.
 const CHANGE: CycleOutcome = CycleOutcome {
@@ -122,7 +122,11 @@ fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
     for k in 3..6 {
         assert_eq!(run(&mut logic, k), (0.0, true, CycleOutcome::default()));
     }
-    assert_eq!(logic.faults(), 1, "one fault, not one per zero-torque cycle");
+    assert_eq!(
+        logic.faults(),
+        1,
+        "one fault, not one per zero-torque cycle"
+    );
     // A parameter change has nothing to go into.
     assert!(h.immediate.push(params(8, 1, 1.0, false)).is_ok());
     assert!(run(&mut logic, 6).1, "still zero torque");
@@ -147,7 +151,10 @@ fn a_fault_with_a_fallback_gives_its_output_in_the_same_cycle_without_a_blend() 
     let (u, faulted, o) = run(&mut logic, 2);
     assert_eq!((u, faulted, o.fault), (4.0, false, true));
     assert_eq!(logic.active().unwrap().started, Some((2, 10.0)));
-    assert!(!logic.blending(), "nothing blends from a faulted controller");
+    assert!(
+        !logic.blending(),
+        "nothing blends from a faulted controller"
+    );
     assert_eq!(torques(&mut logic, 3..6), [4.0; 3]);
     assert_eq!(
         seen(&h),
@@ -174,7 +181,11 @@ fn the_fallback_stays_armed_for_a_second_fault() {
     assert_eq!((u, faulted, o.fault), (4.0, false, true));
     assert_eq!(logic.active().unwrap().id, 2);
     assert_eq!(logic.active().unwrap().started, Some((HISTORY, 7.0)));
-    assert_eq!(f.drops(), 0, "faulted controllers are freed off the loop, not here");
+    assert_eq!(
+        f.drops(),
+        0,
+        "faulted controllers are freed off the loop, not here"
+    );
     assert_eq!(
         seen(&h),
         [
@@ -278,11 +289,20 @@ fn each_fault_type_gets_the_fallbacks_output_in_its_cycle_twice_in_a_row() {
         let f = Factory::default();
         let h = Handoff::default();
         let fallback = f.mock(2, 4.0);
-        let mut logic = strict(CycleLogic::new(&h, f.bad(1, 10.0, 2, 1, bad), Some(fallback), 4));
+        let mut logic = strict(CycleLogic::new(
+            &h,
+            f.bad(1, 10.0, 2, 1, bad),
+            Some(fallback),
+            4,
+        ));
         assert_eq!(torques(&mut logic, 0..2), [10.0, 10.0]);
         assert_eq!(run(&mut logic, 2), (4.0, false, FAULT), "{name}");
         // A second controller with the same fault: the fallback takes over again.
-        assert!(h.immediate.push(switch(1, f.bad(3, 8.0, 5, 1, bad))).is_ok());
+        assert!(
+            h.immediate
+                .push(switch(1, f.bad(3, 8.0, 5, 1, bad)))
+                .is_ok()
+        );
         torques(&mut logic, 3..5);
         assert_eq!(run(&mut logic, 5), (4.0, false, FAULT), "{name}");
         assert!(!logic.blending(), "{name}");
@@ -303,11 +323,23 @@ fn a_fault_during_a_blend_gives_a_safe_output_not_the_blend() {
     let h = Handoff::default();
     let mut logic = strict(CycleLogic::new(&h, f.mock(1, 10.0), None, 4));
     torques(&mut logic, 0..2);
-    assert!(h.immediate.push(switch(1, f.bad(2, 2.0, 3, 1, Bad::Torque(500.0)))).is_ok());
-    assert_eq!(run(&mut logic, 2).0, 10.0, "the blend starts at the old output");
+    assert!(
+        h.immediate
+            .push(switch(1, f.bad(2, 2.0, 3, 1, Bad::Torque(500.0))))
+            .is_ok()
+    );
+    assert_eq!(
+        run(&mut logic, 2).0,
+        10.0,
+        "the blend starts at the old output"
+    );
     assert_eq!(run(&mut logic, 3), (0.0, true, FAULT));
     assert!(!logic.blending());
-    assert_eq!(run(&mut logic, 4).0, 2.0, "no blend resumes after the fault");
+    assert_eq!(
+        run(&mut logic, 4).0,
+        2.0,
+        "no blend resumes after the fault"
+    );
 }
 
 #[test]
@@ -315,12 +347,20 @@ fn host_detected_faults_retire_the_controller_by_the_rule() {
     let f = Factory::default();
     let h = Handoff::default();
     // Faults at 2, 3 and 4: the third within 10 cycles retires it.
-    let mut logic = strict(CycleLogic::new(&h, f.bad(1, 10.0, 2, 3, Bad::Torque(f64::NAN)), None, 0));
+    let mut logic = strict(CycleLogic::new(
+        &h,
+        f.bad(1, 10.0, 2, 3, Bad::Torque(f64::NAN)),
+        None,
+        0,
+    ));
     torques(&mut logic, 0..4);
     assert_eq!(run(&mut logic, 4), (0.0, true, FAULT));
     assert_eq!(run(&mut logic, 5), (0.0, true, CycleOutcome::default()));
     let s = seen(&h);
-    assert_eq!(s[2], Seen::Fault("non-finite", 4, Ret::Instance(1), Gone, false));
+    assert_eq!(
+        s[2],
+        Seen::Fault("non-finite", 4, Ret::Instance(1), Gone, false)
+    );
     assert!(logic.active().is_none());
     assert_eq!(logic.faults(), 3);
 }
