@@ -104,7 +104,8 @@ pub struct Experiment {
     pub driver: DriverSections,
     /// Active controller.
     pub controller: ControllerConfig,
-    /// Controller that takes over when the active one faults (default: zero torque).
+    /// Controller that takes over in the cycle the active one faults (default: zero torque);
+    /// it stays armed for later faults until the retire rule retires it.
     pub fallback: Option<ControllerConfig>,
     /// Cycles over which the command blends from the old controller's output to the new one's
     /// after a swap (0: the new output applies at once).

@@ -130,7 +130,7 @@ pub struct Status {
     pub cycles: u64,
     /// Missed deadlines so far.
     pub missed_deadlines: u64,
-    /// Faulted cycles so far.
+    /// Controller faults so far, each counted once (not the zero-torque cycles after one).
     pub faults: u64,
     /// First fault: cycle and message.
     pub first_fault: Option<(u64, String)>,
