@@ -1,9 +1,12 @@
 //! The per-cycle logic with a mock controller: no processes, no plug-in files.
 
+mod faults;
 mod mock;
 
 use super::cycle::{CycleLogic, CycleOutcome};
-use super::handoff::{BUSY, CHANGE_QUEUE, DONE_QUEUE, Handoff, Retired, RtDone, RtRefusal};
+use super::handoff::{
+    BUSY, CHANGE_QUEUE, DONE_QUEUE, FaultOutcome, Handoff, Retired, RtDone, RtRefusal,
+};
 use crate::abi::HISTORY;
 use crate::loader::StepFault;
 use approx::assert_relative_eq;
@@ -21,7 +24,8 @@ const CHANGE_AND_FAULT: CycleOutcome = CycleOutcome {
     fault: true,
 };
 
-use mock::{Factory, Mock, Ret, Seen, params, run, seen, switch, torques};
+use FaultOutcome::{Fallback, Kept, Retired as Gone};
+use mock::{Bad, Factory, Mock, Ret, Seen, params, run, seen, switch, torques};
 
 #[test]
 fn the_blend_ramp_has_the_right_value_on_every_blend_cycle() {
@@ -95,7 +99,7 @@ fn a_fault_on_the_swap_cycle_reports_the_swap_first_then_the_fault() {
         seen(&h),
         [
             Seen::Applied(5, 3, Ret::Instance(1)),
-            Seen::Fault(StepFault::Error, 3, Ret::Instance(2), false),
+            Seen::Fault("error", 3, Ret::Instance(2), Gone, false),
         ]
     );
     assert!(!logic.blending(), "no blend into zero torque");
@@ -112,13 +116,17 @@ fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
     assert_eq!((u, faulted, o.fault), (0.0, true, true));
     assert_eq!(
         seen(&h),
-        [Seen::Fault(StepFault::Panic, 2, Ret::Instance(1), false)]
+        [Seen::Fault("panic", 2, Ret::Instance(1), Gone, false)]
     );
-    // Every following cycle is zero torque and counted as faulted, but is no new fault.
+    // Every following cycle is zero torque flagged faulted, but is no new fault.
     for k in 3..6 {
         assert_eq!(run(&mut logic, k), (0.0, true, CycleOutcome::default()));
     }
-    assert_eq!(logic.faults(), 4);
+    assert_eq!(
+        logic.faults(),
+        1,
+        "one fault, not one per zero-torque cycle"
+    );
     // A parameter change has nothing to go into.
     assert!(h.immediate.push(params(8, 1, 1.0, false)).is_ok());
     assert!(run(&mut logic, 6).1, "still zero torque");
@@ -134,45 +142,59 @@ fn a_fault_without_fallback_gives_flagged_zero_torque_until_a_switch() {
 }
 
 #[test]
-fn a_fault_with_a_fallback_blends_from_the_last_command_into_it() {
+fn a_fault_with_a_fallback_gives_its_output_in_the_same_cycle_without_a_blend() {
     let f = Factory::default();
     let h = Handoff::default();
     let active = f.failing(1, 10.0, 2, StepFault::Error);
     let mut logic = CycleLogic::new(&h, active, Some(f.mock(2, 4.0)), 3);
     torques(&mut logic, 0..2);
     let (u, faulted, o) = run(&mut logic, 2);
-    assert_eq!((u, faulted, o.fault), (10.0, false, true));
+    assert_eq!((u, faulted, o.fault), (4.0, false, true));
     assert_eq!(logic.active().unwrap().started, Some((2, 10.0)));
-    let u = torques(&mut logic, 3..6);
-    for (u, e) in u.iter().zip([4.0 + 6.0 * 2.0 / 3.0, 4.0 + 6.0 / 3.0, 4.0]) {
-        assert_relative_eq!(*u, e, max_relative = 1e-15);
-    }
+    assert!(
+        !logic.blending(),
+        "nothing blends from a faulted controller"
+    );
+    assert_eq!(torques(&mut logic, 3..6), [4.0; 3]);
     assert_eq!(
         seen(&h),
-        [Seen::Fault(StepFault::Error, 2, Ret::Instance(1), true)]
+        [Seen::Fault("error", 2, Ret::Instance(1), Fallback, true)]
     );
     assert_eq!(logic.faults(), 1);
 }
 
 #[test]
-fn a_second_fault_after_the_fallback_took_over_gives_zero_torque() {
-    // Today's behaviour: the fallback is used up once, so its own fault leaves zero torque.
+fn the_fallback_stays_armed_for_a_second_fault() {
+    // Used to be `a_second_fault_after_the_fallback_took_over_gives_zero_torque`: the fallback
+    // was used up by the first fault.
     let f = Factory::default();
     let h = Handoff::default();
     let active = f.failing(1, 10.0, 1, StepFault::Error);
-    let fallback = f.failing(2, 4.0, 3, StepFault::Panic);
-    let mut logic = CycleLogic::new(&h, active, Some(fallback), 0);
+    let mut logic = CycleLogic::new(&h, active, Some(f.mock(2, 4.0)), 0);
     assert_eq!(torques(&mut logic, 0..3), [10.0, 4.0, 4.0]);
-    let (u, faulted, o) = run(&mut logic, 3);
-    assert_eq!((u, faulted, o.fault), (0.0, true, true));
+    // A switch replaces the fallback, which stands by again; the new controller faults too.
+    let second = f.bad(3, 7.0, 5, 1, Bad::Torque(f64::NAN));
+    assert!(h.immediate.push(switch(9, second)).is_ok());
+    assert_eq!(torques(&mut logic, 3..5), [7.0, 7.0]);
+    assert!(logic.fallback_armed());
+    let (u, faulted, o) = run(&mut logic, 5);
+    assert_eq!((u, faulted, o.fault), (4.0, false, true));
+    assert_eq!(logic.active().unwrap().id, 2);
+    assert_eq!(logic.active().unwrap().started, Some((HISTORY, 7.0)));
+    assert_eq!(
+        f.drops(),
+        0,
+        "faulted controllers are freed off the loop, not here"
+    );
     assert_eq!(
         seen(&h),
         [
-            Seen::Fault(StepFault::Error, 1, Ret::Instance(1), true),
-            Seen::Fault(StepFault::Panic, 3, Ret::Instance(2), false),
+            Seen::Fault("error", 1, Ret::Instance(1), Fallback, true),
+            Seen::Applied(9, 3, Ret::Nothing),
+            Seen::Fault("non-finite", 5, Ret::Instance(3), Fallback, true),
         ]
     );
-    assert!(logic.active().is_none());
+    assert_eq!(logic.faults(), 2);
 }
 
 #[test]
@@ -200,7 +222,7 @@ fn a_fallback_that_fails_to_start_is_returned_and_zero_torque_follows() {
                 RtRefusal::StartFailed(StepFault::Error),
                 Ret::Instance(2)
             ),
-            Seen::Fault(StepFault::Error, 0, Ret::Instance(1), false),
+            Seen::Fault("error", 0, Ret::Instance(1), Gone, false),
         ]
     );
 }
@@ -223,7 +245,13 @@ fn a_panic_in_swap_params_is_refused_and_retires_the_controller_like_a_fault() {
             seen(&h),
             [
                 Seen::Refused(4, 2, RtRefusal::Panicked, Ret::Params(20.0)),
-                Seen::Fault(StepFault::Panic, 2, Ret::Instance(1), with_fallback),
+                Seen::Fault(
+                    "panic",
+                    2,
+                    Ret::Instance(1),
+                    if with_fallback { Fallback } else { Gone },
+                    with_fallback
+                ),
             ]
         );
         assert_eq!(logic.faults(), 1);
