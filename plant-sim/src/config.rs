@@ -157,6 +157,7 @@ impl SimConfig {
             disturbance: section(exp, "disturbance", origin)?,
         };
         sim.validate(origin)?;
+        sim.check_resolution(exp, origin)?;
         Ok(sim)
     }
 

@@ -75,45 +75,91 @@ pub struct Metrics {
 impl Metrics {
     /// Computes the metrics of `points` (in time order) for backlash half-width `eps`.
     pub fn of(points: impl IntoIterator<Item = Point>, eps: f64) -> Self {
-        let mut m = Metrics::default();
-        let (mut first_t, mut dt) = (None, 0.0);
-        let (mut in_contact, mut contact_rows) = (false, 0u32);
-        let (mut sq, mut d_sq, mut d_rows) = (0.0, 0.0, 0usize);
+        let mut acc = MetricsAcc::new(eps);
         for p in points {
-            match first_t {
-                None => first_t = Some(p.t),
-                Some(t0) if m.rows == 1 => dt = p.t - t0,
-                _ => {}
-            }
-            m.rows += 1;
-            m.max_abs_dtheta = m.max_abs_dtheta.max(p.dtheta.abs());
-            let contact = p.dtheta.abs() > eps;
-            if contact {
-                contact_rows += 1;
-                if !in_contact {
-                    m.impacts += 1;
-                }
-            }
-            in_contact = contact;
-            let e = p.omega_l - p.omega_model;
-            sq += e * e;
-            m.omega_l_max_error = m.omega_l_max_error.max(e.abs());
-            m.omega_model_peak = m.omega_model_peak.max(p.omega_model.abs());
-            m.omega_l_peak = m.omega_l_peak.max(p.omega_l.abs());
-            m.peak_shaft_torque = m.peak_shaft_torque.max(p.shaft_torque.abs());
-            if p.d_hat.is_finite() {
-                d_sq += (p.d_hat - p.d_l) * (p.d_hat - p.d_l);
-                d_rows += 1;
+            acc.push(p);
+        }
+        acc.finish()
+    }
+}
+
+/// [`Metrics`] computed one point at a time, in constant memory (the simulator's summary over
+/// a run of any length). No allocation: `push` may run on the real-time thread.
+#[derive(Debug, Clone)]
+pub struct MetricsAcc {
+    m: Metrics,
+    eps: f64,
+    first_t: Option<f64>,
+    dt: f64,
+    in_contact: bool,
+    contact_rows: u32,
+    sq: f64,
+    d_sq: f64,
+    d_rows: usize,
+}
+
+impl MetricsAcc {
+    /// No points yet, for backlash half-width `eps`.
+    pub fn new(eps: f64) -> Self {
+        Self {
+            m: Metrics::default(),
+            eps,
+            first_t: None,
+            dt: 0.0,
+            in_contact: false,
+            contact_rows: 0,
+            sq: 0.0,
+            d_sq: 0.0,
+            d_rows: 0,
+        }
+    }
+
+    /// Points so far.
+    pub fn rows(&self) -> usize {
+        self.m.rows
+    }
+
+    /// Adds the next point (in time order).
+    pub fn push(&mut self, p: Point) {
+        let m = &mut self.m;
+        match self.first_t {
+            None => self.first_t = Some(p.t),
+            Some(t0) if m.rows == 1 => self.dt = p.t - t0,
+            _ => {}
+        }
+        m.rows += 1;
+        m.max_abs_dtheta = m.max_abs_dtheta.max(p.dtheta.abs());
+        let contact = p.dtheta.abs() > self.eps;
+        if contact {
+            self.contact_rows += 1;
+            if !self.in_contact {
+                m.impacts += 1;
             }
         }
+        self.in_contact = contact;
+        let e = p.omega_l - p.omega_model;
+        self.sq += e * e;
+        m.omega_l_max_error = m.omega_l_max_error.max(e.abs());
+        m.omega_model_peak = m.omega_model_peak.max(p.omega_model.abs());
+        m.omega_l_peak = m.omega_l_peak.max(p.omega_l.abs());
+        m.peak_shaft_torque = m.peak_shaft_torque.max(p.shaft_torque.abs());
+        if p.d_hat.is_finite() {
+            self.d_sq += (p.d_hat - p.d_l) * (p.d_hat - p.d_l);
+            self.d_rows += 1;
+        }
+    }
+
+    /// The metrics of the points pushed so far.
+    pub fn finish(&self) -> Metrics {
+        let mut m = self.m.clone();
         // Summed per row, as the time in contact always was.
-        m.time_in_contact_s = (0..contact_rows).fold(0.0, |acc, _| acc + dt);
-        m.within_backlash = m.max_abs_dtheta < eps;
+        m.time_in_contact_s = (0..self.contact_rows).fold(0.0, |acc, _| acc + self.dt);
+        m.within_backlash = m.max_abs_dtheta < self.eps;
         if m.rows > 0 {
-            m.omega_l_rms_error = (sq / m.rows as f64).sqrt();
+            m.omega_l_rms_error = (self.sq / m.rows as f64).sqrt();
         }
-        if d_rows > 0 {
-            m.d_hat_rms_error = Some((d_sq / d_rows as f64).sqrt());
+        if self.d_rows > 0 {
+            m.d_hat_rms_error = Some((self.d_sq / self.d_rows as f64).sqrt());
         }
         m
     }

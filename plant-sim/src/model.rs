@@ -67,7 +67,8 @@ pub struct Plant {
 impl Plant {
     /// A plant at rest in the middle of the dead zone, stepped every `period` seconds.
     pub fn new(c: &PlantConfig, d: &DisturbanceConfig, period: f64) -> Self {
-        let substeps = ((period / c.max_substep_s) - 1e-9).ceil().max(1.0) as u32;
+        // At most `MAX_SUBSTEPS` once validated (see `stability`).
+        let substeps = crate::stability::substep_count(period, c.max_substep_s) as u32;
         Self {
             c: c.clone(),
             d: d.clone(),

@@ -48,8 +48,13 @@ impl From<&TraceRow> for Point {
 /// The summary of trace `rows` for backlash half-width `eps` (see [`Metrics`]).
 pub fn summarize(rows: &[TraceRow], eps: f64, substeps: u32) -> PlantSummary {
     let m = Metrics::of(rows.iter().map(Point::from), eps);
+    from_metrics(&m, eps, substeps)
+}
+
+/// The summary of a run whose rows gave metrics `m` (one row per cycle).
+pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
     PlantSummary {
-        cycles: rows.len() as u64,
+        cycles: m.rows as u64,
         substeps,
         backlash_eps: eps,
         max_abs_dtheta: m.max_abs_dtheta,

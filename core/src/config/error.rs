@@ -43,6 +43,13 @@ pub enum ConfigError {
         /// What is wrong.
         message: String,
     },
+    /// A RON value (a `--set` value, `--params`) is not valid RON; the caller names the value.
+    #[error("{0}")]
+    Syntax(String),
+    /// A number is NaN or infinite: no physical or controller parameter takes one, and JSON
+    /// (the form child processes and recordings carry) has none.
+    #[error("`{0}` is not a finite number (NaN and inf are refused)")]
+    NonFinite(String),
     /// The resolved config could not be serialised (a bug).
     #[error("cannot serialise config: {0}")]
     Serialize(String),

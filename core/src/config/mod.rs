@@ -19,6 +19,7 @@
 //! and `line:column`; validation and override errors name the file and the dotted field path.
 
 mod error;
+mod finite_value;
 mod load;
 mod overrides;
 mod ron_json;
@@ -29,12 +30,12 @@ mod validate;
 pub use error::ConfigError;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
 pub use overrides::{Override, merge_params};
-pub use ron_json::{parse_override_value, ron_to_json};
+pub use ron_json::{override_value, parse_override_value, ron_to_json};
 pub use schema::{
     Change, ControllerConfig, DEFAULT_BLEND_CYCLES, DEFAULT_STARTUP_TIMEOUT_S, DEFAULT_WAIT,
     DriverSections, Experiment, Mode, OutputsConfig, ScheduledChange, WaitStrategy,
 };
-pub use validate::{finite, non_negative, positive};
+pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
 
 #[cfg(test)]
 mod tests;

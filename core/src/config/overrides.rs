@@ -2,7 +2,7 @@
 //! merge that config, replay and the scheduler share.
 
 use super::error::ConfigError;
-use super::ron_json::parse_override_value;
+use super::ron_json::override_value;
 use super::schema::Experiment;
 use serde_json::Value;
 
@@ -91,7 +91,7 @@ fn apply(tree: &mut Value, o: &Override) -> Result<(), ConfigError> {
             }
         };
     }
-    *node = parse_override_value(&o.value);
+    *node = override_value(&o.value).map_err(|e| err(e.to_string()))?;
     Ok(())
 }
 

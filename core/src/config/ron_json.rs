@@ -7,33 +7,55 @@
 //! `{"Switch": {"plugin": "none"}}`. `Some(x)` is `x`, `None` is `null`, `()` is `{}` (no
 //! parameters). Everything else follows RON: strings and chars with RON's escapes, `//` and
 //! nested `/* */` comments, integers (`1_000`, `0x1F`, `0o17`, `0b101`, signs) and floats
-//! (exponents). `inf` and `NaN` are RON floats but have no JSON form: they are errors.
+//! (exponents). `inf`, `NaN` and numbers beyond f64's range are RON floats but have no JSON
+//! form: they are [`ConfigError::NonFinite`], never a string or null.
 
+use super::error::ConfigError;
 use serde_json::Value;
 
 /// Parses an override value (see the module doc); anything unparsable is taken as a string,
-/// so `--set instance=bench-2` needs no quotes.
-pub fn parse_override_value(v: &str) -> Value {
-    ron_to_json(v).unwrap_or_else(|_| Value::String(v.trim().to_string()))
+/// so `--set instance=bench-2` needs no quotes. A non-finite number is an error.
+pub fn override_value(v: &str) -> Result<Value, ConfigError> {
+    match ron_to_json(v) {
+        Err(e @ ConfigError::NonFinite(_)) => Err(e),
+        r => Ok(r.unwrap_or_else(|_| Value::String(v.trim().to_string()))),
+    }
 }
 
-/// Converts RON text to JSON, keeping enum variant names (see the module doc).
-pub fn ron_to_json(text: &str) -> Result<Value, String> {
+/// Like [`override_value`], but a non-finite number too is taken as a string (which the
+/// plug-in then refuses as the wrong type).
+pub fn parse_override_value(v: &str) -> Value {
+    override_value(v).unwrap_or_else(|_| Value::String(v.trim().to_string()))
+}
+
+/// Converts RON text to JSON, keeping enum variant names (see the module doc). Errors are
+/// [`ConfigError::NonFinite`] or [`ConfigError::Syntax`].
+pub fn ron_to_json(text: &str) -> Result<Value, ConfigError> {
     let mut p = RonParser {
         s: text.as_bytes(),
         i: 0,
+        non_finite: None,
     };
-    let v = p.value()?;
-    p.ws()?;
-    if p.i != p.s.len() {
-        return Err(format!("unexpected `{}` at byte {}", &text[p.i..], p.i));
-    }
-    Ok(v)
+    let parsed = p.value().and_then(|v| {
+        p.ws()?;
+        if p.i != p.s.len() {
+            // `p.i` is at an ASCII byte or the start of a character: the slice is valid.
+            let rest = String::from_utf8_lossy(&p.s[p.i..]);
+            return Err(format!("unexpected `{rest}` at byte {}", p.i));
+        }
+        Ok(v)
+    });
+    parsed.map_err(|message| match p.non_finite.take() {
+        Some(token) => ConfigError::NonFinite(token),
+        None => ConfigError::Syntax(message),
+    })
 }
 
 struct RonParser<'a> {
     s: &'a [u8],
     i: usize,
+    /// The token that made parsing fail by being NaN or infinite.
+    non_finite: Option<String>,
 }
 
 fn is_ident_byte(c: u8) -> bool {
@@ -213,7 +235,7 @@ impl RonParser<'_> {
             "true" => return Ok(Value::Bool(true)),
             "false" => return Ok(Value::Bool(false)),
             "None" => return Ok(Value::Null),
-            "inf" | "NaN" => return Err(format!("`{id}` has no JSON form")),
+            "inf" | "NaN" => return Err(self.refuse_non_finite(&id)),
             _ => {}
         }
         if !self.eat(b'(')? {
@@ -241,7 +263,18 @@ impl RonParser<'_> {
             self.i += 1;
         }
         let token = String::from_utf8_lossy(&self.s[start..self.i]).replace('_', "");
+        let unsigned = token.trim_start_matches(['+', '-']);
+        if unsigned == "inf" || unsigned == "NaN" || token.parse::<f64>().is_ok_and(f64::is_infinite)
+        {
+            return Err(self.refuse_non_finite(&token));
+        }
         parse_number(&token)
+    }
+
+    /// Remembers `token` as the reason parsing fails, for [`ConfigError::NonFinite`].
+    fn refuse_non_finite(&mut self, token: &str) -> String {
+        self.non_finite = Some(token.to_string());
+        format!("`{token}` is not a finite number")
     }
 
     fn string(&mut self) -> Result<String, String> {

@@ -38,7 +38,7 @@ pub struct ControllerConfig {
     /// Plug-in name (file `lib<name>.so` in the plug-in directories) or a path.
     pub plugin: String,
     /// The plug-in's own parameters; it validates them.
-    #[serde(default = "empty_params")]
+    #[serde(default = "empty_params", deserialize_with = "super::finite_value::deserialize")]
     pub params: serde_json::Value,
 }
 
@@ -73,7 +73,7 @@ pub enum Change {
     /// Swap to another controller.
     Switch(ControllerConfig),
     /// Change parameters of the active controller (merged into its current ones).
-    Set(serde_json::Value),
+    Set(#[serde(deserialize_with = "super::finite_value::deserialize")] serde_json::Value),
 }
 
 /// The driver's own top-level sections (e.g. the simulator's `plant:` and `disturbance:`), by

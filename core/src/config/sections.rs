@@ -125,8 +125,8 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
                 "plugin_dirs" => e.plugin_dirs = m.next_value()?,
                 "outputs" => e.outputs = m.next_value()?,
                 _ => {
-                    let v = m.next_value()?;
-                    e.driver.insert(key.clone(), v);
+                    let v: super::finite_value::FiniteValue = m.next_value()?;
+                    e.driver.insert(key.clone(), v.0);
                 }
             }
             seen.push(key);

@@ -4,6 +4,24 @@
 use super::error::ConfigError;
 use super::schema::{Change, Experiment};
 
+/// Most control cycles a run may have: 10^9 (27.8 h at 10 kHz, 11.6 days at 1 kHz).
+///
+/// No process keeps per-cycle memory, so the bound is not about memory: it keeps the cycle
+/// count well inside u64 and `k·T` exact enough as a time stamp (10^9 < 2^53 / 10^6), and it
+/// turns a typo such as `--duration 1e300` into an error instead of a run that never ends.
+pub const MAX_CYCLES: u64 = 1_000_000_000;
+
+/// `v` as a person reads it: plain for ordinary magnitudes, in exponent form for very large
+/// or very small ones (Rust's `Display` writes 1e-300 with 300 zeros).
+pub fn show(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() || (1e-4..1e15).contains(&a) {
+        v.to_string()
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Checks that `v` is finite and > 0; the error names `file` and `field`.
 pub fn positive(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
@@ -12,7 +30,7 @@ pub fn positive(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
         Err(ConfigError::invalid(
             file,
             field,
-            format!("must be a finite number > 0, got {v}"),
+            format!("must be a finite number > 0, got {}", show(v)),
         ))
     }
 }
@@ -25,7 +43,7 @@ pub fn non_negative(file: &str, field: &str, v: f64) -> Result<(), ConfigError> 
         Err(ConfigError::invalid(
             file,
             field,
-            format!("must be a finite number >= 0, got {v}"),
+            format!("must be a finite number >= 0, got {}", show(v)),
         ))
     }
 }
@@ -35,7 +53,11 @@ pub fn finite(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(ConfigError::invalid(file, field, "must be finite"))
+        Err(ConfigError::invalid(
+            file,
+            field,
+            format!("must be finite, got {}", show(v)),
+        ))
     }
 }
 
@@ -58,6 +80,19 @@ impl Experiment {
             ));
         }
         positive(file, "duration_s", self.duration_s)?;
+        let cycles = self.duration_s * self.rate_hz;
+        if !cycles.is_finite() || cycles.round() > MAX_CYCLES as f64 {
+            return Err(ConfigError::invalid(
+                file,
+                "duration_s",
+                format!(
+                    "{} s at {} Hz is {cycles:e} cycles; at most {MAX_CYCLES} are allowed ({} s at this rate)",
+                    show(self.duration_s),
+                    self.rate_hz,
+                    MAX_CYCLES as f64 / self.rate_hz
+                ),
+            ));
+        }
         if self.cycles() == 0 {
             return Err(ConfigError::invalid(
                 file,
@@ -109,14 +144,30 @@ impl Experiment {
         Ok(())
     }
 
+    /// Entries must be ascending, from cycle 1 to the run's last cycle (`cycles() - 1`): an
+    /// entry past the end would silently never be applied.
     fn validate_schedule(&self, file: &str) -> Result<(), ConfigError> {
         let mut last = 0;
+        let end = self.cycles();
         for (i, c) in self.schedule.iter().enumerate() {
             if c.cycle == 0 || c.cycle < last {
                 return Err(ConfigError::invalid(
                     file,
                     &format!("schedule[{i}].cycle"),
                     format!("cycles must be >= 1 and ascending, got {}", c.cycle),
+                ));
+            }
+            if c.cycle >= end {
+                return Err(ConfigError::invalid(
+                    file,
+                    &format!("schedule[{i}].cycle"),
+                    format!(
+                        "cycle {} is beyond the run, whose last cycle is {} ({} s at {} Hz)",
+                        c.cycle,
+                        end - 1,
+                        self.duration_s,
+                        self.rate_hz
+                    ),
                 ));
             }
             last = c.cycle;

@@ -1,0 +1,280 @@
+//! The per-cycle trace: its row, its CSV form, and the writer that streams rows to a file
+//! while the driver loop runs, so a run of any length holds only a bounded queue of rows.
+//!
+//! The simulator's driver loop is the real-time thread (in real-time mode it ticks on the wall
+//! clock), so it never writes files itself: [`TraceWriter::push`] hands each finished row to a
+//! writer thread through a lock-free bounded queue (no allocation, no lock, no syscall). When
+//! the queue is full, a lockstep run waits for the writer (lockstep has no deadline and its
+//! trace must be complete); a real-time run counts the row as lost rather than miss its
+//! period, and [`TraceWriter::finish`] reports the loss as an error.
+
+use crossbeam_queue::ArrayQueue;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+/// Columns of the per-cycle trace, in SI units.
+pub const TRACE_COLUMNS: &str =
+    "t,theta_m,theta_l,omega_m,omega_l,dtheta,torque_ref,torque_motor,shaft_torque,d_l,omega_model";
+
+/// Rows the writer may fall behind by: 6.5 s at 10 kHz, ≈ 6.8 MB.
+pub const QUEUE_ROWS: usize = 1 << 16;
+
+/// One control cycle: true states at the sample instant and the command computed from it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TraceRow {
+    /// t_k [s].
+    pub t: f64,
+    /// θ_M [rad].
+    pub theta_m: f64,
+    /// θ_L [rad].
+    pub theta_l: f64,
+    /// ω_M [rad/s].
+    pub omega_m: f64,
+    /// ω_L [rad/s].
+    pub omega_l: f64,
+    /// Δθ [rad].
+    pub dtheta: f64,
+    /// T_M* of this cycle [Nm].
+    pub torque_ref: f64,
+    /// T_M [Nm].
+    pub torque_motor: f64,
+    /// T_s [Nm].
+    pub shaft_torque: f64,
+    /// d_L [Nm].
+    pub d_l: f64,
+    /// Model response ω [rad/s].
+    pub omega_model: f64,
+    /// Controller's d̂_L (NaN if none).
+    pub d_hat: f64,
+    /// Controller's ω_L* (NaN if none).
+    pub omega_l_ref: f64,
+}
+
+fn write_header(w: &mut impl Write, extended: bool) -> std::io::Result<()> {
+    write!(w, "{TRACE_COLUMNS}")?;
+    if extended {
+        write!(w, ",d_hat,omega_l_ref")?;
+    }
+    writeln!(w)
+}
+
+fn write_row(w: &mut impl Write, r: &TraceRow, extended: bool) -> std::io::Result<()> {
+    // `{:e}`-free shortest round-trip formatting keeps the CSV exact.
+    write!(
+        w,
+        "{},{},{},{},{},{},{},{},{},{},{}",
+        r.t,
+        r.theta_m,
+        r.theta_l,
+        r.omega_m,
+        r.omega_l,
+        r.dtheta,
+        r.torque_ref,
+        r.torque_motor,
+        r.shaft_torque,
+        r.d_l,
+        r.omega_model
+    )?;
+    if extended {
+        write!(w, ",{},{}", r.d_hat, r.omega_l_ref)?;
+    }
+    writeln!(w)
+}
+
+/// Writes `rows` as CSV with [`TRACE_COLUMNS`] (plus `d_hat,omega_l_ref` when `extended`).
+pub fn write_trace(path: &Path, rows: &[TraceRow], extended: bool) -> std::io::Result<()> {
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+    write_header(&mut w, extended)?;
+    for r in rows {
+        write_row(&mut w, r, extended)?;
+    }
+    w.flush()
+}
+
+/// State shared by the loop and the writer thread.
+struct Shared {
+    queue: ArrayQueue<TraceRow>,
+    /// Set by the loop after its last push.
+    done: AtomicBool,
+    /// Set by the writer when it stopped on an IO error (then nobody drains the queue).
+    failed: AtomicBool,
+}
+
+/// Streams trace rows to a CSV file from a writer thread (see the module doc).
+pub struct TraceWriter {
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<std::io::Result<()>>>,
+    path: PathBuf,
+    wait_when_full: bool,
+    lost: u64,
+}
+
+/// How a streamed trace failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TraceError {
+    /// The file could not be created or written.
+    #[error("cannot write trace {path}: {source}")]
+    Io {
+        /// Trace file.
+        path: PathBuf,
+        /// The IO error.
+        source: std::io::Error,
+    },
+    /// The writer fell behind a real-time run by more than [`QUEUE_ROWS`] rows.
+    #[error("trace {path} misses {lost} rows: the writer fell {QUEUE_ROWS} rows behind the loop")]
+    Lost {
+        /// Trace file.
+        path: PathBuf,
+        /// Rows not written.
+        lost: u64,
+    },
+}
+
+impl TraceWriter {
+    /// Creates `path`, writes the header and starts the writer thread. `wait_when_full`: block
+    /// the loop when the queue is full (lockstep) instead of dropping the row (real time).
+    pub fn create(path: &Path, extended: bool, wait_when_full: bool) -> Result<Self, TraceError> {
+        let io = |source| TraceError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+        write_header(&mut w, extended).map_err(io)?;
+        let shared = Arc::new(Shared {
+            queue: ArrayQueue::new(QUEUE_ROWS),
+            done: AtomicBool::new(false),
+            failed: AtomicBool::new(false),
+        });
+        let s = Arc::clone(&shared);
+        let thread = std::thread::Builder::new()
+            .name("trace-writer".into())
+            .spawn(move || {
+                let r = drain(&s, &mut w, extended).and_then(|()| w.flush());
+                if r.is_err() {
+                    s.failed.store(true, Ordering::Release);
+                }
+                r
+            })
+            .map_err(io)?;
+        Ok(Self {
+            shared,
+            thread: Some(thread),
+            path: path.to_path_buf(),
+            wait_when_full,
+            lost: 0,
+        })
+    }
+
+    /// Queues one finished row. Real-time safe: a lock-free push; only a lockstep run whose
+    /// queue is full yields to the writer until there is room.
+    pub fn push(&mut self, row: TraceRow) {
+        let mut row = row;
+        loop {
+            match self.shared.queue.push(row) {
+                Ok(()) => return,
+                Err(back) if self.wait_when_full && !self.shared.failed.load(Ordering::Acquire) => {
+                    row = back;
+                    std::thread::yield_now();
+                }
+                Err(_) => {
+                    self.lost += 1;
+                    return;
+                }
+            }
+        }
+    }
+
+    /// Lets the writer write what is queued, waits for it and reports how the trace ended.
+    pub fn finish(mut self) -> Result<(), TraceError> {
+        self.shared.done.store(true, Ordering::Release);
+        let joined = self.thread.take().map(|t| t.join());
+        let io = match joined {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(std::io::Error::other("the trace writer thread panicked")),
+            None => Ok(()),
+        };
+        io.map_err(|source| TraceError::Io {
+            path: self.path.clone(),
+            source,
+        })?;
+        match self.lost {
+            0 => Ok(()),
+            lost => Err(TraceError::Lost {
+                path: self.path.clone(),
+                lost,
+            }),
+        }
+    }
+}
+
+impl Drop for TraceWriter {
+    /// A writer dropped without [`TraceWriter::finish`] (an early error) still ends its thread.
+    fn drop(&mut self) {
+        self.shared.done.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The writer thread: writes rows as they come until the loop is done and the queue empty.
+fn drain(s: &Shared, w: &mut impl Write, extended: bool) -> std::io::Result<()> {
+    loop {
+        // Read `done` before popping: once it is set, every row is already queued.
+        let done = s.done.load(Ordering::Acquire);
+        let mut wrote = false;
+        while let Some(r) = s.queue.pop() {
+            write_row(w, &r, extended)?;
+            wrote = true;
+        }
+        if done {
+            return Ok(());
+        }
+        if !wrote {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(k: u64) -> TraceRow {
+        TraceRow {
+            t: k as f64 * 1e-4,
+            theta_m: k as f64 / 3.0,
+            d_hat: k as f64,
+            ..TraceRow::default()
+        }
+    }
+
+    /// Streaming many more rows than the queue holds gives the same bytes as writing them at
+    /// once, because a lockstep writer waits instead of dropping.
+    #[test]
+    fn streamed_trace_equals_the_trace_written_at_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows: Vec<TraceRow> = (0..3 * QUEUE_ROWS as u64 + 7).map(row).collect();
+        let (a, b) = (dir.path().join("a.csv"), dir.path().join("b.csv"));
+        write_trace(&a, &rows, true).unwrap();
+        let mut w = TraceWriter::create(&b, true, true).unwrap();
+        for r in &rows {
+            w.push(*r);
+        }
+        w.finish().unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    }
+
+    #[test]
+    fn unwritable_trace_names_the_file() {
+        let err = TraceWriter::create(Path::new("/nonexistent-dir/t.csv"), false, true)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("/nonexistent-dir/t.csv"), "{err}");
+    }
+}
