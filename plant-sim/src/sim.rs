@@ -291,4 +291,3 @@ mod tests {
         assert!((0.0007..0.0013).contains(&std), "std {std}");
     }
 }
-

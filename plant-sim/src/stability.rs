@@ -47,9 +47,21 @@ pub fn stiffest_mode(sim: &SimConfig) -> Mode {
             "plant.current_loop_hz",
             "the current-loop pole",
         ),
-        (p.d_m / p.j_m, "plant.d_m, plant.j_m", "the motor's viscous pole D_M/J_M"),
-        (p.d_l / p.j_l, "plant.d_l, plant.j_l", "the load's viscous pole D_L/J_L"),
-        (lowpass, "disturbance.lowpass_hz", "the disturbance low-pass pole"),
+        (
+            p.d_m / p.j_m,
+            "plant.d_m, plant.j_m",
+            "the motor's viscous pole D_M/J_M",
+        ),
+        (
+            p.d_l / p.j_l,
+            "plant.d_l, plant.j_l",
+            "the load's viscous pole D_L/J_L",
+        ),
+        (
+            lowpass,
+            "disturbance.lowpass_hz",
+            "the disturbance low-pass pole",
+        ),
     ];
     // A NaN mode (e.g. 0 · inf after 1/J_M overflowed) is the stiffest of all.
     modes
@@ -145,12 +157,24 @@ mod tests {
     fn a_tiny_inertia_or_a_huge_stiffness_is_refused_naming_the_field() {
         let mut sim = SimConfig::default();
         sim.plant.j_m = 1e-300;
-        let err = sim.check_resolution(&exp(10_000.0), "t").unwrap_err().to_string();
-        assert!(err.contains("plant.j_m") && err.contains("J_M = 1e-300"), "{err}");
+        let err = sim
+            .check_resolution(&exp(10_000.0), "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("plant.j_m") && err.contains("J_M = 1e-300"),
+            "{err}"
+        );
         let mut sim = SimConfig::default();
         sim.plant.k = 1e30;
-        let err = sim.check_resolution(&exp(10_000.0), "t").unwrap_err().to_string();
-        assert!(err.contains("K = 1e30") && err.contains("shaft resonance"), "{err}");
+        let err = sim
+            .check_resolution(&exp(10_000.0), "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("K = 1e30") && err.contains("shaft resonance"),
+            "{err}"
+        );
         assert!(err.contains("not physical"), "{err}");
     }
 
@@ -158,13 +182,22 @@ mod tests {
     fn a_substep_that_would_stall_the_run_is_refused() {
         let mut sim = SimConfig::default();
         sim.plant.max_substep_s = 1e-300;
-        let err = sim.check_resolution(&exp(10_000.0), "t").unwrap_err().to_string();
-        assert!(err.contains("`plant.max_substep_s`") && err.contains("1e-300"), "{err}");
+        let err = sim
+            .check_resolution(&exp(10_000.0), "t")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("`plant.max_substep_s`") && err.contains("1e-300"),
+            "{err}"
+        );
         // Just inside the limit is fine; the stiffness rule is what a coarse substep meets.
         sim.plant.max_substep_s = 1e-4 / MAX_SUBSTEPS;
         sim.check_resolution(&exp(10_000.0), "t").unwrap();
         sim.plant.max_substep_s = 1e-3;
-        let err = sim.check_resolution(&exp(1000.0), "t").unwrap_err().to_string();
+        let err = sim
+            .check_resolution(&exp(1000.0), "t")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("`plant.current_loop_hz`"), "{err}");
     }
 }

@@ -264,7 +264,9 @@ impl RonParser<'_> {
         }
         let token = String::from_utf8_lossy(&self.s[start..self.i]).replace('_', "");
         let unsigned = token.trim_start_matches(['+', '-']);
-        if unsigned == "inf" || unsigned == "NaN" || token.parse::<f64>().is_ok_and(f64::is_infinite)
+        if unsigned == "inf"
+            || unsigned == "NaN"
+            || token.parse::<f64>().is_ok_and(f64::is_infinite)
         {
             return Err(self.refuse_non_finite(&token));
         }

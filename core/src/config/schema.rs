@@ -38,7 +38,10 @@ pub struct ControllerConfig {
     /// Plug-in name (file `lib<name>.so` in the plug-in directories) or a path.
     pub plugin: String,
     /// The plug-in's own parameters; it validates them.
-    #[serde(default = "empty_params", deserialize_with = "super::finite_value::deserialize")]
+    #[serde(
+        default = "empty_params",
+        deserialize_with = "super::finite_value::deserialize"
+    )]
     pub params: serde_json::Value,
 }
 
