@@ -6,7 +6,9 @@
 //! to child processes and recorded in MCAP carries the whole plant.
 
 use crate::table1;
-use backdrive_core::config::{ConfigError, Experiment, finite, non_negative, positive, ron_error};
+use backdrive_core::config::{
+    ConfigError, Experiment, finite, non_negative, positive, ron_error, show,
+};
 use serde::de::{self, IgnoredAny, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -206,7 +208,7 @@ impl SimConfig {
     fn validate_disturbance(&self, file: &str) -> Result<(), ConfigError> {
         let d = &self.disturbance;
         if let Some(s) = &d.step {
-            finite(file, "disturbance.step.amplitude", s.amplitude)?;
+            torque(file, "disturbance.step.amplitude", s.amplitude)?;
             non_negative(file, "disturbance.step.start_s", s.start_s)?;
             if s.end_s <= s.start_s || s.end_s.is_nan() {
                 return Err(ConfigError::invalid(
@@ -216,15 +218,37 @@ impl SimConfig {
                 ));
             }
         }
-        finite(file, "disturbance.constant", d.constant)?;
+        torque(file, "disturbance.constant", d.constant)?;
         if let Some(s) = &d.sine {
+            torque(file, "disturbance.sine.amplitude", s.amplitude)?;
             non_negative(file, "disturbance.sine.frequency_hz", s.frequency_hz)?;
+            finite(file, "disturbance.sine.phase_rad", s.phase_rad)?;
         }
         if let Some(f) = d.lowpass_hz {
             positive(file, "disturbance.lowpass_hz", f)?;
         }
         Ok(())
     }
+}
+
+/// Largest disturbance torque component [Nm]: far beyond any bench (Table I's step is
+/// 0.02 Nm), and far enough from f64's range that the integrated states stay finite.
+pub const MAX_DISTURBANCE_NM: f64 = 1e6;
+
+/// A finite torque of at most [`MAX_DISTURBANCE_NM`] in magnitude.
+fn torque(file: &str, field: &str, v: f64) -> Result<(), ConfigError> {
+    finite(file, field, v)?;
+    if v.abs() > MAX_DISTURBANCE_NM {
+        return Err(ConfigError::invalid(
+            file,
+            field,
+            format!(
+                "|{}| Nm is above the {MAX_DISTURBANCE_NM:e} Nm allowed",
+                show(v)
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Section `key` of `exp` typed; the default when the experiment has none.

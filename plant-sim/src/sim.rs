@@ -290,4 +290,72 @@ mod tests {
         let std = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
         assert!((0.0007..0.0013).contains(&std), "std {std}");
     }
+
+    /// The streamed summary and trace equal those of the whole run's rows kept in memory
+    /// (what the simulator did before it streamed), including a last row sensed but never
+    /// answered, as when a run is interrupted.
+    #[test]
+    fn streamed_summary_and_trace_equal_those_of_all_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.csv");
+        let mut sim = sim_with(ForceSensorConfig::default());
+        sim.stream_trace(TraceWriter::create(&path, true, true).unwrap());
+        let mut rows = Vec::new();
+        for k in 0..60u64 {
+            let (s, g) = sim.sense(k, k as f64 * 1e-3);
+            let g = g.unwrap().joints[0];
+            let mut row = TraceRow {
+                t: k as f64 * 1e-3,
+                theta_m: g.theta_m,
+                theta_l: g.theta_l,
+                omega_m: g.omega_m,
+                omega_l: g.omega_l,
+                dtheta: g.theta_m - g.theta_l,
+                torque_ref: f64::NAN,
+                torque_motor: g.torque_motor,
+                shaft_torque: g.shaft_torque,
+                d_l: g.d_l,
+                omega_model: g.omega_model,
+                d_hat: f64::NAN,
+                omega_l_ref: f64::NAN,
+            };
+            if k < 59 {
+                let mut c = ActuatorCommand::answering(&s);
+                c.torque_ref[0] = 0.01 * (k as f64).sin();
+                c.diag[0][DIAG_D_HAT] = k as f64;
+                row.torque_ref = c.torque_ref[0];
+                row.d_hat = k as f64;
+                row.omega_l_ref = c.diag[0][DIAG_OMEGA_L_REF];
+                sim.actuate(k, &c);
+                sim.advance(1e-3);
+            }
+            rows.push(row);
+        }
+        let (summary, trace) = sim.finish();
+        trace.unwrap();
+        let eps = SimConfig::default().plant.backlash_eps;
+        assert_eq!(
+            summary,
+            crate::summarize(&rows, eps, sim.plant().substeps())
+        );
+        assert_eq!(summary.cycles, 60);
+        let kept = dir.path().join("kept.csv");
+        crate::write_trace(&kept, &rows, true).unwrap();
+        assert_eq!(std::fs::read(&kept).unwrap(), std::fs::read(&path).unwrap());
+    }
+
+    #[test]
+    fn a_state_driven_to_infinity_is_caught_with_its_cycle() {
+        let mut sim = sim_with(ForceSensorConfig::default());
+        for k in 0..5u64 {
+            let (s, _) = sim.sense(k, k as f64 * 1e-3);
+            let mut c = ActuatorCommand::answering(&s);
+            c.torque_ref[0] = if k == 2 { f64::MAX } else { 0.0 };
+            sim.actuate(k, &c);
+            sim.advance(1e-3);
+        }
+        let at = sim.non_finite_at().expect("caught");
+        assert!((3..5).contains(&at), "{at}");
+        assert_eq!(sim_with(ForceSensorConfig::default()).non_finite_at(), None);
+    }
 }

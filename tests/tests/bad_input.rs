@@ -46,6 +46,12 @@ fn a_huge_stiffness_is_refused_with_the_stiffness_rule() {
 }
 
 #[test]
+fn a_disturbance_beyond_any_bench_is_refused() {
+    let e = refused(&proposed(), &["--set", "disturbance.constant=1e308"]);
+    has_all(&e, &["disturbance.constant", "1e308", "1e6 Nm"]);
+}
+
+#[test]
 fn a_substep_that_would_stall_the_run_is_refused() {
     let e = refused(&proposed(), &["--set", "plant.max_substep_s=1e-300"]);
     has_all(&e, &["plant.max_substep_s", "1e-300", "at most 10000"]);

@@ -138,3 +138,68 @@ fn json_round_trip_is_lossless() {
         "{ron}"
     );
 }
+
+fn with(extra: &str) -> String {
+    format!(
+        "(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1, {extra}\n controller: (plugin: \"none\"))"
+    )
+}
+
+#[test]
+fn schedule_entries_must_lie_inside_the_run() {
+    let last = with("schedule: [(cycle: 99, change: Set((k_p: 1.0)))],");
+    assert!(Experiment::from_ron_str(&last, "t.ron").is_ok());
+    let past = with(
+        "schedule: [(cycle: 5, change: Set((k_p: 1.0))), (cycle: 100, change: Set((k_p: 2.0)))],",
+    );
+    let err = Experiment::from_ron_str(&past, "t.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("schedule[1].cycle") && err.contains("cycle 100") && err.contains("99"),
+        "{err}"
+    );
+}
+
+#[test]
+fn durations_beyond_the_cycle_limit_are_refused() {
+    let e = Experiment::from_ron_str(&with(""), "t.ron").unwrap();
+    let at_limit = format!("duration_s={}", MAX_CYCLES as f64 / 1000.0);
+    let ok = e.with_overrides(&[at_limit.parse().unwrap()]).unwrap();
+    assert_eq!(ok.cycles(), MAX_CYCLES);
+    for d in ["1000000.001", "1e300"] {
+        let o: Override = format!("duration_s={d}").parse().unwrap();
+        let err = e.with_overrides(&[o]).unwrap_err().to_string();
+        assert!(
+            err.contains("`duration_s`") && err.contains(&format!("at most {MAX_CYCLES}")),
+            "{err}"
+        );
+    }
+}
+
+#[test]
+fn non_finite_numbers_in_a_file_are_named_at_their_position() {
+    for (extra, field, token) in [
+        (
+            "fallback: Some((plugin: \"none\", params: (k: inf))),",
+            "k",
+            "inf",
+        ),
+        ("plant: (j_m: NaN),", "j_m", "NaN"),
+        (
+            "schedule: [(cycle: 5, change: Set((k_p: -inf)))],",
+            "k_p",
+            "-inf",
+        ),
+    ] {
+        let err = Experiment::from_ron_str(&with(extra), "t.ron")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("t.ron:1:")
+                && err.contains(&format!("`{field}`"))
+                && err.contains(&format!("`{token}` is not a finite number")),
+            "{err}"
+        );
+    }
+}
