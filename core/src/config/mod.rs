@@ -17,6 +17,9 @@
 //! sections ([`DriverSections`]), kept as JSON values and never read here: the driver crate
 //! (e.g. the plant simulator) parses, validates and resolves them. Parse errors name the file
 //! and `line:column`; validation and override errors name the file and the dotted field path.
+//! A NaN or infinite number, in a file or a `--set` value, is an error that names it (free-form
+//! values are read through `finite_value`, which `serde_json::Value` would turn into `null`).
+//! A run has at most [`MAX_CYCLES`] cycles, and schedule entries must lie inside it.
 
 mod error;
 mod finite_value;
