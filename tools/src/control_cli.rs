@@ -36,10 +36,10 @@ pub fn set_request(assignments: &[String]) -> anyhow::Result<Request> {
         let (k, v) = a
             .split_once('=')
             .ok_or_else(|| anyhow::anyhow!("`{a}`: expected name=value"))?;
-        m.insert(
-            k.trim().to_string(),
-            backdrive_core::config::parse_override_value(v),
-        );
+        // NaN and inf are refused here, naming the assignment, rather than sent as strings.
+        let value =
+            backdrive_core::config::override_value(v).map_err(|e| anyhow::anyhow!("`{a}`: {e}"))?;
+        m.insert(k.trim().to_string(), value);
     }
     Ok(Request::Set {
         params: serde_json::Value::Object(m),

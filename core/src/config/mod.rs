@@ -17,8 +17,12 @@
 //! sections ([`DriverSections`]), kept as JSON values and never read here: the driver crate
 //! (e.g. the plant simulator) parses, validates and resolves them. Parse errors name the file
 //! and `line:column`; validation and override errors name the file and the dotted field path.
+//! A NaN or infinite number, in a file or a `--set` value, is an error that names it (free-form
+//! values are read through `finite_value`, which `serde_json::Value` would turn into `null`).
+//! A run has at most [`MAX_CYCLES`] cycles, and schedule entries must lie inside it.
 
 mod error;
+mod finite_value;
 mod load;
 mod overrides;
 mod ron_json;
@@ -29,13 +33,13 @@ mod validate;
 pub use error::ConfigError;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
 pub use overrides::{Override, merge_params};
-pub use ron_json::{parse_override_value, ron_to_json};
+pub use ron_json::{override_value, parse_override_value, ron_to_json};
 pub use schema::{
     Change, ControllerConfig, DEFAULT_BLEND_CYCLES, DEFAULT_STARTUP_TIMEOUT_S, DEFAULT_WAIT,
     DriverSections, Experiment, FaultConfig, MAX_RETIRE_AFTER, Mode, OutputsConfig,
     ScheduledChange, WaitStrategy,
 };
-pub use validate::{finite, non_negative, positive};
+pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
 
 #[cfg(test)]
 mod tests;
