@@ -144,21 +144,25 @@ mod tests {
     use super::*;
 
     /// The running test binary is an ELF file of this machine (a PIE, so `ET_DYN`), which
-    /// gives a real, complete shared object to cut up without building a plug-in.
+    /// gives a real, complete image to cut up without building a plug-in.
     fn own_image() -> Vec<u8> {
         std::fs::read(std::env::current_exe().unwrap()).unwrap()
     }
 
+    /// A real shared library this process has mapped (the C library), found in its maps.
+    fn mapped_library() -> Vec<u8> {
+        let maps = std::fs::read_to_string("/proc/self/maps").unwrap();
+        let path = maps
+            .lines()
+            .filter_map(|l| l.split_whitespace().nth(5))
+            .find(|p| p.contains("/libc.so") || p.contains("/libc-"))
+            .expect("libc is mapped");
+        std::fs::read(path).unwrap()
+    }
+
     #[test]
-    fn complete_image_passes() {
-        let data = own_image();
-        let header = elf::FileHeader64::<Endianness>::parse(&*data).unwrap();
-        if header.e_type(Endianness::Little) != elf::ET_DYN {
-            // A non-PIE test binary would be refused for its type, which is tested below.
-            assert!(check_elf(&data).unwrap_err().contains("ET_DYN"));
-            return;
-        }
-        check_elf(&data).unwrap();
+    fn complete_shared_library_passes() {
+        check_elf(&mapped_library()).unwrap();
     }
 
     #[test]

@@ -92,7 +92,7 @@ fn file_that_is_not_a_plugin_is_refused() {
     std::fs::write(&path, b"this is not an ELF shared object").unwrap();
     let msg = Plugin::load(&path).unwrap_err().to_string();
     assert!(
-        msg.contains("cannot load plug-in file") && msg.contains("libgarbage.so"),
+        msg.contains("not a loadable shared object") && msg.contains("libgarbage.so"),
         "{msg}"
     );
     let missing = Plugin::load(&dir.join("libnothing.so"))

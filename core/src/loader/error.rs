@@ -16,8 +16,20 @@ pub enum PluginError {
         /// Directories searched.
         searched: Vec<PathBuf>,
     },
+    /// The file is unreadable, incomplete, foreign or still being written (checked before
+    /// anything is mapped).
+    #[error(transparent)]
+    File(#[from] crate::plugin_file::PluginFileError),
+    /// The private copy to map could not be made.
+    #[error("cannot make a private copy of plug-in file {path} to load: {reason}")]
+    Copy {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        reason: std::io::Error,
+    },
     /// dlopen failed (missing file, not a shared library, ...).
-    #[error("cannot load plug-in file {path}: {reason}")]
+    #[error("cannot load plug-in file {path}: {}", with_sources(reason))]
     Open {
         /// File.
         path: PathBuf,
@@ -25,7 +37,10 @@ pub enum PluginError {
         reason: libloading::Error,
     },
     /// The library has no entry symbol: it is not a backdrive plug-in.
-    #[error("{path} is not a backdrive plug-in: it exports no symbol '{symbol}' ({reason})")]
+    #[error(
+        "{path} is not a backdrive plug-in: it exports no symbol '{symbol}' ({})",
+        with_sources(reason)
+    )]
     NoEntry {
         /// File.
         path: PathBuf,
@@ -114,11 +129,25 @@ impl PluginError {
             | PluginError::AbiVersion { path: p, .. }
             | PluginError::TableSize { path: p, .. }
             | PluginError::PanicAbort { path: p }
-            | PluginError::Layout { path: p, .. } => *p = path.to_path_buf(),
+            | PluginError::Layout { path: p, .. }
+            | PluginError::Copy { path: p, .. } => *p = path.to_path_buf(),
             PluginError::NotFound { .. }
+            | PluginError::File(_)
             | PluginError::Create { .. }
             | PluginError::Call { .. } => {}
         }
         self
     }
+}
+
+/// `e` and its sources, e.g. libloading's "dlopen failed" with the loader's own reason.
+fn with_sources(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cur = e.source();
+    while let Some(s) = cur {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        cur = s.source();
+    }
+    text
 }

@@ -26,6 +26,7 @@
 //! lives: each instance holds an `Arc` to its plug-in.
 
 mod error;
+mod image;
 mod instance;
 mod msg;
 
@@ -36,6 +37,7 @@ use crate::abi::{
     ABI_VERSION, BUILD_PANIC_ABORT, CreateInfo, ENTRY_SYMBOL, EntryFn, LayoutFingerprint,
     PluginVTable, STATUS_OK, VTableHeader, VersionPrefix, controller_id, cstr_field,
 };
+use image::Image;
 use msg::MsgBuf;
 use std::ffi::c_void;
 use std::path::{Path, PathBuf};
@@ -77,8 +79,10 @@ pub struct Plugin {
     version: String,
     minor: u32,
     path: PathBuf,
-    // Dropped last: the vtable points into it.
+    // Dropped after the fields above: the vtable points into it.
     _lib: libloading::Library,
+    // Dropped after the library: it is what the library was mapped from.
+    _image: Image,
 }
 
 // SAFETY: the vtable is immutable static data of the library and its functions are
@@ -101,14 +105,31 @@ impl std::fmt::Debug for Plugin {
 
 impl Plugin {
     /// Loads `path` and checks it (see the module doc) before any call but the entry symbol.
+    ///
+    /// The file is read once and checked ([`crate::plugin_file::read_checked`]: a complete
+    /// ELF shared object of this machine, not being written); what is mapped is a private,
+    /// sealed copy of exactly those bytes, so every load is a fresh library and a truncated
+    /// or foreign file is refused instead of killing the process with SIGBUS.
     pub fn load(path: &Path) -> Result<Arc<Plugin>, PluginError> {
+        let data = crate::plugin_file::read_checked(path)?;
+        let label = path
+            .file_name()
+            .map_or("plugin.so".into(), |f| f.to_string_lossy().into_owned());
+        let mut image = Image::new(&data, &label).map_err(|reason| PluginError::Copy {
+            path: path.to_path_buf(),
+            reason,
+        })?;
+        drop(data);
         // SAFETY: loading a library runs its initialisers; plug-ins are trusted code chosen by
-        // the user's config. Nothing else from it is used before the checks below.
-        let lib =
-            unsafe { libloading::Library::new(path) }.map_err(|reason| PluginError::Open {
+        // the user's config, and the image is a complete ELF file (checked above), so no
+        // segment is mapped past its end. Nothing else from it is used before the checks below.
+        let lib = unsafe { libloading::Library::new(image.path()) }.map_err(|reason| {
+            PluginError::Open {
                 path: path.to_path_buf(),
                 reason,
-            })?;
+            }
+        })?;
+        image.mapped();
         // SAFETY: the symbol's type is fixed by the ABI contract (EntryFn).
         let entry: libloading::Symbol<EntryFn> = unsafe { lib.get(ENTRY_SYMBOL.as_bytes()) }
             .map_err(|reason| PluginError::NoEntry {
@@ -137,6 +158,7 @@ impl Plugin {
             minor: vt.header.minor,
             path: path.to_path_buf(),
             _lib: lib,
+            _image: image,
         }))
     }
 

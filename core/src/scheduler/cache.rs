@@ -1,5 +1,6 @@
-//! Plug-in loading for the scheduler, off the real-time thread: every file is loaded from its
-//! own copy, and controllers are created from their config.
+//! Plug-in loading for the scheduler, off the real-time thread: every file is checked and
+//! loaded from its own private image ([`Plugin::load`]), and controllers are created from their
+//! config.
 
 use crate::abi::CreateInfo;
 use crate::config::{ControllerConfig, Experiment};
@@ -11,12 +12,11 @@ use std::sync::Arc;
 /// Inode, size and modification time of a plug-in file.
 type FileStamp = (u64, u64, std::time::SystemTime);
 
-/// Loads plug-in files, each from its own copy, so that a rebuilt file at the same path is
-/// really loaded again (dlopen of a path it already holds returns the old code).
+/// Loads plug-in files; each load maps its own in-memory image of the file (see
+/// [`Plugin::load`]), so a rebuilt file at the same path is really loaded again (dlopen of a
+/// path it already holds would return the old code) and nothing is written to disk.
 pub struct PluginCache {
     dirs: Vec<PathBuf>,
-    copies: PathBuf,
-    n: u64,
     // Loaded files by (path, size, mtime): an unchanged file is not loaded again.
     loaded: HashMap<PathBuf, (FileStamp, std::sync::Weak<Plugin>)>,
 }
@@ -26,8 +26,6 @@ impl PluginCache {
     pub fn new(dirs: &[PathBuf]) -> Self {
         Self {
             dirs: dirs.to_vec(),
-            copies: std::env::temp_dir().join(format!("backdrive-plugins-{}", std::process::id())),
-            n: 0,
             loaded: HashMap::new(),
         }
     }
@@ -37,7 +35,7 @@ impl PluginCache {
         &self.dirs
     }
 
-    /// Resolves `name` and loads a private copy of its current file.
+    /// Resolves `name` and loads a private image of its current file.
     pub fn load(&mut self, name: &str) -> Result<(Arc<Plugin>, PathBuf), PluginError> {
         let path = resolve(name, &self.dirs)?;
         let stamp = std::fs::metadata(&path).ok().and_then(|m| {
@@ -50,34 +48,12 @@ impl PluginCache {
         {
             return Ok((p, path));
         }
-        self.n += 1;
-        let file = path
-            .file_name()
-            .map_or("plugin.so".into(), |f| f.to_string_lossy().into_owned());
-        let copy = self.copies.join(format!("{}-{file}", self.n));
-        let copied =
-            std::fs::create_dir_all(&self.copies).and_then(|_| std::fs::copy(&path, &copy));
-        let plugin = match copied {
-            // Once mapped, the copy can go: the mapping stays valid after unlink.
-            Ok(_) => {
-                let r = Plugin::load(&copy);
-                let _ = std::fs::remove_file(&copy);
-                r.map_err(|e| e.at(&path))?
-            }
-            // A read-only temp dir should not stop a bench: fall back to the original path.
-            Err(_) => Plugin::load(&path)?,
-        };
+        let plugin = Plugin::load(&path)?;
         if let Some(st) = stamp {
             self.loaded
                 .insert(path.clone(), (st, Arc::downgrade(&plugin)));
         }
         Ok((plugin, path))
-    }
-}
-
-impl Drop for PluginCache {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.copies);
     }
 }
 
