@@ -14,8 +14,15 @@
 //! | `sensor_ready`   | event    | —                  | driver → scheduler |
 //! | `command_ready`  | event    | —                  | scheduler → driver |
 //!
+//! Each role (launcher, scheduler, driver) also holds `claim/<role>`, a single-publisher
+//! service that keeps a second bench off an instance in use (see [`Claim`]).
+//!
 //! Subscribers keep a small buffer with safe overflow on, so a publisher never blocks on a
 //! slow or dead peer (machine-facts: safe overflow off + a dead subscriber blocks forever).
+
+mod claim;
+
+pub use claim::{Claim, Role, holder};
 
 use crate::config::WaitStrategy;
 use crate::sample::{ActuatorCommand, GroundTruth, SensorSample};
@@ -56,6 +63,18 @@ pub enum TransportError {
         service: String,
         /// iceoryx2's error.
         message: String,
+    },
+    /// Another live process holds this role of the instance.
+    #[error(
+        "instance `{instance}` is in use: its {role} is already running as {holder}; stop that bench or choose another --instance"
+    )]
+    InUse {
+        /// The instance.
+        instance: String,
+        /// The role asked for.
+        role: &'static str,
+        /// The process holding it.
+        holder: String,
     },
     /// SIGINT or SIGTERM arrived.
     #[error("interrupted by a signal")]
@@ -108,12 +127,14 @@ pub fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
         message,
     };
     let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    // Before the node exists: a signal from here on only raises the flag, so the node is
+    // always dropped (and its files removed) instead of the process dying with it.
+    let _ = termination_flag();
     let node = NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
         .map_err(|e| err(format!("{e:?}")))?;
-    let _ = termination_flag();
     Ok(node)
 }
 
@@ -397,16 +418,21 @@ pub struct DriverPorts {
     pub sensor: Outbox<SensorSample>,
     /// Ground truth (simulators only).
     pub truth: Publisher<Ipc, GroundTruth, ()>,
+    // The driver role of the instance; released after the ports above.
+    _claim: Claim,
 }
 
 impl DriverPorts {
-    /// Opens the driver's ports of instance `names`.
+    /// Claims the driver role of instance `names` (refused if another driver holds it), then
+    /// opens its ports.
     pub fn open(
         node: &Node<Ipc>,
         names: &Names,
         strategy: WaitStrategy,
     ) -> Result<Self, TransportError> {
+        let claim = Claim::take(&names.instance, Role::Driver)?;
         Ok(Self {
+            _claim: claim,
             command: Inbox::new(
                 node,
                 &names.service("command"),

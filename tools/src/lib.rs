@@ -35,6 +35,11 @@ pub fn main(cli: Cli) -> i32 {
     // Piping into `head` must end the program quietly, not with a print panic.
     // SAFETY: restoring the default disposition of SIGPIPE before any thread is started.
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    // A run's Ctrl-C/SIGTERM handling from the first instant, so a signal during start-up
+    // stops it cleanly (exit 130) instead of killing it with its children half started.
+    if matches!(cli.command, Cmd::Run(_) | Cmd::Replay { .. }) {
+        let _ = launch::stop_flag();
+    }
     let r = match cli.command {
         Cmd::Run(a) => cmd::run::run(a),
         Cmd::Info { file, json } => cmd::info::info(&file, json),
@@ -86,6 +91,10 @@ pub fn main(cli: Cli) -> i32 {
     };
     match r {
         Ok(code) => code,
+        Err(e) if e.chain().any(|c| c.is::<launch::Interrupted>()) => {
+            eprintln!("backdrive: {e:#}");
+            130
+        }
         Err(e) => {
             eprintln!("error: {e:#}");
             1

@@ -103,6 +103,9 @@ pub fn run_scheduler(
     instance: &str,
     plugin_dirs: &[PathBuf],
 ) -> Result<SchedulerSummary, SchedulerError> {
+    // Before any other port (the control thread's too): a second scheduler on this instance
+    // is refused here and never touches the running bench.
+    let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
     let mut cache = PluginCache::new(plugin_dirs);
     let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
     ctrl.start(&[], None)?;

@@ -6,12 +6,15 @@
 //! returned. Every child is reaped before [`launch`] returns, whatever happens.
 
 mod process;
+mod run_dir;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
 use backdrive_core::stats::SchedulerSummary;
+use backdrive_core::transport::Role;
 use backdrive_plant_sim::PlantSummary;
 use process::Proc;
+pub use run_dir::PREFIX as RUN_DIR_PREFIX;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -76,6 +79,23 @@ pub enum Driver {
     },
 }
 
+/// The run was stopped by SIGINT/SIGTERM before it produced a result (e.g. during start-up);
+/// the command exits with 130. Everything started was stopped and cleaned up.
+#[derive(Debug)]
+pub struct Interrupted(pub &'static str);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "interrupted by a signal while {}; every process was stopped",
+            self.0
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
 /// Directory holding this executable and its sibling binaries and plug-ins.
 pub fn exe_dir() -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot locate the running executable")?;
@@ -104,9 +124,13 @@ pub fn launch(
     stop: &AtomicBool,
 ) -> anyhow::Result<RunResult> {
     let started = Instant::now();
-    let dir = std::env::temp_dir().join(format!("backdrive-{instance}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let _cleanup = RemoveDir(dir.clone());
+    if stop.load(Ordering::Relaxed) {
+        return Err(Interrupted("starting").into());
+    }
+    // First: a second bench on an instance in use is refused before it starts anything.
+    let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
+    let run_dir = run_dir::RunDir::create()?;
+    let dir = run_dir.path();
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
@@ -122,6 +146,7 @@ pub fn launch(
             instance,
             file,
             opts.forward_stderr,
+            stop,
         )?),
         None => None,
     };
@@ -141,6 +166,10 @@ pub fn launch(
     let recording = recorder
         .as_mut()
         .map(|r| finish_recording(r, opts.record.clone().unwrap_or_default()));
+    // A child stopped by our SIGTERM before it was running failed because we stopped it.
+    if interrupted && (failure.is_some() || !sched_json.is_file()) {
+        return Err(Interrupted("the bench was starting").into());
+    }
     if let Some(i) = failure {
         bail!(failure_message(&mut procs, i, interrupted));
     }
@@ -229,6 +258,7 @@ fn start_recorder(
     instance: &str,
     file: &Path,
     forward_stderr: bool,
+    stop: &AtomicBool,
 ) -> anyhow::Result<Proc> {
     let mut c = peer_command("backdrive-recorder", cfg, instance)?;
     c.arg("--out").arg(file).stdout(Stdio::piped());
@@ -240,8 +270,20 @@ fn start_recorder(
         let _ = BufReader::new(out).read_line(&mut line);
         let _ = tx.send(line);
     });
-    match rx.recv_timeout(Duration::from_secs_f64(exp.startup_timeout_s)) {
-        Ok(l) if l.trim() == "ready" => Ok(p),
+    let deadline = Instant::now() + Duration::from_secs_f64(exp.startup_timeout_s);
+    let line = loop {
+        match rx.recv_timeout(Duration::from_millis(20)) {
+            Ok(l) => break Some(l),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
+            Err(_) => break None,
+        }
+        if stop.load(Ordering::Relaxed) {
+            p.stop(Duration::from_secs(3));
+            return Err(Interrupted("the recorder was starting").into());
+        }
+    };
+    match line {
+        Some(l) if l.trim() == "ready" => Ok(p),
         _ => {
             p.stop(Duration::from_secs(2));
             bail!("recorder did not start: {}", p.message());
@@ -325,14 +367,6 @@ fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
     let text = std::fs::read_to_string(p)
         .with_context(|| format!("child wrote no summary {}", p.display()))?;
     serde_json::from_str(&text).with_context(|| format!("bad summary {}", p.display()))
-}
-
-struct RemoveDir(PathBuf);
-
-impl Drop for RemoveDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 /// The flag raised by SIGINT/SIGTERM to this process (core's, shared with every loop).

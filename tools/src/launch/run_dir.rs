@@ -1,0 +1,123 @@
+//! The launcher's private run folder (resolved config, the children's summaries).
+//!
+//! Created with `tempfile`: an unpredictable name, mode 0700, removed when the launch ends.
+//! A launcher killed by SIGKILL cannot remove it, so the folder carries a recognisable prefix
+//! and an `owner` file with the launcher's pid and process start time; every start removes
+//! the folders whose owner is gone (a reused pid has another start time).
+
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+/// Prefix of every run folder in the temp directory.
+pub const PREFIX: &str = "backdrive-run-";
+const OWNER: &str = "owner";
+
+/// A run folder, removed when dropped.
+pub(super) struct RunDir(tempfile::TempDir);
+
+impl RunDir {
+    /// Removes run folders of dead launchers, then creates this launch's folder.
+    pub(super) fn create() -> anyhow::Result<Self> {
+        remove_stale(&std::env::temp_dir());
+        let dir = tempfile::Builder::new()
+            .prefix(PREFIX)
+            .tempdir()
+            .context("cannot create the run folder in the temp directory")?;
+        let owner = dir.path().join(OWNER);
+        std::fs::write(&owner, owner_stamp(std::process::id()).unwrap_or_default())
+            .with_context(|| format!("cannot write {}", owner.display()))?;
+        Ok(Self(dir))
+    }
+
+    /// The folder.
+    pub(super) fn path(&self) -> &Path {
+        self.0.path()
+    }
+}
+
+/// "`<pid> <start time in clock ticks since boot>`" of process `pid`, if it exists.
+fn owner_stamp(pid: u32) -> Option<String> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Field 22 (starttime); the command name (field 2) may hold spaces, so count after ')'.
+    let start = stat.rsplit_once(')')?.1.split_whitespace().nth(19)?;
+    Some(format!("{pid} {start}"))
+}
+
+/// Whether the launcher that wrote `stamp` is still running.
+fn owner_alive(stamp: &str) -> bool {
+    let Some(pid) = stamp.split_whitespace().next().and_then(|p| p.parse().ok()) else {
+        return false;
+    };
+    owner_stamp(pid).is_some_and(|now| now == stamp.trim())
+}
+
+/// Removes the run folders in `tmp` whose launcher is gone. Only folders of this user with
+/// the prefix and an owner file are touched; one just being created (no owner file yet) is
+/// left alone unless it is older than a minute.
+pub(super) fn remove_stale(tmp: &Path) -> Vec<PathBuf> {
+    use std::os::unix::fs::MetadataExt;
+    let mut removed = Vec::new();
+    let Ok(entries) = std::fs::read_dir(tmp) else {
+        return removed;
+    };
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    for e in entries.flatten() {
+        let path = e.path();
+        let ours = e.file_name().to_string_lossy().starts_with(PREFIX);
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue;
+        };
+        if !ours || !meta.is_dir() || meta.uid() != me {
+            continue;
+        }
+        let stale = match std::fs::read_to_string(path.join(OWNER)) {
+            Ok(stamp) => !owner_alive(&stamp),
+            Err(_) => meta
+                .modified()
+                .ok()
+                .and_then(|m| m.elapsed().ok())
+                .is_some_and(|age| age.as_secs() > 60),
+        };
+        if stale && std::fs::remove_dir_all(&path).is_ok() {
+            removed.push(path);
+        }
+    }
+    removed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn folders_of_dead_owners_go_and_live_ones_stay() {
+        let tmp = tempfile::tempdir().unwrap();
+        let live = tmp.path().join(format!("{PREFIX}live"));
+        let dead = tmp.path().join(format!("{PREFIX}dead"));
+        let other = tmp.path().join("unrelated");
+        for d in [&live, &dead, &other] {
+            std::fs::create_dir(d).unwrap();
+        }
+        let me = owner_stamp(std::process::id()).unwrap();
+        std::fs::write(live.join(OWNER), &me).unwrap();
+        // Our own pid with another start time: a reused pid, i.e. a dead owner.
+        std::fs::write(dead.join(OWNER), format!("{} 1", std::process::id())).unwrap();
+        std::fs::write(other.join(OWNER), "1 1").unwrap();
+        let removed = remove_stale(tmp.path());
+        assert_eq!(removed, vec![dead.clone()]);
+        assert!(live.is_dir() && other.is_dir() && !dead.exists());
+    }
+
+    #[test]
+    fn run_dir_is_owner_only_and_removed_on_drop() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = RunDir::create().unwrap();
+        let p = d.path().to_path_buf();
+        let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700);
+        assert!(owner_alive(&std::fs::read_to_string(p.join(OWNER)).unwrap()));
+        drop(d);
+        assert!(!p.exists());
+    }
+}
