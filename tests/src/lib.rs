@@ -1,6 +1,8 @@
 //! Helpers for the end-to-end tests: locate the built binaries, give every test its own
 //! instance name, run commands with a timeout and always reap them.
 
+pub mod leftovers;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
