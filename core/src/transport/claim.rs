@@ -6,7 +6,8 @@
 //! any other port of the process: iceoryx2 refuses a second publisher atomically, so the claim
 //! is race-free. The claim's node is named after role and instance, so a refused process can
 //! name the live process that holds it. A killed holder does not block the instance: creating
-//! the claim's node removes dead nodes' resources (iceoryx2's dead-node clean-up) first.
+//! the claim's node removes dead nodes' resources (iceoryx2's dead-node clean-up) first, and
+//! taking a claim waits for that clean-up to finish.
 
 use super::{Ipc, Names, TransportError, node, retry, service_name};
 use iceoryx2::node::{NodeState, NodeView};
@@ -62,6 +63,7 @@ impl Claim {
     /// process that holds it.
     pub fn take(instance: &str, role: Role) -> Result<Claim, TransportError> {
         let node = node(&role.node_name(instance))?;
+        remove_dead_nodes();
         let name = Names::new(instance).service(&format!("claim/{role}"));
         let sn = service_name(&name)?;
         let svc = retry(&name, || {
@@ -84,6 +86,42 @@ impl Claim {
                 role: role.as_str(),
                 holder: holder(instance, role).unwrap_or_else(|| format!("unknown ({e:?})")),
             }),
+        }
+    }
+}
+
+/// Removes what dead nodes left (their ports, their share of services, their node folder).
+///
+/// Node creation already tries this, but skips a dead node another process is cleaning at
+/// that moment; and a clean-up that was itself interrupted leaves a node that iceoryx2 can no
+/// longer clean (its details are gone, the clean-up fails with an internal error). Those
+/// remains hold no shared memory any more, only files in iceoryx2's node folder, which are
+/// removed here so nothing of a killed run survives the next start.
+pub fn remove_dead_nodes() {
+    let mut orphans = Vec::new();
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            let partial = view.details().is_none();
+            let id = view.id().value();
+            let r = view.blocking_remove_stale_resources(std::time::Duration::from_secs(1));
+            if partial && r.is_err() {
+                orphans.push(id);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if orphans.is_empty() {
+        return;
+    }
+    let dir = Config::global_config().global.node_dir();
+    let dir = std::path::PathBuf::from(dir.to_string());
+    for id in orphans {
+        let _ = std::fs::remove_dir_all(dir.join(id.to_string()));
+        let prefix = format!("{}{id}.", Config::global_config().global.prefix);
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
         }
     }
 }
