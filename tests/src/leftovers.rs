@@ -26,7 +26,9 @@ pub fn node_dirs(instance: &str) -> Vec<PathBuf> {
         .filter(|d| {
             std::fs::read_to_string(d.join("iox2_node.details")).is_ok_and(|t| {
                 t.lines().any(|l| {
-                    l.starts_with("name = ") && l.contains("backdrive") && l.ends_with(&format!("-{instance}\""))
+                    l.starts_with("name = ")
+                        && l.contains("backdrive")
+                        && l.ends_with(&format!("-{instance}\""))
                 })
             })
         })
@@ -116,7 +118,13 @@ pub fn children_of(pid: u32) -> Vec<u32> {
         .filter_map(|p| {
             let n: u32 = p.file_name()?.to_str()?.parse().ok()?;
             let stat = std::fs::read_to_string(p.join("stat")).ok()?;
-            let ppid: u32 = stat.rsplit_once(')')?.1.split_whitespace().nth(1)?.parse().ok()?;
+            let ppid: u32 = stat
+                .rsplit_once(')')?
+                .1
+                .split_whitespace()
+                .nth(1)?
+                .parse()
+                .ok()?;
             (ppid == pid).then_some(n)
         })
         .collect()
@@ -134,7 +142,10 @@ pub fn comm(pid: u32) -> String {
 pub fn alive(pid: u32) -> bool {
     std::fs::read_to_string(format!("/proc/{pid}/stat"))
         .ok()
-        .and_then(|s| s.rsplit_once(')').map(|(_, r)| r.trim_start().starts_with('Z')))
+        .and_then(|s| {
+            s.rsplit_once(')')
+                .map(|(_, r)| r.trim_start().starts_with('Z'))
+        })
         .is_some_and(|zombie| !zombie)
 }
 

@@ -26,7 +26,9 @@ fn assert_second_comers_refused(instance: &str, dir: &Path, extra: &[&str]) {
     args.extend_from_slice(extra);
     let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
     assert_eq!(out.status.code(), Some(1), "second bench: {}", out.stderr);
-    let want = format!("instance `{instance}` is in use: its bench is already running as `backdrive` (pid ");
+    let want = format!(
+        "instance `{instance}` is in use: its bench is already running as `backdrive` (pid "
+    );
     assert!(out.stderr.contains(&want), "{}", out.stderr);
     assert!(!rec.exists(), "the refused bench started its recorder");
     for (bin, role) in [
@@ -54,7 +56,10 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
     let mut bench = Bench::start("paper/proposed.ron", &first_args);
     assert_second_comers_refused(&bench.instance, &dir, &["--duration", "1"]);
     let st = bench.status();
-    assert!(st.cycle < 200_000, "the first run ended before the test: {st:?}");
+    assert!(
+        st.cycle < 200_000,
+        "the first run ended before the test: {st:?}"
+    );
     let out = bench.child.take().unwrap().wait(TIMEOUT);
     assert!(out.status.success(), "{}", out.stderr);
     // Lockstep is deterministic: the same run alone gives the same trace, bit for bit.
@@ -80,7 +85,10 @@ fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed(
     second.extend_from_slice(&["--duration", "2"]);
     assert_second_comers_refused(&bench.instance, &dir, &second);
     let st = bench.status();
-    assert!(st.cycle < 6000, "the first run ended before the test: {st:?}");
+    assert!(
+        st.cycle < 6000,
+        "the first run ended before the test: {st:?}"
+    );
     let out = bench.child.take().unwrap().wait(TIMEOUT);
     assert!(out.status.success(), "{}", out.stderr);
     let r: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();

@@ -48,7 +48,13 @@ fn bad_plugin_files_are_refused_on_run_before_anything_starts() {
             &set,
         ]))
         .wait(TIMEOUT);
-        assert_eq!(out.status.code(), Some(1), "{}: {}", file.display(), out.stderr);
+        assert_eq!(
+            out.status.code(),
+            Some(1),
+            "{}: {}",
+            file.display(),
+            out.stderr
+        );
         assert!(
             out.stderr.contains(&file.display().to_string()) && out.stderr.contains(why),
             "{}: {}",
@@ -73,7 +79,14 @@ fn bad_plugin_files_are_refused_on_switch_and_the_bench_runs_on() {
     let dir = scratch("badso-switch");
     let bench = Bench::start(
         "paper/proposed.ron",
-        &["--mode", "realtime", "--set", "rate_hz=1000", "--duration", "600"],
+        &[
+            "--mode",
+            "realtime",
+            "--set",
+            "rate_hz=1000",
+            "--duration",
+            "600",
+        ],
     );
     // The running controller is mapped from a sealed memfd, not from a file on disk.
     let sched = leftovers::children_of(bench.child.as_ref().unwrap().0.as_ref().unwrap().id())

@@ -50,7 +50,8 @@ fn a_signal_during_start_up_exits_130_and_leaves_nothing() {
                 let case = format!("signal {sig} after {delay_ms} ms, record {record}");
                 assert_eq!(out.status.code(), Some(130), "{case}: {}", out.stderr);
                 assert!(!out.stderr.contains("failed"), "{case}: {}", out.stderr);
-                let new_shm: BTreeSet<PathBuf> = shm_now().difference(&shm_before).cloned().collect();
+                let new_shm: BTreeSet<PathBuf> =
+                    shm_now().difference(&shm_before).cloned().collect();
                 let left = remaining(&inst, launcher, &new_shm);
                 assert!(left.is_empty(), "{case}: left {left:?}");
                 assert_eq!(leftovers::plugin_copies(), copies_before, "{case}");
@@ -64,7 +65,10 @@ fn a_signal_during_start_up_exits_130_and_leaves_nothing() {
 fn wait_gone(pids: &[u32]) {
     let t = Instant::now();
     while pids.iter().any(|p| leftovers::alive(*p)) {
-        assert!(t.elapsed() < Duration::from_secs(60), "processes {pids:?} never ended");
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "processes {pids:?} never ended"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -89,7 +93,10 @@ fn kill_and_restart(victim: &str) -> Vec<PathBuf> {
     );
     let launcher = bench.child.as_ref().unwrap().0.as_ref().unwrap().id();
     let children = leftovers::children_of(launcher);
-    assert!(children.len() >= 3, "scheduler, driver, recorder: {children:?}");
+    assert!(
+        children.len() >= 3,
+        "scheduler, driver, recorder: {children:?}"
+    );
     let mut shm: BTreeSet<PathBuf> = shm_files_of(launcher);
     for c in &children {
         shm.extend(shm_files_of(*c));

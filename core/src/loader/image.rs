@@ -102,9 +102,8 @@ fn memfd(data: &[u8], name: &str) -> std::io::Result<OwnedFd> {
     let label = CString::new(format!("backdrive-plugin:{name}").replace('\0', "?"))
         .unwrap_or_else(|_| c"backdrive-plugin".to_owned());
     // SAFETY: memfd_create takes a NUL-terminated label and flags; it returns a new fd or -1.
-    let raw = unsafe {
-        libc::memfd_create(label.as_ptr(), libc::MFD_CLOEXEC | libc::MFD_ALLOW_SEALING)
-    };
+    let raw =
+        unsafe { libc::memfd_create(label.as_ptr(), libc::MFD_CLOEXEC | libc::MFD_ALLOW_SEALING) };
     if raw < 0 {
         return Err(std::io::Error::last_os_error());
     }

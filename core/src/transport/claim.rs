@@ -159,7 +159,9 @@ mod tests {
         let first = Claim::take(&instance, Role::Scheduler).unwrap();
         // Another role of the same instance is independent.
         let driver = Claim::take(&instance, Role::Driver).unwrap();
-        let e = Claim::take(&instance, Role::Scheduler).unwrap_err().to_string();
+        let e = Claim::take(&instance, Role::Scheduler)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(&instance) && e.contains("scheduler"), "{e}");
         drop(first);
         let again = Claim::take(&instance, Role::Scheduler).unwrap();

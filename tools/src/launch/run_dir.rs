@@ -116,7 +116,9 @@ mod tests {
         let p = d.path().to_path_buf();
         let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode, 0o700);
-        assert!(owner_alive(&std::fs::read_to_string(p.join(OWNER)).unwrap()));
+        assert!(owner_alive(
+            &std::fs::read_to_string(p.join(OWNER)).unwrap()
+        ));
         drop(d);
         assert!(!p.exists());
     }
