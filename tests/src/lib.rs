@@ -179,6 +179,16 @@ pub fn column(csv: &Path, name: &str) -> Vec<f64> {
         .collect()
 }
 
+/// The `backdrive run` options of a real-time run at 1 kHz.
+pub const REALTIME_1KHZ: [&str; 4] = ["--mode", "realtime", "--set", "rate_hz=1000"];
+
+/// `REALTIME_1KHZ` followed by `extra`.
+pub fn realtime_1khz<'a>(extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = REALTIME_1KHZ.to_vec();
+    v.extend_from_slice(extra);
+    v
+}
+
 /// A `backdrive run` in the background, controllable through its instance.
 pub struct Bench {
     /// The run's process.
@@ -226,6 +236,11 @@ impl Bench {
             instance,
             client,
         }
+    }
+
+    /// The pid of the launcher (`backdrive run`).
+    pub fn launcher_pid(&self) -> u32 {
+        self.child.as_ref().unwrap().0.as_ref().unwrap().id()
     }
 
     /// One request; panics if there is no answer.

@@ -45,6 +45,25 @@ fn assert_second_comers_refused(instance: &str, dir: &Path, extra: &[&str]) {
     }
 }
 
+/// Refuses every second comer while `bench` (of `cycles` cycles) still runs, then waits for
+/// it to finish successfully.
+fn refuse_second_comers_then_finish(
+    bench: &mut Bench,
+    cycles: u64,
+    dir: &Path,
+    extra: &[&str],
+) -> Output {
+    assert_second_comers_refused(&bench.instance, dir, extra);
+    let st = bench.status();
+    assert!(
+        st.cycle < cycles,
+        "the first run ended before the test: {st:?}"
+    );
+    let out = bench.child.take().unwrap().wait(TIMEOUT);
+    assert!(out.status.success(), "{}", out.stderr);
+    out
+}
+
 #[test]
 fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged() {
     let dir = scratch("dup-lockstep");
@@ -54,14 +73,7 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
     let mut first_args = run.to_vec();
     first_args.push(t1.to_str().unwrap());
     let mut bench = Bench::start("paper/proposed.ron", &first_args);
-    assert_second_comers_refused(&bench.instance, &dir, &["--duration", "1"]);
-    let st = bench.status();
-    assert!(
-        st.cycle < 200_000,
-        "the first run ended before the test: {st:?}"
-    );
-    let out = bench.child.take().unwrap().wait(TIMEOUT);
-    assert!(out.status.success(), "{}", out.stderr);
+    refuse_second_comers_then_finish(&mut bench, 200_000, &dir, &["--duration", "1"]);
     // Lockstep is deterministic: the same run alone gives the same trace, bit for bit.
     let cfg = config("paper/proposed.ron");
     let inst = instance("dup-reference");
@@ -77,20 +89,9 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
 #[test]
 fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed() {
     let dir = scratch("dup-realtime");
-    let rt = ["--mode", "realtime", "--set", "rate_hz=1000"];
-    let mut first = rt.to_vec();
-    first.extend_from_slice(&["--duration", "6"]);
-    let mut bench = Bench::start("paper/proposed.ron", &first);
-    let mut second = rt.to_vec();
-    second.extend_from_slice(&["--duration", "2"]);
-    assert_second_comers_refused(&bench.instance, &dir, &second);
-    let st = bench.status();
-    assert!(
-        st.cycle < 6000,
-        "the first run ended before the test: {st:?}"
-    );
-    let out = bench.child.take().unwrap().wait(TIMEOUT);
-    assert!(out.status.success(), "{}", out.stderr);
+    let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "6"]));
+    let second = realtime_1khz(&["--duration", "2"]);
+    let out = refuse_second_comers_then_finish(&mut bench, 6000, &dir, &second);
     let r: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
     let (s, p) = (&r["result"]["scheduler"], &r["result"]["plant"]);
     assert_eq!(s["interrupted"], false, "{s}");

@@ -77,19 +77,9 @@ fn bad_plugin_files_are_refused_on_run_before_anything_starts() {
 #[test]
 fn bad_plugin_files_are_refused_on_switch_and_the_bench_runs_on() {
     let dir = scratch("badso-switch");
-    let bench = Bench::start(
-        "paper/proposed.ron",
-        &[
-            "--mode",
-            "realtime",
-            "--set",
-            "rate_hz=1000",
-            "--duration",
-            "600",
-        ],
-    );
+    let bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "600"]));
     // The running controller is mapped from a sealed memfd, not from a file on disk.
-    let sched = leftovers::children_of(bench.child.as_ref().unwrap().0.as_ref().unwrap().id())
+    let sched = leftovers::children_of(bench.launcher_pid())
         .into_iter()
         .find(|p| leftovers::comm(*p).starts_with("backdrive-sched"))
         .expect("scheduler process");

@@ -78,20 +78,9 @@ fn wait_gone(pids: &[u32]) {
 fn kill_and_restart(victim: &str) -> Vec<PathBuf> {
     let dir = scratch("sigkill");
     let rec = dir.join("run.mcap");
-    let mut bench = Bench::start(
-        "paper/proposed.ron",
-        &[
-            "--mode",
-            "realtime",
-            "--set",
-            "rate_hz=1000",
-            "--duration",
-            "600",
-            "--record",
-            rec.to_str().unwrap(),
-        ],
-    );
-    let launcher = bench.child.as_ref().unwrap().0.as_ref().unwrap().id();
+    let args = realtime_1khz(&["--duration", "600", "--record", rec.to_str().unwrap()]);
+    let mut bench = Bench::start("paper/proposed.ron", &args);
+    let launcher = bench.launcher_pid();
     let children = leftovers::children_of(launcher);
     assert!(
         children.len() >= 3,
