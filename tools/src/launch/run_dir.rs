@@ -18,9 +18,11 @@ pub(super) struct RunDir(tempfile::TempDir);
 impl RunDir {
     /// Removes run folders of dead launchers, then creates this launch's folder.
     pub(super) fn create() -> anyhow::Result<Self> {
+        use std::os::unix::fs::PermissionsExt;
         remove_stale(&std::env::temp_dir());
         let dir = tempfile::Builder::new()
             .prefix(PREFIX)
+            .permissions(std::fs::Permissions::from_mode(0o700))
             .tempdir()
             .context("cannot create the run folder in the temp directory")?;
         let owner = dir.path().join(OWNER);
