@@ -1,7 +1,7 @@
 //! Errors of finding, loading, checking and calling plug-ins.
 
 use crate::abi::{ABI_VERSION, ENTRY_SYMBOL};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Everything that can go wrong finding, loading, checking or calling a plug-in.
 #[derive(Debug, thiserror::Error)]
@@ -117,27 +117,6 @@ pub enum PluginError {
         /// The plug-in's reason.
         message: String,
     },
-}
-
-impl PluginError {
-    /// The same error naming `path` instead of the file it was read from (e.g. a private copy).
-    pub fn at(mut self, path: &Path) -> Self {
-        match &mut self {
-            PluginError::Open { path: p, .. }
-            | PluginError::NoEntry { path: p, .. }
-            | PluginError::NullTable { path: p }
-            | PluginError::AbiVersion { path: p, .. }
-            | PluginError::TableSize { path: p, .. }
-            | PluginError::PanicAbort { path: p }
-            | PluginError::Layout { path: p, .. }
-            | PluginError::Copy { path: p, .. } => *p = path.to_path_buf(),
-            PluginError::NotFound { .. }
-            | PluginError::File(_)
-            | PluginError::Create { .. }
-            | PluginError::Call { .. } => {}
-        }
-        self
-    }
 }
 
 /// `e` and its sources, e.g. libloading's "dlopen failed" with the loader's own reason.
