@@ -1,7 +1,7 @@
 //! Errors of finding, loading, checking and calling plug-ins.
 
 use crate::abi::{ABI_VERSION, ENTRY_SYMBOL};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Everything that can go wrong finding, loading, checking or calling a plug-in.
 #[derive(Debug, thiserror::Error)]
@@ -16,8 +16,20 @@ pub enum PluginError {
         /// Directories searched.
         searched: Vec<PathBuf>,
     },
+    /// The file is unreadable, incomplete, foreign or still being written (checked before
+    /// anything is mapped).
+    #[error(transparent)]
+    File(#[from] crate::plugin_file::PluginFileError),
+    /// The private copy to map could not be made.
+    #[error("cannot make a private copy of plug-in file {path} to load: {reason}")]
+    Copy {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        reason: std::io::Error,
+    },
     /// dlopen failed (missing file, not a shared library, ...).
-    #[error("cannot load plug-in file {path}: {reason}")]
+    #[error("cannot load plug-in file {path}: {}", with_sources(reason))]
     Open {
         /// File.
         path: PathBuf,
@@ -25,7 +37,10 @@ pub enum PluginError {
         reason: libloading::Error,
     },
     /// The library has no entry symbol: it is not a backdrive plug-in.
-    #[error("{path} is not a backdrive plug-in: it exports no symbol '{symbol}' ({reason})")]
+    #[error(
+        "{path} is not a backdrive plug-in: it exports no symbol '{symbol}' ({})",
+        with_sources(reason)
+    )]
     NoEntry {
         /// File.
         path: PathBuf,
@@ -104,21 +119,14 @@ pub enum PluginError {
     },
 }
 
-impl PluginError {
-    /// The same error naming `path` instead of the file it was read from (e.g. a private copy).
-    pub fn at(mut self, path: &Path) -> Self {
-        match &mut self {
-            PluginError::Open { path: p, .. }
-            | PluginError::NoEntry { path: p, .. }
-            | PluginError::NullTable { path: p }
-            | PluginError::AbiVersion { path: p, .. }
-            | PluginError::TableSize { path: p, .. }
-            | PluginError::PanicAbort { path: p }
-            | PluginError::Layout { path: p, .. } => *p = path.to_path_buf(),
-            PluginError::NotFound { .. }
-            | PluginError::Create { .. }
-            | PluginError::Call { .. } => {}
-        }
-        self
+/// `e` and its sources, e.g. libloading's "dlopen failed" with the loader's own reason.
+fn with_sources(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cur = e.source();
+    while let Some(s) = cur {
+        text.push_str(": ");
+        text.push_str(&s.to_string());
+        cur = s.source();
     }
+    text
 }
