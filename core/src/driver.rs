@@ -9,22 +9,37 @@
 //! * **real time** — the driver ticks on the wall clock every T. At tick k it takes the newest
 //!   command; if that answers sample k−1 it is applied over [t_k−1, t_k), so a loop that keeps
 //!   its deadlines behaves exactly like lockstep. A late command is counted and the previous one
-//!   held (zero-order hold); after [`WATCHDOG_PERIODS`] periods without a fresh command the
-//!   torque is zeroed.
+//!   held (zero-order hold); after `watchdog.command_periods` (default
+//!   [`WATCHDOG_PERIODS`]) periods without a fresh command the torque is zeroed (a
+//!   `scheduler_lost` and a `safe_torque` incident with the cycle). The driver keeps ticking,
+//!   so a new scheduler on the same instance is served without restarting the driver
+//!   (`scheduler_back` when fresh commands arrive again).
 //!
 //! Handshake: the driver republishes sample 0 every 20 ms until a command for cycle 0 arrives,
-//! because a subscriber that connects late misses earlier samples.
+//! because a subscriber that connects late misses earlier samples. In lockstep the driver
+//! likewise republishes the awaited sample after [`LOCKSTEP_SILENCE`] without an answer, so a
+//! restarted scheduler picks the bench up where it stopped.
 
 use crate::clock;
 use crate::config::{Experiment, Mode};
+use crate::incident::{Incident, IncidentKind};
 use crate::sample::{
     ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample,
 };
 use crate::transport::{DriverPorts, Names, Received, TransportError, node};
 use std::time::{Duration, Instant};
 
-/// Periods without a fresh command after which a real-time driver zeroes the torque.
-pub const WATCHDOG_PERIODS: u64 = 10;
+/// Default periods without a fresh command after which a real-time driver zeroes the torque.
+pub const WATCHDOG_PERIODS: u64 = crate::config::DEFAULT_COMMAND_PERIODS as u64;
+
+/// Lockstep: silence after which the scheduler counts as lost and the awaited sample is
+/// republished; longer than the scheduler's longest legitimate pause (waiting up to 2 s for a
+/// lagging recorder), so a healthy run never republishes and its recording stays unchanged.
+pub const LOCKSTEP_SILENCE: Duration = Duration::from_millis(2500);
+
+/// Incidents a run keeps (preallocated, so the loop never allocates; later ones are counted
+/// in [`DriverReport::incidents_dropped`]).
+const MAX_EVENTS: usize = 256;
 
 /// What a bench (simulated or real) must provide.
 pub trait Backend {
@@ -45,6 +60,10 @@ pub struct DriverReport {
     pub commands_missed: u64,
     /// Stopped by a signal.
     pub interrupted: bool,
+    /// Scheduler losses and returns and every zero-torque takeover, in order.
+    pub incidents: Vec<Incident>,
+    /// Incidents beyond the preallocated room, not kept.
+    pub incidents_dropped: u64,
 }
 
 /// Errors of the driver protocol.
@@ -95,17 +114,39 @@ pub fn run_driver<B: Backend>(
         n: exp.cycles(),
         period: exp.period_s(),
         timeout_s: exp.startup_timeout_s,
+        watchdog: u64::from(exp.watchdog.command_periods),
+        events: Vec::with_capacity(MAX_EVENTS),
+        last: SensorSample::default(),
         report: DriverReport::default(),
     };
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
     };
     // ---- real-time path from here: no allocation, no logging ----
-    match exp.mode {
-        Mode::Lockstep => run.lockstep(first)?,
-        Mode::Realtime => run.realtime(first)?,
-    }
+    let r = match exp.mode {
+        Mode::Lockstep => run.lockstep(first),
+        Mode::Realtime => run.realtime(first),
+    };
+    let process = node_name;
+    run.report.incidents = run
+        .events
+        .iter()
+        .map(|&(cycle, kind)| Incident::new(cycle, kind, process, event_detail(kind, run.watchdog)))
+        .collect();
+    r?;
     Ok(run.report)
+}
+
+/// The text of a driver incident.
+fn event_detail(kind: IncidentKind, periods: u64) -> String {
+    match kind {
+        IncidentKind::SchedulerLost => "no fresh command from the scheduler".to_string(),
+        IncidentKind::SafeTorque => {
+            format!("zero torque: no fresh command for {periods} periods")
+        }
+        IncidentKind::SchedulerBack => "fresh commands again; control resumed".to_string(),
+        other => format!("{other:?}"),
+    }
 }
 
 /// One driver run: the backend, the ports and what has happened so far.
@@ -115,10 +156,24 @@ struct Run<'a, B> {
     n: u64,
     period: f64,
     timeout_s: f64,
+    watchdog: u64,
+    // Raw incidents (cycle, kind); texts are made after the loop.
+    events: Vec<(u64, IncidentKind)>,
+    // The last sample published, for lockstep republishing.
+    last: SensorSample,
     report: DriverReport,
 }
 
 impl<B: Backend> Run<'_, B> {
+    /// Notes an incident without allocating (the room is reserved up front).
+    fn event(&mut self, cycle: u64, kind: IncidentKind) {
+        if self.events.len() < self.events.capacity() {
+            self.events.push((cycle, kind));
+        } else {
+            self.report.incidents_dropped += 1;
+        }
+    }
+
     fn last_flag(&self, k: u64) -> u32 {
         if k + 1 == self.n { SENSOR_LAST } else { 0 }
     }
@@ -131,6 +186,7 @@ impl<B: Backend> Run<'_, B> {
             self.ports.publish_truth(g);
         }
         self.ports.sensor.publish(s)?;
+        self.last = s;
         Ok(())
     }
 
@@ -141,6 +197,7 @@ impl<B: Backend> Run<'_, B> {
         if let Some(g) = g0 {
             self.ports.publish_truth(g);
         }
+        self.last = s0;
         let timeout = Duration::from_secs_f64(self.timeout_s);
         let start = Instant::now();
         loop {
@@ -169,22 +226,14 @@ impl<B: Backend> Run<'_, B> {
 
     /// Each command is applied over one period, then the next sample goes out.
     fn lockstep(&mut self, first: ActuatorCommand) -> Result<(), DriverError> {
-        let timeout = Duration::from_secs_f64(self.timeout_s);
         let mut cmd = first;
         for k in 0..self.n {
             if k > 0 {
-                match self.ports.command.wait_for(timeout, |c| c.cycle == k) {
-                    Received::Message(c) => cmd = *c,
-                    Received::Interrupted => {
+                match self.await_command(k)? {
+                    Some(c) => cmd = c,
+                    None => {
                         self.report.interrupted = true;
                         break;
-                    }
-                    Received::Timeout => {
-                        return Err(DriverError::SchedulerLost {
-                            service: self.ports.command.service().to_string(),
-                            cycle: k,
-                            timeout_s: self.timeout_s,
-                        });
                     }
                 }
             }
@@ -195,6 +244,50 @@ impl<B: Backend> Run<'_, B> {
                 self.publish_sample(k + 1, 0)?;
             }
         }
+        Ok(())
+    }
+
+    /// Lockstep: the command answering sample `k`, or `None` on a signal. After
+    /// [`LOCKSTEP_SILENCE`] the scheduler counts as lost and sample `k` is republished every
+    /// 100 ms so a restarted scheduler can answer it; gives up after the start-up timeout.
+    fn await_command(&mut self, k: u64) -> Result<Option<ActuatorCommand>, DriverError> {
+        let timeout = Duration::from_secs_f64(self.timeout_s).max(LOCKSTEP_SILENCE);
+        let start = Instant::now();
+        let mut slice = LOCKSTEP_SILENCE;
+        let mut lost = false;
+        loop {
+            match self.ports.command.wait_for(slice, |c| c.cycle == k) {
+                Received::Message(c) => {
+                    if lost {
+                        self.event(k, IncidentKind::SchedulerBack);
+                    }
+                    return Ok(Some(*c));
+                }
+                Received::Interrupted => return Ok(None),
+                Received::Timeout if start.elapsed() > timeout + LOCKSTEP_SILENCE => {
+                    return Err(DriverError::SchedulerLost {
+                        service: self.ports.command.service().to_string(),
+                        cycle: k,
+                        timeout_s: start.elapsed().as_secs_f64(),
+                    });
+                }
+                Received::Timeout => {
+                    if !lost {
+                        lost = true;
+                        self.event(k, IncidentKind::SchedulerLost);
+                    }
+                    // Off the steady-state path: only a silent scheduler gets here.
+                    self.republish(k)?;
+                    slice = Duration::from_millis(100);
+                }
+            }
+        }
+    }
+
+    /// Publishes the last sample again (sample `k`: the plant has not moved in lockstep).
+    fn republish(&mut self, k: u64) -> Result<(), DriverError> {
+        debug_assert_eq!(self.last.cycle, k);
+        self.ports.sensor.publish(self.last)?;
         Ok(())
     }
 
@@ -223,6 +316,9 @@ impl<B: Backend> Run<'_, B> {
             let missed = match fresh {
                 Some(c) => {
                     held = c;
+                    if since_fresh >= self.watchdog {
+                        self.event(k - 1, IncidentKind::SchedulerBack);
+                    }
                     since_fresh = 0;
                     false
                 }
@@ -230,12 +326,17 @@ impl<B: Backend> Run<'_, B> {
                 None => {
                     since_fresh += 1;
                     self.report.commands_missed += 1;
-                    if since_fresh >= WATCHDOG_PERIODS {
-                        held.torque_ref = [0.0; crate::sample::MAX_JOINTS];
+                    if since_fresh == self.watchdog {
+                        self.event(k - 1, IncidentKind::SchedulerLost);
+                        self.event(k - 1, IncidentKind::SafeTorque);
                     }
                     true
                 }
             };
+            if since_fresh >= self.watchdog {
+                // Also covers a stale command taken above: nothing but zero until fresh ones.
+                held.torque_ref = [0.0; crate::sample::MAX_JOINTS];
+            }
             self.backend.actuate(k - 1, &held);
             self.backend.advance(self.period);
             self.report.cycles += 1;

@@ -386,6 +386,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut summary = sim.summary(sections.plant.backlash_eps);
     summary.commands_missed = report.commands_missed;
     summary.interrupted = report.interrupted;
+    summary.incidents = report.incidents;
     let json = serde_json::to_string_pretty(&summary)?;
     match &args.summary {
         Some(p) => std::fs::write(p, json)

@@ -29,6 +29,9 @@ pub struct PlantSummary {
     pub commands_missed: u64,
     /// Stopped by a signal before the end.
     pub interrupted: bool,
+    /// The driver's incidents: scheduler lost/back, zero torque by its watchdog.
+    #[serde(default)]
+    pub incidents: Vec<backdrive_core::incident::Incident>,
 }
 
 impl From<&TraceRow> for Point {
@@ -60,5 +63,6 @@ pub fn summarize(rows: &[TraceRow], eps: f64, substeps: u32) -> PlantSummary {
         omega_l_peak: m.omega_l_peak,
         commands_missed: 0,
         interrupted: false,
+        incidents: Vec::new(),
     }
 }

@@ -25,6 +25,7 @@ mod ron_json;
 mod schema;
 mod sections;
 mod validate;
+mod watchdog;
 
 pub use error::ConfigError;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
@@ -35,6 +36,7 @@ pub use schema::{
     DriverSections, Experiment, Mode, OutputsConfig, ScheduledChange, WaitStrategy,
 };
 pub use validate::{finite, non_negative, positive};
+pub use watchdog::{DEFAULT_COMMAND_PERIODS, WatchdogConfig};
 
 #[cfg(test)]
 mod tests;

@@ -115,6 +115,8 @@ pub struct Experiment {
     pub plugin_dirs: Vec<PathBuf>,
     /// Output files.
     pub outputs: OutputsConfig,
+    /// Watchdog periods and restart policy.
+    pub watchdog: super::WatchdogConfig,
 }
 
 /// Default of [`Experiment::wait`].
@@ -139,6 +141,7 @@ impl Experiment {
         "schedule",
         "plugin_dirs",
         "outputs",
+        "watchdog",
     ];
 
     /// Number of control cycles in the run.

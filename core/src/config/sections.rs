@@ -29,6 +29,7 @@ impl Serialize for Experiment {
         st.serialize_field("schedule", &self.schedule)?;
         st.serialize_field("plugin_dirs", &self.plugin_dirs)?;
         st.serialize_field("outputs", &self.outputs)?;
+        st.serialize_field("watchdog", &self.watchdog)?;
         st.end()
     }
 }
@@ -105,6 +106,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
             schedule: Vec::new(),
             plugin_dirs: Vec::new(),
             outputs: Default::default(),
+            watchdog: Default::default(),
         };
         let mut seen: Vec<String> = Vec::new();
         while let Some(key) = m.next_key::<String>()? {
@@ -124,6 +126,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
                 "schedule" => e.schedule = m.next_value()?,
                 "plugin_dirs" => e.plugin_dirs = m.next_value()?,
                 "outputs" => e.outputs = m.next_value()?,
+                "watchdog" => e.watchdog = m.next_value()?,
                 _ => {
                     let v = m.next_value()?;
                     e.driver.insert(key.clone(), v);

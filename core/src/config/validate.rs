@@ -45,6 +45,7 @@ impl Experiment {
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
         self.validate_loop(file)?;
         self.validate_controllers(file)?;
+        self.watchdog.validate(file)?;
         self.validate_schedule(file)
     }
 
