@@ -449,3 +449,39 @@ pub fn services_of(instance: &str) -> Result<Vec<String>, TransportError> {
     })?;
     Ok(found)
 }
+
+/// Node-name prefixes of drivers: a driver's node is `<prefix><instance>` (the plant simulator,
+/// the replay driver, and `backdrive-driver-` for any other, e.g. a hardware driver).
+pub const DRIVER_NODE_PREFIXES: &[&str] = &[
+    "backdrive-plant-sim-",
+    "backdrive-replay-",
+    "backdrive-driver-",
+];
+
+/// Whether a driver process of `instance` is alive, by iceoryx2's node registry (a node whose
+/// process died is reported dead). Lists every node, so it allocates: call it only when the
+/// driver is already overdue, never per cycle.
+pub fn driver_alive(instance: &str) -> Result<bool, TransportError> {
+    use iceoryx2::node::NodeView as _;
+    let mut alive = false;
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state
+            && let Some(d) = view.details().as_ref()
+        {
+            let name = d.name().as_str();
+            if DRIVER_NODE_PREFIXES
+                .iter()
+                .any(|p| name.strip_prefix(p) == Some(instance))
+            {
+                alive = true;
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::Service {
+        service: Names::new(instance).service(""),
+        message: format!("cannot list nodes: {e:?}"),
+    })?;
+    Ok(alive)
+}

@@ -244,6 +244,23 @@ impl<'h, C: Step> CycleLogic<'h, C> {
         }
     }
 
+    /// Restarts the active controller bumplessly from `s`, the first sample of a driver that
+    /// came back: the history before the loss is dropped (it belongs to the old plant), the
+    /// controller primes its filters from `s` and the last command, no blend runs.
+    /// Real-time safe: no allocation.
+    pub fn resume(&mut self, s: &SensorSample) {
+        self.history = [*s; HISTORY];
+        self.hist_len = 1;
+        self.blend.stop();
+        let (last, history) = (self.last_cmd, self.history);
+        if let Some(a) = self.active.as_mut()
+            && a.start_rt(&history[HISTORY - 1..], &last).is_err()
+        {
+            // Counted as a fault; the controller still steps, its own faults are handled there.
+            self.faults += 1;
+        }
+    }
+
     fn report(&self, done: RtDone<C>) {
         // A full queue drops the outcome here (see `Handoff::done`).
         let _ = self.handoff.done.push(done);

@@ -13,6 +13,7 @@
 //! - `control_thread` (with `outcomes`, `plan`): requests, schedule, status and listing;
 //! - [`handoff`]: the lock-free queues between the two threads and the [`Step`] trait;
 //! - `rt_loop`: the real-time loop, moving samples in and out, keeping clock and statistics;
+//! - `liveness`: the watchdog on the driver (lost, held, back, re-synchronised);
 //! - [`cycle`]: the per-cycle logic ([`CycleLogic::cycle`]): changes, swap, step, fault,
 //!   fallback, blend ([`blend`]); testable without processes or plug-in files.
 //!
@@ -30,6 +31,7 @@ pub mod cache;
 mod control_thread;
 pub mod cycle;
 pub mod handoff;
+mod liveness;
 mod outcomes;
 mod plan;
 mod rt_loop;

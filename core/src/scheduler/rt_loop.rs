@@ -11,6 +11,7 @@
 use super::SchedulerError;
 use super::cycle::{CycleLogic, CycleOutcome};
 use super::handoff::{Handoff, LiveStatus};
+use super::liveness::DriverWatch;
 use crate::clock;
 use crate::config::{Experiment, Mode};
 use crate::loader::ControllerInstance;
@@ -157,6 +158,7 @@ struct Loop<'a> {
     stats: Publisher<Ipc, LoopStats, ()>,
     pace: Pace,
     timing: Timing,
+    watch: DriverWatch,
     summary: SchedulerSummary,
 }
 
@@ -184,6 +186,7 @@ pub(super) fn rt_loop(
             alive: true,
         },
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
+        watch: DriverWatch::new(exp),
         summary: SchedulerSummary {
             rate_hz: exp.rate_hz,
             mode: format!("{:?}", exp.mode),
@@ -198,6 +201,7 @@ pub(super) fn rt_loop(
     crate::rtcheck::leave();
     r?;
     let mut summary = lp.summary;
+    summary.incidents.extend(lp.watch.incidents());
     summary.rt_allocations = crate::rtcheck::count();
     lp.timing.summarise(&mut summary);
     if let Some(a) = logic.active() {
@@ -225,7 +229,30 @@ impl Loop<'_> {
                 return Ok(());
             };
             let t_start = clock::now_ns();
-            let s: &SensorSample = &sample;
+            let mut s: &SensorSample = &sample;
+            // A driver back after a hiccup continues its numbering and the controller simply
+            // sees skipped cycles; a restarted one is a new plant: restart the controller.
+            let mut restarted = false;
+            if self.watch.lost()
+                && let Some(l) = last_cycle
+            {
+                let before = self.watch.offset;
+                self.watch.back(s.cycle, l);
+                restarted = self.watch.offset != before;
+            }
+            // A restarted driver counts from 0: the logic sees our continuous numbering (a
+            // copy on the stack), the command answers the driver's own cycle.
+            let mapped;
+            if self.watch.offset != 0 {
+                let mut m = *s;
+                m.cycle += self.watch.offset;
+                m.time += self.watch.offset as f64 * exp.period_s();
+                mapped = m;
+                s = &mapped;
+            }
+            if restarted {
+                logic.resume(s);
+            }
             let k = s.cycle;
             self.timing.arrive(k, t_start, last_cycle.is_none());
             let skipped = last_cycle.map_or(0, |l| (k - l).saturating_sub(1));
@@ -236,6 +263,7 @@ impl Loop<'_> {
             let last = s.status & SENSOR_LAST != 0 || k + 1 >= n;
 
             let outcome = logic.cycle(s, &mut cmd);
+            cmd.cycle -= self.watch.offset;
             if last {
                 cmd.status |= COMMAND_LAST;
             }
@@ -267,41 +295,72 @@ impl Loop<'_> {
     }
 
     /// The next new sample (in real time the newest; older ones count as skipped cycles), or
-    /// `None` when a signal stopped the run.
+    /// `None` when a signal stopped the run. After the first sample, an overdue driver is
+    /// checked on (see `liveness`): declared lost, then waited for until the start-up timeout.
     fn receive(
-        &self,
+        &mut self,
         last_cycle: Option<u64>,
     ) -> Result<Option<Sample<Ipc, SensorSample, ()>>, SchedulerError> {
         let exp = self.exp;
         let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
-        let sample = match self
-            .io
-            .sensor
-            .wait_for(timeout, |s| last_cycle.is_none_or(|l| s.cycle > l))
-        {
-            Received::Message(s) => s,
-            Received::Interrupted => return Ok(None),
-            Received::Timeout => {
-                let service = self.io.sensor.service().to_string();
-                let timeout_s = exp.startup_timeout_s;
-                return Err(match last_cycle {
-                    None => SchedulerError::NoDriver {
-                        service,
-                        instance: self.instance.to_string(),
-                        timeout_s,
-                    },
-                    Some(l) => SchedulerError::DriverLost {
-                        service,
-                        last_cycle: l,
-                        timeout_s,
-                    },
+        let Some(l) = last_cycle else {
+            return match self.io.sensor.wait_for(timeout, |_| true) {
+                Received::Message(s) => Ok(Some(self.newest_or(s))),
+                Received::Interrupted => Ok(None),
+                Received::Timeout => Err(SchedulerError::NoDriver {
+                    service: self.io.sensor.service().to_string(),
+                    instance: self.instance.to_string(),
+                    timeout_s: exp.startup_timeout_s,
+                }),
+            };
+        };
+        let waiting_since = clock::now_ns();
+        loop {
+            // While lost, any sample is new: a restarted driver counts from 0 again.
+            let (lost, offset) = (self.watch.lost(), self.watch.offset);
+            let got = self
+                .io
+                .sensor
+                .wait_for(self.watch.slice(), |s| lost || s.cycle + offset > l);
+            match got {
+                Received::Message(s) => return Ok(Some(self.newest_or(s))),
+                Received::Interrupted => return Ok(None),
+                Received::Timeout => {}
+            }
+            let now = clock::now_ns();
+            if !self.watch.lost() && self.driver_gone()? {
+                self.watch.declare_lost(l, now);
+            }
+            let silent = if self.watch.lost() {
+                self.watch.lost_for(now)
+            } else {
+                now - waiting_since
+            };
+            if silent > timeout.as_nanos() as u64 {
+                return Err(SchedulerError::DriverLost {
+                    service: self.io.sensor.service().to_string(),
+                    last_cycle: l,
+                    timeout_s: exp.startup_timeout_s,
                 });
             }
-        };
-        Ok(Some(match exp.mode {
-            Mode::Realtime => self.io.sensor.newest().unwrap_or(sample),
-            Mode::Lockstep => sample,
-        }))
+        }
+    }
+
+    /// In real time an overdue sample means a lost driver; in lockstep only a dead process
+    /// does (the loop waits as long as the driver is alive; a stalled one is the launcher's).
+    fn driver_gone(&self) -> Result<bool, SchedulerError> {
+        Ok(match self.exp.mode {
+            Mode::Realtime => true,
+            Mode::Lockstep => !crate::transport::driver_alive(self.instance)?,
+        })
+    }
+
+    /// In real time the newest sample (`s` if none is newer); in lockstep `s`.
+    fn newest_or(&self, s: Sample<Ipc, SensorSample, ()>) -> Sample<Ipc, SensorSample, ()> {
+        match self.exp.mode {
+            Mode::Realtime => self.io.sensor.newest().unwrap_or(s),
+            Mode::Lockstep => s,
+        }
     }
 
     /// Statistics of one finished cycle; returns its loop-statistics message (without

@@ -1,0 +1,170 @@
+//! The scheduler's watchdog on its driver: when the driver counts as lost, and how the loop
+//! re-synchronises with a driver that comes back (the same one after a stall, or a restarted
+//! one whose cycles start again at 0).
+//!
+//! * real time: no fresh sample for `watchdog.sample_periods` periods → `driver_lost`;
+//! * lockstep: the driver's process is gone (iceoryx2 node registry), checked every
+//!   [`LOCKSTEP_CHECK`] while the sample is overdue, so a dead driver is found within
+//!   about 100 ms and never only after the start-up timeout.
+//!
+//! While lost the controller is held (not stepped, nothing published). The first sample of a
+//! driver that comes back is `driver_back`; its cycles are mapped onto the scheduler's own
+//! continuous numbering (`offset`). Real-time path: no allocation (incidents are kept raw in
+//! room reserved up front; the one allocating call, the node listing, runs only when the
+//! driver is already overdue).
+
+use crate::config::{Experiment, Mode};
+use crate::incident::{Incident, IncidentKind};
+use std::time::Duration;
+
+/// Lockstep: how often an overdue driver's process is checked.
+pub const LOCKSTEP_CHECK: Duration = Duration::from_millis(40);
+
+/// Loss and return events kept per run (later ones are counted, not kept).
+const MAX_EVENTS: usize = 256;
+
+/// The state of the scheduler's watchdog on the driver.
+pub(super) struct DriverWatch {
+    mode: Mode,
+    period: Duration,
+    sample_periods: u32,
+    /// The driver counts as lost since this instant (monotonic ns), if it does.
+    lost_since: Option<u64>,
+    /// Scheduler cycle = driver cycle + offset (0 until a restarted driver is served).
+    pub(super) offset: u64,
+    events: Vec<(u64, IncidentKind, u64)>,
+    pub(super) dropped: u64,
+}
+
+impl DriverWatch {
+    pub(super) fn new(exp: &Experiment) -> Self {
+        Self {
+            mode: exp.mode,
+            period: Duration::from_secs_f64(exp.period_s()),
+            sample_periods: exp.watchdog.sample_periods,
+            lost_since: None,
+            offset: 0,
+            events: Vec::with_capacity(MAX_EVENTS),
+            dropped: 0,
+        }
+    }
+
+    /// Whether the driver counts as lost.
+    pub(super) fn lost(&self) -> bool {
+        self.lost_since.is_some()
+    }
+
+    /// How long to wait for the next sample before checking on the driver.
+    pub(super) fn slice(&self) -> Duration {
+        match (self.mode, self.lost()) {
+            (Mode::Realtime, false) => self.period * self.sample_periods,
+            (Mode::Lockstep, _) => LOCKSTEP_CHECK,
+            (Mode::Realtime, true) => Duration::from_millis(20),
+        }
+    }
+
+    /// Declares the driver lost after scheduler cycle `last` at `now` (monotonic ns).
+    pub(super) fn declare_lost(&mut self, last: u64, now: u64) {
+        if self.lost_since.is_none() {
+            self.lost_since = Some(now);
+            self.event(last, IncidentKind::DriverLost, 0);
+        }
+    }
+
+    /// Nanoseconds the driver has been lost at `now`.
+    pub(super) fn lost_for(&self, now: u64) -> u64 {
+        self.lost_since.map_or(0, |t| now.saturating_sub(t))
+    }
+
+    /// A sample with driver cycle `driver_cycle` arrived while lost, after scheduler cycle
+    /// `last`: maps the driver's numbering onto ours and notes `driver_back`. Returns the
+    /// scheduler cycle of the sample.
+    pub(super) fn back(&mut self, driver_cycle: u64, last: u64) -> u64 {
+        self.lost_since = None;
+        if driver_cycle + self.offset <= last {
+            // A restarted driver counts from 0 again: continue right after our last cycle.
+            self.offset = last + 1 - driver_cycle;
+        }
+        let k = driver_cycle + self.offset;
+        self.event(k, IncidentKind::DriverBack, driver_cycle);
+        k
+    }
+
+    fn event(&mut self, cycle: u64, kind: IncidentKind, extra: u64) {
+        if self.events.len() < self.events.capacity() {
+            self.events.push((cycle, kind, extra));
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    /// The incidents, with their texts (after the loop).
+    pub(super) fn incidents(&self) -> Vec<Incident> {
+        let process = "backdrive-scheduler";
+        let periods = self.sample_periods;
+        self.events
+            .iter()
+            .map(|&(cycle, kind, extra)| {
+                let detail = match (kind, self.mode) {
+                    (IncidentKind::DriverLost, Mode::Realtime) => format!(
+                        "no fresh sample for {periods} periods after cycle {cycle}; controller held"
+                    ),
+                    (IncidentKind::DriverLost, Mode::Lockstep) => format!(
+                        "the driver's process is gone (last sample: cycle {cycle}); controller held"
+                    ),
+                    _ => format!(
+                        "samples again from driver cycle {extra}; controller restarted bumplessly from them"
+                    ),
+                };
+                Incident::new(cycle, kind, process, detail)
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn exp(mode: &str) -> Experiment {
+        let text = format!(
+            "(rate_hz: 1000.0, mode: {mode}, duration_s: 1.0, controller: (plugin: \"none\"))"
+        );
+        Experiment::from_ron_str(&text, "t.ron").unwrap()
+    }
+
+    #[test]
+    fn realtime_waits_the_configured_periods_lockstep_checks_often() {
+        let rt = DriverWatch::new(&exp("Realtime"));
+        assert_eq!(rt.slice(), Duration::from_millis(2));
+        let ls = DriverWatch::new(&exp("Lockstep"));
+        assert_eq!(ls.slice(), LOCKSTEP_CHECK);
+        assert!(LOCKSTEP_CHECK * 2 < Duration::from_millis(100));
+    }
+
+    #[test]
+    fn a_restarted_driver_continues_our_numbering_a_resumed_one_keeps_it() {
+        let mut w = DriverWatch::new(&exp("Realtime"));
+        w.declare_lost(499, 1_000);
+        w.declare_lost(499, 2_000); // once only
+        assert!(w.lost());
+        assert_eq!(w.lost_for(5_000), 4_000);
+        // Restarted driver: its cycle 0 becomes our 500, its 7 our 507.
+        assert_eq!(w.back(0, 499), 500);
+        assert!(!w.lost());
+        assert_eq!(7 + w.offset, 507);
+        // Lost again, and the same driver resumes after a stall: numbering unchanged.
+        w.declare_lost(600, 9_000);
+        assert_eq!(w.back(101, 600), 601);
+        let kinds: Vec<_> = w.incidents().iter().map(|i| (i.cycle, i.kind)).collect();
+        assert_eq!(
+            kinds,
+            [
+                (499, IncidentKind::DriverLost),
+                (500, IncidentKind::DriverBack),
+                (600, IncidentKind::DriverLost),
+                (601, IncidentKind::DriverBack),
+            ]
+        );
+    }
+}
