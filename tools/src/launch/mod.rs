@@ -5,17 +5,20 @@
 //! (SIGTERM, then SIGKILL after a grace period) and the failing child's own message is
 //! returned. Every child is reaped before [`launch`] returns, whatever happens.
 
+mod monitor;
 mod process;
+mod supervise;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
+use backdrive_core::incident::{Incident, merge};
 use backdrive_core::stats::SchedulerSummary;
 use backdrive_plant_sim::PlantSummary;
 use process::Proc;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 /// What one run produced.
@@ -31,6 +34,10 @@ pub struct RunResult {
     pub wall_s: f64,
     /// The recording, if one was made, and how the recorder ended.
     pub recording: Option<RecordingResult>,
+    /// Every incident of the run (the launcher's, the scheduler's and each driver's), by cycle.
+    pub incidents: Vec<Incident>,
+    /// Times the driver was restarted.
+    pub driver_restarts: u32,
 }
 
 /// How a recording went.
@@ -125,39 +132,71 @@ pub fn launch(
         )?),
         None => None,
     };
-    let mut procs = [
+    let monitor = monitor::Monitor::start(instance);
+    let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
         Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
     ];
-    let (failure, interrupted) = supervise(&mut procs, stop);
-    if failure.is_some() {
+    let mut respawn = |attempt: u32, duration_s: f64| -> anyhow::Result<(Proc, PathBuf)> {
+        let mut rest = exp.clone();
+        rest.duration_s = duration_s;
+        let cfg = dir.join(format!("experiment-{attempt}.json"));
+        std::fs::write(&cfg, rest.to_json()?)
+            .with_context(|| format!("cannot write {}", cfg.display()))?;
+        let summary = dir.join(format!("plant-{attempt}.json"));
+        let (name, cmd) = driver_command(&cfg, instance, &summary, opts)?;
+        Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
+    };
+    let restartable = matches!(opts.driver, Driver::PlantSim);
+    let bench = supervise::Bench::new(
+        exp,
+        procs,
+        recorder.as_mut(),
+        &monitor,
+        restartable.then_some(&mut respawn as &mut supervise::Respawn),
+        plant_json.clone(),
+    );
+    let (mut procs, sup) = bench.run(stop);
+    if sup.failure.is_some() {
         // Stop the surviving peer first: a driver still republishing its handshake would keep
         // the recorder from ever going idle.
         for p in procs.iter_mut() {
             p.stop(Duration::from_secs(3));
         }
     }
+    drop(monitor);
     // The bench is done (or failed): let the recorder drain and finalise its file.
-    let recording = recorder
-        .as_mut()
-        .map(|r| finish_recording(r, opts.record.clone().unwrap_or_default()));
-    if let Some(i) = failure {
-        bail!(failure_message(&mut procs, i, interrupted));
+    let recording = recorder.as_mut().map(|r| {
+        finish_recording(
+            r,
+            opts.record.clone().unwrap_or_default(),
+            sup.recorder_problem.clone(),
+        )
+    });
+    if let Some((i, why)) = &sup.failure {
+        bail!(failure_message(&mut procs, *i, why, &sup));
     }
     for p in procs.iter_mut() {
         p.message();
     }
     let scheduler: SchedulerSummary = read_json(&sched_json)?;
-    let plant: PlantSummary = match opts.driver {
-        Driver::PlantSim => read_json(&plant_json)?,
-        Driver::Replay { .. } => PlantSummary::default(),
+    let (plant, plant_incidents) = match opts.driver {
+        Driver::PlantSim => read_plants(&sup.driver_summaries)?,
+        Driver::Replay { .. } => (PlantSummary::default(), Vec::new()),
     };
+    let incidents = merge([
+        sup.incidents.clone(),
+        scheduler.incidents.clone(),
+        plant_incidents,
+    ]);
     Ok(RunResult {
         instance: instance.to_string(),
         scheduler,
         plant,
         wall_s: started.elapsed().as_secs_f64(),
         recording,
+        incidents,
+        driver_restarts: sup.driver_summaries.len() as u32 - 1,
     })
 }
 
@@ -249,76 +288,79 @@ fn start_recorder(
     }
 }
 
-/// Waits until both children exit or one fails; `stop` sends them SIGTERM. Returns the index
-/// of the failed child, if one failed, and whether the run was interrupted.
-fn supervise(procs: &mut [Proc; 2], stop: &AtomicBool) -> (Option<usize>, bool) {
-    let mut interrupted = false;
-    let failure = loop {
-        if stop.load(Ordering::Relaxed) && !interrupted {
-            interrupted = true;
-            for p in procs.iter() {
-                p.signal(libc::SIGTERM);
-            }
-        }
-        let st: Vec<_> = procs.iter_mut().map(|p| p.poll()).collect();
-        if let Some(i) = st.iter().position(|s| s.is_some_and(|s| !s.success())) {
-            break Some(i);
-        }
-        if st.iter().all(|s| s.is_some()) {
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
-    (failure, interrupted)
-}
-
-/// Asks the recorder to drain and finalise `file` (SIGINT), waits for it, and says how it went.
-fn finish_recording(r: &mut Proc, file: PathBuf) -> RecordingResult {
-    let died_early = r.poll();
+/// Asks the recorder to drain and finalise `file` (SIGINT), waits for it (bounded; a stopped
+/// recorder is found and ended), and says how it went; `problem` is what supervision saw.
+fn finish_recording(r: &mut Proc, file: PathBuf, problem: Option<String>) -> RecordingResult {
+    let died_early = r.poll().is_some() || problem.is_some();
     r.signal(libc::SIGINT);
     let t = Instant::now();
-    while r.poll().is_none() && t.elapsed() < Duration::from_secs(120) {
+    let mut problem = problem;
+    while r.poll().is_none() && t.elapsed() < Duration::from_secs(30) {
+        if r.is_stopped() && problem.is_none() {
+            problem = Some("recorder stopped responding while finalising (process stopped)".into());
+            break;
+        }
         std::thread::sleep(Duration::from_millis(5));
     }
-    r.stop(Duration::from_secs(2));
-    let ok = died_early.is_none() && r.status.is_some_and(|s| s.success());
+    if r.poll().is_none() && problem.is_none() {
+        problem = Some("recorder did not finish finalising within 30 s".into());
+    }
+    r.stop_with(libc::SIGINT, Duration::from_secs(2));
+    let ok = !died_early && problem.is_none() && r.status.is_some_and(|s| s.success());
     let msg = r.message();
     RecordingResult {
         file,
         finalized: ok,
         problem: (!ok).then(|| {
-            format!(
-                "recorder ended with {} before the run finished{}",
-                r.status.map_or("no status".into(), |s| s.to_string()),
-                if msg.is_empty() {
-                    String::new()
-                } else {
-                    format!(": {msg}")
-                }
-            )
+            let why = problem.unwrap_or_else(|| {
+                format!("recorder ended with {} before the run finished", supervise::describe_end(r))
+            });
+            if msg.is_empty() {
+                why
+            } else {
+                format!("{why}: {msg}")
+            }
         }),
     }
 }
 
-/// The error of a run whose child `i` failed: its message, and its peer's unless interrupted.
-fn failure_message(procs: &mut [Proc; 2], i: usize, interrupted: bool) -> String {
+/// The error of a run whose child `i` failed (`why`): its message, the survivors' view (their
+/// own incidents, e.g. a driver's zero torque), and the launcher's incidents.
+fn failure_message(procs: &mut [Proc; 2], i: usize, why: &str, sup: &supervise::Supervised) -> String {
     // Give the peer a moment to report its own view, then stop it.
     for p in procs.iter_mut() {
         p.stop(Duration::from_secs(3));
     }
     let msg = procs[i].message();
-    let code = procs[i].status.and_then(|s| s.code());
     let other = procs[1 - i].message();
     let mut text = format!(
-        "{} failed (exit {}): {}",
-        procs[i].name,
-        code.map_or("signal".to_string(), |c| c.to_string()),
+        "{why}: {}",
         if msg.is_empty() { "no message" } else { &msg }
     );
-    if !other.is_empty() && !interrupted {
+    if !other.is_empty() && !sup.interrupted {
         text.push_str(&format!("\n{} said: {}", procs[1 - i].name, other));
     }
+    if let Some(p) = sup.driver_summaries.last()
+        && let Ok(s) = read_json::<PlantSummary>(p)
+    {
+        for inc in &s.incidents {
+            text.push_str(&format!("\n{} at cycle {}: {}", inc.process, inc.cycle, inc.detail));
+        }
+    }
     text
+}
+
+/// The last driver's summary, and the incidents of every driver that wrote one.
+fn read_plants(files: &[PathBuf]) -> anyhow::Result<(PlantSummary, Vec<Incident>)> {
+    let mut incidents = Vec::new();
+    for f in &files[..files.len() - 1] {
+        if let Ok(s) = read_json::<PlantSummary>(f) {
+            incidents.extend(s.incidents);
+        }
+    }
+    let last: PlantSummary = read_json(&files[files.len() - 1])?;
+    incidents.extend(last.incidents.iter().cloned());
+    Ok((last, incidents))
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {

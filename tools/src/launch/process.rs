@@ -14,6 +14,8 @@ pub(super) struct Proc {
     stderr: Arc<Mutex<String>>,
     reader: Option<std::thread::JoinHandle<()>>,
     pub(super) status: Option<std::process::ExitStatus>,
+    /// Why the launcher itself ended this child, if it did (so its signal is never blamed).
+    pub(super) ended_by_launcher: Option<&'static str>,
 }
 
 impl Proc {
@@ -62,6 +64,7 @@ impl Proc {
             stderr,
             reader: Some(reader),
             status: None,
+            ended_by_launcher: None,
         })
     }
 
@@ -81,20 +84,46 @@ impl Proc {
         }
     }
 
-    /// Stops the child (SIGTERM, then SIGKILL after `grace`) and reaps it.
+    /// Stops the child (SIGTERM, with SIGCONT so a stopped child gets it too; SIGKILL after
+    /// `grace`) and reaps it; notes that the launcher ended it.
     pub(super) fn stop(&mut self, grace: Duration) {
+        self.stop_with(libc::SIGTERM, grace);
+    }
+
+    /// Like [`Proc::stop`] with signal `sig` first (the recorder finalises on SIGINT).
+    pub(super) fn stop_with(&mut self, sig: i32, grace: Duration) {
         if self.poll().is_some() {
             return;
         }
-        self.signal(libc::SIGTERM);
+        self.ended_by_launcher.get_or_insert(match sig {
+            libc::SIGINT => "SIGINT from the launcher",
+            _ => "SIGTERM from the launcher",
+        });
+        self.signal(sig);
+        self.signal(libc::SIGCONT);
         let t = Instant::now();
         while self.poll().is_none() && t.elapsed() < grace {
             std::thread::sleep(Duration::from_millis(5));
         }
         if self.poll().is_none() {
+            self.ended_by_launcher = Some("SIGKILL from the launcher after it ignored SIGTERM");
             let _ = self.child.kill();
             self.status = self.child.wait().ok();
         }
+    }
+
+    /// Whether the child is stopped (SIGSTOP, SIGTSTP, or traced), from `/proc/<pid>/stat`.
+    pub(super) fn is_stopped(&self) -> bool {
+        if self.status.is_some() {
+            return false;
+        }
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{}/stat", self.child.id())) else {
+            return false;
+        };
+        // The state follows the parenthesised command name, which may itself hold spaces.
+        stat.rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|st| st == "T" || st == "t")
     }
 
     pub(super) fn message(&mut self) -> String {
