@@ -81,12 +81,17 @@ impl DriverWatch {
     /// scheduler cycle of the sample.
     pub(super) fn back(&mut self, driver_cycle: u64, last: u64) -> u64 {
         self.lost_since = None;
-        if driver_cycle + self.offset <= last {
+        let restarted = driver_cycle + self.offset <= last;
+        if restarted {
             // A restarted driver counts from 0 again: continue right after our last cycle.
             self.offset = last + 1 - driver_cycle;
         }
         let k = driver_cycle + self.offset;
-        self.event(k, IncidentKind::DriverBack, driver_cycle);
+        self.event(
+            k,
+            IncidentKind::DriverBack,
+            driver_cycle << 1 | u64::from(restarted),
+        );
         k
     }
 
@@ -112,8 +117,13 @@ impl DriverWatch {
                     (IncidentKind::DriverLost, Mode::Lockstep) => format!(
                         "the driver's process is gone (last sample: cycle {cycle}); controller held"
                     ),
+                    _ if extra & 1 == 1 => format!(
+                        "a new driver is publishing (its cycle {}); controller restarted bumplessly from its samples",
+                        extra >> 1
+                    ),
                     _ => format!(
-                        "samples again from driver cycle {extra}; controller restarted bumplessly from them"
+                        "samples again from driver cycle {}; controller continues",
+                        extra >> 1
                     ),
                 };
                 Incident::new(cycle, kind, process, detail)

@@ -35,6 +35,8 @@ const PACE_LAG: u64 = (crate::transport::SUBSCRIBER_BUFFER / 4) as u64;
 struct Timing {
     period_ns: u64,
     anchor: u64,
+    /// Scheduler cycle at which the current driver's numbering starts (its cycle 0).
+    epoch: u64,
     first: u64,
     prev: u64,
     compute: Histogram,
@@ -48,6 +50,7 @@ impl Timing {
         Self {
             period_ns,
             anchor: 0,
+            epoch: 0,
             first: 0,
             prev: 0,
             compute: Histogram::new(),
@@ -60,9 +63,11 @@ impl Timing {
     /// Notes the arrival of sample `k` at `t_start`.
     fn arrive(&mut self, k: u64, t_start: u64, first: bool) {
         // The ideal grid is anchored at the earliest arrival seen (cycle 0 is the handshake and
-        // arrives before the driver's clock starts, so it does not count).
+        // arrives before the driver's clock starts, so it does not count); a restarted driver
+        // has a clock of its own, so the grid starts again at its cycle 1.
         let ideal_zero = t_start.saturating_sub(k * self.period_ns);
-        if k == 1 || (k > 1 && ideal_zero < self.anchor) || first {
+        let e = self.epoch;
+        if k == e + 1 || (k > e + 1 && ideal_zero < self.anchor) || first {
             self.anchor = ideal_zero;
         }
         if first {
@@ -252,6 +257,7 @@ impl Loop<'_> {
             }
             if restarted {
                 logic.resume(s);
+                self.timing.epoch = self.watch.offset;
             }
             let k = s.cycle;
             self.timing.arrive(k, t_start, last_cycle.is_none());

@@ -157,6 +157,12 @@ pub fn launch(
         plant_json.clone(),
     );
     let (mut procs, sup) = bench.run(stop);
+    if let Some((0, _)) = sup.failure {
+        // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
+        // let it get there (and report it) before it is stopped.
+        let periods = f64::from(exp.watchdog.command_periods) + 5.0;
+        std::thread::sleep(Duration::from_secs_f64((periods * exp.period_s()).min(2.0)));
+    }
     if sup.failure.is_some() {
         // Stop the surviving peer first: a driver still republishing its handshake would keep
         // the recorder from ever going idle.
@@ -313,7 +319,10 @@ fn finish_recording(r: &mut Proc, file: PathBuf, problem: Option<String>) -> Rec
         finalized: ok,
         problem: (!ok).then(|| {
             let why = problem.unwrap_or_else(|| {
-                format!("recorder ended with {} before the run finished", supervise::describe_end(r))
+                format!(
+                    "recorder ended with {} before the run finished",
+                    supervise::describe_end(r)
+                )
             });
             if msg.is_empty() {
                 why
@@ -326,41 +335,56 @@ fn finish_recording(r: &mut Proc, file: PathBuf, problem: Option<String>) -> Rec
 
 /// The error of a run whose child `i` failed (`why`): its message, the survivors' view (their
 /// own incidents, e.g. a driver's zero torque), and the launcher's incidents.
-fn failure_message(procs: &mut [Proc; 2], i: usize, why: &str, sup: &supervise::Supervised) -> String {
+fn failure_message(
+    procs: &mut [Proc; 2],
+    i: usize,
+    why: &str,
+    sup: &supervise::Supervised,
+) -> String {
     // Give the peer a moment to report its own view, then stop it.
     for p in procs.iter_mut() {
         p.stop(Duration::from_secs(3));
     }
     let msg = procs[i].message();
     let other = procs[1 - i].message();
-    let mut text = format!(
-        "{why}: {}",
-        if msg.is_empty() { "no message" } else { &msg }
-    );
+    let mut text = why.to_string();
+    if !msg.is_empty() {
+        text.push_str(&format!(": {msg}"));
+    }
     if !other.is_empty() && !sup.interrupted {
         text.push_str(&format!("\n{} said: {}", procs[1 - i].name, other));
     }
-    if let Some(p) = sup.driver_summaries.last()
-        && let Ok(s) = read_json::<PlantSummary>(p)
-    {
-        for inc in &s.incidents {
-            text.push_str(&format!("\n{} at cycle {}: {}", inc.process, inc.cycle, inc.detail));
+    if let Ok((_, incidents)) = read_plants(&sup.driver_summaries) {
+        for inc in &incidents {
+            text.push_str(&format!(
+                "\n{} at cycle {}: {}",
+                inc.process, inc.cycle, inc.detail
+            ));
         }
     }
     text
 }
 
-/// The last driver's summary, and the incidents of every driver that wrote one.
-fn read_plants(files: &[PathBuf]) -> anyhow::Result<(PlantSummary, Vec<Incident>)> {
+/// The last driver's summary, and the incidents of every driver that wrote one, their cycles
+/// moved onto the scheduler's numbering (a restarted driver counts from 0).
+fn read_plants(files: &[(PathBuf, u64)]) -> anyhow::Result<(PlantSummary, Vec<Incident>)> {
     let mut incidents = Vec::new();
-    for f in &files[..files.len() - 1] {
-        if let Ok(s) = read_json::<PlantSummary>(f) {
-            incidents.extend(s.incidents);
-        }
+    let mut last = None;
+    for (i, (f, offset)) in files.iter().enumerate() {
+        let s = if i + 1 == files.len() {
+            read_json::<PlantSummary>(f)?
+        } else if let Ok(s) = read_json::<PlantSummary>(f) {
+            s
+        } else {
+            continue; // killed: it wrote nothing
+        };
+        incidents.extend(s.incidents.iter().cloned().map(|mut inc| {
+            inc.cycle += offset;
+            inc
+        }));
+        last = Some(s);
     }
-    let last: PlantSummary = read_json(&files[files.len() - 1])?;
-    incidents.extend(last.incidents.iter().cloned());
-    Ok((last, incidents))
+    Ok((last.unwrap_or_default(), incidents))
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {

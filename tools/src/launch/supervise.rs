@@ -34,8 +34,9 @@ pub(super) struct Supervised {
     pub(super) interrupted: bool,
     /// The launcher's incidents, in order.
     pub(super) incidents: Vec<Incident>,
-    /// Summary files of every driver that ran (the first, then each restart).
-    pub(super) driver_summaries: Vec<PathBuf>,
+    /// Summary files of every driver that ran (the first, then each restart), each with the
+    /// scheduler cycle its cycle 0 corresponds to.
+    pub(super) driver_summaries: Vec<(PathBuf, u64)>,
     /// Why the recorder ended early, if it did.
     pub(super) recorder_problem: Option<String>,
 }
@@ -88,7 +89,11 @@ pub(super) fn describe_end(p: &Proc) -> String {
             (None, Some(sig)) => format!(
                 "killed by {}{}",
                 signal_name(sig),
-                if s.core_dumped() { " (core dumped)" } else { "" }
+                if s.core_dumped() {
+                    " (core dumped)"
+                } else {
+                    ""
+                }
             ),
             _ => s.to_string(),
         },
@@ -116,7 +121,7 @@ impl<'a> Bench<'a> {
                 failure: None,
                 interrupted: false,
                 incidents: Vec::new(),
-                driver_summaries: vec![first_summary],
+                driver_summaries: vec![(first_summary, 0)],
                 recorder_problem: None,
             },
         }
@@ -174,20 +179,19 @@ impl<'a> Bench<'a> {
         for i in 0..2 {
             let stalled = self.check_stall(i);
             let st = self.procs[i].poll();
-            let died = st.is_some_and(|s| !s.success()) && self.procs[i].ended_by_launcher.is_none();
-            if !(stalled || died) {
-                continue;
-            }
-            let name = self.procs[i].name;
-            let why = if stalled {
-                format!("{name} stopped responding (stopped for {:.1} s)", self.exp.watchdog.stall_s)
-            } else {
-                format!("{name} died ({})", describe_end(&self.procs[i]))
+            let died =
+                st.is_some_and(|s| !s.success()) && self.procs[i].ended_by_launcher.is_none();
+            let text = match stalled {
+                Some(t) => t,
+                None if died => {
+                    let name = self.procs[i].name;
+                    let why = format!("{name} died ({})", describe_end(&self.procs[i]));
+                    let text = format!("{why}; {}", self.last_cycles());
+                    self.incident(IncidentKind::ProcessDied, text.clone());
+                    text
+                }
+                None => continue,
             };
-            let text = format!("{why}; {}", self.last_cycles());
-            if !stalled {
-                self.incident(IncidentKind::ProcessDied, text.clone());
-            }
             if i == 1 && self.try_restart() {
                 continue;
             }
@@ -197,17 +201,18 @@ impl<'a> Bench<'a> {
         self.procs.iter_mut().all(|p| p.poll().is_some())
     }
 
-    /// Detects a stopped child; a stall of `stall_s` ends it (SIGTERM + SIGCONT) and counts.
-    fn check_stall(&mut self, i: usize) -> bool {
+    /// Detects a stopped child; a stall of `stall_s` ends it (SIGTERM + SIGCONT) and returns
+    /// the incident's text.
+    fn check_stall(&mut self, i: usize) -> Option<String> {
         let stopped = self.procs[i].is_stopped();
         match (stopped, self.stalled[i]) {
             (false, _) => {
                 self.stalled[i] = None;
-                false
+                None
             }
             (true, None) => {
                 self.stalled[i] = Some(Instant::now());
-                false
+                None
             }
             (true, Some(t)) if t.elapsed().as_secs_f64() >= self.exp.watchdog.stall_s => {
                 let name = self.procs[i].name;
@@ -216,13 +221,13 @@ impl<'a> Bench<'a> {
                     t.elapsed().as_secs_f64(),
                     self.last_cycles()
                 );
-                self.incident(IncidentKind::ProcessStalled, detail);
+                self.incident(IncidentKind::ProcessStalled, detail.clone());
                 self.procs[i].stop(GRACE);
                 self.procs[i].ended_by_launcher = Some("stalled");
                 self.stalled[i] = None;
-                true
+                Some(detail)
             }
-            (true, Some(_)) => false,
+            (true, Some(_)) => None,
         }
     }
 
@@ -247,7 +252,7 @@ impl<'a> Bench<'a> {
         match respawn(attempt, remaining as f64 / self.exp.rate_hz) {
             Ok((p, summary)) => {
                 self.procs[1] = p;
-                self.out.driver_summaries.push(summary);
+                self.out.driver_summaries.push((summary, done));
                 let detail = format!(
                     "{} restarted ({attempt} of {} allowed) for the remaining {remaining} cycles",
                     self.procs[1].name, w.restart_limit
@@ -256,7 +261,10 @@ impl<'a> Bench<'a> {
                 true
             }
             Err(e) => {
-                self.incident(IncidentKind::ProcessDied, format!("cannot restart the driver: {e:#}"));
+                self.incident(
+                    IncidentKind::ProcessDied,
+                    format!("cannot restart the driver: {e:#}"),
+                );
                 false
             }
         }
@@ -277,7 +285,10 @@ impl<'a> Bench<'a> {
             self.stalled[2] = None;
         }
         let problem = if stopped && since.elapsed().as_secs_f64() >= self.exp.watchdog.stall_s {
-            r.stop_with(libc::SIGINT, GRACE);
+            // Not waited for here: it drains until the bench goes quiet, at the end of the run.
+            r.ended_by_launcher = Some("SIGINT from the launcher after a stall");
+            r.signal(libc::SIGINT);
+            r.signal(libc::SIGCONT);
             Some("recorder stopped responding (process stopped, e.g. SIGSTOP); the launcher asked it to finalise the file".to_string())
         } else if r.poll().is_some() && r.ended_by_launcher.is_none() {
             Some(format!("recorder died ({})", describe_end(r)))
