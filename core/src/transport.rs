@@ -458,12 +458,12 @@ pub const DRIVER_NODE_PREFIXES: &[&str] = &[
     "backdrive-driver-",
 ];
 
-/// Whether a driver process of `instance` is alive, by iceoryx2's node registry (a node whose
-/// process died is reported dead). Lists every node, so it allocates: call it only when the
+/// The iceoryx2 ids of the live driver nodes of `instance` (a node whose process died is
+/// reported dead, not alive). Lists every node, so it allocates: call it at start or when the
 /// driver is already overdue, never per cycle.
-pub fn driver_alive(instance: &str) -> Result<bool, TransportError> {
+pub fn driver_nodes(instance: &str) -> Result<Vec<u128>, TransportError> {
     use iceoryx2::node::NodeView as _;
-    let mut alive = false;
+    let mut ids = Vec::new();
     Node::<Ipc>::list(Config::global_config(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details().as_ref()
@@ -473,8 +473,7 @@ pub fn driver_alive(instance: &str) -> Result<bool, TransportError> {
                 .iter()
                 .any(|p| name.strip_prefix(p) == Some(instance))
             {
-                alive = true;
-                return CallbackProgression::Stop;
+                ids.push(view.id().value());
             }
         }
         CallbackProgression::Continue
@@ -483,5 +482,5 @@ pub fn driver_alive(instance: &str) -> Result<bool, TransportError> {
         service: Names::new(instance).service(""),
         message: format!("cannot list nodes: {e:?}"),
     })?;
-    Ok(alive)
+    Ok(ids)
 }

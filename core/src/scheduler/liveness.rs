@@ -63,11 +63,12 @@ impl DriverWatch {
         }
     }
 
-    /// Declares the driver lost after scheduler cycle `last` at `now` (monotonic ns).
-    pub(super) fn declare_lost(&mut self, last: u64, now: u64) {
+    /// Declares the driver lost after scheduler cycle `last` at `now` (monotonic ns), `waited`
+    /// ns after that cycle's sample arrived (reported, so detection time is checkable).
+    pub(super) fn declare_lost(&mut self, last: u64, now: u64, waited: u64) {
         if self.lost_since.is_none() {
             self.lost_since = Some(now);
-            self.event(last, IncidentKind::DriverLost, 0);
+            self.event(last, IncidentKind::DriverLost, waited);
         }
     }
 
@@ -110,12 +111,14 @@ impl DriverWatch {
         self.events
             .iter()
             .map(|&(cycle, kind, extra)| {
+                let waited_periods = extra as f64 * 1e-9 / self.period.as_secs_f64();
+                let waited_ms = extra as f64 * 1e-6;
                 let detail = match (kind, self.mode) {
                     (IncidentKind::DriverLost, Mode::Realtime) => format!(
-                        "no fresh sample for {periods} periods after cycle {cycle}; controller held"
+                        "no fresh sample for {periods} periods after cycle {cycle} (declared {waited_periods:.2} periods after it); controller held"
                     ),
                     (IncidentKind::DriverLost, Mode::Lockstep) => format!(
-                        "the driver's process is gone (last sample: cycle {cycle}); controller held"
+                        "the driver's process is gone (last sample: cycle {cycle}; declared {waited_ms:.1} ms after it); controller held"
                     ),
                     _ if extra & 1 == 1 => format!(
                         "a new driver is publishing (its cycle {}); controller restarted bumplessly from its samples",
@@ -155,8 +158,8 @@ mod tests {
     #[test]
     fn a_restarted_driver_continues_our_numbering_a_resumed_one_keeps_it() {
         let mut w = DriverWatch::new(&exp("Realtime"));
-        w.declare_lost(499, 1_000);
-        w.declare_lost(499, 2_000); // once only
+        w.declare_lost(499, 1_000, 2_100_000);
+        w.declare_lost(499, 2_000, 0); // once only
         assert!(w.lost());
         assert_eq!(w.lost_for(5_000), 4_000);
         // Restarted driver: its cycle 0 becomes our 500, its 7 our 507.
@@ -164,9 +167,17 @@ mod tests {
         assert!(!w.lost());
         assert_eq!(7 + w.offset, 507);
         // Lost again, and the same driver resumes after a stall: numbering unchanged.
-        w.declare_lost(600, 9_000);
+        w.declare_lost(600, 9_000, 0);
         assert_eq!(w.back(101, 600), 601);
-        let kinds: Vec<_> = w.incidents().iter().map(|i| (i.cycle, i.kind)).collect();
+        let inc = w.incidents();
+        assert!(
+            inc[0].detail.contains("declared 2.10 periods"),
+            "{}",
+            inc[0].detail
+        );
+        assert!(inc[1].detail.contains("new driver"), "{}", inc[1].detail);
+        assert!(inc[3].detail.contains("continues"), "{}", inc[3].detail);
+        let kinds: Vec<_> = inc.iter().map(|i| (i.cycle, i.kind)).collect();
         assert_eq!(
             kinds,
             [

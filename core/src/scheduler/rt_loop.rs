@@ -164,6 +164,8 @@ struct Loop<'a> {
     pace: Pace,
     timing: Timing,
     watch: DriverWatch,
+    // Lockstep: the driver's iceoryx2 node ids, to tell its death from a replacement.
+    driver_ids: Vec<u128>,
     summary: SchedulerSummary,
 }
 
@@ -192,6 +194,7 @@ pub(super) fn rt_loop(
         },
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
         watch: DriverWatch::new(exp),
+        driver_ids: Vec::new(),
         summary: SchedulerSummary {
             rate_hz: exp.rate_hz,
             mode: format!("{:?}", exp.mode),
@@ -259,6 +262,10 @@ impl Loop<'_> {
                 logic.resume(s);
                 self.timing.epoch = self.watch.offset;
             }
+            if exp.mode == Mode::Lockstep && (last_cycle.is_none() || restarted) {
+                // At the first sample (before the steady state) and after a restart only.
+                self.driver_ids = crate::transport::driver_nodes(self.instance)?;
+            }
             let k = s.cycle;
             self.timing.arrive(k, t_start, last_cycle.is_none());
             let skipped = last_cycle.map_or(0, |l| (k - l).saturating_sub(1));
@@ -324,18 +331,26 @@ impl Loop<'_> {
         loop {
             // While lost, any sample is new: a restarted driver counts from 0 again.
             let (lost, offset) = (self.watch.lost(), self.watch.offset);
-            let got = self
-                .io
-                .sensor
-                .wait_for(self.watch.slice(), |s| lost || s.cycle + offset > l);
+            // A handshake sample (cycle 0) after the current driver's cycle 1 comes from a new
+            // driver that replaced it before we noticed the loss.
+            let fresh_driver = |s: &SensorSample| s.cycle == 0 && l > offset;
+            let got = self.io.sensor.wait_for(self.watch.slice(), |s| {
+                lost || s.cycle + offset > l || fresh_driver(s)
+            });
             match got {
-                Received::Message(s) => return Ok(Some(self.newest_or(s))),
+                Received::Message(s) => {
+                    if !lost && fresh_driver(&s) {
+                        let now = clock::now_ns();
+                        self.watch.declare_lost(l, now, now - self.timing.prev);
+                    }
+                    return Ok(Some(self.newest_or(s)));
+                }
                 Received::Interrupted => return Ok(None),
                 Received::Timeout => {}
             }
             let now = clock::now_ns();
             if !self.watch.lost() && self.driver_gone()? {
-                self.watch.declare_lost(l, now);
+                self.watch.declare_lost(l, now, now - self.timing.prev);
             }
             let silent = if self.watch.lost() {
                 self.watch.lost_for(now)
@@ -357,7 +372,14 @@ impl Loop<'_> {
     fn driver_gone(&self) -> Result<bool, SchedulerError> {
         Ok(match self.exp.mode {
             Mode::Realtime => true,
-            Mode::Lockstep => !crate::transport::driver_alive(self.instance)?,
+            Mode::Lockstep => {
+                let alive = crate::transport::driver_nodes(self.instance)?;
+                if self.driver_ids.is_empty() {
+                    alive.is_empty()
+                } else {
+                    !alive.iter().any(|id| self.driver_ids.contains(id))
+                }
+            }
         })
     }
 
