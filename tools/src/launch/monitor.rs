@@ -49,6 +49,23 @@ impl Monitor {
         some(self.shared.scheduler.load(Ordering::Relaxed))
     }
 
+    /// The scheduler's last cycle once it stopped advancing (no new cycle for 30 ms; at most
+    /// 1 s): a scheduler that lost its driver holds, and the monitor has drained its queue.
+    pub(super) fn settled_scheduler_cycle(&self) -> Option<u64> {
+        let t = std::time::Instant::now();
+        let mut last = self.scheduler_cycle();
+        let mut since = std::time::Instant::now();
+        while t.elapsed() < Duration::from_secs(1) && since.elapsed() < Duration::from_millis(30) {
+            std::thread::sleep(Duration::from_millis(5));
+            let now = self.scheduler_cycle();
+            if now != last {
+                last = now;
+                since = std::time::Instant::now();
+            }
+        }
+        last
+    }
+
     /// The last cycle (the driver's own numbering) the driver published, if any.
     pub(super) fn driver_cycle(&self) -> Option<u64> {
         some(self.shared.driver.load(Ordering::Relaxed))

@@ -247,7 +247,8 @@ impl<'a> Bench<'a> {
             return false;
         };
         let n = self.exp.cycles();
-        let done = self.monitor.scheduler_cycle().map_or(0, |c| c + 1);
+        // The new driver runs exactly the cycles left, so both sides end together.
+        let done = self.monitor.settled_scheduler_cycle().map_or(0, |c| c + 1);
         let remaining = n.saturating_sub(done).max(1);
         match respawn(attempt, remaining as f64 / self.exp.rate_hz) {
             Ok((p, summary)) => {
