@@ -60,21 +60,18 @@ fn kill(pid: i32, sig: i32) {
 
 /// Starts a real-time 1 kHz run of the proposed controller for `duration` s.
 fn start(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
+    let mut args = vec!["--mode", "realtime", "--set", "rate_hz=1000"];
+    args.extend_from_slice(extra);
+    start_run(tag, duration, &args)
+}
+
+/// Starts `backdrive run proposed.ron --json` with a unique instance, `duration` and `extra`;
+/// returns it and the launcher's pid.
+fn start_run(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
     let cfg = config("paper/proposed.ron");
     let inst = instance(tag);
-    let mut args = vec![
-        "run",
-        cfg.to_str().unwrap(),
-        "--json",
-        "--instance",
-        &inst,
-        "--mode",
-        "realtime",
-        "--set",
-        "rate_hz=1000",
-        "--duration",
-        duration,
-    ];
+    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
+    args.extend_from_slice(&["--duration", duration]);
     args.extend_from_slice(extra);
     let r = Reaped::spawn(backdrive(&args));
     let pid = r.0.as_ref().unwrap().id();
@@ -255,8 +252,8 @@ fn scheduler_killed_the_plant_zeroes_torque_within_its_watchdog_periods() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// SIGSTOPs `name` of a real-time run (with a recording) and returns the run's output.
-fn stop_one(tag: &str, name: &str, duration: &str) -> Output {
+/// Sends `sig` to `name` of a real-time run (with a recording) and returns the run's output.
+fn fault_one(tag: &str, name: &str, duration: &str, sig: i32) -> Output {
     let _one = serial();
     let dir = scratch(tag);
     let rec = dir.join("r.mcap");
@@ -264,10 +261,14 @@ fn stop_one(tag: &str, name: &str, duration: &str) -> Output {
     let pid = wait_child(launcher, name, None);
     wait_child(launcher, "backdrive-plant-sim", None);
     std::thread::sleep(Duration::from_millis(800));
-    kill(pid, libc::SIGSTOP);
+    kill(pid, sig);
     let out = finish(run);
     let _ = std::fs::remove_dir_all(dir);
     out
+}
+
+fn stop_one(tag: &str, name: &str, duration: &str) -> Output {
+    fault_one(tag, name, duration, libc::SIGSTOP)
 }
 
 /// The stall's reported delay (the launcher's own measurement) is within 2 s.
@@ -319,39 +320,19 @@ fn stopped_recorder_is_detected_and_the_recording_finalised() {
 
 #[test]
 fn killed_recorder_is_reported_by_signal_and_the_bench_completes() {
-    let _one = serial();
-    let dir = scratch("kill-rec");
-    let rec = dir.join("r.mcap");
-    let (run, launcher) = start("kill-rec", "4", &["--record", rec.to_str().unwrap()]);
-    let pid = wait_child(launcher, "backdrive-recorder", None);
-    wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(800));
-    kill(pid, libc::SIGKILL);
-    let out = finish(run);
+    let out = fault_one("kill-rec", "backdrive-recorder", "4", libc::SIGKILL);
     assert_eq!(out.status.code(), Some(3), "{}", out.stderr);
     assert!(
         out.stderr.contains("recorder died (killed by SIGKILL)"),
         "{}",
         out.stderr
     );
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
 fn lockstep_dead_driver_is_found_by_liveness_not_a_timeout() {
     let _one = serial();
-    let cfg = config("paper/proposed.ron");
-    let inst = instance("ls-kill");
-    let run = Reaped::spawn(backdrive(&[
-        "run",
-        cfg.to_str().unwrap(),
-        "--json",
-        "--instance",
-        &inst,
-        "--duration",
-        "20",
-    ]));
-    let launcher = run.0.as_ref().unwrap().id();
+    let (run, launcher) = start_run("ls-kill", "20", &[]);
     let plant = wait_child(launcher, "backdrive-plant-sim", None);
     std::thread::sleep(Duration::from_millis(1500));
     kill(plant, libc::SIGKILL);

@@ -137,15 +137,8 @@ pub fn launch(
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
         Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
     ];
-    let mut respawn = |attempt: u32, duration_s: f64| -> anyhow::Result<(Proc, PathBuf)> {
-        let mut rest = exp.clone();
-        rest.duration_s = duration_s;
-        let cfg = dir.join(format!("experiment-{attempt}.json"));
-        std::fs::write(&cfg, rest.to_json()?)
-            .with_context(|| format!("cannot write {}", cfg.display()))?;
-        let summary = dir.join(format!("plant-{attempt}.json"));
-        let (name, cmd) = driver_command(&cfg, instance, &summary, opts)?;
-        Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
+    let mut respawn = |attempt: u32, duration_s: f64| {
+        respawn_driver(exp, instance, opts, &dir, attempt, duration_s)
     };
     let restartable = matches!(opts.driver, Driver::PlantSim);
     let bench = supervise::Bench::new(
@@ -204,6 +197,26 @@ pub fn launch(
         incidents,
         driver_restarts: sup.driver_summaries.len() as u32 - 1,
     })
+}
+
+/// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it
+/// and its summary file.
+fn respawn_driver(
+    exp: &Experiment,
+    instance: &str,
+    opts: &LaunchOptions,
+    dir: &Path,
+    attempt: u32,
+    duration_s: f64,
+) -> anyhow::Result<(Proc, PathBuf)> {
+    let mut rest = exp.clone();
+    rest.duration_s = duration_s;
+    let cfg = dir.join(format!("experiment-{attempt}.json"));
+    std::fs::write(&cfg, rest.to_json()?)
+        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let summary = dir.join(format!("plant-{attempt}.json"));
+    let (name, cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }
 
 /// The command line of sibling binary `program` joining the bench: `--config <cfg>
