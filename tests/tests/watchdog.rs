@@ -348,3 +348,55 @@ fn lockstep_dead_driver_is_found_by_liveness_not_a_timeout() {
     assert_eq!(incidents(&v, "driver_back").len(), 1);
     assert_eq!(v["result"]["scheduler"]["cycles"], 200_000);
 }
+
+#[test]
+fn a_running_driver_serves_a_new_scheduler_without_restart() {
+    let _one = serial();
+    let dir = scratch("new-sched");
+    let text = std::fs::read_to_string(config("paper/proposed.ron"))
+        .unwrap()
+        .replace("rate_hz: 10000.0", "rate_hz: 1000.0")
+        .replace("mode: Lockstep", "mode: Realtime")
+        .replace("duration_s: 0.5", "duration_s: 5.0");
+    let cfg = dir.join("rt.ron");
+    std::fs::write(&cfg, text).unwrap();
+    let inst = instance("new-sched");
+    let bin = backdrive_e2e::bin_dir();
+    let peer = |program: &str, summary: &str| {
+        let mut c = std::process::Command::new(bin.join(program));
+        c.arg("--config").arg(&cfg).arg("--instance").arg(&inst);
+        c.arg("--summary").arg(dir.join(summary));
+        Reaped::spawn(c)
+    };
+    let plant = peer("backdrive-plant-sim", "plant.json");
+    let first = peer("backdrive-scheduler", "first.json");
+    std::thread::sleep(Duration::from_millis(1500));
+    first.signal(libc::SIGKILL);
+    let _ = first.wait(HANG);
+    std::thread::sleep(Duration::from_millis(300));
+    let second = finish(peer("backdrive-scheduler", "second.json"));
+    assert!(second.status.success(), "{}", second.stderr);
+    let p = finish(plant);
+    assert!(p.status.success(), "{}", p.stderr);
+    let read = |f: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(f)).unwrap()).unwrap()
+    };
+    let (plant, second) = (read("plant.json"), read("second.json"));
+    let kinds: Vec<&str> = plant["incidents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["kind"].as_str().unwrap())
+        .collect();
+    // The kill: the plant's watchdog zeroes the torque; the new scheduler: served again.
+    let lost = kinds
+        .iter()
+        .rposition(|k| *k == "safe_torque")
+        .expect("no safe_torque");
+    assert!(kinds[lost..].contains(&"scheduler_back"), "{kinds:?}");
+    assert_eq!(plant["cycles"], 5000);
+    // The second scheduler ran the rest of the bench (from about 1.8 s to the end).
+    let n = second["cycles"].as_u64().unwrap();
+    assert!((2000..4000).contains(&n), "{second}");
+    let _ = std::fs::remove_dir_all(dir);
+}
