@@ -2,7 +2,9 @@
 //! re-synchronises with a driver that comes back (the same one after a stall, or a restarted
 //! one whose cycles start again at 0).
 //!
-//! * real time: no fresh sample for `watchdog.sample_periods` periods → `driver_lost`;
+//! * real time: no fresh sample for `watchdog.sample_periods` periods → `driver_lost` (the
+//!   wait is the transport's: with `wait: Spin` it ends on time, with an event wait
+//!   iceoryx2's listener timeout overshoots by a few ms, measured 4-12 periods at 1 kHz);
 //! * lockstep: the driver's process is gone (iceoryx2 node registry), checked every
 //!   [`LOCKSTEP_CHECK`] while the sample is overdue, so a dead driver is found within
 //!   about 100 ms and never only after the start-up timeout.
