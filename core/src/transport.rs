@@ -209,6 +209,11 @@ pub fn listener(node: &Node<Ipc>, name: &str) -> Result<Listener<Ipc>, Transport
     retry(name, || svc.listener_builder().create())
 }
 
+/// Waits shorter than this poll with [`POLL_STEP`] sleeps instead of blocking on the event.
+pub const PRECISE_BELOW: Duration = Duration::from_millis(10);
+/// Sleep between polls of a short wait.
+pub const POLL_STEP: Duration = Duration::from_micros(20);
+
 /// A subscriber with its wake-up event: waits for a message by the configured strategy.
 pub struct Inbox<T: Debug + ZeroCopySend + 'static> {
     sub: Subscriber<Ipc, T, ()>,
@@ -292,6 +297,11 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             }
             if waited < spin {
                 std::hint::spin_loop();
+            } else if timeout <= PRECISE_BELOW {
+                // iceoryx2's listener timeout overshoots by a few ms, which would turn a
+                // deadline of a few periods (the scheduler's watchdog) into many: a short
+                // deadline is kept by polling with short clock sleeps instead.
+                std::thread::sleep(POLL_STEP.min(timeout - waited));
             } else {
                 // Wake at least every 50 ms to notice signals and the timeout.
                 let slice = (timeout - waited).min(Duration::from_millis(50));

@@ -160,11 +160,10 @@ fn plant_killed_at_seeded_random_times_is_lost_restarted_and_served() {
                 i["kind"] == "driver_lost" && i["cycle"].as_u64().unwrap() >= at.saturating_sub(1)
             })
             .unwrap_or_else(|| panic!("no driver_lost after cycle {at}: {all:?}"));
-        // 2 periods by design (never earlier). With the default spin-then-wait strategy the
-        // wait is iceoryx2's listener timeout, which overshoots by a few ms (4-12 periods
-        // measured at 1 kHz; with `wait: Spin` exactly 2.00), hence the margin.
+        // 2 periods by design, never earlier; 2.0-2.2 measured here, the margin is for the
+        // scheduler's own wake-up on a loaded 2-core machine.
         let periods = number_after(lost["detail"].as_str().unwrap(), "declared ");
-        assert!((2.0..25.0).contains(&periods), "{lost}");
+        assert!((2.0..6.0).contains(&periods), "{lost}");
         assert!(
             all.iter().any(|i| i["kind"] == "driver_back"
                 && i["cycle"].as_u64() > lost["cycle"].as_u64()

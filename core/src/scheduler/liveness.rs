@@ -3,8 +3,8 @@
 //! one whose cycles start again at 0).
 //!
 //! * real time: no fresh sample for `watchdog.sample_periods` periods → `driver_lost` (the
-//!   wait is the transport's: with `wait: Spin` it ends on time, with an event wait
-//!   iceoryx2's listener timeout overshoots by a few ms, measured 4-12 periods at 1 kHz);
+//!   transport keeps short deadlines by polling, see `transport::PRECISE_BELOW`; on a VM
+//!   with millisecond host stalls a healthy run sees a few losses and returns, each reported);
 //! * lockstep: the driver's process is gone (iceoryx2 node registry), checked every
 //!   [`LOCKSTEP_CHECK`] while the sample is overdue, so a dead driver is found within
 //!   about 100 ms and never only after the start-up timeout.
