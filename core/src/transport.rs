@@ -230,6 +230,11 @@ pub fn listener(node: &Node<Ipc>, name: &str) -> Result<Listener<Ipc>, Transport
     retry(name, || svc.listener_builder().create())
 }
 
+/// Waits shorter than this poll with [`POLL_STEP`] sleeps instead of blocking on the event.
+pub const PRECISE_BELOW: Duration = Duration::from_millis(10);
+/// Sleep between polls of a short wait.
+pub const POLL_STEP: Duration = Duration::from_micros(20);
+
 /// A subscriber with its wake-up event: waits for a message by the configured strategy.
 pub struct Inbox<T: Debug + ZeroCopySend + 'static> {
     sub: Subscriber<Ipc, T, ()>,
@@ -313,6 +318,11 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             }
             if waited < spin {
                 std::hint::spin_loop();
+            } else if timeout <= PRECISE_BELOW {
+                // iceoryx2's listener timeout overshoots by a few ms, which would turn a
+                // deadline of a few periods (the scheduler's watchdog) into many: a short
+                // deadline is kept by polling with short clock sleeps instead.
+                std::thread::sleep(POLL_STEP.min(timeout - waited));
             } else {
                 // Wake at least every 50 ms to notice signals and the timeout.
                 let slice = (timeout - waited).min(Duration::from_millis(50));
@@ -474,4 +484,39 @@ pub fn services_of(instance: &str) -> Result<Vec<String>, TransportError> {
         message: format!("cannot list services: {e:?}"),
     })?;
     Ok(found)
+}
+
+/// Node-name prefixes of drivers: a driver's node is `<prefix><instance>` (the plant simulator,
+/// the replay driver, and `backdrive-driver-` for any other, e.g. a hardware driver).
+pub const DRIVER_NODE_PREFIXES: &[&str] = &[
+    "backdrive-plant-sim-",
+    "backdrive-replay-",
+    "backdrive-driver-",
+];
+
+/// The iceoryx2 ids of the live driver nodes of `instance` (a node whose process died is
+/// reported dead, not alive). Lists every node, so it allocates: call it at start or when the
+/// driver is already overdue, never per cycle.
+pub fn driver_nodes(instance: &str) -> Result<Vec<u128>, TransportError> {
+    use iceoryx2::node::NodeView as _;
+    let mut ids = Vec::new();
+    Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state
+            && let Some(d) = view.details().as_ref()
+        {
+            let name = d.name().as_str();
+            if DRIVER_NODE_PREFIXES
+                .iter()
+                .any(|p| name.strip_prefix(p) == Some(instance))
+            {
+                ids.push(view.id().value());
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::Service {
+        service: Names::new(instance).service(""),
+        message: format!("cannot list nodes: {e:?}"),
+    })?;
+    Ok(ids)
 }

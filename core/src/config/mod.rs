@@ -29,6 +29,7 @@ mod ron_json;
 mod schema;
 mod sections;
 mod validate;
+mod watchdog;
 
 pub use error::ConfigError;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
@@ -40,6 +41,7 @@ pub use schema::{
     ScheduledChange, WaitStrategy,
 };
 pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
+pub use watchdog::{DEFAULT_COMMAND_PERIODS, WatchdogConfig};
 
 #[cfg(test)]
 mod tests;

@@ -121,6 +121,8 @@ pub struct Experiment {
     pub plugin_dirs: Vec<PathBuf>,
     /// Output files.
     pub outputs: OutputsConfig,
+    /// Watchdog periods and restart policy.
+    pub watchdog: super::WatchdogConfig,
 }
 
 /// Controller fault detection and the retire rule (section `faults`). The defaults detect
@@ -177,6 +179,7 @@ impl Experiment {
         "schedule",
         "plugin_dirs",
         "outputs",
+        "watchdog",
     ];
 
     /// Number of control cycles in the run.
