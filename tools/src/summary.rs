@@ -32,6 +32,8 @@ pub fn print_summary(
         s.wall_s, r.wall_s
     );
     print_changes(s);
+    // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
+    print_incidents(&r.incidents);
     print_plant(&r.plant);
     if let Some(t) = trace {
         println!("  trace          {}", t.display());
@@ -108,7 +110,6 @@ fn print_changes(s: &SchedulerSummary) {
             }
         );
     }
-    print_incidents(&s.incidents);
 }
 
 /// Incidents shown in the text summary; `--json` has them all.

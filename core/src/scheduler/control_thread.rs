@@ -123,7 +123,7 @@ impl ControlThread {
                     (RtChange::Switch { id, inst }, (Some(meta), None))
                 }
                 Change::Set(changes) => {
-                    let merged = super::plan::merge(&planned.params, changes);
+                    let merged = crate::config::merge_params(&planned.params, changes);
                     let plugin = planned.plugin.clone().ok_or_else(|| {
                         err(PluginError::Call {
                             plugin: planned.name.clone(),

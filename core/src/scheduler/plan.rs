@@ -6,6 +6,7 @@
 //! what was queued after it.
 
 use super::handoff::FaultOutcome;
+use crate::config::merge_params;
 use crate::control::{ActiveStatus, ControllerState, FallbackStatus, LoadedPlugin};
 use crate::loader::{ControllerInstance, Plugin};
 use std::path::PathBuf;
@@ -50,17 +51,6 @@ impl ActiveMeta {
     }
 }
 
-/// Merges the keys of `changes` (an object) into `params` (an object).
-pub fn merge(params: &serde_json::Value, changes: &serde_json::Value) -> serde_json::Value {
-    let mut p = params.clone();
-    if let (Some(m), Some(c)) = (p.as_object_mut(), changes.as_object()) {
-        for (k, v) in c {
-            m.insert(k.clone(), v.clone());
-        }
-    }
-    p
-}
-
 /// Active, queued and fallback controller.
 #[derive(Debug, Clone)]
 pub struct Plan {
@@ -87,7 +77,7 @@ impl Plan {
         if !changes.is_object() {
             return Err("set takes name=value pairs".into());
         }
-        Ok(merge(&self.queued.params, changes))
+        Ok(merge_params(&self.queued.params, changes))
     }
 
     /// A set of `merged` parameters was handed to the real-time thread.

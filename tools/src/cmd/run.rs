@@ -75,9 +75,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     })
 }
 
-/// Every process's incidents merged by cycle (today the scheduler's).
+/// Every process's incidents (launcher, scheduler, drivers), merged by cycle.
 fn incidents(r: &RunResult) -> Vec<backdrive_core::incident::Incident> {
-    backdrive_core::incident::merge([r.scheduler.incidents.clone()])
+    r.incidents.clone()
 }
 
 /// Where the config came from, for error messages: the file, and the overrides if any.
