@@ -37,6 +37,8 @@ struct Timing {
     anchor: u64,
     /// Scheduler cycle at which the current driver's numbering starts (its cycle 0).
     epoch: u64,
+    /// A sample from the current driver's clock (past its handshake) has arrived.
+    clocked: bool,
     first: u64,
     prev: u64,
     compute: Histogram,
@@ -51,6 +53,7 @@ impl Timing {
             period_ns,
             anchor: 0,
             epoch: 0,
+            clocked: false,
             first: 0,
             prev: 0,
             compute: Histogram::new(),
@@ -64,12 +67,16 @@ impl Timing {
     fn arrive(&mut self, k: u64, t_start: u64, first: bool) {
         // The ideal grid is anchored at the earliest arrival seen (cycle 0 is the handshake and
         // arrives before the driver's clock starts, so it does not count); a restarted driver
-        // has a clock of its own, so the grid starts again at its cycle 1.
+        // has a clock of its own, so the grid starts again. The first clocked sample re-anchors
+        // whatever its cycle: when cycle 1 itself was skipped as stale, keeping the handshake's
+        // anchor would count the start-up gap as lateness for the whole run.
         let ideal_zero = t_start.saturating_sub(k * self.period_ns);
         let e = self.epoch;
-        if k == e + 1 || (k > e + 1 && ideal_zero < self.anchor) || first {
+        let clocked = k > e;
+        if (clocked && !self.clocked) || (clocked && ideal_zero < self.anchor) || first {
             self.anchor = ideal_zero;
         }
+        self.clocked |= clocked;
         if first {
             self.first = t_start;
         } else {
@@ -262,6 +269,7 @@ impl Loop<'_> {
             if restarted {
                 logic.resume(s);
                 self.timing.epoch = self.watch.offset;
+                self.timing.clocked = false;
             }
             if exp.mode == Mode::Lockstep && (last_cycle.is_none() || restarted) {
                 // At the first sample (before the steady state) and after a restart only.
@@ -423,5 +431,38 @@ impl Loop<'_> {
             flags,
             skipped: 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: u64 = 100_000; // 10 kHz [ns]
+
+    /// Lateness of cycle `k` arriving at `t` after the arrivals `seen` (cycle, time).
+    fn lateness_after(seen: &[(u64, u64)], k: u64, t: u64) -> u64 {
+        let mut timing = Timing::new(T);
+        for (i, &(c, at)) in seen.iter().enumerate() {
+            timing.arrive(c, at, i == 0);
+        }
+        timing.arrive(k, t, false);
+        timing.finish(Mode::Realtime, k, t, t + 1_000, false).0
+    }
+
+    #[test]
+    fn the_grid_starts_at_the_first_clocked_sample_even_when_cycle_1_was_skipped() {
+        // The handshake (cycle 0) arrives 500 µs before the driver's clock starts.
+        let t1 = 1_000_000;
+        let handshake = (0, t1 - T - 500_000);
+        // Cycle 1 seen: on time.
+        assert_eq!(lateness_after(&[handshake, (1, t1)], 2, t1 + T), 0);
+        // Cycle 1 skipped (the loop took the newer sample 2): still on time, not 500 µs late.
+        assert_eq!(lateness_after(&[handshake, (2, t1 + T)], 3, t1 + 2 * T), 0);
+        // A genuinely late sample is late by exactly its delay.
+        assert_eq!(
+            lateness_after(&[handshake, (1, t1)], 5, t1 + 4 * T + 30_000),
+            30_000
+        );
     }
 }
