@@ -73,7 +73,7 @@ impl Timing {
         let ideal_zero = t_start.saturating_sub(k * self.period_ns);
         let e = self.epoch;
         let clocked = k > e;
-        if (clocked && !self.clocked) || (clocked && ideal_zero < self.anchor) || first {
+        if (clocked && (!self.clocked || ideal_zero < self.anchor)) || first {
             self.anchor = ideal_zero;
         }
         self.clocked |= clocked;
