@@ -112,7 +112,13 @@ fn a_recording_with_a_live_swap_replays_the_swap_at_the_same_cycle() {
         "paper/proposed.ron",
         &["--duration", "600", "--record", rec.to_str().unwrap()],
     );
-    std::thread::sleep(Duration::from_millis(200));
+    // Swap once the load torque (from 0.05 s, cycle 500) moves the bench: before it every
+    // controller outputs exactly zero, so a swap there would not show in the commands.
+    let t0 = std::time::Instant::now();
+    while bench.status().cycle < 1000 {
+        assert!(t0.elapsed() < TIMEOUT, "the bench did not reach cycle 1000");
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let a = bench.call(switch("impedance_force", serde_json::json!({"k_p": 3.0})));
     assert_eq!(a["ok"], true, "{a}");
     let b = bench.call(set(serde_json::json!({"k_p": 2.0})));

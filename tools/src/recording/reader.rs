@@ -85,6 +85,14 @@ impl Recording {
                 None => d,
             });
         }
+        if !r.finalized && r.error.is_none() {
+            // A writer killed right after a chunk flush leaves only complete records: nothing
+            // is damaged, but the file is still incomplete.
+            r.error = Some(
+                "no footer: the file ends after its last complete record (the recorder stopped before finalising it)"
+                    .into(),
+            );
+        }
         Ok(r)
     }
 

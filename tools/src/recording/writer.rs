@@ -380,6 +380,26 @@ mod tests {
     }
 
     #[test]
+    fn a_file_that_ends_after_a_complete_record_is_incomplete() {
+        let path = temp_file("writer-no-footer");
+        write_recording(&path);
+        let data = std::fs::read(&path).unwrap();
+        // Cut at the Data End record (opcode 0x0F): every record before it is whole, as when
+        // a recorder is SIGKILLed right after a chunk flush.
+        let mut at = mcap::MAGIC.len();
+        while data[at] != 0x0f {
+            at += 9 + u64::from_le_bytes(data[at + 1..at + 9].try_into().unwrap()) as usize;
+        }
+        std::fs::write(&path, &data[..at]).unwrap();
+        let r = Recording::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        assert!(!r.finalized);
+        let e = r.error.expect("an unfinished file is reported");
+        assert!(e.contains("no footer"), "{e}");
+        assert_eq!(r.sensor.len() as u64, N, "every complete chunk is kept");
+    }
+
+    #[test]
     fn a_damaged_chunk_is_reported_and_what_precedes_it_kept() {
         let path = temp_file("writer-damaged");
         write_recording(&path);
