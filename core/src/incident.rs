@@ -34,6 +34,8 @@ pub enum IncidentKind {
     ProcessStalled,
     /// A process of the bench was restarted.
     ProcessRestarted,
+    /// A process's fixed incident buffer was full; the detail says how many were not kept.
+    IncidentsDropped,
 }
 
 /// One incident.

@@ -122,7 +122,7 @@ fn delays(seed: u64, n: usize) -> Vec<Duration> {
             s ^= s << 13;
             s ^= s >> 7;
             s ^= s << 17;
-            Duration::from_millis(400 + s % 700)
+            Duration::from_millis(200 + s % 400)
         })
         .collect()
 }
@@ -130,8 +130,9 @@ fn delays(seed: u64, n: usize) -> Vec<Duration> {
 #[test]
 fn plant_killed_at_seeded_random_times_is_lost_restarted_and_served() {
     let _one = serial();
-    let kills = 4;
-    let (run, launcher) = start("kill-plant", "9", &["--set", "watchdog.restart_limit=10"]);
+    // The 20 seeded kills, in one run (20 runs would cost minutes of CI).
+    let kills = 20;
+    let (run, launcher) = start("kill-plant", "14", &["--set", "watchdog.restart_limit=25"]);
     let mut plant = wait_child(launcher, "backdrive-plant-sim", None);
     for d in delays(0x5eed, kills) {
         std::thread::sleep(d);
@@ -173,7 +174,7 @@ fn plant_killed_at_seeded_random_times_is_lost_restarted_and_served() {
     }
     // The run completed: the last plant ran to the end and the loop did most cycles.
     let s = &v["result"]["scheduler"];
-    assert!(s["cycles"].as_u64().unwrap() > 9000 * 3 / 4, "{s}");
+    assert!(s["cycles"].as_u64().unwrap() > 14000 * 3 / 4, "{s}");
     assert_eq!(s["interrupted"], false);
     assert_eq!(v["result"]["plant"]["interrupted"], false);
 }

@@ -22,8 +22,10 @@ use std::time::Duration;
 /// Lockstep: how often an overdue driver's process is checked.
 pub const LOCKSTEP_CHECK: Duration = Duration::from_millis(40);
 
-/// Loss and return events kept per run (later ones are counted, not kept).
-const MAX_EVENTS: usize = 256;
+/// Loss and return events kept per run (later ones are counted and reported as one
+/// `incidents_dropped` incident). Preallocated, so the loop never allocates for them: on a
+/// noisy VM at 10 kHz a spurious loss per host stall adds up to several hundred a minute.
+const MAX_EVENTS: usize = 8192;
 
 /// The state of the scheduler's watchdog on the driver.
 pub(super) struct DriverWatch {
@@ -133,6 +135,18 @@ impl DriverWatch {
                 };
                 Incident::new(cycle, kind, process, detail)
             })
+            .chain((self.dropped > 0).then(|| {
+                let cycle = self.events.last().map_or(0, |e| e.0);
+                Incident::new(
+                    cycle,
+                    IncidentKind::IncidentsDropped,
+                    process,
+                    format!(
+                        "{} later driver loss/return events were not kept (at most {MAX_EVENTS} per run)",
+                        self.dropped
+                    ),
+                )
+            }))
             .collect()
     }
 }
@@ -146,6 +160,21 @@ mod tests {
             "(rate_hz: 1000.0, mode: {mode}, duration_s: 1.0, controller: (plugin: \"none\"))"
         );
         Experiment::from_ron_str(&text, "t.ron").unwrap()
+    }
+
+    #[test]
+    fn events_beyond_the_buffer_are_counted_and_reported_not_lost_silently() {
+        let mut w = DriverWatch::new(&exp("Realtime"));
+        let pairs = MAX_EVENTS / 2 + 10;
+        for k in 0..pairs as u64 {
+            w.declare_lost(10 * k, 0, 2_000_000);
+            w.back(10 * k + 1, 10 * k);
+        }
+        let inc = w.incidents();
+        assert_eq!(inc.len(), MAX_EVENTS + 1);
+        let last = inc.last().unwrap();
+        assert_eq!(last.kind, IncidentKind::IncidentsDropped);
+        assert!(last.detail.starts_with("20 later"), "{}", last.detail);
     }
 
     #[test]
