@@ -21,8 +21,10 @@
 //! slow or dead peer (machine-facts: safe overflow off + a dead subscriber blocks forever).
 
 mod claim;
+mod nodes;
 
 pub use claim::{Claim, Role, holder};
+pub use nodes::{DRIVER_NODE_PREFIXES, driver_nodes, services_of};
 
 use crate::config::WaitStrategy;
 use crate::sample::{ActuatorCommand, GroundTruth, SensorSample};
@@ -464,59 +466,4 @@ impl DriverPorts {
     pub fn publish_truth(&self, t: GroundTruth) {
         let _ = self.truth.send_copy(t);
     }
-}
-
-/// Names of the iceoryx2 services that currently exist for `instance` (for tools and tests:
-/// after a clean shutdown there are none).
-pub fn services_of(instance: &str) -> Result<Vec<String>, TransportError> {
-    use iceoryx2::service::Service as _;
-    let prefix = Names::new(instance).service("");
-    let mut found = Vec::new();
-    Ipc::list(Config::global_config(), |s| {
-        let name = s.static_details.name().to_string();
-        if name.starts_with(&prefix) {
-            found.push(name);
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| TransportError::Service {
-        service: prefix.clone(),
-        message: format!("cannot list services: {e:?}"),
-    })?;
-    Ok(found)
-}
-
-/// Node-name prefixes of drivers: a driver's node is `<prefix><instance>` (the plant simulator,
-/// the replay driver, and `backdrive-driver-` for any other, e.g. a hardware driver).
-pub const DRIVER_NODE_PREFIXES: &[&str] = &[
-    "backdrive-plant-sim-",
-    "backdrive-replay-",
-    "backdrive-driver-",
-];
-
-/// The iceoryx2 ids of the live driver nodes of `instance` (a node whose process died is
-/// reported dead, not alive). Lists every node, so it allocates: call it at start or when the
-/// driver is already overdue, never per cycle.
-pub fn driver_nodes(instance: &str) -> Result<Vec<u128>, TransportError> {
-    use iceoryx2::node::NodeView as _;
-    let mut ids = Vec::new();
-    Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Alive(view) = &state
-            && let Some(d) = view.details().as_ref()
-        {
-            let name = d.name().as_str();
-            if DRIVER_NODE_PREFIXES
-                .iter()
-                .any(|p| name.strip_prefix(p) == Some(instance))
-            {
-                ids.push(view.id().value());
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| TransportError::Service {
-        service: Names::new(instance).service(""),
-        message: format!("cannot list nodes: {e:?}"),
-    })?;
-    Ok(ids)
 }

@@ -207,16 +207,7 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
-    let scheduler: SchedulerSummary = read_json(&sched_json)?;
-    let (plant, plant_incidents) = match opts.driver {
-        Driver::PlantSim => read_plants(&sup.driver_summaries)?,
-        Driver::Replay { .. } => (PlantSummary::default(), Vec::new()),
-    };
-    let incidents = merge([
-        sup.incidents.clone(),
-        scheduler.incidents.clone(),
-        plant_incidents,
-    ]);
+    let (scheduler, plant, incidents) = read_results(&sched_json, opts, &sup)?;
     Ok(RunResult {
         instance: instance.to_string(),
         scheduler,
@@ -226,6 +217,26 @@ pub fn launch(
         incidents,
         driver_restarts: sup.driver_summaries.len() as u32 - 1,
     })
+}
+
+/// The children's summaries of a run that ended normally, and every process's incidents
+/// merged by cycle.
+fn read_results(
+    sched_json: &Path,
+    opts: &LaunchOptions,
+    sup: &supervise::Supervised,
+) -> anyhow::Result<(SchedulerSummary, PlantSummary, Vec<Incident>)> {
+    let scheduler: SchedulerSummary = read_json(sched_json)?;
+    let (plant, plant_incidents) = match opts.driver {
+        Driver::PlantSim => read_plants(&sup.driver_summaries)?,
+        Driver::Replay { .. } => (PlantSummary::default(), Vec::new()),
+    };
+    let incidents = merge([
+        sup.incidents.clone(),
+        scheduler.incidents.clone(),
+        plant_incidents,
+    ]);
+    Ok((scheduler, plant, incidents))
 }
 
 /// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it
