@@ -76,6 +76,10 @@ impl Controller for PdTorsional {
             if history.len() >= 2 {
                 let prev = &history[history.len() - 2];
                 self.lpf[j].set_output((dtheta(last, j) - dtheta(prev, j)) / self.period);
+            } else {
+                // One sample (a driver that came back, its plant restarted): no rate is known,
+                // and the filter's old one belongs to the plant before the loss.
+                self.lpf[j].set_output(0.0);
             }
             self.diff[j].prime(dtheta(last, j));
         }
@@ -199,6 +203,34 @@ mod tests {
             40.0 * rate * 20.0 * t - 0.243 * d,
             epsilon = 1e-12
         );
+    }
+
+    /// A restarted plant starts elsewhere: the bumpless restart from its first sample gives no
+    /// derivative spike across the jump and no rate left over from the old plant.
+    #[test]
+    fn restart_from_one_sample_gives_no_derivative_spike() {
+        let mut c = ctrl();
+        let (t, rate) = (1e-4, 0.5);
+        for k in 0..50 {
+            let s = sample(0.0, rate * k as f64 * t);
+            c.process(
+                &StepContext::nominal(t),
+                &s,
+                &mut ActuatorCommand::answering(&s),
+            )
+            .unwrap();
+        }
+        assert!(
+            c.lpf[0].output().abs() > 0.1,
+            "the old plant left a rate behind"
+        );
+        // The new plant's first sample: Δθ jumps from −2.45 mrad to +4 mrad, then holds.
+        let first = sample(0.004, 0.0);
+        c.start(&[first], None).unwrap();
+        let mut out = ActuatorCommand::answering(&first);
+        c.process(&StepContext::nominal(t), &first, &mut out)
+            .unwrap();
+        assert_relative_eq!(out.torque_ref[0], -31.2 * 0.004, epsilon = 1e-12);
     }
 
     #[test]
