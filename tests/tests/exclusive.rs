@@ -90,6 +90,7 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
 fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed() {
     let dir = scratch("dup-realtime");
     let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "6"]));
+    let own = bench.instance.clone();
     let second = realtime_1khz(&["--duration", "2"]);
     let out = refuse_second_comers_then_finish(&mut bench, 6000, &dir, &second);
     let r: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
@@ -97,8 +98,14 @@ fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed(
     assert_eq!(s["interrupted"], false, "{s}");
     assert_eq!(p["cycles"], 6000, "{p}");
     // A second driver or scheduler on the services made the plant miss most commands (4 982
-    // of 5 000) and the torsion leave the backlash; a loaded machine misses a few.
+    // of 5 000); a loaded machine misses a few. (Whether the torsion stays in the backlash is
+    // not asserted: in real time a long host stall legitimately zeroes the torque and lets the
+    // load hit the motor, which says nothing about cross-talk.)
     assert!(p["commands_missed"].as_u64().unwrap() < 600, "{p}");
-    assert_eq!(p["within_backlash"], true, "{p}");
+    // Every incident the plant reports is its own: no second comer's process reached it.
+    for i in p["incidents"].as_array().into_iter().flatten() {
+        let who = i["process"].as_str().unwrap_or("");
+        assert!(who.ends_with(&own), "an incident from another process: {i}");
+    }
     std::fs::remove_dir_all(dir).ok();
 }
