@@ -50,9 +50,12 @@ pub fn instance(tag: &str) -> String {
 
 /// A fresh scratch directory for one test.
 pub fn scratch(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("backdrive-test-{}", instance(tag)));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    // Unpredictable and owner-only (tempfile); tests remove it when they pass.
+    tempfile::Builder::new()
+        .prefix(&format!("backdrive-test-{}-", instance(tag)))
+        .tempdir()
+        .expect("scratch directory")
+        .keep()
 }
 
 /// Output of a finished command.

@@ -141,17 +141,14 @@ fn replay(
     out: Option<PathBuf>,
 ) -> anyhow::Result<(RunResult, Vec<ActuatorCommand>)> {
     let instance = exp.instance_or_default();
-    let tmp = std::env::temp_dir().join(format!(
-        "backdrive-replay-{}-commands.bin",
-        std::process::id()
-    ));
-    struct Remove(PathBuf);
-    impl Drop for Remove {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_file(&self.0);
-        }
-    }
-    let _cleanup = Remove(tmp.clone());
+    // Owner-only with an unpredictable name, removed when this function returns however it
+    // returns; the replay driver overwrites it with the commands it received.
+    let commands = tempfile::Builder::new()
+        .prefix("backdrive-replay-")
+        .suffix(".bin")
+        .tempfile()
+        .context("cannot create the replay's command file")?;
+    let tmp = commands.path().to_path_buf();
     let opts = LaunchOptions {
         plugin_dirs: plugin_search_dirs(exp, None),
         forward_stderr: false,
