@@ -64,6 +64,8 @@ pub struct DriverReport {
     pub incidents: Vec<Incident>,
     /// Incidents beyond the preallocated room, not kept.
     pub incidents_dropped: u64,
+    /// Real-time options of the driver's loop thread (applied after the handshake).
+    pub realtime: crate::realtime::RtReport,
 }
 
 /// Errors of the driver protocol.
@@ -122,6 +124,7 @@ pub fn run_driver<B: Backend>(
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
     };
+    run.report.realtime = crate::realtime::apply_for(exp, crate::config::RtRole::Driver);
     // ---- real-time path from here: no allocation, no logging ----
     let r = match exp.mode {
         Mode::Lockstep => run.lockstep(first),
@@ -293,14 +296,13 @@ impl<B: Backend> Run<'_, B> {
 
     /// Ticks on the wall clock, holding the last command when a fresh one is late.
     fn realtime(&mut self, first: ActuatorCommand) -> Result<(), DriverError> {
-        clock::tighten_timer_slack();
         let stop = crate::transport::termination_flag();
         let period_ns = (self.period * 1e9).round() as u64;
         let t0 = clock::now_ns();
         let mut held = first;
         let mut since_fresh = 0u64;
         for k in 1..=self.n {
-            clock::sleep_until(t0 + k * period_ns, 50_000);
+            clock::sleep_until(t0 + k * period_ns, crate::realtime::CLOCK_SPIN_NS);
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 self.report.interrupted = true;
                 break;

@@ -17,6 +17,7 @@ pub mod driver;
 pub mod incident;
 pub mod loader;
 pub mod plugin_file;
+pub mod realtime;
 pub mod rtcheck;
 pub mod scheduler;
 pub mod stats;

@@ -68,6 +68,15 @@ impl Histogram {
         self.max = self.max.max(ns);
     }
 
+    /// Reads and writes back every bucket, so the pages of an unused histogram are resident
+    /// before the loop records into it (called after `mlockall`; the counts are unchanged).
+    pub fn prefault(&mut self) {
+        for b in self.fine.iter_mut().chain(self.coarse.iter_mut()) {
+            // black_box: the compiler may not drop the store as a no-op.
+            *b = std::hint::black_box(*b);
+        }
+    }
+
     /// Upper edge [ns] of the bucket holding quantile `q`.
     fn quantile(&self, q: f64) -> u64 {
         if self.count == 0 {
@@ -194,4 +203,7 @@ pub struct SchedulerSummary {
     pub interrupted: bool,
     /// Wall time of the loop [s].
     pub wall_s: f64,
+    /// Real-time options of the loop thread: requested, applied, refused with the reason.
+    #[serde(default)]
+    pub realtime: crate::realtime::RtReport,
 }

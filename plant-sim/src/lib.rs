@@ -119,6 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     summary.commands_missed = report.commands_missed;
     summary.interrupted = report.interrupted;
     summary.incidents = report.incidents;
+    summary.realtime = report.realtime;
     let json = serde_json::to_string_pretty(&summary)?;
     match &args.summary {
         Some(p) => std::fs::write(p, json)

@@ -32,6 +32,9 @@ pub struct PlantSummary {
     /// The driver's incidents: scheduler lost/back, zero torque by its watchdog.
     #[serde(default)]
     pub incidents: Vec<backdrive_core::incident::Incident>,
+    /// The driver's real-time options: requested, applied, refused with the reason.
+    #[serde(default)]
+    pub realtime: backdrive_core::realtime::RtReport,
 }
 
 impl From<&TraceRow> for Point {
@@ -69,5 +72,6 @@ pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
         commands_missed: 0,
         interrupted: false,
         incidents: Vec::new(),
+        realtime: Default::default(),
     }
 }

@@ -25,6 +25,7 @@ mod error;
 mod finite_value;
 mod load;
 mod overrides;
+mod realtime;
 mod ron_json;
 mod schema;
 mod sections;
@@ -41,6 +42,10 @@ pub use schema::{
     ScheduledChange, WaitStrategy,
 };
 pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
+pub use realtime::{
+    AUTO_DRIVER_PRIORITY, AUTO_SCHEDULER_PRIORITY, AUTO_TIMER_SLACK_NS, MAX_CPU, MAX_PRIORITY,
+    ProcessRt, RealtimeConfig, RtRole,
+};
 pub use watchdog::{DEFAULT_COMMAND_PERIODS, WatchdogConfig};
 
 #[cfg(test)]

@@ -123,6 +123,8 @@ pub struct Experiment {
     pub outputs: OutputsConfig,
     /// Watchdog periods and restart policy.
     pub watchdog: super::WatchdogConfig,
+    /// SCHED_FIFO, affinity, memory locking and timer slack of the scheduler and the driver.
+    pub realtime: super::RealtimeConfig,
 }
 
 /// Controller fault detection and the retire rule (section `faults`). The defaults detect
@@ -180,6 +182,7 @@ impl Experiment {
         "plugin_dirs",
         "outputs",
         "watchdog",
+        "realtime",
     ];
 
     /// Number of control cycles in the run.

@@ -31,6 +31,7 @@ impl Serialize for Experiment {
         st.serialize_field("plugin_dirs", &self.plugin_dirs)?;
         st.serialize_field("outputs", &self.outputs)?;
         st.serialize_field("watchdog", &self.watchdog)?;
+        st.serialize_field("realtime", &self.realtime)?;
         st.end()
     }
 }
@@ -109,6 +110,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
             plugin_dirs: Vec::new(),
             outputs: Default::default(),
             watchdog: Default::default(),
+            realtime: Default::default(),
         };
         let mut seen: Vec<String> = Vec::new();
         while let Some(key) = m.next_key::<String>()? {
@@ -130,6 +132,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
                 "plugin_dirs" => e.plugin_dirs = m.next_value()?,
                 "outputs" => e.outputs = m.next_value()?,
                 "watchdog" => e.watchdog = m.next_value()?,
+                "realtime" => e.realtime = m.next_value()?,
                 _ => {
                     let v: super::finite_value::FiniteValue = m.next_value()?;
                     e.driver.insert(key.clone(), v.0);

@@ -69,6 +69,7 @@ impl Experiment {
         self.validate_controllers(file)?;
         self.validate_faults(file)?;
         self.watchdog.validate(file)?;
+        self.realtime.validate(file)?;
         self.validate_schedule(file)
     }
 

@@ -13,7 +13,7 @@ use super::cycle::{CycleLogic, CycleOutcome};
 use super::handoff::{Handoff, LiveStatus};
 use super::liveness::DriverWatch;
 use crate::clock;
-use crate::config::{Experiment, Mode};
+use crate::config::{Experiment, Mode, RtRole};
 use crate::loader::ControllerInstance;
 use crate::sample::{
     ActuatorCommand, COMMAND_LAST, LoopStats, RecorderProgress, SENSOR_LAST, STATS_CHANGE,
@@ -109,6 +109,13 @@ impl Timing {
                 self.lateness.record(late);
                 (late, t_end > ideal + self.period_ns)
             }
+        }
+    }
+
+    fn prefault(&mut self) {
+        let t = self;
+        for h in [&mut t.compute, &mut t.change_compute, &mut t.lateness, &mut t.cycle_time] {
+            h.prefault();
         }
     }
 
@@ -212,7 +219,6 @@ pub(super) fn rt_loop(
     };
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
         .with_policy(super::fault::FaultPolicy::of(&exp.faults));
-    clock::tighten_timer_slack();
     let r = lp.run(&mut logic);
     crate::rtcheck::leave();
     r?;
@@ -244,6 +250,11 @@ impl Loop<'_> {
                 self.summary.interrupted = true;
                 return Ok(());
             };
+            if last_cycle.is_none() {
+                // After the handshake sample, before its command: see realtime.rs.
+                self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
+                self.timing.prefault();
+            }
             let t_start = clock::now_ns();
             let mut s: &SensorSample = &sample;
             // A driver back after a hiccup continues its numbering and the controller simply

@@ -1,0 +1,203 @@
+//! Applies a process's real-time options (config section `realtime:`) to the calling thread
+//! and reports what was asked for, what took effect and what the OS refused, with its reason.
+//!
+//! Called once per process on its loop thread, after the handshake and before the first
+//! steady-state cycle: the set-up (`mlockall` faults every mapped page in, milliseconds) runs
+//! before the loop and at normal priority, SCHED_FIFO is taken last. Nothing here is ever
+//! fatal: a refused option is reported and the run goes on without it.
+//!
+//! Spinning at SCHED_FIFO: the kernel throttles real-time threads that use more than
+//! `sched_rt_runtime_us` of each second (950 ms by default; here a ~50 ms stall every second),
+//! so a process whose wait never sleeps must not take SCHED_FIFO. [`apply_for`] refuses the
+//! priority (reported, the run goes on at normal priority) for `wait: Spin`, for any
+//! spin-then-wait in lockstep (the peer answers within the spin budget, so the wait never
+//! blocks), and for a spin budget that covers the whole period in real time. The spin is not
+//! made to yield instead: `sched_yield` at FIFO does not let a lower-priority thread run.
+
+use crate::config::{Experiment, Mode, ProcessRt, RtRole, WaitStrategy};
+use serde::{Deserialize, Serialize};
+
+/// Stack touched after locking memory, so the loop's deeper calls take no page fault later.
+pub const STACK_RESERVE: usize = 256 * 1024;
+
+/// The real-time driver wakes this long before each tick and spins the rest (driver.rs).
+pub const CLOCK_SPIN_NS: u64 = 50_000;
+
+/// Real-time options as values: what was requested, or what took effect.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RtSettings {
+    /// SCHED_FIFO priority; 0: SCHED_OTHER.
+    pub priority: u8,
+    /// CPUs of the loop thread; empty: unchanged.
+    pub cpus: Vec<usize>,
+    /// Memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
+    pub lock_memory: bool,
+    /// Timer slack [ns]; 0: unchanged.
+    pub timer_slack_ns: u64,
+}
+
+impl RtSettings {
+    /// Nothing at all.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// One option the OS (or the spin rule) refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RtRefusal {
+    /// The field: `priority`, `cpus`, `lock_memory` or `timer_slack_ns`.
+    pub option: String,
+    /// Why, with the OS's error text where it was the OS.
+    pub reason: String,
+}
+
+/// What one process asked for and got; the default is "nothing requested".
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RtReport {
+    /// `scheduler` or `driver`.
+    pub process: String,
+    /// The options after auto resolution.
+    pub requested: RtSettings,
+    /// What took effect.
+    pub applied: RtSettings,
+    /// What did not, and why.
+    pub refused: Vec<RtRefusal>,
+    /// Stack bytes pre-faulted after locking memory.
+    pub prefaulted_bytes: u64,
+    /// Time spent applying (mostly `mlockall` faulting pages in) [ms].
+    pub setup_ms: f64,
+}
+
+impl RtReport {
+    /// Anything was requested (so there is something to report).
+    pub fn used(&self) -> bool {
+        !self.requested.is_empty() || !self.refused.is_empty()
+    }
+
+    fn refuse(&mut self, option: &str, reason: impl Into<String>) {
+        self.refused.push(RtRefusal {
+            option: option.to_string(),
+            reason: reason.into(),
+        });
+    }
+}
+
+/// Resolves `role`'s options for this run ([`Experiment::realtime_for`]), applies the spin
+/// rule (see the module doc) and [`apply`]s them to the calling thread.
+pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
+    let mut rt = exp.realtime_for(role);
+    let fifo = rt.priority.unwrap_or(0);
+    let spin = if fifo > 0 {
+        never_sleeps(exp, role)
+    } else {
+        None
+    };
+    if spin.is_some() {
+        rt.priority = Some(0);
+    }
+    let mut report = apply(&rt, role.name());
+    if let Some(why) = spin {
+        report.requested.priority = fifo;
+        report.refuse(
+            "priority",
+            format!(
+                "{why}: at SCHED_FIFO it would hit the kernel's RT throttling; runs at normal priority"
+            ),
+        );
+    }
+    report
+}
+
+/// Why `role`'s wait in this run never sleeps, if it does not.
+fn never_sleeps(exp: &Experiment, role: RtRole) -> Option<String> {
+    let period_ns = (exp.period_s() * 1e9) as u64;
+    let waits_on_peer = role == RtRole::Scheduler || exp.mode == Mode::Lockstep;
+    if !waits_on_peer {
+        // The real-time driver sleeps on the clock and spins only the last CLOCK_SPIN_NS.
+        return (CLOCK_SPIN_NS >= period_ns).then(|| {
+            format!(
+                "the driver's clock spins the last {} µs of every tick, the whole {} µs period",
+                CLOCK_SPIN_NS / 1000,
+                period_ns / 1000
+            )
+        });
+    }
+    match exp.wait {
+        WaitStrategy::Spin => Some("wait: Spin never sleeps".to_string()),
+        WaitStrategy::SpinThenWait { .. } if exp.mode == Mode::Lockstep => Some(
+            "wait: SpinThenWait in lockstep never sleeps (the peer answers within the spin)"
+                .to_string(),
+        ),
+        WaitStrategy::SpinThenWait { spin_us } if u64::from(spin_us) * 1000 >= period_ns => {
+            Some(format!(
+                "wait: SpinThenWait spins {spin_us} µs, the whole {} µs period",
+                period_ns / 1000
+            ))
+        }
+        _ => None,
+    }
+}
+
+/// Applies `rt` to the calling thread (`mlockall` to the process); `None` and zero fields are
+/// left alone. `what` names the process in the report.
+pub fn apply(rt: &ProcessRt, what: &str) -> RtReport {
+    let start = std::time::Instant::now();
+    let mut r = RtReport {
+        process: what.to_string(),
+        requested: RtSettings {
+            priority: rt.priority.unwrap_or(0),
+            cpus: rt.cpus.clone(),
+            lock_memory: rt.lock_memory.unwrap_or(false),
+            timer_slack_ns: rt.timer_slack_ns.unwrap_or(0),
+        },
+        ..Default::default()
+    };
+    let req = r.requested.clone();
+    if !req.cpus.is_empty() {
+        match os::set_affinity(&req.cpus) {
+            Ok(()) => r.applied.cpus = req.cpus.clone(),
+            Err(why) => r.refuse("cpus", why),
+        }
+    }
+    if req.lock_memory {
+        match os::lock_memory() {
+            Ok(()) => r.applied.lock_memory = true,
+            Err(why) => r.refuse("lock_memory", why),
+        }
+        // Also when locking was refused: faulted in now rather than on the loop.
+        prefault_stack();
+        r.prefaulted_bytes = STACK_RESERVE as u64;
+    }
+    if req.timer_slack_ns > 0 {
+        match os::set_timer_slack(req.timer_slack_ns) {
+            Ok(()) => r.applied.timer_slack_ns = req.timer_slack_ns,
+            Err(why) => r.refuse("timer_slack_ns", why),
+        }
+    }
+    if req.priority > 0 {
+        match os::set_fifo(req.priority) {
+            Ok(()) => r.applied.priority = req.priority,
+            Err(why) => r.refuse("priority", why),
+        }
+    }
+    r.setup_ms = start.elapsed().as_secs_f64() * 1e3;
+    r
+}
+
+/// Writes [`STACK_RESERVE`] bytes of this thread's stack below the caller's frame.
+#[inline(never)]
+fn prefault_stack() {
+    let mut reserve = [0u8; STACK_RESERVE];
+    // black_box keeps the writes: the compiler cannot prove nothing reads them.
+    std::hint::black_box(&mut reserve);
+}
+
+#[path = "realtime_os.rs"]
+mod os;
+
+#[cfg(test)]
+#[path = "realtime_tests.rs"]
+mod tests;

@@ -1,0 +1,113 @@
+//! The system calls behind [`super::apply`], each returning the OS's refusal as text that
+//! names the limit involved (errno text, the rlimit, the CPUs available).
+
+use std::io;
+
+/// The text of the last OS error (`Operation not permitted (os error 1)`).
+fn last_error() -> String {
+    io::Error::last_os_error().to_string()
+}
+
+/// A soft rlimit as text (`unlimited` or the number).
+fn rlimit(resource: libc::__rlimit_resource_t) -> String {
+    let mut l = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: `l` is a valid out-pointer for getrlimit.
+    if unsafe { libc::getrlimit(resource, &mut l) } != 0 {
+        return "unknown".to_string();
+    }
+    if l.rlim_cur == libc::RLIM_INFINITY {
+        "unlimited".to_string()
+    } else {
+        l.rlim_cur.to_string()
+    }
+}
+
+/// The CPUs the calling thread may run on, as `0-1` or `0,2,5`.
+fn allowed_cpus() -> String {
+    // SAFETY: cpu_set_t is plain data; all zeroes is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: pid 0 is this thread; the size matches `set`.
+    if unsafe { libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) } != 0 {
+        return "unknown".to_string();
+    }
+    let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: `cpu` is below CPU_SETSIZE, inside `set`.
+        .filter(|&cpu| unsafe { libc::CPU_ISSET(cpu, &set) })
+        .collect();
+    let contiguous = cpus.windows(2).all(|w| w[1] == w[0] + 1);
+    match (cpus.first(), cpus.last()) {
+        (Some(a), Some(b)) if contiguous && a != b => format!("{a}-{b}"),
+        _ => cpus
+            .iter()
+            .map(usize::to_string)
+            .collect::<Vec<_>>()
+            .join(","),
+    }
+}
+
+/// Pins the calling thread to `cpus` (each below `CPU_SETSIZE`, checked by the config).
+pub(super) fn set_affinity(cpus: &[usize]) -> Result<(), String> {
+    // SAFETY: cpu_set_t is plain data; all zeroes is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &cpu in cpus {
+        if cpu >= libc::CPU_SETSIZE as usize {
+            return Err(format!("CPU {cpu} is beyond CPU_SETSIZE"));
+        }
+        // SAFETY: `cpu` is below CPU_SETSIZE, inside `set`.
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+    }
+    let before = allowed_cpus();
+    // SAFETY: pid 0 is this thread; the size matches `set`.
+    if unsafe { libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set) } != 0 {
+        return Err(format!(
+            "{} (CPUs {cpus:?} requested; this thread may run on CPUs {before})",
+            last_error()
+        ));
+    }
+    Ok(())
+}
+
+/// `mlockall(MCL_CURRENT | MCL_FUTURE)`: every page mapped now is faulted in and locked, and so
+/// is every page mapped later (the transport's segments of a peer that connects later).
+pub(super) fn lock_memory() -> Result<(), String> {
+    // SAFETY: mlockall takes flags only.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        return Err(format!(
+            "{} (RLIMIT_MEMLOCK {} bytes; locking everything needs CAP_IPC_LOCK or a limit above the process's size)",
+            last_error(),
+            rlimit(libc::RLIMIT_MEMLOCK)
+        ));
+    }
+    Ok(())
+}
+
+/// Sets the calling thread's timer slack [ns] (no privilege needed; SCHED_FIFO threads get
+/// none from the kernel anyway, so this matters when FIFO is refused).
+pub(super) fn set_timer_slack(ns: u64) -> Result<(), String> {
+    // SAFETY: PR_SET_TIMERSLACK takes an unsigned long and affects only this thread.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) } != 0 {
+        return Err(last_error());
+    }
+    Ok(())
+}
+
+/// Switches the calling thread to SCHED_FIFO at `priority`, reset on fork so a process or
+/// thread started from it later does not inherit real-time priority.
+pub(super) fn set_fifo(priority: u8) -> Result<(), String> {
+    let param = libc::sched_param {
+        sched_priority: libc::c_int::from(priority),
+    };
+    let policy = libc::SCHED_FIFO | libc::SCHED_RESET_ON_FORK;
+    // SAFETY: pid 0 is the calling thread on Linux; `param` is a valid sched_param.
+    if unsafe { libc::sched_setscheduler(0, policy, &param) } != 0 {
+        return Err(format!(
+            "{} (RLIMIT_RTPRIO {}; SCHED_FIFO {priority} needs CAP_SYS_NICE or RLIMIT_RTPRIO >= {priority})",
+            last_error(),
+            rlimit(libc::RLIMIT_RTPRIO)
+        ));
+    }
+    Ok(())
+}

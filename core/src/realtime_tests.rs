@@ -1,0 +1,76 @@
+//! `apply` on threads of the test process: what is reported as applied is in force, and a
+//! refusal names the option with the OS's reason. (SCHED_FIFO and `mlockall` on a running
+//! scheduler and driver are checked end to end in tests/tests/rt_options.rs.)
+
+use super::*;
+use crate::config::{ProcessRt, RealtimeConfig};
+
+/// Runs `f` on a thread of its own, so thread settings do not leak into other tests.
+fn on_thread<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
+    std::thread::spawn(f).join().expect("test thread")
+}
+
+fn timer_slack() -> u64 {
+    // SAFETY: PR_GET_TIMERSLACK takes no arguments and returns this thread's slack.
+    unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) as u64 }
+}
+
+#[test]
+fn nothing_requested_applies_and_reports_nothing() {
+    let r = on_thread(|| apply(&ProcessRt::default(), "scheduler"));
+    assert_eq!(r.process, "scheduler");
+    assert!(!r.used(), "{r:?}");
+    assert!(r.applied.is_empty() && r.refused.is_empty(), "{r:?}");
+    let off = RealtimeConfig::off();
+    let r = on_thread(move || apply(&off.driver, "driver"));
+    assert!(!r.used(), "off() applies nothing: {r:?}");
+}
+
+#[test]
+fn an_applied_timer_slack_is_in_force_on_the_thread() {
+    let rt = ProcessRt {
+        timer_slack_ns: Some(1234),
+        ..Default::default()
+    };
+    let (r, slack) = on_thread(move || (apply(&rt, "driver"), timer_slack()));
+    assert_eq!(r.applied.timer_slack_ns, 1234, "{r:?}");
+    assert_eq!(slack, 1234);
+    assert!(r.refused.is_empty(), "{r:?}");
+}
+
+#[test]
+fn an_impossible_cpu_is_refused_with_the_os_reason_and_the_rest_still_applies() {
+    let rt = ProcessRt {
+        cpus: vec![1000],
+        timer_slack_ns: Some(777),
+        ..Default::default()
+    };
+    let (r, slack) = on_thread(move || (apply(&rt, "scheduler"), timer_slack()));
+    assert_eq!(r.requested.cpus, [1000]);
+    assert!(r.applied.cpus.is_empty(), "{r:?}");
+    assert_eq!(r.refused.len(), 1, "{r:?}");
+    let why = &r.refused[0];
+    assert_eq!(why.option, "cpus");
+    assert!(
+        why.reason.contains("Invalid argument") && why.reason.contains("may run on CPUs"),
+        "{why:?}"
+    );
+    assert_eq!((r.applied.timer_slack_ns, slack), (777, 777));
+}
+
+#[test]
+fn the_allowed_cpu_set_is_written_as_a_range_or_a_list() {
+    let text = on_thread(os_allowed);
+    assert!(!text.is_empty() && text != "unknown", "{text}");
+    assert!(
+        text.chars().all(|c| c.is_ascii_digit() || c == '-' || c == ','),
+        "{text}"
+    );
+}
+
+fn os_allowed() -> String {
+    // A refusal's text carries the allowed set after "may run on CPUs ".
+    let err = os::set_affinity(&[1001]).unwrap_err();
+    let tail = err.rsplit("may run on CPUs ").next().unwrap_or_default();
+    tail.trim_end_matches(')').to_string()
+}
