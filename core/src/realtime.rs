@@ -77,6 +77,32 @@ impl RtReport {
         !self.requested.is_empty() || !self.refused.is_empty()
     }
 
+    /// One line for people: what is in force, then each refusal with its reason, e.g.
+    /// `SCHED_FIFO 80, CPUs [1], memory locked, timer slack 1 ns; refused: ...`.
+    pub fn describe(&self) -> String {
+        let a = &self.applied;
+        let mut parts = Vec::new();
+        if a.priority > 0 {
+            parts.push(format!("SCHED_FIFO {}", a.priority));
+        } else {
+            parts.push("normal priority".to_string());
+        }
+        if !a.cpus.is_empty() {
+            parts.push(format!("CPUs {:?}", a.cpus));
+        }
+        if a.lock_memory {
+            parts.push(format!("memory locked ({:.1} ms set-up)", self.setup_ms));
+        }
+        if a.timer_slack_ns > 0 {
+            parts.push(format!("timer slack {} ns", a.timer_slack_ns));
+        }
+        let mut line = parts.join(", ");
+        for r in &self.refused {
+            line.push_str(&format!("; {} REFUSED: {}", r.option, r.reason));
+        }
+        line
+    }
+
     fn refuse(&mut self, option: &str, reason: impl Into<String>) {
         self.refused.push(RtRefusal {
             option: option.to_string(),

@@ -3,6 +3,7 @@
 use crate::launch::RunResult;
 use backdrive_core::config::{Experiment, Mode, Override};
 use backdrive_core::incident::Incident;
+use backdrive_core::realtime::RtReport;
 use backdrive_core::stats::SchedulerSummary;
 use backdrive_plant_sim::PlantSummary;
 use std::path::Path;
@@ -31,6 +32,7 @@ pub fn print_summary(
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
         s.wall_s, r.wall_s
     );
+    print_realtime(&[&s.realtime, &r.plant.realtime]);
     print_changes(s);
     // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
     print_incidents(&r.incidents);
@@ -78,6 +80,13 @@ fn print_loop(s: &SchedulerSummary, p: &PlantSummary, mode: Mode) {
             s.stale_samples,
             p.commands_missed
         );
+    }
+}
+
+/// One line per process whose real-time options were used or refused.
+fn print_realtime(reports: &[&RtReport]) {
+    for r in reports.iter().filter(|r| r.used()) {
+        println!("  real time      {}: {}", r.process, r.describe());
     }
 }
 

@@ -22,6 +22,10 @@ use std::time::Duration;
 /// Lockstep: how often an overdue driver's process is checked.
 pub const LOCKSTEP_CHECK: Duration = Duration::from_millis(40);
 
+/// Real time: longest wait for a driver's first clocked sample after its handshake before it
+/// is declared lost.
+pub const FIRST_TICK_GRACE: Duration = Duration::from_secs(1);
+
 /// Loss and return events kept per run (later ones are counted and reported as one
 /// `incidents_dropped` incident). Preallocated, so the loop never allocates for them: on a
 /// noisy VM at 10 kHz a spurious loss per host stall adds up to several hundred a minute.
@@ -64,6 +68,16 @@ impl DriverWatch {
             (Mode::Realtime, false) => self.period * self.sample_periods,
             (Mode::Lockstep, _) => LOCKSTEP_CHECK,
             (Mode::Realtime, true) => Duration::from_millis(20),
+        }
+    }
+
+    /// [`Self::slice`] before the current driver's first clocked sample: in real time its
+    /// clock starts only after its handshake and its real-time set-up (`mlockall` faults the
+    /// process in, milliseconds; see `realtime.rs`), which is no stall.
+    pub(super) fn slice_until_clocked(&self) -> Duration {
+        match (self.mode, self.lost()) {
+            (Mode::Realtime, false) => FIRST_TICK_GRACE.max(self.slice()),
+            _ => self.slice(),
         }
     }
 
@@ -183,6 +197,9 @@ mod tests {
         assert_eq!(rt.slice(), Duration::from_millis(2));
         let ls = DriverWatch::new(&exp("Lockstep"));
         assert_eq!(ls.slice(), LOCKSTEP_CHECK);
+        // Until the driver's clock runs, its start-up (real-time set-up) is no loss.
+        assert_eq!(rt.slice_until_clocked(), FIRST_TICK_GRACE);
+        assert_eq!(ls.slice_until_clocked(), LOCKSTEP_CHECK);
         assert!(LOCKSTEP_CHECK * 2 < Duration::from_millis(100));
     }
 

@@ -354,7 +354,12 @@ impl Loop<'_> {
             // A handshake sample (cycle 0) after the current driver's cycle 1 comes from a new
             // driver that replaced it before we noticed the loss.
             let fresh_driver = |s: &SensorSample| s.cycle == 0 && l > offset;
-            let got = self.io.sensor.wait_for(self.watch.slice(), |s| {
+            let slice = if self.timing.clocked {
+                self.watch.slice()
+            } else {
+                self.watch.slice_until_clocked()
+            };
+            let got = self.io.sensor.wait_for(slice, |s| {
                 lost || s.cycle + offset > l || fresh_driver(s)
             });
             match got {
