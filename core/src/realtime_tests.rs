@@ -63,7 +63,8 @@ fn the_allowed_cpu_set_is_written_as_a_range_or_a_list() {
     let text = on_thread(os_allowed);
     assert!(!text.is_empty() && text != "unknown", "{text}");
     assert!(
-        text.chars().all(|c| c.is_ascii_digit() || c == '-' || c == ','),
+        text.chars()
+            .all(|c| c.is_ascii_digit() || c == '-' || c == ','),
         "{text}"
     );
 }

@@ -35,6 +35,10 @@ mod watchdog;
 pub use error::ConfigError;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
 pub use overrides::{Override, merge_params};
+pub use realtime::{
+    AUTO_DRIVER_PRIORITY, AUTO_SCHEDULER_PRIORITY, AUTO_TIMER_SLACK_NS, MAX_CPU, MAX_PRIORITY,
+    ProcessRt, RealtimeConfig, RtRole,
+};
 pub use ron_json::{override_value, parse_override_value, ron_to_json};
 pub use schema::{
     Change, ControllerConfig, DEFAULT_BLEND_CYCLES, DEFAULT_STARTUP_TIMEOUT_S, DEFAULT_WAIT,
@@ -42,10 +46,6 @@ pub use schema::{
     ScheduledChange, WaitStrategy,
 };
 pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
-pub use realtime::{
-    AUTO_DRIVER_PRIORITY, AUTO_SCHEDULER_PRIORITY, AUTO_TIMER_SLACK_NS, MAX_CPU, MAX_PRIORITY,
-    ProcessRt, RealtimeConfig, RtRole,
-};
 pub use watchdog::{DEFAULT_COMMAND_PERIODS, WatchdogConfig};
 
 #[cfg(test)]

@@ -23,7 +23,12 @@ fn the_section_reads_plain_values_some_and_none_alike() {
     .unwrap();
     let s = &e.realtime.scheduler;
     assert_eq!(
-        (s.priority, s.cpus.as_slice(), s.lock_memory, s.timer_slack_ns),
+        (
+            s.priority,
+            s.cpus.as_slice(),
+            s.lock_memory,
+            s.timer_slack_ns
+        ),
         (Some(80), &[1][..], Some(true), Some(1))
     );
     let d = &e.realtime.driver;
@@ -65,9 +70,21 @@ fn auto_is_fifo_locked_and_tight_in_real_time_and_nothing_in_lockstep() {
 #[test]
 fn out_of_range_options_are_refused_naming_the_field() {
     for (extra, field, text) in [
-        ("realtime: (scheduler: (priority: 100)),", "realtime.scheduler.priority", "1 to 99"),
-        ("realtime: (driver: (cpus: [1024])),", "realtime.driver.cpus", "CPU 1024"),
-        ("realtime: (driver: (cpus: [0, 1, 0])),", "realtime.driver.cpus[2]", "twice"),
+        (
+            "realtime: (scheduler: (priority: 100)),",
+            "realtime.scheduler.priority",
+            "1 to 99",
+        ),
+        (
+            "realtime: (driver: (cpus: [1024])),",
+            "realtime.driver.cpus",
+            "CPU 1024",
+        ),
+        (
+            "realtime: (driver: (cpus: [0, 1, 0])),",
+            "realtime.driver.cpus[2]",
+            "twice",
+        ),
     ] {
         let err = exp(extra, "Realtime").unwrap_err().to_string();
         assert!(

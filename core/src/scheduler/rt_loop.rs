@@ -114,7 +114,12 @@ impl Timing {
 
     fn prefault(&mut self) {
         let t = self;
-        for h in [&mut t.compute, &mut t.change_compute, &mut t.lateness, &mut t.cycle_time] {
+        for h in [
+            &mut t.compute,
+            &mut t.change_compute,
+            &mut t.lateness,
+            &mut t.cycle_time,
+        ] {
             h.prefault();
         }
     }
@@ -359,9 +364,10 @@ impl Loop<'_> {
             } else {
                 self.watch.slice_until_clocked()
             };
-            let got = self.io.sensor.wait_for(slice, |s| {
-                lost || s.cycle + offset > l || fresh_driver(s)
-            });
+            let got = self
+                .io
+                .sensor
+                .wait_for(slice, |s| lost || s.cycle + offset > l || fresh_driver(s));
             match got {
                 Received::Message(s) => {
                     if !lost && fresh_driver(&s) {

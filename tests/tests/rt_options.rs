@@ -1,0 +1,259 @@
+//! Real-time options with real processes: applied where permitted (the scheduling policy of
+//! the running loop threads read from /proc while the bench runs) and reported, with the OS's
+//! reason, where refused, the run completing either way. These machines run the tests as
+//! root, where SCHED_FIFO and mlockall are permitted: a run that did not get them fails here
+//! loudly rather than skipping.
+
+use backdrive_e2e::{Reaped, TIMEOUT, backdrive, config, instance, realtime_1khz};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+
+/// One bench at a time: the runs of this file hold both cores at SCHED_FIFO.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// `SCHED_FIFO` in /proc/<pid>/task/<tid>/stat.
+const SCHED_FIFO: u32 = 1;
+
+/// A thread as /proc shows it: name, policy (stat field 41), rt_priority (field 40).
+#[derive(Debug, Clone, PartialEq)]
+struct Task {
+    comm: String,
+    policy: u32,
+    rt_priority: u32,
+}
+
+/// The pids of `program`s started for `inst` (its command line has `--instance <inst>`).
+fn pids_of(program: &str, inst: &str) -> Vec<u32> {
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            let raw = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+            let args: Vec<&[u8]> = raw.split(|b| *b == 0).collect();
+            let named = args
+                .first()
+                .is_some_and(|a| a.ends_with(program.as_bytes()));
+            named
+                && args
+                    .windows(2)
+                    .any(|w| w[0] == b"--instance" && w[1] == inst.as_bytes())
+        })
+        .collect()
+}
+
+/// Every thread of `pid` (empty once it has exited).
+fn tasks(pid: u32) -> Vec<Task> {
+    let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .filter_map(|e| {
+            let stat = std::fs::read_to_string(e.path().join("stat")).ok()?;
+            // Fields after the parenthesised name start at field 3 (state).
+            let (head, rest) = stat.rsplit_once(')')?;
+            let comm = head.split_once('(')?.1.to_string();
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            Some(Task {
+                comm,
+                rt_priority: f.get(40 - 3)?.parse().ok()?,
+                policy: f.get(41 - 3)?.parse().ok()?,
+            })
+        })
+        .collect()
+}
+
+/// `VmLck` of `pid` [kB].
+fn locked_kb(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmLck:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// What the test saw of one process while the bench ran.
+#[derive(Debug, Default)]
+struct Seen {
+    fifo: Option<Task>,
+    others: Vec<Task>,
+    locked_kb: u64,
+}
+
+/// Watches `program` of `inst` until one of its threads runs at SCHED_FIFO (or the process
+/// has come and gone, or `limit` passed).
+fn watch(program: &str, inst: &str, limit: Duration) -> Seen {
+    let t = Instant::now();
+    let mut seen = Seen::default();
+    let mut appeared = false;
+    while t.elapsed() < limit {
+        let pids = pids_of(program, inst);
+        if appeared && pids.is_empty() {
+            break; // it ran and exited without a SCHED_FIFO thread
+        }
+        appeared |= !pids.is_empty();
+        for pid in pids {
+            let all = tasks(pid);
+            if let Some(f) = all.iter().find(|t| t.policy == SCHED_FIFO) {
+                seen.fifo = Some(f.clone());
+                seen.others = all.into_iter().filter(|t| t.policy != SCHED_FIFO).collect();
+                seen.locked_kb = locked_kb(pid);
+                return seen;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    seen
+}
+
+/// Starts `backdrive run proposed.ron` at 1 kHz in real time with `extra` options.
+fn start(inst: &str, extra: &[&str]) -> Reaped {
+    let cfg = config("paper/proposed.ron");
+    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", inst];
+    args.extend(realtime_1khz(extra));
+    Reaped::spawn(backdrive(&args))
+}
+
+/// The run's result, after checking it completed.
+fn finish(run: Reaped) -> Value {
+    let out = run.wait(TIMEOUT);
+    assert!(
+        out.status.success(),
+        "run failed: {}\n{}",
+        out.status,
+        out.stderr
+    );
+    let v: Value = serde_json::from_str(out.stdout.trim()).expect("run JSON");
+    v["result"].clone()
+}
+
+#[test]
+fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = instance("rtfifo");
+    // The scheduler's priority is set explicitly (42: no default), the driver's is auto (79).
+    let run = start(
+        &inst,
+        &["--duration", "3", "--set", "realtime.scheduler.priority=42"],
+    );
+    let limit = Duration::from_secs(120);
+    let sched = watch("backdrive-scheduler", &inst, limit);
+    let driver = watch("backdrive-plant-sim", &inst, limit);
+    let r = finish(run);
+    let sched_fifo = sched.fifo.as_ref().unwrap_or_else(|| {
+        panic!(
+            "no scheduler thread ran at SCHED_FIFO (not permitted here?); summary: {}",
+            r["scheduler"]["realtime"]
+        )
+    });
+    assert_eq!(sched_fifo.rt_priority, 42, "{sched:?}");
+    // Only the loop thread: the control thread keeps normal scheduling.
+    assert!(
+        sched.others.iter().any(|t| t.policy == 0),
+        "the control thread should stay SCHED_OTHER: {sched:?}"
+    );
+    let driver_fifo = driver.fifo.as_ref().unwrap_or_else(|| {
+        panic!(
+            "no driver thread ran at SCHED_FIFO; summary: {}",
+            r["plant"]["realtime"]
+        )
+    });
+    assert_eq!(driver_fifo.rt_priority, 79, "{driver:?}");
+    assert!(
+        sched.locked_kb > 0 && driver.locked_kb > 0,
+        "{sched:?} {driver:?}"
+    );
+    // The summaries say the same.
+    let s = &r["scheduler"]["realtime"];
+    assert_eq!(s["applied"]["priority"], 42, "{s}");
+    assert_eq!(s["applied"]["lock_memory"], true, "{s}");
+    assert_eq!(s["refused"], serde_json::json!([]), "{s}");
+    let d = &r["plant"]["realtime"];
+    assert_eq!(d["applied"]["priority"], 79, "{d}");
+    assert_eq!(d["process"], "driver", "{d}");
+    completed(&r, 3000);
+}
+
+/// The driver ticked all `cycles` and neither process was interrupted (the scheduler may
+/// have skipped a few samples: real time on a shared VM).
+fn completed(r: &Value, cycles: u64) {
+    assert_eq!(r["plant"]["cycles"], cycles, "{}", r["plant"]);
+    assert_eq!(r["scheduler"]["interrupted"], false);
+    assert_eq!(r["plant"]["interrupted"], false);
+}
+
+/// The refusal of `option` in report `r`.
+fn refusal<'a>(r: &'a Value, option: &str) -> &'a str {
+    r["refused"]
+        .as_array()
+        .and_then(|a| a.iter().find(|x| x["option"] == option))
+        .and_then(|x| x["reason"].as_str())
+        .unwrap_or_else(|| panic!("no refusal of `{option}` in {r}"))
+}
+
+#[test]
+fn refused_options_are_reported_with_the_reason_and_the_run_completes() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = instance("rtrefuse");
+    // A CPU this machine does not have (the OS refuses), and a scheduler that spins (its
+    // FIFO is refused by the spin rule, never applied).
+    let run = start(
+        &inst,
+        &[
+            "--duration",
+            "1",
+            "--set",
+            "realtime.driver.cpus=[1000]",
+            "--set",
+            "wait=Spin",
+        ],
+    );
+    let r = finish(run);
+    let d = &r["plant"]["realtime"];
+    let why = refusal(d, "cpus");
+    assert!(
+        why.contains("Invalid argument") && why.contains("[1000]"),
+        "{why}"
+    );
+    assert_eq!(d["applied"]["cpus"], serde_json::json!([]), "{d}");
+    assert_eq!(d["applied"]["priority"], 79, "the rest still applies: {d}");
+    let s = &r["scheduler"]["realtime"];
+    let why = refusal(s, "priority");
+    assert!(why.contains("Spin") && why.contains("throttling"), "{why}");
+    assert_eq!(s["requested"]["priority"], 80, "{s}");
+    assert_eq!(s["applied"]["priority"], 0, "{s}");
+    completed(&r, 1000);
+}
+
+#[test]
+fn lockstep_applies_nothing_by_default_and_the_text_summary_names_refusals() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = config("paper/proposed.ron");
+    let text = |extra: &[&str]| {
+        let inst = instance("rtls");
+        let mut args = vec!["run", cfg.to_str().unwrap(), "--instance", &inst];
+        args.extend_from_slice(extra);
+        let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+        assert!(out.status.success(), "{}", out.stderr);
+        out.stdout
+    };
+    let plain = text(&[]);
+    assert!(!plain.contains("real time"), "lockstep default: {plain}");
+    let refused = text(&["--set", "realtime.scheduler.cpus=[1000]"]);
+    let line = refused
+        .lines()
+        .find(|l| l.contains("real time") && l.contains("scheduler:"))
+        .unwrap_or_else(|| panic!("no real-time line: {refused}"));
+    assert!(
+        line.contains("normal priority") && line.contains("cpus REFUSED: Invalid argument"),
+        "{line}"
+    );
+    assert!(
+        !refused
+            .lines()
+            .any(|l| l.contains("real time") && l.contains("driver:")),
+        "the driver had nothing to apply: {refused}"
+    );
+}
