@@ -51,8 +51,8 @@ pub trait Backend {
     fn advance(&mut self, dt: f64);
 }
 
-/// How a driver run ended.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// How a driver run ended (also the JSON summary of drivers without a report of their own).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DriverReport {
     /// Commands applied.
     pub cycles: u64,

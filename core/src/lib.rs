@@ -16,6 +16,7 @@ pub mod control;
 pub mod driver;
 pub mod incident;
 pub mod loader;
+pub mod passthrough;
 pub mod plugin_file;
 pub mod rtcheck;
 pub mod scheduler;

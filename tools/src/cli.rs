@@ -186,6 +186,10 @@ pub struct RunArgs {
     /// Instance name (service namespace); default from the config, else unique per run.
     #[arg(long)]
     pub instance: Option<String>,
+    /// What drives the bench: the plant simulator, or the pass-through driver (each command
+    /// echoed into the next sample, no physics: the middleware's own cost; no plant metrics).
+    #[arg(long, value_parser = ["sim", "passthrough"], default_value = "sim")]
+    pub driver: String,
 }
 
 /// Arguments of the recorder process.

@@ -26,7 +26,11 @@ pub fn print_summary(
         println!("  overrides      {}", o.join(" "));
     }
     println!("  controller     {} ({})", s.controller, s.controller_path);
-    print_loop(s, &r.plant, exp.mode);
+    if r.plant.is_none() {
+        // Only the simulator has plant metrics; say which driver ran instead of inventing them.
+        println!("  driver         {} (no plant metrics)", r.driver);
+    }
+    print_loop(s, r.commands_missed(), exp.mode);
     println!(
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
         s.wall_s, r.wall_s
@@ -34,7 +38,9 @@ pub fn print_summary(
     print_changes(s);
     // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
     print_incidents(&r.incidents);
-    print_plant(&r.plant);
+    if let Some(p) = &r.plant {
+        print_plant(p);
+    }
     if let Some(t) = trace {
         println!("  trace          {}", t.display());
     }
@@ -52,7 +58,7 @@ pub fn print_summary(
 }
 
 /// Rate, cycles and timing of the loop; lateness only in real time.
-fn print_loop(s: &SchedulerSummary, p: &PlantSummary, mode: Mode) {
+fn print_loop(s: &SchedulerSummary, commands_missed: Option<u64>, mode: Mode) {
     println!(
         "  loop           {:.0} Hz {}, {} cycles, {} missed deadlines{}",
         s.rate_hz,
@@ -70,13 +76,11 @@ fn print_loop(s: &SchedulerSummary, p: &PlantSummary, mode: Mode) {
         s.cycle_time.p50_us, s.cycle_time.p99_us, s.cycle_time.max_us
     );
     if mode == Mode::Realtime {
+        let missed =
+            commands_missed.map_or(String::new(), |m| format!(", driver missed {m} commands"));
         println!(
-            "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}, plant missed {} commands",
-            s.lateness.p50_us,
-            s.lateness.p99_us,
-            s.lateness.max_us,
-            s.stale_samples,
-            p.commands_missed
+            "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}{missed}",
+            s.lateness.p50_us, s.lateness.p99_us, s.lateness.max_us, s.stale_samples,
         );
     }
 }

@@ -3,7 +3,7 @@
 
 use crate::cli::RunArgs;
 use crate::experiment::{load_experiment, preflight};
-use crate::launch::{LaunchOptions, RunResult, launch, stop_flag};
+use crate::launch::{Driver, LaunchOptions, RunResult, launch, stop_flag};
 use crate::paper::analysis::{Metrics, Trace};
 use crate::paper::{Method, write_figures, write_metrics};
 use crate::summary::print_summary;
@@ -46,6 +46,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
         forward_stderr: false,
         record,
+        driver: match a.driver.as_str() {
+            "passthrough" => Driver::PassThrough,
+            _ => Driver::PlantSim,
+        },
         ..Default::default()
     };
     let stop = stop_flag();
@@ -62,7 +66,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         eprintln!("warning: recording {}: {p}", rec.file.display());
         return Ok(3);
     }
-    Ok(if r.scheduler.interrupted || r.plant.interrupted {
+    Ok(if r.scheduler.interrupted || r.driver_interrupted() {
         130
     } else if r.scheduler.final_faulted {
         eprintln!(

@@ -12,6 +12,7 @@ mod supervise;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
+use backdrive_core::driver::DriverReport;
 use backdrive_core::incident::{Incident, merge};
 use backdrive_core::stats::SchedulerSummary;
 use backdrive_core::transport::Role;
@@ -29,10 +30,17 @@ use std::time::{Duration, Instant};
 pub struct RunResult {
     /// Instance name used.
     pub instance: String,
+    /// Which driver ran ([`Driver::name`]).
+    pub driver: &'static str,
     /// Scheduler's summary.
     pub scheduler: SchedulerSummary,
-    /// Plant simulator's summary.
-    pub plant: PlantSummary,
+    /// Plant simulator's summary; only when the simulator drove the bench (no other driver
+    /// has plant metrics, and none are made up).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plant: Option<PlantSummary>,
+    /// The driver's own report, for a driver without a plant summary (pass-through).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub driver_report: Option<DriverReport>,
     /// Wall time of the whole run including process start [s].
     pub wall_s: f64,
     /// The recording, if one was made, and how the recorder ended.
@@ -41,6 +49,20 @@ pub struct RunResult {
     pub incidents: Vec<Incident>,
     /// Times the driver was restarted.
     pub driver_restarts: u32,
+}
+
+impl RunResult {
+    /// Periods in which the driver got no fresh command (real time), if the driver reported it.
+    pub fn commands_missed(&self) -> Option<u64> {
+        let plant = self.plant.as_ref().map(|p| p.commands_missed);
+        plant.or(self.driver_report.as_ref().map(|r| r.commands_missed))
+    }
+
+    /// The driver was stopped by a signal before the end.
+    pub fn driver_interrupted(&self) -> bool {
+        self.plant.as_ref().is_some_and(|p| p.interrupted)
+            || self.driver_report.as_ref().is_some_and(|r| r.interrupted)
+    }
 }
 
 /// How a recording went.
@@ -77,6 +99,9 @@ pub enum Driver {
     /// The plant simulator.
     #[default]
     PlantSim,
+    /// The pass-through driver (`backdrive-passthrough`): each command echoed into the next
+    /// sample, no physics, to measure the middleware alone.
+    PassThrough,
     /// Recorded sensor samples, cycle by cycle (`backdrive replay`).
     Replay {
         /// The recording.
@@ -90,6 +115,17 @@ pub enum Driver {
 /// the command exits with 130. Everything started was stopped and cleaned up.
 #[derive(Debug)]
 pub struct Interrupted(pub &'static str);
+
+impl Driver {
+    /// The name in results and summaries: `sim`, `passthrough` or `replay`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::PlantSim => "sim",
+            Self::PassThrough => "passthrough",
+            Self::Replay { .. } => "replay",
+        }
+    }
+}
 
 impl std::fmt::Display for Interrupted {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -141,10 +177,10 @@ pub fn launch(
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
-    let plant_json = dir.join("plant.json");
+    let driver_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
     let sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
-    let (driver_name, plant_cmd) = driver_command(&cfg, instance, &plant_json, opts)?;
+    let (driver_name, driver_cmd) = driver_command(&cfg, instance, &driver_json, opts)?;
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
     let mut recorder = match &opts.record {
         Some(file) => Some(start_recorder(
@@ -160,19 +196,19 @@ pub fn launch(
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
-        Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
+        Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
     ];
     let mut respawn = |attempt: u32, duration_s: f64| {
         respawn_driver(exp, instance, opts, dir, attempt, duration_s)
     };
-    let restartable = matches!(opts.driver, Driver::PlantSim);
+    let restartable = matches!(opts.driver, Driver::PlantSim | Driver::PassThrough);
     let bench = supervise::Bench::new(
         exp,
         procs,
         recorder.as_mut(),
         &monitor,
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
-        plant_json.clone(),
+        driver_json.clone(),
     );
     let (mut procs, sup) = bench.run(stop);
     if let Some((0, _)) = sup.failure {
@@ -207,11 +243,13 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
-    let (scheduler, plant, incidents) = read_results(&sched_json, opts, &sup)?;
+    let (scheduler, plant, driver_report, incidents) = read_results(&sched_json, opts, &sup)?;
     Ok(RunResult {
         instance: instance.to_string(),
+        driver: opts.driver.name(),
         scheduler,
         plant,
+        driver_report,
         wall_s: started.elapsed().as_secs_f64(),
         recording,
         incidents,
@@ -219,24 +257,37 @@ pub fn launch(
     })
 }
 
-/// The children's summaries of a run that ended normally, and every process's incidents
-/// merged by cycle.
+/// The children's summaries of a run that ended normally (the scheduler's, the plant's or
+/// the driver's report), and every process's incidents merged by cycle.
+type Results = (
+    SchedulerSummary,
+    Option<PlantSummary>,
+    Option<DriverReport>,
+    Vec<Incident>,
+);
+
 fn read_results(
     sched_json: &Path,
     opts: &LaunchOptions,
     sup: &supervise::Supervised,
-) -> anyhow::Result<(SchedulerSummary, PlantSummary, Vec<Incident>)> {
+) -> anyhow::Result<Results> {
     let scheduler: SchedulerSummary = read_json(sched_json)?;
-    let (plant, plant_incidents) = match opts.driver {
-        Driver::PlantSim => read_plants(&sup.driver_summaries)?,
-        Driver::Replay { .. } => (PlantSummary::default(), Vec::new()),
+    let files = &sup.driver_summaries;
+    let (plant, report) = match opts.driver {
+        Driver::PlantSim => (Some(read_last_driver(files)?), None),
+        Driver::PassThrough => (None, Some(read_last_driver(files)?)),
+        Driver::Replay { .. } => (None, None),
+    };
+    let driver_incidents = match opts.driver {
+        Driver::Replay { .. } => Vec::new(),
+        _ => read_driver_incidents(files),
     };
     let incidents = merge([
         sup.incidents.clone(),
         scheduler.incidents.clone(),
-        plant_incidents,
+        driver_incidents,
     ]);
-    Ok((scheduler, plant, incidents))
+    Ok((scheduler, plant, report, incidents))
 }
 
 /// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it
@@ -300,6 +351,16 @@ fn driver_command(
                 }
             }
             ("plant-sim", c)
+        }
+        Driver::PassThrough => {
+            if opts.trace.is_some() {
+                bail!(
+                    "the pass-through driver has no plant, so it writes no trace (drop --trace/--out, or use --driver sim)"
+                );
+            }
+            let mut c = peer_command("backdrive-passthrough", cfg, instance)?;
+            c.arg("--summary").arg(summary);
+            ("passthrough", c)
         }
         Driver::Replay {
             recording,
@@ -420,37 +481,40 @@ fn failure_message(
     if !other.is_empty() && !sup.interrupted {
         text.push_str(&format!("\n{} said: {}", procs[1 - i].name, other));
     }
-    if let Ok((_, incidents)) = read_plants(&sup.driver_summaries) {
-        for inc in &incidents {
-            text.push_str(&format!(
-                "\n{} at cycle {}: {}",
-                inc.process, inc.cycle, inc.detail
-            ));
-        }
+    for inc in &read_driver_incidents(&sup.driver_summaries) {
+        text.push_str(&format!(
+            "\n{} at cycle {}: {}",
+            inc.process, inc.cycle, inc.detail
+        ));
     }
     text
 }
 
-/// The last driver's summary, and the incidents of every driver that wrote one, their cycles
-/// moved onto the scheduler's numbering (a restarted driver counts from 0).
-fn read_plants(files: &[(PathBuf, u64)]) -> anyhow::Result<(PlantSummary, Vec<Incident>)> {
-    let mut incidents = Vec::new();
-    let mut last = None;
-    for (i, (f, offset)) in files.iter().enumerate() {
-        let s = if i + 1 == files.len() {
-            read_json::<PlantSummary>(f)?
-        } else if let Ok(s) = read_json::<PlantSummary>(f) {
-            s
-        } else {
-            continue; // killed: it wrote nothing
-        };
-        incidents.extend(s.incidents.iter().cloned().map(|mut inc| {
-            inc.cycle += offset;
-            inc
-        }));
-        last = Some(s);
+/// The summary of the last driver that ran (a plant summary or a driver report).
+fn read_last_driver<T: serde::de::DeserializeOwned>(files: &[(PathBuf, u64)]) -> anyhow::Result<T> {
+    let (f, _) = files.last().context("no driver ran")?;
+    read_json(f)
+}
+
+/// The incidents of every driver that wrote a summary, their cycles moved onto the scheduler's
+/// numbering (a restarted driver counts from 0). Every driver's summary has `incidents`.
+fn read_driver_incidents(files: &[(PathBuf, u64)]) -> Vec<Incident> {
+    #[derive(serde::Deserialize)]
+    struct Incidents {
+        #[serde(default)]
+        incidents: Vec<Incident>,
     }
-    Ok((last.unwrap_or_default(), incidents))
+    let mut out = Vec::new();
+    for (f, offset) in files {
+        // A killed driver wrote nothing.
+        if let Ok(s) = read_json::<Incidents>(f) {
+            out.extend(s.incidents.into_iter().map(|mut inc| {
+                inc.cycle += offset;
+                inc
+            }));
+        }
+    }
+    out
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
