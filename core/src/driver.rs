@@ -65,6 +65,7 @@ pub struct DriverReport {
     /// Incidents beyond the preallocated room, not kept.
     pub incidents_dropped: u64,
     /// Real-time options of the driver's loop thread (applied after the handshake).
+    #[serde(default)]
     pub realtime: crate::realtime::RtReport,
 }
 

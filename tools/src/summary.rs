@@ -36,7 +36,11 @@ pub fn print_summary(
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
         s.wall_s, r.wall_s
     );
-    print_realtime(&[&s.realtime, &r.plant.realtime]);
+    let driver_rt = r.plant.as_ref().map(|p| &p.realtime);
+    print_realtime(
+        std::iter::once(&s.realtime)
+            .chain(driver_rt.or(r.driver_report.as_ref().map(|d| &d.realtime))),
+    );
     print_changes(s);
     // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
     print_incidents(&r.incidents);
@@ -88,8 +92,8 @@ fn print_loop(s: &SchedulerSummary, commands_missed: Option<u64>, mode: Mode) {
 }
 
 /// One line per process whose real-time options were used or refused.
-fn print_realtime(reports: &[&RtReport]) {
-    for r in reports.iter().filter(|r| r.used()) {
+fn print_realtime<'a>(reports: impl Iterator<Item = &'a RtReport>) {
+    for r in reports.filter(|r| r.used()) {
         println!("  real time      {}: {}", r.process, r.describe());
     }
 }
