@@ -142,25 +142,19 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     let sched = watch("backdrive-scheduler", &inst, limit);
     let driver = watch("backdrive-plant-sim", &inst, limit);
     let r = finish(run);
-    let sched_fifo = sched.fifo.as_ref().unwrap_or_else(|| {
-        panic!(
-            "no scheduler thread ran at SCHED_FIFO (not permitted here?); summary: {}",
-            r["scheduler"]["realtime"]
-        )
-    });
-    assert_eq!(sched_fifo.rt_priority, 42, "{sched:?}");
+    let fifo_priority = |seen: &Seen, report: &Value| {
+        let t = seen.fifo.as_ref().unwrap_or_else(|| {
+            panic!("no thread ran at SCHED_FIFO (not permitted here?): {seen:?}; report: {report}")
+        });
+        t.rt_priority
+    };
+    assert_eq!(fifo_priority(&sched, &r["scheduler"]["realtime"]), 42);
+    assert_eq!(fifo_priority(&driver, &r["plant"]["realtime"]), 79);
     // Only the loop thread: the control thread keeps normal scheduling.
     assert!(
         sched.others.iter().any(|t| t.policy == 0),
         "the control thread should stay SCHED_OTHER: {sched:?}"
     );
-    let driver_fifo = driver.fifo.as_ref().unwrap_or_else(|| {
-        panic!(
-            "no driver thread ran at SCHED_FIFO; summary: {}",
-            r["plant"]["realtime"]
-        )
-    });
-    assert_eq!(driver_fifo.rt_priority, 79, "{driver:?}");
     assert!(
         sched.locked_kb > 0 && driver.locked_kb > 0,
         "{sched:?} {driver:?}"
