@@ -130,3 +130,14 @@ fn overrides_set_single_options_and_are_validated() {
         assert_eq!((p.priority, p.lock_memory), (Some(0), Some(false)));
     }
 }
+
+#[test]
+fn the_example_config_spells_out_what_auto_gives_in_real_time() {
+    let text = include_str!("../../../configs/examples/realtime.ron");
+    let e = Experiment::from_ron_str(text, "realtime.ron").unwrap();
+    let mut auto = e.clone();
+    auto.realtime = RealtimeConfig::default();
+    for role in [RtRole::Scheduler, RtRole::Driver] {
+        assert_eq!(e.realtime_for(role), auto.realtime_for(role), "{role:?}");
+    }
+}
