@@ -1,5 +1,5 @@
 //! backdrive core: the runtime of a bench — transport, driver protocol, control protocol,
-//! scheduler, generic experiment config, statistics and incidents.
+//! scheduler, generic experiment config, real-time options, statistics and incidents.
 //!
 //! Every process of a bench (scheduler, plant simulator, hardware drivers, tools) links it.
 //! It may depend on `backdrive-sdk` (sample types, plug-in ABI, blocks; re-exported here as

@@ -3,7 +3,7 @@
 //! scheduler and driver are checked end to end in tests/tests/rt_options.rs.)
 
 use super::*;
-use crate::config::{ProcessRt, RealtimeConfig};
+use crate::config::{Experiment, ProcessRt, RealtimeConfig, RtRole};
 
 /// Runs `f` on a thread of its own, so thread settings do not leak into other tests.
 fn on_thread<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
@@ -74,4 +74,67 @@ fn os_allowed() -> String {
     let err = os::set_affinity(&[1001]).unwrap_err();
     let tail = err.rsplit("may run on CPUs ").next().unwrap_or_default();
     tail.trim_end_matches(')').to_string()
+}
+
+fn exp_with(mode: &str, wait: &str, rate_hz: f64) -> Experiment {
+    let text = format!(
+        "(rate_hz: {rate_hz:?}, mode: {mode}, duration_s: 1.0, wait: {wait}, \
+         controller: (plugin: \"none\"))"
+    );
+    Experiment::from_ron_str(&text, "t.ron").unwrap()
+}
+
+#[test]
+fn only_waits_that_sleep_may_take_sched_fifo() {
+    let stw = "SpinThenWait(spin_us: 20)";
+    for (mode, wait, rate, role, refused) in [
+        ("Realtime", stw, 10_000.0, RtRole::Scheduler, false),
+        ("Realtime", "Event", 10_000.0, RtRole::Scheduler, false),
+        ("Realtime", "Spin", 1_000.0, RtRole::Scheduler, true),
+        (
+            "Realtime",
+            "SpinThenWait(spin_us: 100)",
+            10_000.0,
+            RtRole::Scheduler,
+            true,
+        ),
+        ("Lockstep", stw, 10_000.0, RtRole::Scheduler, true),
+        ("Lockstep", stw, 10_000.0, RtRole::Driver, true),
+        ("Lockstep", "Event", 10_000.0, RtRole::Driver, false),
+        // The real-time driver sleeps on its clock whatever the wait, up to 10 kHz...
+        ("Realtime", "Spin", 10_000.0, RtRole::Driver, false),
+        // ...above which its 50 µs clock spin is the whole period.
+        ("Realtime", stw, 20_000.0, RtRole::Driver, true),
+    ] {
+        let why = never_sleeps(&exp_with(mode, wait, rate), role);
+        assert_eq!(
+            why.is_some(),
+            refused,
+            "{mode} {wait} {rate} {role:?}: {why:?}"
+        );
+    }
+}
+
+#[test]
+fn a_spinning_scheduler_reports_its_fifo_refused_and_runs_at_normal_priority() {
+    let mut e = exp_with("Realtime", "Spin", 1_000.0);
+    // Only the priority is asked for, so the test thread changes nothing else.
+    e.realtime.scheduler = ProcessRt {
+        priority: Some(60),
+        lock_memory: Some(false),
+        timer_slack_ns: Some(0),
+        ..Default::default()
+    };
+    let r = on_thread(move || apply_for(&e, RtRole::Scheduler));
+    assert_eq!((r.requested.priority, r.applied.priority), (60, 0), "{r:?}");
+    assert_eq!(r.refused.len(), 1, "{r:?}");
+    assert_eq!(r.refused[0].option, "priority");
+    assert!(
+        r.refused[0].reason.contains("wait: Spin never sleeps"),
+        "{r:?}"
+    );
+    assert!(
+        r.describe()
+            .contains("normal priority; priority REFUSED: wait: Spin")
+    );
 }
