@@ -15,13 +15,16 @@
 //!   so a new scheduler on the same instance is served without restarting the driver
 //!   (`scheduler_back` when fresh commands arrive again).
 //!
+//! Fault injection (`inject:` in the experiment, real time only): with `drop_sample_every: n`
+//! the tick senses every n-th sample but withholds it, so skipped samples can be forced.
+//!
 //! Handshake: the driver republishes sample 0 every 20 ms until a command for cycle 0 arrives,
 //! because a subscriber that connects late misses earlier samples. In lockstep the driver
 //! likewise republishes the awaited sample after [`LOCKSTEP_SILENCE`] without an answer, so a
 //! restarted scheduler picks the bench up where it stopped.
 
 use crate::clock;
-use crate::config::{Experiment, Mode};
+use crate::config::{Experiment, InjectConfig, Mode};
 use crate::incident::{Incident, IncidentKind};
 use crate::sample::{
     ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample,
@@ -115,6 +118,7 @@ pub fn run_driver<B: Backend>(
         period: exp.period_s(),
         timeout_s: exp.startup_timeout_s,
         watchdog: u64::from(exp.watchdog.command_periods),
+        inject: exp.inject,
         events: Vec::with_capacity(MAX_EVENTS),
         last: SensorSample::default(),
         report: DriverReport::default(),
@@ -157,6 +161,7 @@ struct Run<'a, B> {
     period: f64,
     timeout_s: f64,
     watchdog: u64,
+    inject: InjectConfig,
     // Raw incidents (cycle, kind); texts are made after the loop.
     events: Vec<(u64, IncidentKind)>,
     // The last sample published, for lockstep republishing.
@@ -178,14 +183,17 @@ impl<B: Backend> Run<'_, B> {
         if k + 1 == self.n { SENSOR_LAST } else { 0 }
     }
 
-    /// Senses cycle `k` and publishes the sample (and ground truth, if any) with `status`.
-    fn publish_sample(&mut self, k: u64, status: u32) -> Result<(), DriverError> {
+    /// Senses cycle `k` and publishes the sample (and ground truth, if any) with `status`;
+    /// a `withheld` sample (fault injection) is sensed but not published.
+    fn publish_sample(&mut self, k: u64, status: u32, withheld: bool) -> Result<(), DriverError> {
         let (mut s, g) = self.backend.sense(k, k as f64 * self.period);
         s.status |= self.last_flag(k) | status;
         if let Some(g) = g {
             self.ports.publish_truth(g);
         }
-        self.ports.sensor.publish(s)?;
+        if !withheld {
+            self.ports.sensor.publish(s)?;
+        }
         self.last = s;
         Ok(())
     }
@@ -229,7 +237,8 @@ impl<B: Backend> Run<'_, B> {
         let mut cmd = first;
         for k in 0..self.n {
             if k > 0 {
-                match self.await_command(k)? {
+                // The backend numbers its samples (a replay keeps a real-time run's gaps).
+                match self.await_command(self.last.cycle)? {
                     Some(c) => cmd = c,
                     None => {
                         self.report.interrupted = true;
@@ -241,7 +250,7 @@ impl<B: Backend> Run<'_, B> {
             self.backend.advance(self.period);
             self.report.cycles += 1;
             if k + 1 < self.n {
-                self.publish_sample(k + 1, 0)?;
+                self.publish_sample(k + 1, 0, false)?;
             }
         }
         Ok(())
@@ -342,7 +351,7 @@ impl<B: Backend> Run<'_, B> {
             self.report.cycles += 1;
             if k < self.n {
                 let status = if missed { SENSOR_COMMAND_MISSED } else { 0 };
-                self.publish_sample(k, status)?;
+                self.publish_sample(k, status, self.inject.drops_sample(k, self.n))?;
             }
         }
         Ok(())

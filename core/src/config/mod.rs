@@ -23,6 +23,7 @@
 
 mod error;
 mod finite_value;
+mod inject;
 mod load;
 mod overrides;
 mod ron_json;
@@ -32,6 +33,7 @@ mod validate;
 mod watchdog;
 
 pub use error::ConfigError;
+pub use inject::InjectConfig;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
 pub use overrides::{Override, merge_params};
 pub use ron_json::{override_value, parse_override_value, ron_to_json};

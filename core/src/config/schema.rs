@@ -115,6 +115,8 @@ pub struct Experiment {
     pub blend_cycles: u32,
     /// What counts as a controller fault besides an error or panic, and when faults retire it.
     pub faults: FaultConfig,
+    /// Faults the driver injects on purpose (real time only; default off).
+    pub inject: super::InjectConfig,
     /// Controller swaps and parameter changes at given cycles (deterministic, e.g. for replay).
     pub schedule: Vec<ScheduledChange>,
     /// Extra directories searched for plug-ins (before the executable's own directory).
@@ -176,6 +178,7 @@ impl Experiment {
         "fallback",
         "blend_cycles",
         "faults",
+        "inject",
         "schedule",
         "plugin_dirs",
         "outputs",

@@ -27,6 +27,7 @@ impl Serialize for Experiment {
         st.serialize_field("fallback", &self.fallback)?;
         st.serialize_field("blend_cycles", &self.blend_cycles)?;
         st.serialize_field("faults", &self.faults)?;
+        st.serialize_field("inject", &self.inject)?;
         st.serialize_field("schedule", &self.schedule)?;
         st.serialize_field("plugin_dirs", &self.plugin_dirs)?;
         st.serialize_field("outputs", &self.outputs)?;
@@ -105,6 +106,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
             fallback: None,
             blend_cycles: DEFAULT_BLEND_CYCLES,
             faults: Default::default(),
+            inject: Default::default(),
             schedule: Vec::new(),
             plugin_dirs: Vec::new(),
             outputs: Default::default(),
@@ -126,6 +128,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
                 "fallback" => e.fallback = m.next_value()?,
                 "blend_cycles" => e.blend_cycles = m.next_value()?,
                 "faults" => e.faults = m.next_value()?,
+                "inject" => e.inject = m.next_value()?,
                 "schedule" => e.schedule = m.next_value()?,
                 "plugin_dirs" => e.plugin_dirs = m.next_value()?,
                 "outputs" => e.outputs = m.next_value()?,

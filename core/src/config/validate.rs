@@ -68,6 +68,7 @@ impl Experiment {
         self.validate_loop(file)?;
         self.validate_controllers(file)?;
         self.validate_faults(file)?;
+        self.inject.validate(file, self.mode)?;
         self.watchdog.validate(file)?;
         self.validate_schedule(file)
     }

@@ -21,7 +21,12 @@ pub fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
     let loop_skipped: u64 = r.stats.iter().map(|s| s.skipped as u64).sum();
     let (_, truth_missing) = gaps(r.truth.iter().map(|c| c.cycle));
     let (_, stats_missing) = gaps(r.stats.iter().map(|c| c.cycle));
-    let lost = smissing
+    // Nor are samples a driver withheld on purpose (`inject.drop_sample_every`).
+    let withheld = match (r.experiment(), srange) {
+        (Ok(e), Some((a, b))) => e.inject.dropped_between(a, b, e.cycles()),
+        _ => 0,
+    };
+    let lost = smissing.saturating_sub(withheld)
         + truth_missing
         + missing.saturating_sub(loop_skipped)
         + stats_missing.saturating_sub(loop_skipped);

@@ -1,5 +1,10 @@
 //! `backdrive replay`: a recording's sensor samples replayed in lockstep against a controller
 //! (the recorded one with its changes, or another), and the commands compared.
+//!
+//! What is fed is what the recorded controller stepped on ([`recording::stepped`]): every
+//! sample of a lockstep recording; of a real-time one the stepped samples only, in order, with
+//! their cycle numbers, so the scheduler derives the same skipped counts and step contexts and
+//! the recorded controller reproduces its commands bit for bit.
 
 use crate::experiment::preflight;
 use crate::launch::{self, LaunchOptions, RunResult, launch, stop_flag};
@@ -27,11 +32,15 @@ pub fn run(
     }
     let mut exp = rec.experiment()?;
     let recorded_controller = exp.controller.plugin.clone();
-    let n = complete_cycles(&rec);
+    let stepped =
+        recording::stepped(&rec).with_context(|| format!("cannot replay {}", file.display()))?;
+    let n = stepped.cycles();
     if n == 0 {
         anyhow::bail!("{} has no complete cycles to replay", file.display());
     }
     exp.mode = Mode::Lockstep;
+    // Samples a real-time driver withheld are simply not among the stepped ones.
+    exp.inject = Default::default();
     exp.duration_s = n as f64 / exp.rate_hz;
     exp.instance = None;
     // The recorded swaps and parameter changes, at their cycles, unless a controller is given.
@@ -47,11 +56,15 @@ pub fn run(
         "replay (give --params for the controller)",
     )?;
     let (r, replayed) = replay(&exp, file, out.clone())?;
+    let stepped_n = stepped.samples.len();
     let (cycles, first, max, bit_identical) =
-        recording::compare_commands(&rec.command[..n], &replayed);
+        recording::compare_commands(&stepped.commands, &replayed);
     if json {
         let v = serde_json::json!({
             "recording": file,
+            "recording_kind": stepped.kind(),
+            "stepped_samples": stepped_n,
+            "skipped_samples": stepped.skipped(),
             "recorded_controller": recorded_controller,
             "controller": exp.controller.plugin,
             "params": exp.controller.params,
@@ -59,8 +72,8 @@ pub fn run(
             "cycles": cycles,
             "first_difference_cycle": first,
             "max_abs_difference": max,
-            "identical": first.is_none() && cycles == n,
-            "bit_identical": bit_identical && cycles == n,
+            "identical": first.is_none() && cycles == stepped_n,
+            "bit_identical": bit_identical && cycles == stepped_n,
             "out": out,
             "scheduler": r.scheduler,
         });
@@ -72,8 +85,9 @@ pub fn run(
             exp.controller.plugin,
             exp.controller.params
         );
+        println!("  recording          {}", stepped.describe());
         println!(
-            "  cycles             {cycles} (with {} recorded changes applied)",
+            "  cycles             {cycles} compared (with {} recorded changes applied)",
             exp.schedule.len()
         );
         print_verdict(first, max, bit_identical);
@@ -82,16 +96,6 @@ pub fn run(
         }
     }
     Ok(0)
-}
-
-/// The replayable prefix: cycles numbered from 0 without a gap, that also have a command.
-fn complete_cycles(rec: &Recording) -> usize {
-    rec.sensor
-        .iter()
-        .enumerate()
-        .take_while(|(k, s)| s.cycle == *k as u64)
-        .count()
-        .min(rec.command.len())
 }
 
 /// Applies `--config`, `--controller` and `--params`; any of them drops the recorded schedule.
@@ -185,7 +189,6 @@ fn print_verdict(first: Option<u64>, max: f64, bit_identical: bool) {
 mod tests {
     use super::*;
     use backdrive_core::config::{Change, ScheduledChange};
-    use backdrive_core::sample::SensorSample;
 
     /// The paper's DOB experiment with one recorded parameter change.
     fn recorded() -> Experiment {
@@ -238,21 +241,5 @@ mod tests {
         let mut exp = recorded();
         let e = choose_controller(&mut exp, None, Some("(k_p: "), None).unwrap_err();
         assert!(e.to_string().contains("--params `(k_p: `"), "{e}");
-    }
-
-    #[test]
-    fn only_the_gapless_prefix_with_commands_is_replayed() {
-        let sample = |cycle| SensorSample {
-            cycle,
-            ..Default::default()
-        };
-        let mut rec = Recording {
-            sensor: [0, 1, 2, 4, 5].into_iter().map(sample).collect(),
-            command: vec![ActuatorCommand::default(); 5],
-            ..Default::default()
-        };
-        assert_eq!(complete_cycles(&rec), 3);
-        rec.command.truncate(2);
-        assert_eq!(complete_cycles(&rec), 2);
     }
 }

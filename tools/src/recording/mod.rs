@@ -13,6 +13,7 @@
 pub mod reader;
 pub mod replay;
 pub mod schema;
+pub mod stepped;
 pub mod writer;
 
 pub use crate::cli::RecorderArgs;
@@ -21,4 +22,5 @@ pub use replay::{
     ReplayBackend, compare_commands, read_commands, replay_driver, schedule_from_events,
 };
 pub use schema::{Pod, TOPICS, bytes_of, from_bytes};
+pub use stepped::{Stepped, stepped};
 pub use writer::recorder_main;

@@ -1,5 +1,6 @@
-//! Replaying a recording: the driver that publishes recorded samples in place of the plant,
-//! the recorded changes as a schedule, and the comparison of replayed with recorded commands.
+//! Replaying a recording: the driver that publishes recorded samples in place of the plant
+//! (the samples the controller stepped on, [`super::stepped`]), the recorded changes as a
+//! schedule, and the comparison of replayed with recorded commands.
 
 use super::reader::Recording;
 use super::schema::{bytes_of, from_bytes};
@@ -7,15 +8,16 @@ use anyhow::{Context, bail};
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, SensorSample};
 use std::path::Path;
 
-/// Replay driver: publishes recorded samples in place of the plant.
+/// Replay driver: publishes recorded samples in place of the plant, each with its recorded
+/// cycle number (a real-time recording's have gaps where the loop skipped samples).
 pub struct ReplayBackend {
     samples: Vec<SensorSample>,
-    /// Commands received, by cycle.
+    /// Commands received, in the order of the samples.
     pub commands: Vec<ActuatorCommand>,
 }
 
 impl ReplayBackend {
-    /// A driver replaying `samples` (cycle k at index k).
+    /// A driver replaying `samples`, the driver's k-th exchange publishing `samples[k]`.
     pub fn new(samples: Vec<SensorSample>) -> Self {
         let n = samples.len();
         Self {
@@ -26,20 +28,21 @@ impl ReplayBackend {
 }
 
 impl backdrive_core::driver::Backend for ReplayBackend {
-    fn sense(&mut self, cycle: u64, _time: f64) -> (SensorSample, Option<GroundTruth>) {
-        let mut s = self.samples[cycle as usize];
+    fn sense(&mut self, index: u64, _time: f64) -> (SensorSample, Option<GroundTruth>) {
+        let mut s = self.samples[index as usize];
         s.status &= !backdrive_core::sample::SENSOR_LAST; // the driver sets it itself
         (s, None)
     }
-    fn actuate(&mut self, cycle: u64, cmd: &ActuatorCommand) {
-        if let Some(c) = self.commands.get_mut(cycle as usize) {
+    fn actuate(&mut self, index: u64, cmd: &ActuatorCommand) {
+        if let Some(c) = self.commands.get_mut(index as usize) {
             *c = *cmd;
         }
     }
     fn advance(&mut self, _dt: f64) {}
 }
 
-/// Hidden `backdrive replay-driver`: runs the replay backend, writes the commands it got.
+/// Hidden `backdrive replay-driver`: runs the replay backend in lockstep over the stepped
+/// samples of cycles `0..exp.cycles()`, writes the commands it got.
 pub fn replay_driver(
     config: &Path,
     recording: &Path,
@@ -48,28 +51,27 @@ pub fn replay_driver(
 ) -> anyhow::Result<()> {
     let exp = backdrive_plant_sim::load_experiment(config)?;
     let r = Recording::read(recording)?;
-    let n = exp.cycles() as usize;
-    let samples: Vec<SensorSample> = r.sensor.into_iter().take(n).collect();
-    if samples.len() < n {
+    let n = exp.cycles();
+    let stepped = super::stepped(&r).with_context(|| recording.display().to_string())?;
+    let samples: Vec<SensorSample> = stepped
+        .samples
+        .into_iter()
+        .take_while(|s| s.cycle < n)
+        .collect();
+    if samples.last().map(|s| s.cycle + 1) != Some(n) {
         bail!(
-            "{}: {} sensor samples, the replay needs {n}",
+            "{}: the stepped samples end before cycle {}, the replay needs cycles up to it",
             recording.display(),
-            samples.len()
+            n - 1
         );
     }
-    for (k, s) in samples.iter().enumerate() {
-        if s.cycle != k as u64 {
-            bail!(
-                "{}: sensor samples are not contiguous at cycle {k} (found {}); replay needs every cycle",
-                recording.display(),
-                s.cycle
-            );
-        }
-    }
+    // The scheduler counts the run's cycles (`n`, gaps included); this driver counts exchanges.
+    let mut own = exp.clone();
+    own.duration_s = samples.len() as f64 / exp.rate_hz;
     let mut b = ReplayBackend::new(samples);
     let report = backdrive_core::driver::run_driver(
         &mut b,
-        &exp,
+        &own,
         instance,
         &format!("backdrive-replay-{instance}"),
     )?;
