@@ -31,8 +31,10 @@ fn a_real_time_recording_with_skipped_samples_replays_bit_identically() {
     // The recording really has skipped cycles: none stepped where a sample was withheld, and
     // the next stepped cycle says so.
     let r = Recording::read(&rec).unwrap();
-    let n = 500;
-    let withheld: Vec<u64> = (1..n - 1).filter(|k| k % DROP_EVERY == 0).collect();
+    let n: u64 = 500;
+    let withheld: Vec<u64> = (1..n - 1)
+        .filter(|k| k.is_multiple_of(DROP_EVERY))
+        .collect();
     for k in &withheld {
         assert!(
             !r.sensor.iter().any(|s| s.cycle == *k),

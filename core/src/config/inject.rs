@@ -24,7 +24,7 @@ impl InjectConfig {
     #[inline]
     pub fn drops_sample(&self, cycle: u64, cycles: u64) -> bool {
         let n = self.drop_sample_every;
-        n != 0 && cycle != 0 && cycle % n == 0 && cycle + 1 < cycles
+        n != 0 && cycle != 0 && cycle.is_multiple_of(n) && cycle + 1 < cycles
     }
 
     /// How many samples of cycles `first..=last` a run of `cycles` cycles withholds.

@@ -50,7 +50,6 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
             "passthrough" => Driver::PassThrough,
             _ => Driver::PlantSim,
         },
-        ..Default::default()
     };
     let stop = stop_flag();
     let r = launch(&exp, &instance, &opts, &stop)
