@@ -1,10 +1,9 @@
 //! Starts the processes of one bench run, supervises them and collects their summaries.
 //!
 //! The driver (plant simulator, pass-through or replay) and the scheduler are separate OS
-//! processes that find each other through
-//! iceoryx2 services namespaced by the instance name. If either fails, the other is stopped
-//! (SIGTERM, then SIGKILL after a grace period) and the failing child's own message is
-//! returned. Every child is reaped before [`launch`] returns, whatever happens.
+//! processes that find each other through iceoryx2 services namespaced by the instance name.
+//! If either fails, the other is stopped (SIGTERM, then SIGKILL after a grace period) and the
+//! failing child's own message is returned. Every child is reaped before [`launch`] returns, whatever happens.
 
 mod monitor;
 mod process;
