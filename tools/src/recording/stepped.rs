@@ -171,11 +171,26 @@ fn realtime(rec: &Recording) -> anyhow::Result<Stepped> {
         }
     }
     if !no_sample.is_empty() || !no_command.is_empty() {
+        // Data missing from some cycle to the end of a complete file is no recorder loss: a
+        // restarted driver's numbering starts below the cycles already recorded.
+        let tail = |missing: &[u64], last: Option<u64>| {
+            missing.first().is_some_and(|m| last.is_none_or(|l| *m > l))
+        };
+        let restart = tail(&no_sample, rec.sensor.last().map(|s| s.cycle))
+            || tail(&no_command, rec.command.last().map(|c| c.cycle));
         bail!(
-            "the loop stepped cycles whose data the recorder lost, so the replay cannot feed what \
-             the controller saw: no sensor sample for cycles [{}], no command for cycles [{}]",
+            "the loop stepped cycles whose data is not in the recording, so the replay cannot feed \
+             what the controller saw: no sensor sample for cycles [{}], no command for cycles \
+             [{}]; {}",
             list(&no_sample),
-            list(&no_command)
+            list(&no_command),
+            if restart {
+                "they run to the end of the file, so the driver was most likely restarted (a \
+                 restarted driver numbers its samples from 0 again, below the cycles already \
+                 recorded); replaying across a driver restart is not supported"
+            } else {
+                "the recorder lost them"
+            }
         );
     }
     Ok(Stepped {

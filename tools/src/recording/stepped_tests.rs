@@ -96,7 +96,23 @@ fn a_stepped_cycle_without_its_sample_or_command_is_refused_by_cycle() {
     rec.command.retain(|c| c.cycle != 2 && c.cycle != 3);
     let e = stepped(&rec).unwrap_err().to_string();
     assert!(
-        e.contains("no sensor sample for cycles [5]") && e.contains("no command for cycles [2, 3]"),
+        e.contains("no sensor sample for cycles [5]")
+            && e.contains("no command for cycles [2, 3]")
+            && e.contains("the recorder lost them"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_restart_that_hid_the_runs_tail_is_named_as_the_likely_cause() {
+    let mut rec = recording(Mode::Realtime, 10, &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9]);
+    // The driver died after cycle 6 and was restarted for the 3 remaining cycles: its samples
+    // 0..=2 and the commands answering them are below what was recorded, so dropped.
+    rec.sensor.truncate(7);
+    rec.command.truncate(7);
+    let e = stepped(&rec).unwrap_err().to_string();
+    assert!(
+        e.contains("no sensor sample for cycles [7, 8, 9]") && e.contains("restarted"),
         "{e}"
     );
 }
