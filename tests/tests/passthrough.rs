@@ -86,17 +86,7 @@ fn lockstep_every_sample_echoes_the_previous_command_bit_for_bit() {
 #[test]
 fn real_time_samples_echo_the_command_they_answer_unless_flagged_missed() {
     let dir = scratch("pass-rt");
-    let (v, r) = run_recorded(
-        &dir,
-        &[
-            "--mode",
-            "realtime",
-            "--set",
-            "rate_hz=1000",
-            "--duration",
-            "0.5",
-        ],
-    );
+    let (v, r) = run_recorded(&dir, &realtime_1khz(&["--duration", "0.5"]));
     assert_eq!(v["result"]["driver"], "passthrough");
     let by_cycle: std::collections::BTreeMap<u64, f64> = r
         .command
