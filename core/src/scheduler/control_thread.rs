@@ -146,6 +146,9 @@ impl ControlThread {
             );
             self.schedule.push_back((sc.cycle, change));
         }
+        // Before the loop starts: a change due at an early cycle must not wait for this
+        // thread's node and server to be created (a lockstep run is there in milliseconds).
+        self.feed_schedule();
         Ok(())
     }
 
