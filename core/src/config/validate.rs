@@ -70,6 +70,7 @@ impl Experiment {
         self.validate_faults(file)?;
         self.inject.validate(file, self.mode)?;
         self.watchdog.validate(file)?;
+        self.realtime.validate(file)?;
         self.validate_schedule(file)
     }
 

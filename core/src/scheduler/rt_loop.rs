@@ -13,7 +13,7 @@ use super::cycle::{CycleLogic, CycleOutcome};
 use super::handoff::{Handoff, LiveStatus};
 use super::liveness::DriverWatch;
 use crate::clock;
-use crate::config::{Experiment, Mode};
+use crate::config::{Experiment, Mode, RtRole};
 use crate::loader::ControllerInstance;
 use crate::sample::{
     ActuatorCommand, COMMAND_LAST, LoopStats, RecorderProgress, SENSOR_LAST, STATS_CHANGE,
@@ -109,6 +109,18 @@ impl Timing {
                 self.lateness.record(late);
                 (late, t_end > ideal + self.period_ns)
             }
+        }
+    }
+
+    fn prefault(&mut self) {
+        let t = self;
+        for h in [
+            &mut t.compute,
+            &mut t.change_compute,
+            &mut t.lateness,
+            &mut t.cycle_time,
+        ] {
+            h.prefault();
         }
     }
 
@@ -212,7 +224,6 @@ pub(super) fn rt_loop(
     };
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
         .with_policy(super::fault::FaultPolicy::of(&exp.faults));
-    clock::tighten_timer_slack();
     let r = lp.run(&mut logic);
     crate::rtcheck::leave();
     r?;
@@ -244,6 +255,11 @@ impl Loop<'_> {
                 self.summary.interrupted = true;
                 return Ok(());
             };
+            if last_cycle.is_none() {
+                // After the handshake sample, before its command: see realtime.rs.
+                self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
+                self.timing.prefault();
+            }
             let t_start = clock::now_ns();
             let mut s: &SensorSample = &sample;
             // A driver back after a hiccup continues its numbering and the controller simply
@@ -343,9 +359,15 @@ impl Loop<'_> {
             // A handshake sample (cycle 0) after the current driver's cycle 1 comes from a new
             // driver that replaced it before we noticed the loss.
             let fresh_driver = |s: &SensorSample| s.cycle == 0 && l > offset;
-            let got = self.io.sensor.wait_for(self.watch.slice(), |s| {
-                lost || s.cycle + offset > l || fresh_driver(s)
-            });
+            let slice = if self.timing.clocked {
+                self.watch.slice()
+            } else {
+                self.watch.slice_until_clocked()
+            };
+            let got = self
+                .io
+                .sensor
+                .wait_for(slice, |s| lost || s.cycle + offset > l || fresh_driver(s));
             match got {
                 Received::Message(s) => {
                     if !lost && fresh_driver(&s) {
