@@ -350,7 +350,9 @@ mod tests {
         for k in 0..5u64 {
             let (s, _) = sim.sense(k, k as f64 * 1e-3);
             let mut c = ActuatorCommand::answering(&s);
-            c.torque_ref[0] = if k == 2 { f64::MAX } else { 0.0 };
+            // The exact integrator keeps a huge finite torque's motion finite (as it is), so
+            // the command itself must be infinite to drive the state there.
+            c.torque_ref[0] = if k == 2 { f64::INFINITY } else { 0.0 };
             sim.actuate(k, &c);
             sim.advance(1e-3);
         }
