@@ -32,7 +32,9 @@ pub struct PlantConfig {
     pub current_loop_hz: f64,
     /// Encoder resolution in bits per revolution; `None` = no quantisation.
     pub encoder_bits: Option<u32>,
-    /// Largest RK4 substep [s]; each control period is split into equal substeps no longer.
+    /// Largest substep [s]; each control period is split into equal substeps no longer. The
+    /// exact integrator checks the dead-zone side at every substep end (a contact that starts
+    /// and ends within one substep is not seen); the RK4 reference steps this long.
     pub max_substep_s: f64,
     /// Force-sensor channel options.
     pub force_sensor: ForceSensorConfig,

@@ -4,11 +4,13 @@
 //! * [`config`]: its own experiment sections, `plant:` and `disturbance:`, which core carries
 //!   unread; [`load_experiment`] and [`with_overrides`] read and check them beside core's part.
 //! * [`table1`]: the paper's Table I, once.
-//! * [`model`]: the physics; [`stability`]: the rule that rejects parameters the fixed-step
-//!   integration cannot resolve (substep count, stiffest mode).
+//! * [`model`]: the physics, integrated exactly between dead-zone crossings (with the RK4
+//!   reference beside it); [`stability`]: the rule that rejects parameters whose motion the
+//!   substep cannot resolve (substep count, stiffest mode).
 //! * [`Sim`] ([`sim`]) wraps the model as a driver backend for the shared driver protocol, adds
 //!   the sensors (encoder quantisation, force sensor), computes the summary as it goes and
-//!   streams trace rows to a writer thread ([`trace`]), so memory does not grow with the run.
+//!   streams trace rows to a writer thread ([`trace`]), so memory does not grow with the run
+//!   (the summary reports the process's peak RSS to show it).
 //! * [`metrics`]: the one metrics implementation `run` ([`PlantSummary`]) and `compare` use.
 //!
 //! May depend on `backdrive-core` (driver protocol, generic config) and on no other workspace
@@ -119,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     summary.commands_missed = report.commands_missed;
     summary.interrupted = report.interrupted;
     summary.incidents = report.incidents;
+    summary.peak_rss_kib = summary::peak_rss_kib();
     let json = serde_json::to_string_pretty(&summary)?;
     match &args.summary {
         Some(p) => std::fs::write(p, json)

@@ -1,15 +1,20 @@
-//! What the fixed-step RK4 integration can resolve, checked at validation so that a plant
-//! which would blow up (non-finite states) or stall (an absurd substep count) is refused with
-//! the reason instead.
+//! What the substep `plant.max_substep_s` must resolve, checked at validation so that a plant
+//! whose contacts could go unseen, or that would stall (an absurd substep count), or blow up
+//! the RK4 reference (non-finite states), is refused with the reason instead.
 //!
-//! The rule, for a run at control period T with substep h = T / ceil(T / max_substep_s):
+//! The exact integrator ([`crate::model::Exact`]) is exact over any interval on one side of
+//! the dead zone; what the substep bounds is how often it checks the side (a contact that
+//! begins and ends between two checks is not seen). The rule, for a run at control period T
+//! with substep h = T / ceil(T / max_substep_s):
 //!
 //! 1. At most [`MAX_SUBSTEPS`] substeps per control period.
 //! 2. The stiffest mode λ_max of the plant is resolved by the substep: h·λ_max ≤
 //!    [`MAX_H_LAMBDA`]. λ_max is the largest of the shaft resonance ω = sqrt(K (1/J_M + 1/J_L)),
 //!    the current-loop pole 2π·current_loop_hz, the disturbance low-pass pole 2π·lowpass_hz and
-//!    the viscous poles D_M/J_M and D_L/J_L. RK4 is stable for h·|λ| up to ≈ 2.79 on the real
-//!    axis and 2√2 ≈ 2.83 on the imaginary one; 1.0 keeps a margin of ≈ 2.8 (and accuracy).
+//!    the viscous poles D_M/J_M and D_L/J_L. A contact lasts about half a shaft oscillation,
+//!    π/ω ≥ π h, and Δθ cannot turn round faster than the fastest mode lets the accelerations
+//!    change, so only a graze of the dead zone's edge fits between two checks. The same bound
+//!    keeps the RK4 reference ([`crate::model::Rk4`]) stable (up to h·|λ| ≈ 2.8) and accurate.
 //!
 //! Table I with the default 10 µs substep gives h·λ_max = 0.063 (the current loop).
 
@@ -17,13 +22,13 @@ use crate::config::SimConfig;
 use backdrive_core::config::{ConfigError, Experiment};
 use std::f64::consts::PI;
 
-/// Most RK4 substeps per control period.
+/// Most substeps per control period (the exact integrator's tables grow with them).
 pub const MAX_SUBSTEPS: f64 = 10_000.0;
 
 /// Largest h·λ_max allowed (see the module doc).
 pub const MAX_H_LAMBDA: f64 = 1.0;
 
-/// RK4 substeps per period `period` for a substep of at most `max_substep_s` (≥ 1; a tiny
+/// Substeps per period `period` for a substep of at most `max_substep_s` (≥ 1; a tiny
 /// tolerance keeps `T / h` that is an integer up to rounding from gaining a substep).
 pub fn substep_count(period: f64, max_substep_s: f64) -> f64 {
     ((period / max_substep_s) - 1e-9).ceil().max(1.0)
@@ -82,7 +87,7 @@ impl SimConfig {
                 origin,
                 "plant.max_substep_s",
                 format!(
-                    "{:e} s splits each {period} s control period into {n:e} RK4 substeps; at most \
+                    "{:e} s splits each {period} s control period into {n:e} substeps; at most \
                      {MAX_SUBSTEPS} are allowed (max_substep_s >= {:e} s at {} Hz)",
                     p.max_substep_s,
                     period / MAX_SUBSTEPS,
@@ -107,9 +112,10 @@ impl SimConfig {
                 fields,
                 format!(
                     "the stiffest mode, {what}, is {lambda:e} 1/s (J_M = {:e}, D_M = {:e}, \
-                     K = {:e}, J_L = {:e}, D_L = {:e}, current_loop_hz = {:e}); with the RK4 \
-                     substep h = {h:e} s, \
-                     h·λ = {:e} must be <= {MAX_H_LAMBDA} (RK4 is unstable above ≈ 2.8): {hint}",
+                     K = {:e}, J_L = {:e}, D_L = {:e}, current_loop_hz = {:e}); with the \
+                     substep h = {h:e} s between two dead-zone checks, h·λ = {:e} must be <= \
+                     {MAX_H_LAMBDA} so that no contact starts and ends unseen between two \
+                     checks: {hint}",
                     p.j_m,
                     p.d_m,
                     p.k,

@@ -9,8 +9,12 @@ use serde::{Deserialize, Serialize};
 pub struct PlantSummary {
     /// Cycles simulated.
     pub cycles: u64,
-    /// RK4 substeps per control period.
+    /// Substeps per control period (dead-zone checks of the exact integrator).
     pub substeps: u32,
+    /// The simulator process's peak resident memory (VmHWM) at the end of the run [KiB]; none
+    /// where /proc is not there.
+    #[serde(default)]
+    pub peak_rss_kib: Option<u64>,
     /// Backlash half-width ε [rad].
     pub backlash_eps: f64,
     /// max |Δθ| over the run [rad].
@@ -59,6 +63,7 @@ pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
     PlantSummary {
         cycles: m.rows as u64,
         substeps,
+        peak_rss_kib: None,
         backlash_eps: eps,
         max_abs_dtheta: m.max_abs_dtheta,
         within_backlash: m.within_backlash,
@@ -69,5 +74,35 @@ pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
         commands_missed: 0,
         interrupted: false,
         incidents: Vec::new(),
+    }
+}
+
+/// This process's peak resident set size (VmHWM in /proc/self/status) [KiB].
+pub fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    vm_hwm_kib(&status)
+}
+
+fn vm_hwm_kib(status: &str) -> Option<u64> {
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line["VmHWM:".len()..]
+        .trim()
+        .strip_suffix("kB")?
+        .trim()
+        .parse()
+        .ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peak_rss_is_read_from_the_status_line() {
+        let status = "Name:\tx\nVmPeak:\t  9000 kB\nVmHWM:\t    1234 kB\nVmRSS:\t 1000 kB\n";
+        assert_eq!(vm_hwm_kib(status), Some(1234));
+        assert_eq!(vm_hwm_kib("VmRSS:\t 1000 kB\n"), None);
+        // This process has touched memory, so a Linux /proc gives a positive peak.
+        assert!(peak_rss_kib().is_some_and(|k| k > 0));
     }
 }
