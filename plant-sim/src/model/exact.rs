@@ -49,7 +49,9 @@ const MAX_CROSSINGS: u32 = 16;
 #[derive(Debug, Clone)]
 struct Side {
     period: SMatrix<f64, 7, N>,
-    checks: Vec<Aug>,
+    /// The check rows by component: `checks[i * m + j]` is component i of the row of substep
+    /// end j + 1 (m = n − 1), so Δθ at every substep end is 12 contiguous multiply-adds.
+    checks: Vec<f64>,
     /// `ladder[b]` advances 2^b ticks; `ladder[TICK_BITS]` one substep.
     ladder: Vec<Mat>,
 }
@@ -59,6 +61,8 @@ struct Side {
 pub struct Exact {
     /// Free, contact with Δθ > ε, contact with Δθ < −ε.
     sides: [Side; 3],
+    /// Δθ at the substep ends of the period being checked (n − 1 of them).
+    scratch: Vec<f64>,
     eps: f64,
     period: f64,
     substeps: u32,
@@ -90,10 +94,26 @@ impl Exact {
     }
 
     /// The whole period in one product, if every substep end is on side `s`.
-    fn whole_period(&self, z: &Aug, s: usize) -> Option<State> {
+    fn whole_period(&mut self, z: &Aug, s: usize) -> Option<State> {
         let side = &self.sides[s];
-        if self.eps > 0.0 && side.checks.iter().any(|g| self.side_of(g.dot(z)) != s) {
-            return None;
+        if self.eps > 0.0 && !self.scratch.is_empty() {
+            let m = self.scratch.len();
+            self.scratch.fill(0.0);
+            for (i, zi) in z.iter().enumerate() {
+                let g = &side.checks[i * m..(i + 1) * m];
+                for (acc, gi) in self.scratch.iter_mut().zip(g) {
+                    *acc += zi * gi;
+                }
+            }
+            let (lo, hi) = self
+                .scratch
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                    (lo.min(*d), hi.max(*d))
+                });
+            if self.side_of(lo) != s || self.side_of(hi) != s {
+                return None;
+            }
         }
         let x = side.period * z;
         (self.side_of(x[TH_M] - x[TH_L]) == s).then_some(x)
@@ -156,6 +176,9 @@ impl Exact {
 
     /// The tick of the period at which a step edge at `t` falls, if strictly inside it.
     fn edge_tick(&self, t: f64, t0: f64, total: u64) -> Option<u64> {
+        if !(t > t0 && t < t0 + self.period) {
+            return None;
+        }
         let k = ((t - t0) / self.period * total as f64).round();
         (k > 0.0 && k < total as f64).then_some(k as u64)
     }
@@ -232,11 +255,14 @@ fn side_tables(a: &Mat, period: f64, substeps: u32) -> Side {
     let step = ladder[TICK_BITS as usize];
     let mut g = SMatrix::<f64, 1, N>::zeros();
     (g[TH_M], g[TH_L]) = (1.0, -1.0);
-    let checks = (1..substeps)
+    let rows: Vec<_> = (1..substeps)
         .map(|_| {
             g *= step;
-            g.transpose()
+            g
         })
+        .collect();
+    let checks = (0..N)
+        .flat_map(|i| rows.iter().map(move |r| r[i]))
         .collect();
     Side {
         period: expm(a, &d, period).fixed_rows::<7>(0).into_owned(),
@@ -250,14 +276,14 @@ impl Integrator for Exact {
         let sine = m.d.sine.as_ref().map_or((0.0, 0.0, 0.0), |s| {
             (2.0 * PI * s.frequency_hz, s.amplitude, s.phase_rad)
         });
-        let edges = m
-            .d
-            .step
-            .as_ref()
-            .map_or([f64::NAN; 2], |s| [s.start_s, s.end_s]);
+        let edges =
+            m.d.step
+                .as_ref()
+                .map_or([f64::NAN; 2], |s| [s.start_s, s.end_s]);
         let side = |s| side_tables(&generator(m, s, sine), period, substeps);
         Self {
             sides: [side(0), side(1), side(-1)],
+            scratch: vec![0.0; substeps as usize - 1],
             eps: m.c.backlash_eps,
             period,
             substeps,

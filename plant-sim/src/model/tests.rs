@@ -112,7 +112,12 @@ fn step_edges_inside_a_period_act_at_their_own_times() {
     for k in 1..=60 {
         p.advance();
         let t = k as f64 * 1e-3;
-        assert_relative_eq!(p.omega_l(), closed(t), max_relative = 1e-10, epsilon = 1e-15);
+        assert_relative_eq!(
+            p.omega_l(),
+            closed(t),
+            max_relative = 1e-10,
+            epsilon = 1e-15
+        );
     }
     assert!(p.omega_l() > 0.0 && closed(0.031) > 1e-3);
 }
@@ -244,7 +249,11 @@ fn a_crossing_is_located_at_its_closed_form_time() {
 /// paper's uncontrolled case with impacts: every state agrees to within RK4's own error.
 #[test]
 fn exact_matches_a_fine_rk4_reference_with_impacts() {
-    let run_exact = states(Plant::new(&with_substep(1e-5), &paper_step(), 1e-4), 5000, |_, _| 0.0);
+    let run_exact = states(
+        Plant::new(&with_substep(1e-5), &paper_step(), 1e-4),
+        5000,
+        |_, _| 0.0,
+    );
     let fine = Plant::<Rk4>::with_integrator(&with_substep(1e-6), &paper_step(), 1e-4);
     let run_ref = states(fine, 5000, |_, _| 0.0);
     let w = worst(&run_exact, &run_ref);
@@ -271,11 +280,16 @@ fn exact_matches_a_fine_rk4_reference_in_closed_loop_at_1khz() {
     let fine = Plant::<Rk4>::with_integrator(&with_substep(1e-6), &paper_step(), 1e-3);
     let run_ref = states(fine, 300, |_, p| shaker(p));
     let w = worst(&run_exact, &run_ref);
-    eprintln!("exact vs RK4 (1 µs) closed loop at 1 kHz: max |Δx| = {}", show(&w));
+    eprintln!(
+        "exact vs RK4 (1 µs) closed loop at 1 kHz: max |Δx| = {}",
+        show(&w)
+    );
     assert!(w[W_L] < 1e-9 && w[W_M] < 1e-9, "{}", show(&w));
     let impacts = run_exact
         .windows(2)
-        .filter(|x| (x[0][TH_M] - x[0][TH_L]).abs() <= 6e-3 && (x[1][TH_M] - x[1][TH_L]).abs() > 6e-3)
+        .filter(|x| {
+            (x[0][TH_M] - x[0][TH_L]).abs() <= 6e-3 && (x[1][TH_M] - x[1][TH_L]).abs() > 6e-3
+        })
         .count();
     eprintln!("{impacts} impacts");
     assert!(impacts >= 10, "{impacts} impacts");
@@ -285,8 +299,16 @@ fn exact_matches_a_fine_rk4_reference_in_closed_loop_at_1khz() {
 /// rounding when no contact is shorter than a substep.
 #[test]
 fn exact_motion_does_not_depend_on_the_substep() {
-    let a = states(Plant::new(&with_substep(1e-5), &paper_step(), 1e-4), 5000, |_, _| 0.0);
-    let b = states(Plant::new(&with_substep(1e-6), &paper_step(), 1e-4), 5000, |_, _| 0.0);
+    let a = states(
+        Plant::new(&with_substep(1e-5), &paper_step(), 1e-4),
+        5000,
+        |_, _| 0.0,
+    );
+    let b = states(
+        Plant::new(&with_substep(1e-6), &paper_step(), 1e-4),
+        5000,
+        |_, _| 0.0,
+    );
     let w = worst(&a, &b);
     eprintln!("exact, 10 µs vs 1 µs checks: max |Δx| = {}", show(&w));
     assert!(w[W_L] < 1e-11 && w[W_M] < 1e-11, "{}", show(&w));
@@ -312,4 +334,3 @@ fn quantisation_rounds_to_counts() {
     assert_relative_eq!(quantise(2.6 * q, Some(20)), 3.0 * q);
     assert_eq!(quantise(0.123, None), 0.123);
 }
-
