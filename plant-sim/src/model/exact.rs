@@ -3,9 +3,11 @@
 //!
 //! The augmented state z = [x, sin φ(t), cos φ(t), T_M*, r_held, 1] (φ(t) = 2π f t + φ₀ of the
 //! sine part, r_held the step and constant parts) obeys ż = M_s z on side s of the dead zone,
-//! with M_s read off [`Model::rhs`] column by column, so both integrators share one set of
+//! with M_s read off `Model::rhs` column by column, so both integrators share one set of
 //! equations. Over a time τ, z(τ) = exp(M_s τ) z(0) exactly: the sine as the solution of its
-//! own oscillator, the held parts and the dead zone's offset as constants.
+//! own oscillator, the held parts and the dead zone's offset as constants. The exponentials
+//! are taken on a balanced M_s (power-of-two diagonal scaling), which keeps their small
+//! entries (θ̇ = ω next to K/J_M ≈ 1e5) accurate to rounding.
 //!
 //! Per control period T with n substeps h = T / n, each side keeps, computed once:
 //! * exp(M_s T) (its top rows), which advances a whole period in one product;
@@ -42,7 +44,7 @@ pub const TICK_BITS: u32 = 32;
 const SUB: u64 = 1 << TICK_BITS;
 
 /// Crossings located per period before the rest of it only switches sides at substep ends (a
-/// guard against a state resting on the edge of the dead zone; the paper's runs have ≤ 1).
+/// guard against a state chattering on the edge of the dead zone).
 const MAX_CROSSINGS: u32 = 16;
 
 /// One side of the dead zone: its propagators (see the module doc).
@@ -77,9 +79,7 @@ impl Exact {
     /// (ε = 0) the shaft is linear everywhere: always side 1.
     #[inline]
     fn side_of(&self, dtheta: f64) -> usize {
-        if self.eps == 0.0 {
-            1
-        } else if dtheta > self.eps {
+        if self.eps == 0.0 || dtheta > self.eps {
             1
         } else if dtheta < -self.eps {
             2
