@@ -5,25 +5,14 @@
 //! low-pass, impacts in the backlash) with a command that changes every period, restarting the
 //! run every 0.5 s of plant time so the mix of free and contact periods is the paper's.
 
-use backdrive_plant_sim::config::{DisturbanceConfig, PlantConfig, StepProfile};
+use backdrive_plant_sim::config::{DisturbanceConfig, PlantConfig};
 use backdrive_plant_sim::model::{Exact, Integrator, Plant, Rk4};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
-fn paper_step() -> DisturbanceConfig {
-    DisturbanceConfig {
-        step: Some(StepProfile {
-            amplitude: 0.02,
-            start_s: 0.05,
-            end_s: 0.25,
-        }),
-        ..Default::default()
-    }
-}
-
 fn bench_one<I: Integrator>(c: &mut Criterion, name: &str, rate_hz: f64) {
     let period = 1.0 / rate_hz;
-    let (plant, d) = (PlantConfig::default(), paper_step());
+    let (plant, d) = (PlantConfig::default(), DisturbanceConfig::paper());
     // Set up once: a restart copies the plant (its tables included) rather than rebuilding it.
     let start = Plant::<I>::with_integrator(&plant, &d, period);
     let mut p = start.clone();

@@ -118,6 +118,21 @@ impl Default for DisturbanceConfig {
     }
 }
 
+impl DisturbanceConfig {
+    /// The paper's load (Section IV): a 0.02 Nm step on [0.05 s, 0.25 s) through the default
+    /// 500 Hz low-pass, as in configs/paper/*.ron.
+    pub fn paper() -> Self {
+        Self {
+            step: Some(StepProfile {
+                amplitude: 0.02,
+                start_s: 0.05,
+                end_s: 0.25,
+            }),
+            ..Default::default()
+        }
+    }
+}
+
 /// The simulator's sections of an experiment, typed.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SimConfig {

@@ -127,3 +127,14 @@ fn a_file_without_sections_gets_table_one() {
     assert!(err.contains("bus"), "{err}");
     std::fs::remove_file(p).ok();
 }
+
+#[test]
+fn the_paper_load_is_that_of_the_paper_configs() {
+    for name in ["none", "proposed", "1khz/conv2"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("../configs/paper/{name}.ron"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let sim = SimConfig::from_ron(&text, name).unwrap();
+        assert_eq!(sim.disturbance, DisturbanceConfig::paper(), "{name}");
+    }
+}

@@ -13,14 +13,15 @@ fn constant(d: f64) -> DisturbanceConfig {
     }
 }
 
-/// The paper's uncontrolled case: a step through the 500 Hz low-pass, impacts in the backlash.
+/// The paper's load: with no control, impacts in the backlash.
 fn paper_step() -> DisturbanceConfig {
-    DisturbanceConfig {
-        step: Some(StepProfile {
-            amplitude: 0.02,
-            start_s: 0.05,
-            end_s: 0.25,
-        }),
+    DisturbanceConfig::paper()
+}
+
+/// Table I with a backlash wide enough that the load never reaches the motor.
+fn free_load() -> PlantConfig {
+    PlantConfig {
+        backlash_eps: 10.0,
         ..Default::default()
     }
 }
@@ -63,10 +64,7 @@ fn show(x: &State) -> String {
 
 #[test]
 fn free_load_inside_backlash_follows_first_order_solution() {
-    let c = PlantConfig {
-        backlash_eps: 10.0, // wide enough that the load never reaches the motor here
-        ..Default::default()
-    };
+    let c = free_load();
     let d = 0.02;
     let mut p = Plant::new(&c, &constant(d), 1e-4);
     for k in 1..=5000 {
@@ -85,10 +83,7 @@ fn free_load_inside_backlash_follows_first_order_solution() {
 /// own times on: ω_L of a free load follows the closed-form response to the exact pulse.
 #[test]
 fn step_edges_inside_a_period_act_at_their_own_times() {
-    let c = PlantConfig {
-        backlash_eps: 10.0,
-        ..Default::default()
-    };
+    let c = free_load();
     let (a, t_on, t_off) = (0.02, 0.012_345_6, 0.031_234_5);
     let d = DisturbanceConfig {
         step: Some(StepProfile {
@@ -119,17 +114,14 @@ fn step_edges_inside_a_period_act_at_their_own_times() {
             epsilon = 1e-15
         );
     }
-    assert!(p.omega_l() > 0.0 && closed(0.031) > 1e-3);
+    assert!(closed(t_off) > 0.1, "the pulse moves the load");
 }
 
 /// A sine load on a free load: ω_L follows the closed-form forced response of
-/// J_L ω̇ + D_L ω = A sin(2π f t + φ) from rest, at a period 27 times the sine's.
+/// J_L ω̇ + D_L ω = A sin(2π f t + φ) from rest, with 27 control periods per sine period.
 #[test]
 fn sine_load_is_integrated_exactly() {
-    let c = PlantConfig {
-        backlash_eps: 10.0,
-        ..Default::default()
-    };
+    let c = free_load();
     let (a, f, phi) = (0.01, 37.0, 0.3);
     let d = DisturbanceConfig {
         sine: Some(SineProfile {
