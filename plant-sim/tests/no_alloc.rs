@@ -55,5 +55,8 @@ fn advancing_the_plant_and_the_backend_allocates_nothing() {
     trace.unwrap();
     assert_eq!(allocations, 0);
     assert!(impacts >= 3, "{impacts} impacts");
-    assert!(summary.max_abs_dtheta > 6e-3, "the backend's run has impacts too");
+    assert!(
+        summary.max_abs_dtheta > 6e-3,
+        "the backend's run has impacts too"
+    );
 }
