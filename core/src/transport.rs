@@ -7,9 +7,10 @@
 //! | `sensor`         | pub-sub  | [`SensorSample`]   | driver → scheduler |
 //! | `command`        | pub-sub  | [`ActuatorCommand`]| scheduler → driver |
 //! | `truth`          | pub-sub  | [`GroundTruth`]    | simulator → anyone |
-//! | `loop_stats`     | pub-sub  | [`crate::sample::LoopStats`] | scheduler → recorder |
+//! | `loop_stats`     | pub-sub  | [`crate::sample::LoopStats`] | scheduler → recorder (only while subscribed) |
 //! | `events`         | pub-sub  | [`crate::control::ControlEvent`] | scheduler → recorder |
 //! | `recorder_progress` | pub-sub | [`crate::sample::RecorderProgress`] | recorder → scheduler |
+//! | `progress`       | pub-sub  | [`Progress`]       | scheduler (control thread) → launcher |
 //! | `control`        | req-resp | [`crate::control::ControlMsg`] | tools → scheduler |
 //! | `sensor_ready`   | event    | —                  | driver → scheduler |
 //! | `command_ready`  | event    | —                  | scheduler → driver |
@@ -17,14 +18,22 @@
 //! Each role (launcher, scheduler, driver) also holds `claim/<role>`, a single-publisher
 //! service that keeps a second bench off an instance in use (see [`Claim`]).
 //!
+//! Data only some runs want (`loop_stats`, `truth`) goes through [`Optional`], which sends
+//! nothing while nobody subscribes. Wake-up events are sent only when the peer may be asleep
+//! ([`wake`]).
+//!
 //! Subscribers keep a small buffer with safe overflow on, so a publisher never blocks on a
 //! slow or dead peer (machine-facts: safe overflow off + a dead subscriber blocks forever).
 
 mod claim;
+mod mailbox;
 mod nodes;
+pub mod wake;
 
 pub use claim::{Claim, Role, holder};
+pub use mailbox::{Inbox, Optional, Outbox, POLL_STEP, PRECISE_BELOW, Received};
 pub use nodes::{DRIVER_NODE_PREFIXES, driver_nodes, services_of};
+pub use wake::{Waiter, WakeFlag, WakeShare};
 
 use crate::config::WaitStrategy;
 use crate::sample::{ActuatorCommand, GroundTruth, SensorSample};
@@ -33,11 +42,27 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::sample::Sample;
 use std::fmt::Debug;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
+
+/// The scheduler's progress as its control thread samples it (every [`PROGRESS_PERIOD`] and
+/// once at the end, while anyone subscribes) on service `progress`: what the launcher shows
+/// and reports, at no cost to the loop (which only stores counters in `LiveStatus`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+pub struct Progress {
+    /// Cycles the loop has completed (0: none yet).
+    pub cycles: u64,
+    /// The last cycle it finished (scheduler numbering).
+    pub cycle: u64,
+    /// The last sample it got from the driver (the driver's numbering).
+    pub driver_cycle: u64,
+}
+
+/// How often the control thread samples [`Progress`].
+pub const PROGRESS_PERIOD: Duration = Duration::from_millis(2);
 
 /// Transport errors; each names the service it concerns.
 #[derive(Debug, thiserror::Error)]
@@ -147,7 +172,7 @@ fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     })
 }
 
-fn retry<T, E: Debug>(
+pub(crate) fn retry<T, E: Debug>(
     service: &str,
     mut f: impl FnMut() -> Result<T, E>,
 ) -> Result<T, TransportError> {
@@ -177,7 +202,7 @@ pub const SUBSCRIBER_BUFFER: usize = 2048;
 
 /// Opens (or creates) the publish-subscribe service `name` with the bench's QoS; every
 /// process uses the same settings, so whoever comes first creates it.
-fn pubsub<T: Debug + ZeroCopySend + 'static>(
+pub(crate) fn pubsub<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<
@@ -232,164 +257,6 @@ pub fn listener(node: &Node<Ipc>, name: &str) -> Result<Listener<Ipc>, Transport
     retry(name, || svc.listener_builder().create())
 }
 
-/// Waits shorter than this poll with [`POLL_STEP`] sleeps instead of blocking on the event.
-pub const PRECISE_BELOW: Duration = Duration::from_millis(10);
-/// Sleep between polls of a short wait.
-pub const POLL_STEP: Duration = Duration::from_micros(20);
-
-/// A subscriber with its wake-up event: waits for a message by the configured strategy.
-pub struct Inbox<T: Debug + ZeroCopySend + 'static> {
-    sub: Subscriber<Ipc, T, ()>,
-    listener: Listener<Ipc>,
-    service: String,
-    strategy: WaitStrategy,
-    stop: Arc<AtomicBool>,
-}
-
-/// The outcome of one wait.
-pub enum Received<T: Debug + ZeroCopySend + 'static> {
-    /// A matching message.
-    Message(Sample<Ipc, T, ()>),
-    /// Nothing within the timeout.
-    Timeout,
-    /// A termination signal arrived.
-    Interrupted,
-}
-
-impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
-    /// Subscribes to `data` and listens on `event`.
-    pub fn new(
-        node: &Node<Ipc>,
-        data: &str,
-        event: &str,
-        strategy: WaitStrategy,
-    ) -> Result<Self, TransportError> {
-        Ok(Self {
-            sub: subscriber(node, data)?,
-            listener: listener(node, event)?,
-            service: data.to_string(),
-            strategy,
-            stop: termination_flag(),
-        })
-    }
-
-    /// Name of the data service.
-    pub fn service(&self) -> &str {
-        &self.service
-    }
-
-    /// Non-blocking: the next message, if any.
-    #[inline]
-    pub fn try_next(&self) -> Option<Sample<Ipc, T, ()>> {
-        // A receive error means a broken connection; the caller's timeout reports it.
-        self.sub.receive().ok().flatten()
-    }
-
-    /// Non-blocking: the newest message, dropping older ones.
-    #[inline]
-    pub fn newest(&self) -> Option<Sample<Ipc, T, ()>> {
-        let mut last = None;
-        while let Some(s) = self.try_next() {
-            last = Some(s);
-        }
-        last
-    }
-
-    /// Waits until a message satisfying `accept` arrives (others are dropped), `timeout`
-    /// passes or a signal arrives. Real-time path: no allocation; blocks only in the
-    /// transport's own wait.
-    pub fn wait_for(&self, timeout: Duration, mut accept: impl FnMut(&T) -> bool) -> Received<T> {
-        let start = Instant::now();
-        let spin = match self.strategy {
-            WaitStrategy::Spin => Duration::MAX,
-            WaitStrategy::Event => Duration::ZERO,
-            WaitStrategy::SpinThenWait { spin_us } => Duration::from_micros(spin_us as u64),
-        };
-        loop {
-            while let Some(s) = self.try_next() {
-                if accept(&s) {
-                    return Received::Message(s);
-                }
-            }
-            if self.stop.load(Ordering::Relaxed) {
-                return Received::Interrupted;
-            }
-            let waited = start.elapsed();
-            if waited >= timeout {
-                return Received::Timeout;
-            }
-            if waited < spin {
-                std::hint::spin_loop();
-            } else if timeout <= PRECISE_BELOW {
-                // iceoryx2's listener timeout overshoots by a few ms, which would turn a
-                // deadline of a few periods (the scheduler's watchdog) into many: a short
-                // deadline is kept by polling with short clock sleeps instead.
-                std::thread::sleep(POLL_STEP.min(timeout - waited));
-            } else {
-                // Wake at least every 50 ms to notice signals and the timeout.
-                let slice = (timeout - waited).min(Duration::from_millis(50));
-                let _ = self.listener.timed_wait(|_| {}, slice);
-            }
-        }
-    }
-}
-
-/// A publisher with its wake-up event.
-pub struct Outbox<T: Debug + ZeroCopySend + 'static> {
-    publisher: Publisher<Ipc, T, ()>,
-    notifier: Notifier<Ipc>,
-    service: String,
-    notify: bool,
-}
-
-impl<T: Debug + ZeroCopySend + Copy + 'static> Outbox<T> {
-    /// Publishes on `data`, notifying `event` after each message unless the strategy is `Spin`.
-    pub fn new(
-        node: &Node<Ipc>,
-        data: &str,
-        event: &str,
-        peer_strategy: WaitStrategy,
-    ) -> Result<Self, TransportError> {
-        Ok(Self {
-            publisher: publisher(node, data)?,
-            notifier: notifier(node, event)?,
-            service: data.to_string(),
-            notify: peer_strategy != WaitStrategy::Spin,
-        })
-    }
-
-    /// Loans a slot in shared memory, lets `fill` write the message in place, sends it and
-    /// wakes the peer. Real-time path: zero-copy, no allocation.
-    #[inline]
-    pub fn publish_with(&self, init: T, fill: impl FnOnce(&mut T)) -> Result<(), TransportError> {
-        let mut slot = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| TransportError::Service {
-                service: self.service.clone(),
-                message: format!("loan failed: {e:?}"),
-            })?;
-        let msg = slot.payload_mut().write(init);
-        fill(msg);
-        // SAFETY: the payload was fully initialised by `write` above.
-        let slot = unsafe { slot.assume_init() };
-        slot.send().map_err(|e| TransportError::Service {
-            service: self.service.clone(),
-            message: format!("send failed: {e:?}"),
-        })?;
-        if self.notify {
-            let _ = self.notifier.notify();
-        }
-        Ok(())
-    }
-
-    /// Publishes a copy of `msg`.
-    #[inline]
-    pub fn publish(&self, msg: T) -> Result<(), TransportError> {
-        self.publish_with(msg, |_| {})
-    }
-}
-
 /// The scheduler's end of a bench: sensor samples in, commands out.
 pub struct SchedulerPorts {
     /// Sensor samples from the driver.
@@ -411,13 +278,15 @@ impl SchedulerPorts {
                 &names.service("sensor"),
                 &names.service("sensor_ready"),
                 strategy,
-            )?,
+            )?
+            .with_wake(WakeFlag::shared(Waiter::Sensor)),
             command: Outbox::new(
                 node,
                 &names.service("command"),
                 &names.service("command_ready"),
                 strategy,
-            )?,
+            )?
+            .with_wake(WakeFlag::shared(Waiter::Command)),
         })
     }
 }
@@ -428,8 +297,8 @@ pub struct DriverPorts {
     pub command: Inbox<ActuatorCommand>,
     /// Sensor samples to the scheduler.
     pub sensor: Outbox<SensorSample>,
-    /// Ground truth (simulators only).
-    pub truth: Publisher<Ipc, GroundTruth, ()>,
+    /// Ground truth (simulators only); published only while someone subscribes.
+    pub truth: Optional<GroundTruth>,
     // The driver role of the instance; released after the ports above.
     _claim: Claim,
 }
@@ -450,20 +319,22 @@ impl DriverPorts {
                 &names.service("command"),
                 &names.service("command_ready"),
                 strategy,
-            )?,
+            )?
+            .with_wake(WakeFlag::shared(Waiter::Command)),
             sensor: Outbox::new(
                 node,
                 &names.service("sensor"),
                 &names.service("sensor_ready"),
                 strategy,
-            )?,
-            truth: publisher(node, &names.service("truth"))?,
+            )?
+            .with_wake(WakeFlag::shared(Waiter::Sensor)),
+            truth: Optional::new(node, &names.service("truth"))?,
         })
     }
 
-    /// Publishes ground truth (best effort: nobody may be listening).
+    /// Publishes ground truth if anyone subscribes (the recorder); best effort.
     #[inline]
     pub fn publish_truth(&self, t: GroundTruth) {
-        let _ = self.truth.send_copy(t);
+        self.truth.publish(t);
     }
 }

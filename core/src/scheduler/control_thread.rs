@@ -12,7 +12,7 @@ use crate::control::{
 };
 use crate::incident::{Incident, IncidentKind};
 use crate::loader::{Plugin, PluginError};
-use crate::transport::{Ipc, Names, node, publisher};
+use crate::transport::{Ipc, Names, Optional, PROGRESS_PERIOD, Progress, node, publisher};
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -202,6 +202,19 @@ impl ControlThread {
         respond(req, &Answer::refused(why));
     }
 
+    /// Samples the loop's counters onto `progress` (nothing before the first cycle).
+    fn publish_progress(&self, progress: &Optional<Progress>) {
+        let l = &self.setup.live;
+        let cycles = l.cycles.load(Ordering::Relaxed);
+        if cycles > 0 {
+            progress.publish(Progress {
+                cycles,
+                cycle: l.cycle.load(Ordering::Relaxed),
+                driver_cycle: l.driver_cycle.load(Ordering::Relaxed),
+            });
+        }
+    }
+
     /// Publishes the refusals made since the last call.
     fn publish_refusals(&mut self, events: &Events) {
         for (cycle, reason) in self.refused_out.drain(..) {
@@ -288,9 +301,15 @@ impl ControlThread {
     pub(super) fn run(mut self) -> Result<ControlReport, SchedulerError> {
         let node = node(&format!("backdrive-control-{}", self.setup.instance))?;
         let server = ControlServer::create(&node, &self.setup.instance)?;
-        let events =
-            publisher::<ControlEvent>(&node, &Names::new(&self.setup.instance).service("events"))?;
+        let names = Names::new(&self.setup.instance);
+        let events = publisher::<ControlEvent>(&node, &names.service("events"))?;
+        let progress = Optional::<Progress>::new(&node, &names.service("progress"))?;
+        let mut sampled = std::time::Instant::now();
         loop {
+            if sampled.elapsed() >= PROGRESS_PERIOD {
+                sampled = std::time::Instant::now();
+                self.publish_progress(&progress);
+            }
             self.feed_schedule();
             while let Some(d) = self.setup.handoff.done.pop() {
                 self.done(d, &events);
@@ -303,6 +322,7 @@ impl ControlThread {
                 while let Some(d) = self.setup.handoff.done.pop() {
                     self.done(d, &events);
                 }
+                self.publish_progress(&progress);
                 break;
             }
             std::thread::sleep(Duration::from_micros(100));

@@ -184,12 +184,21 @@ impl<C: Step> Handoff<C> {
 }
 
 /// Loop state the real-time thread publishes with relaxed atomic stores every cycle.
+///
+/// Cache-padded (128-byte aligned, like `crossbeam_utils::CachePadded` on x86_64, which
+/// prefetches lines in pairs): the counters the real-time thread writes every cycle share
+/// their lines with nothing else — not the `Arc`'s reference counts, not a neighbouring
+/// allocation — so the only other core touching them is the control thread's reader.
 #[derive(Default)]
+#[repr(C, align(128))]
 pub struct LiveStatus {
     /// Cycles completed.
     pub cycles: AtomicU64,
     /// Cycle index of the last sample.
     pub cycle: AtomicU64,
+    /// Cycle of the last sample in the driver's own numbering (a restarted driver counts
+    /// from 0 again), for the launcher's progress view.
+    pub driver_cycle: AtomicU64,
     /// Missed deadlines.
     pub missed: AtomicU64,
     /// Controller faults (each fault once, not the zero-torque cycles after it).

@@ -20,9 +20,11 @@ use crate::sample::{
     STATS_FAULT, STATS_MISSED, SensorSample,
 };
 use crate::stats::{Histogram, SchedulerSummary};
-use crate::transport::{Ipc, Names, Received, SchedulerPorts, node, publisher, subscriber};
-use iceoryx2::port::{publisher::Publisher, subscriber::Subscriber};
+use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, node, pubsub, subscriber};
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::PortFactory as _;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -123,14 +125,31 @@ impl Timing {
 
 /// Lockstep pacing on a recorder's progress.
 struct Pace {
+    svc: PortFactory<Ipc, RecorderProgress, ()>,
     progress: Subscriber<Ipc, RecorderProgress, ()>,
     recorded: Option<u64>,
     alive: bool,
 }
 
 impl Pace {
+    fn open(node: &iceoryx2::node::Node<Ipc>, names: &Names) -> Result<Self, SchedulerError> {
+        let name = names.service("recorder_progress");
+        Ok(Self {
+            svc: pubsub::<RecorderProgress>(node, &name)?,
+            progress: subscriber::<RecorderProgress>(node, &name)?,
+            recorded: None,
+            alive: true,
+        })
+    }
+
     /// Before the cycle after `last`: in lockstep, waits while the recorder lags too far.
+    /// Without a recorder (no publisher on its progress service: one relaxed load of a
+    /// counter in shared memory) nothing is polled.
+    #[inline]
     fn wait(&mut self, mode: Mode, last: Option<u64>, summary: &mut SchedulerSummary) {
+        if self.recorded.is_none() && self.svc.dynamic_config().number_of_publishers() == 0 {
+            return;
+        }
         while let Ok(Some(p)) = self.progress.receive() {
             self.recorded = Some(p.cycles_recorded);
         }
@@ -167,7 +186,8 @@ struct Loop<'a> {
     instance: &'a str,
     live: &'a LiveStatus,
     io: SchedulerPorts,
-    stats: Publisher<Ipc, LoopStats, ()>,
+    /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
+    stats: Optional<LoopStats>,
     pace: Pace,
     timing: Timing,
     watch: DriverWatch,
@@ -193,12 +213,8 @@ pub(super) fn rt_loop(
         instance,
         live,
         io: SchedulerPorts::open(&node, &names, exp.wait)?,
-        stats: publisher::<LoopStats>(&node, &names.service("loop_stats"))?,
-        pace: Pace {
-            progress: subscriber::<RecorderProgress>(&node, &names.service("recorder_progress"))?,
-            recorded: None,
-            alive: true,
-        },
+        stats: Optional::new(&node, &names.service("loop_stats"))?,
+        pace: Pace::open(&node, &names)?,
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
         watch: DriverWatch::new(exp),
         driver_ids: Vec::new(),
@@ -293,7 +309,7 @@ impl Loop<'_> {
 
             let t_end = clock::now_ns();
             let stats = self.account(k, t_start, t_end, outcome);
-            let _ = self.stats.send_copy(LoopStats {
+            self.stats.publish(LoopStats {
                 skipped: skipped as u32,
                 ..stats
             });
@@ -305,6 +321,7 @@ impl Loop<'_> {
             last_cycle = Some(k);
             self.summary.faults = logic.faults();
             live.cycle.store(k, Ordering::Relaxed);
+            live.driver_cycle.store(sample.cycle, Ordering::Relaxed);
             live.cycles.store(self.summary.cycles, Ordering::Relaxed);
             live.missed
                 .store(self.summary.missed_deadlines, Ordering::Relaxed);
@@ -410,7 +427,10 @@ impl Loop<'_> {
         } else {
             &self.live.max_compute_ns
         };
-        worst.fetch_max(dt, Ordering::Relaxed);
+        // Single writer: a load and a store instead of a locked read-modify-write.
+        if dt > worst.load(Ordering::Relaxed) {
+            worst.store(dt, Ordering::Relaxed);
+        }
         let (late, missed) = self.timing.finish(self.exp.mode, k, t_start, t_end, change);
         let mut flags = 0;
         if missed {

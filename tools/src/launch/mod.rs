@@ -14,7 +14,7 @@ use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
 use backdrive_core::incident::{Incident, merge};
 use backdrive_core::stats::SchedulerSummary;
-use backdrive_core::transport::Role;
+use backdrive_core::transport::{Role, WakeShare};
 use backdrive_plant_sim::PlantSummary;
 use process::Proc;
 pub use run_dir::PREFIX as RUN_DIR_PREFIX;
@@ -143,8 +143,13 @@ pub fn launch(
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let plant_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
-    let sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
-    let (driver_name, plant_cmd) = driver_command(&cfg, instance, &plant_json, opts)?;
+    // The scheduler's and the drivers' shared "about to block" flags (transport::wake).
+    let wake = WakeShare::create().context("cannot create the wake-flag memfd")?;
+    let mut sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
+    let (driver_name, mut plant_cmd) = driver_command(&cfg, instance, &plant_json, opts)?;
+    for c in [&mut sched_cmd, &mut plant_cmd] {
+        c.env(wake.env().0, wake.env().1);
+    }
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
     let mut recorder = match &opts.record {
         Some(file) => Some(start_recorder(
@@ -163,7 +168,7 @@ pub fn launch(
         Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
     ];
     let mut respawn = |attempt: u32, duration_s: f64| {
-        respawn_driver(exp, instance, opts, dir, attempt, duration_s)
+        respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
     };
     let restartable = matches!(opts.driver, Driver::PlantSim);
     let bench = supervise::Bench::new(
@@ -245,7 +250,7 @@ fn respawn_driver(
     exp: &Experiment,
     instance: &str,
     opts: &LaunchOptions,
-    dir: &Path,
+    (dir, wake): (&Path, &WakeShare),
     attempt: u32,
     duration_s: f64,
 ) -> anyhow::Result<(Proc, PathBuf)> {
@@ -255,7 +260,8 @@ fn respawn_driver(
     std::fs::write(&cfg, rest.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let summary = dir.join(format!("plant-{attempt}.json"));
-    let (name, cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    let (name, mut cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    cmd.env(wake.env().0, wake.env().1);
     Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }
 

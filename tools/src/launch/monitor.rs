@@ -1,11 +1,11 @@
 //! The launcher's view of the bench's progress: the last cycle the scheduler finished and the
-//! last sample the driver published, read from the bench's own services by a thread of the
-//! launcher (a passive subscriber: it never slows the bench, safe overflow drops what it
-//! misses). Used to report the last cycle each side saw when one dies, and to give a restarted
-//! driver the rest of the run.
+//! last sample it got from the driver, read by a thread of the launcher from the `progress`
+//! service, which the scheduler's control thread samples every few milliseconds. The loop
+//! itself publishes nothing for it (no `loop_stats` subscription, none on `sensor`), so an
+//! unrecorded run sends no statistics at all. Used to report the last cycle each side was
+//! seen at when one dies, and to give a restarted driver the rest of the run.
 
-use backdrive_core::sample::{LoopStats, SensorSample};
-use backdrive_core::transport::{Names, node, subscriber};
+use backdrive_core::transport::{Names, PROGRESS_PERIOD, Progress, node, subscriber};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
@@ -49,8 +49,8 @@ impl Monitor {
         some(self.shared.scheduler.load(Ordering::Relaxed))
     }
 
-    /// The scheduler's last cycle once it stopped advancing (no new cycle for 30 ms; at most
-    /// 1 s): a scheduler that lost its driver holds, and the monitor has drained its queue.
+    /// The scheduler's last cycle once it stopped advancing (no new cycle for 30 ms, many
+    /// progress periods; at most 1 s): a scheduler that lost its driver holds.
     pub(super) fn settled_scheduler_cycle(&self) -> Option<u64> {
         let t = std::time::Instant::now();
         let mut last = self.scheduler_cycle();
@@ -66,7 +66,7 @@ impl Monitor {
         last
     }
 
-    /// The last cycle (the driver's own numbering) the driver published, if any.
+    /// The last sample (the driver's own numbering) the scheduler got from the driver, if any.
     pub(super) fn driver_cycle(&self) -> Option<u64> {
         some(self.shared.driver.load(Ordering::Relaxed))
     }
@@ -81,20 +81,15 @@ fn watch(instance: &str, s: &Shared) {
     let Ok(node) = node(&format!("backdrive-launcher-{instance}")) else {
         return;
     };
-    let (Ok(stats), Ok(sensor)) = (
-        subscriber::<LoopStats>(&node, &names.service("loop_stats")),
-        subscriber::<SensorSample>(&node, &names.service("sensor")),
-    ) else {
+    let Ok(progress) = subscriber::<Progress>(&node, &names.service("progress")) else {
         return;
     };
     while !s.stop.load(Ordering::Relaxed) {
-        while let Ok(Some(m)) = stats.receive() {
+        while let Ok(Some(m)) = progress.receive() {
             s.scheduler.store(m.cycle, Ordering::Relaxed);
+            s.driver.store(m.driver_cycle, Ordering::Relaxed);
         }
-        while let Ok(Some(m)) = sensor.receive() {
-            s.driver.store(m.cycle, Ordering::Relaxed);
-        }
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(PROGRESS_PERIOD);
     }
 }
 

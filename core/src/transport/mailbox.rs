@@ -1,0 +1,297 @@
+//! The per-cycle ends of the transport: [`Inbox`] (a subscriber with its wake-up event and
+//! wait strategy), [`Outbox`] (a publisher that wakes its peer only when the peer may be
+//! asleep) and [`Optional`] (a publisher that costs nothing while nobody subscribes).
+//!
+//! Real-time path: one loan per message (`loan_uninit`, written in place, sent), no copies, no
+//! allocation of ours, no syscall but the notification a sleeping peer needs. iceoryx2 0.10
+//! itself allocates one small `Rc` per loan (`ChunkMutSharedState::new`); the scheduler serves
+//! that from its preallocated real-time pool (see `rtcheck`), so it reaches no allocator.
+
+use super::wake::WakeFlag;
+use super::{Ipc, TransportError, listener, notifier, pubsub, subscriber};
+use crate::config::WaitStrategy;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::PortFactory as _;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
+use std::fmt::Debug;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Waits shorter than this poll with [`POLL_STEP`] sleeps instead of blocking on the event.
+pub const PRECISE_BELOW: Duration = Duration::from_millis(10);
+/// Sleep between polls of a short wait.
+pub const POLL_STEP: Duration = Duration::from_micros(20);
+
+/// A subscriber with its wake-up event: waits for a message by the configured strategy.
+pub struct Inbox<T: Debug + ZeroCopySend + 'static> {
+    sub: Subscriber<Ipc, T, ()>,
+    listener: Listener<Ipc>,
+    service: String,
+    strategy: WaitStrategy,
+    stop: Arc<AtomicBool>,
+    /// Announces a blocking wait to the peer's [`Outbox`] (see `wake`).
+    wake: Option<WakeFlag>,
+}
+
+/// The outcome of one wait.
+pub enum Received<T: Debug + ZeroCopySend + 'static> {
+    /// A matching message.
+    Message(Sample<Ipc, T, ()>),
+    /// Nothing within the timeout.
+    Timeout,
+    /// A termination signal arrived.
+    Interrupted,
+}
+
+impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
+    /// Subscribes to `data` and listens on `event`.
+    pub fn new(
+        node: &Node<Ipc>,
+        data: &str,
+        event: &str,
+        strategy: WaitStrategy,
+    ) -> Result<Self, TransportError> {
+        Ok(Self {
+            sub: subscriber(node, data)?,
+            listener: listener(node, event)?,
+            service: data.to_string(),
+            strategy,
+            stop: super::termination_flag(),
+            wake: None,
+        })
+    }
+
+    /// Announces blocking waits on `flag`, which the peer's [`Outbox::with_wake`] reads.
+    pub fn with_wake(mut self, flag: Option<WakeFlag>) -> Self {
+        if let Some(f) = &flag {
+            // A waiter that died blocking (SIGKILL) may have left it set.
+            f.clear();
+        }
+        self.wake = flag;
+        self
+    }
+
+    /// Name of the data service.
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+
+    /// Non-blocking: the next message, if any.
+    #[inline]
+    pub fn try_next(&self) -> Option<Sample<Ipc, T, ()>> {
+        // A receive error means a broken connection; the caller's timeout reports it.
+        self.sub.receive().ok().flatten()
+    }
+
+    /// Non-blocking: the newest message, dropping older ones.
+    #[inline]
+    pub fn newest(&self) -> Option<Sample<Ipc, T, ()>> {
+        let mut last = None;
+        while let Some(s) = self.try_next() {
+            last = Some(s);
+        }
+        last
+    }
+
+    /// Waits until a message satisfying `accept` arrives (others are dropped), `timeout`
+    /// passes or a signal arrives. Real-time path: no allocation; blocks only in the
+    /// transport's own wait.
+    pub fn wait_for(&self, timeout: Duration, accept: impl FnMut(&T) -> bool) -> Received<T> {
+        let mut announced = false;
+        let r = self.wait_inner(timeout, accept, &mut announced);
+        if announced && let Some(f) = &self.wake {
+            f.clear();
+        }
+        r
+    }
+
+    fn wait_inner(
+        &self,
+        timeout: Duration,
+        mut accept: impl FnMut(&T) -> bool,
+        announced: &mut bool,
+    ) -> Received<T> {
+        // Spin mode reads the clock only every 64 empty polls: a clock read costs as much as
+        // a poll, and the timeout is long (a slice of a watchdog period at least).
+        let spin = match self.strategy {
+            WaitStrategy::Spin => Duration::MAX,
+            WaitStrategy::Event => Duration::ZERO,
+            WaitStrategy::SpinThenWait { spin_us } => Duration::from_micros(spin_us as u64),
+        };
+        let start = Instant::now();
+        let mut polls = 0u32;
+        loop {
+            while let Some(s) = self.try_next() {
+                if accept(&s) {
+                    return Received::Message(s);
+                }
+            }
+            polls = polls.wrapping_add(1);
+            if spin == Duration::MAX && polls % 64 != 0 {
+                std::hint::spin_loop();
+                continue;
+            }
+            if self.stop.load(Ordering::Relaxed) {
+                return Received::Interrupted;
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Received::Timeout;
+            }
+            if waited < spin {
+                std::hint::spin_loop();
+            } else if timeout <= PRECISE_BELOW {
+                // iceoryx2's listener timeout overshoots by a few ms, which would turn a
+                // deadline of a few periods (the scheduler's watchdog) into many: a short
+                // deadline is kept by polling with short clock sleeps instead (no event, so
+                // nothing to announce).
+                std::thread::sleep(POLL_STEP.min(timeout - waited));
+            } else if !*announced && self.wake.is_some() {
+                // About to block: announce it, then look at the queue once more (loop top)
+                // before blocking (the protocol in `wake`).
+                if let Some(f) = &self.wake {
+                    f.announce();
+                }
+                *announced = true;
+            } else {
+                // Wake at least every 50 ms to notice signals and the timeout.
+                let slice = (timeout - waited).min(Duration::from_millis(50));
+                let _ = self.listener.timed_wait(|_| {}, slice);
+            }
+        }
+    }
+}
+
+/// When an [`Outbox`] notifies its peer.
+enum Notify {
+    /// Never (the peer spins).
+    Never,
+    /// After every message (the peer's flag is not shared with us).
+    Always,
+    /// Only when the peer announced it may block.
+    WhenAsleep(WakeFlag),
+}
+
+/// A publisher with its wake-up event.
+pub struct Outbox<T: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+    service: String,
+    notify: Notify,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Outbox<T> {
+    /// Publishes on `data`, notifying `event` after each message unless the strategy is `Spin`.
+    pub fn new(
+        node: &Node<Ipc>,
+        data: &str,
+        event: &str,
+        peer_strategy: WaitStrategy,
+    ) -> Result<Self, TransportError> {
+        let svc = pubsub::<T>(node, data)?;
+        Ok(Self {
+            publisher: super::retry(data, || svc.publisher_builder().create())?,
+            notifier: notifier(node, event)?,
+            service: data.to_string(),
+            notify: if peer_strategy == WaitStrategy::Spin {
+                Notify::Never
+            } else {
+                Notify::Always
+            },
+        })
+    }
+
+    /// Notifies only when the peer announced on `flag` that it may block (no change when the
+    /// peer spins, or without a shared flag).
+    pub fn with_wake(mut self, flag: Option<WakeFlag>) -> Self {
+        if let (Notify::Always, Some(f)) = (&self.notify, flag) {
+            self.notify = Notify::WhenAsleep(f);
+        }
+        self
+    }
+
+    /// Loans a slot in shared memory, lets `fill` write the message in place, sends it and
+    /// wakes the peer if it may be asleep. Real-time path: zero-copy, no allocation of ours.
+    #[inline]
+    pub fn publish_with(&self, init: T, fill: impl FnOnce(&mut T)) -> Result<(), TransportError> {
+        send_with(&self.publisher, &self.service, init, fill)?;
+        let wake = match &self.notify {
+            Notify::Never => false,
+            Notify::Always => true,
+            Notify::WhenAsleep(f) => f.waiter_may_sleep(),
+        };
+        if wake {
+            let _ = self.notifier.notify();
+        }
+        Ok(())
+    }
+
+    /// Publishes a copy of `msg`.
+    #[inline]
+    pub fn publish(&self, msg: T) -> Result<(), TransportError> {
+        self.publish_with(msg, |_| {})
+    }
+}
+
+/// One loan, written in place, sent.
+#[inline]
+fn send_with<T: Debug + ZeroCopySend + Copy + 'static>(
+    publisher: &Publisher<Ipc, T, ()>,
+    service: &str,
+    init: T,
+    fill: impl FnOnce(&mut T),
+) -> Result<(), TransportError> {
+    let err = |what: &str, e: &dyn Debug| TransportError::Service {
+        service: service.to_string(),
+        message: format!("{what} failed: {e:?}"),
+    };
+    let mut slot = publisher.loan_uninit().map_err(|e| err("loan", &e))?;
+    let msg = slot.payload_mut().write(init);
+    fill(msg);
+    // SAFETY: the payload was fully initialised by `write` above.
+    let slot = unsafe { slot.assume_init() };
+    slot.send().map_err(|e| err("send", &e))?;
+    Ok(())
+}
+
+/// A publisher for data only some runs want (loop statistics, ground truth): while no
+/// subscriber is connected a publish costs one relaxed load of the service's subscriber count
+/// in shared memory (no loan, no syscall).
+pub struct Optional<T: Debug + ZeroCopySend + 'static> {
+    svc: PortFactory<Ipc, T, ()>,
+    publisher: Publisher<Ipc, T, ()>,
+    service: String,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Optional<T> {
+    /// Publishes on `data` (created with the bench's QoS if it does not exist).
+    pub fn new(node: &Node<Ipc>, data: &str) -> Result<Self, TransportError> {
+        let svc = pubsub::<T>(node, data)?;
+        let publisher = super::retry(data, || svc.publisher_builder().create())?;
+        Ok(Self {
+            svc,
+            publisher,
+            service: data.to_string(),
+        })
+    }
+
+    /// Whether anyone subscribes (a dead subscriber counts until iceoryx2 cleans it up).
+    #[inline]
+    pub fn wanted(&self) -> bool {
+        self.svc.dynamic_config().number_of_subscribers() > 0
+    }
+
+    /// Publishes `msg` if anyone subscribes; best effort (an error only loses this message).
+    #[inline]
+    pub fn publish(&self, msg: T) {
+        if self.wanted() {
+            let _ = send_with(&self.publisher, &self.service, msg, |_| {});
+        }
+    }
+}
