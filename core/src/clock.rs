@@ -44,3 +44,22 @@ pub fn tighten_timer_slack() {
     // SAFETY: PR_SET_TIMERSLACK takes an unsigned long and affects only this thread.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
 }
+
+/// Start-up timeline: with `BACKDRIVE_MARKS=<file>` set, appends `<now_ns> <pid> <label>` to
+/// that file (every process of a run inherits it), so the phases of a run's start and end can
+/// be laid side by side on one clock. Off the real-time path; a no-op without the variable.
+pub fn mark(label: &str) {
+    use std::io::Write as _;
+    static FILE: std::sync::OnceLock<Option<std::path::PathBuf>> = std::sync::OnceLock::new();
+    let Some(path) = FILE.get_or_init(|| std::env::var_os("BACKDRIVE_MARKS").map(Into::into))
+    else {
+        return;
+    };
+    if let Ok(mut f) = std::fs::OpenOptions::new()
+        .append(true)
+        .create(true)
+        .open(path)
+    {
+        let _ = writeln!(f, "{} {} {label}", now_ns(), std::process::id());
+    }
+}

@@ -15,8 +15,8 @@
 //!   so a new scheduler on the same instance is served without restarting the driver
 //!   (`scheduler_back` when fresh commands arrive again).
 //!
-//! Handshake: the driver republishes sample 0 every 20 ms until a command for cycle 0 arrives,
-//! because a subscriber that connects late misses earlier samples. In lockstep the driver
+//! Handshake: the driver republishes sample 0 every [`HANDSHAKE_REPUBLISH`] until a command for
+//! cycle 0 arrives, because a subscriber that connects late misses earlier samples. In lockstep the driver
 //! likewise republishes the awaited sample after [`LOCKSTEP_SILENCE`] without an answer, so a
 //! restarted scheduler picks the bench up where it stopped.
 
@@ -36,6 +36,11 @@ pub const WATCHDOG_PERIODS: u64 = crate::config::DEFAULT_COMMAND_PERIODS as u64;
 /// republished; longer than the scheduler's longest legitimate pause (waiting up to 2 s for a
 /// lagging recorder), so a healthy run never republishes and its recording stays unchanged.
 pub const LOCKSTEP_SILENCE: Duration = Duration::from_millis(2500);
+
+/// Period of the handshake's republishing of sample 0: short, because the scheduler usually
+/// subscribes just after the driver's first publish and waits for the next one (it was 20 ms,
+/// a fifth of the paper scenario's whole run); a publish costs under a microsecond.
+pub const HANDSHAKE_REPUBLISH: Duration = Duration::from_millis(1);
 
 /// Incidents a run keeps (preallocated, so the loop never allocates; later ones are counted
 /// in [`DriverReport::incidents_dropped`]).
@@ -205,7 +210,7 @@ impl<B: Backend> Run<'_, B> {
             match self
                 .ports
                 .command
-                .wait_for(Duration::from_millis(20), |c| c.cycle == 0)
+                .wait_for(HANDSHAKE_REPUBLISH, |c| c.cycle == 0)
             {
                 Received::Message(c) => return Ok(Some(*c)),
                 Received::Interrupted => {

@@ -1,15 +1,23 @@
-//! Counting allocations made on the real-time thread, to check the "no allocation" rule.
+//! Allocation on the real-time thread: counted, and iceoryx2's unavoidable one served from a
+//! preallocated pool, to check and keep the "no allocation" rule.
 //!
-//! A process that wants the check installs [`CountingAlloc`] as its global allocator (the
-//! scheduler binary does). The scheduler marks its loop thread with [`enter`] after the
-//! handshake and [`leave`] at the end; every allocation made while marked is counted. Plug-ins
-//! have their own allocator (their own copy of std), so this counts the host side only.
+//! A process that wants this installs [`CountingAlloc`] as its global allocator (the
+//! scheduler binary does). The scheduler marks its loop thread with [`enter`] after the first
+//! cycle and [`leave`] at the end. While marked:
 //!
-//! Measured: the loop's own code allocates nothing; iceoryx2 0.10 allocates one small `Rc` in
-//! every `loan` (`ChunkMutSharedState::new`), i.e. one per published sample, and a few more
-//! when a peer connects or disconnects. The scheduler publishes two samples per cycle (command,
-//! loop statistics), so a run reports 2 × (cycles − 1) plus at most a handful — the end-to-end
-//! tests hold it to that, so any allocation added to the loop shows up.
+//! * a small request (≤ [`BLOCK`] bytes, alignment ≤ 64) is served from a static pool of
+//!   [`BLOCKS`] blocks (a lock-free free list: pop on the loop thread, push from any thread;
+//!   no lock, no syscall, no call into the system allocator) and counted in [`pooled`];
+//! * anything else reaches the system allocator and is counted in [`count`]
+//!   (`rt_allocations`), as is a small request when the pool is exhausted.
+//!
+//! Measured: the loop's own code allocates nothing; iceoryx2 0.10 allocates one small `Rc`
+//! (`ChunkMutSharedState::new`, 40 bytes) in every `loan`, i.e. one per published sample, and a
+//! few more when a peer connects or disconnects. The pool takes the per-loan ones, so a run
+//! reports `rt_allocations` of at most a handful and `rt_pooled_allocations` of one per
+//! published message (the command; loop statistics too while recorded) — the end-to-end tests
+//! hold both to that, so any allocation added to the loop shows up. Plug-ins have their own
+//! allocator (their own copy of std) and are not counted.
 //!
 //! ```
 //! use backdrive_core::rtcheck;
@@ -20,40 +28,139 @@
 //! ```
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::{Cell, UnsafeCell};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, Ordering};
+
+/// Size of a pool block [bytes]: iceoryx2's per-loan `Rc` (40 bytes) fits.
+pub const BLOCK: usize = 64;
+/// Blocks in the pool: the loop holds one or two at a time; the rest is headroom.
+pub const BLOCKS: usize = 1024;
 
 thread_local! {
     // const-initialised, no destructor: safe to touch from inside the allocator.
     static ON_RT: Cell<bool> = const { Cell::new(false) };
+    // This thread owns the pool (the only one that takes blocks from it).
+    static OWNER: Cell<bool> = const { Cell::new(false) };
 }
 
 static INSTALLED: AtomicBool = AtomicBool::new(false);
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
+static POOLED: AtomicU64 = AtomicU64::new(0);
 
-/// The system allocator, counting allocations made by a thread marked with [`enter`].
+#[repr(C, align(64))]
+struct Block(UnsafeCell<[u8; BLOCK]>);
+
+struct Pool([Block; BLOCKS]);
+
+// SAFETY: a block is handed to one owner at a time through the free list below; its bytes
+// are only touched by whoever holds it.
+unsafe impl Sync for Pool {}
+
+static POOL: Pool = Pool([const { Block(UnsafeCell::new([0; BLOCK])) }; BLOCKS]);
+static POOL_TAKEN: AtomicBool = AtomicBool::new(false);
+/// Head of the free list; a free block's first word links to the next one.
+static FREE: AtomicPtr<u8> = AtomicPtr::new(std::ptr::null_mut());
+
+fn in_pool(p: *mut u8) -> bool {
+    let start = POOL.0.as_ptr() as usize;
+    (start..start + BLOCK * BLOCKS).contains(&(p as usize))
+}
+
+/// Returns a block (any thread). A Treiber-stack push; with a single popping thread this is
+/// free of ABA (a block can only reappear at the head after that thread popped it).
+fn push(p: *mut u8) {
+    let mut head = FREE.load(Ordering::Relaxed);
+    loop {
+        // SAFETY: `p` is a pool block nobody else holds; its first word is ours to link.
+        unsafe { (p as *mut *mut u8).write(head) };
+        match FREE.compare_exchange_weak(head, p, Ordering::Release, Ordering::Relaxed) {
+            Ok(_) => return,
+            Err(h) => head = h,
+        }
+    }
+}
+
+/// Takes a block (the owning thread only), or null when the pool is exhausted.
+fn pop() -> *mut u8 {
+    let mut head = FREE.load(Ordering::Acquire);
+    while !head.is_null() {
+        // SAFETY: `head` is a free block (only this thread pops, so it stays free while we
+        // read its link).
+        let next = unsafe { (head as *mut *mut u8).read() };
+        match FREE.compare_exchange_weak(head, next, Ordering::Acquire, Ordering::Acquire) {
+            Ok(_) => return head,
+            Err(h) => head = h,
+        }
+    }
+    head
+}
+
+/// A pool block for `layout` if this is the marked owning thread and it fits.
+#[inline]
+fn from_pool(layout: Layout) -> *mut u8 {
+    let mine =
+        ON_RT.try_with(Cell::get).unwrap_or(false) && OWNER.try_with(Cell::get).unwrap_or(false);
+    if !mine || layout.size() > BLOCK || layout.align() > 64 {
+        return std::ptr::null_mut();
+    }
+    let p = pop();
+    if !p.is_null() {
+        POOLED.fetch_add(1, Ordering::Relaxed);
+    }
+    p
+}
+
+/// The system allocator, counting allocations made by a thread marked with [`enter`] and
+/// serving its small ones from the pool.
 pub struct CountingAlloc;
 
-// SAFETY: forwards every call unchanged to the system allocator; the bookkeeping touches only
-// atomics and a const thread-local, neither of which allocates.
+// SAFETY: pool blocks are 64-byte aligned, BLOCK bytes long and handed out once until freed;
+// everything else is forwarded unchanged to the system allocator. The bookkeeping touches only
+// atomics and const thread-locals, neither of which allocates.
 unsafe impl GlobalAlloc for CountingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = from_pool(layout);
+        if !p.is_null() {
+            return p;
+        }
         note();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
+        if in_pool(ptr) {
+            push(ptr);
+            return;
+        }
+        // SAFETY: same contract as the caller's (not a pool block, so the system's).
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        let p = from_pool(layout);
+        if !p.is_null() {
+            // SAFETY: a pool block of at least layout.size() bytes.
+            unsafe { p.write_bytes(0, layout.size()) };
+            return p;
+        }
         note();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if in_pool(ptr) {
+            // SAFETY: the new layout is valid (the caller's contract); a pool block holds
+            // layout.size() initialised bytes, copied before the block goes back.
+            unsafe {
+                let new = self.alloc(Layout::from_size_align_unchecked(new_size, layout.align()));
+                if !new.is_null() {
+                    new.copy_from_nonoverlapping(ptr, layout.size().min(new_size));
+                    push(ptr);
+                }
+                return new;
+            }
+        }
         note();
-        // SAFETY: same contract as the caller's.
+        // SAFETY: same contract as the caller's (not a pool block, so the system's).
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -70,8 +177,18 @@ pub fn installed() {
     INSTALLED.store(true, Ordering::Relaxed);
 }
 
-/// Marks the calling thread as the real-time thread.
+/// Marks the calling thread as the real-time thread; the first thread to do so owns the pool
+/// (filled here, once).
 pub fn enter() {
+    if POOL_TAKEN
+        .compare_exchange(false, true, Ordering::AcqRel, Ordering::Relaxed)
+        .is_ok()
+    {
+        for b in POOL.0.iter().rev() {
+            push(b.0.get() as *mut u8);
+        }
+        OWNER.with(|o| o.set(true));
+    }
     ON_RT.with(|f| f.set(true));
 }
 
@@ -81,9 +198,44 @@ pub fn leave() -> u64 {
     ALLOCS.load(Ordering::Relaxed)
 }
 
-/// Allocations counted on the real-time thread, if the counting allocator is installed.
+/// Allocations on the real-time thread that reached the system allocator, if the counting
+/// allocator is installed.
 pub fn count() -> Option<u64> {
     INSTALLED
         .load(Ordering::Relaxed)
         .then(|| ALLOCS.load(Ordering::Relaxed))
+}
+
+/// Allocations on the real-time thread served from the pool, if the allocator is installed.
+pub fn pooled() -> Option<u64> {
+    INSTALLED
+        .load(Ordering::Relaxed)
+        .then(|| POOLED.load(Ordering::Relaxed))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pool_blocks_are_reused_and_never_shared() {
+        // Exercised directly (the test binary's allocator is the system's).
+        enter();
+        // The only test in this binary that marks a thread, so this one owns the pool.
+        assert!(OWNER.with(Cell::get));
+        {
+            let layout = Layout::from_size_align(40, 8).unwrap();
+            let a = from_pool(layout);
+            let b = from_pool(layout);
+            assert!(in_pool(a) && in_pool(b) && a != b);
+            push(a);
+            assert_eq!(from_pool(layout), a, "the freed block comes back first");
+            push(a);
+            push(b);
+            let big = Layout::from_size_align(BLOCK + 1, 8).unwrap();
+            assert!(from_pool(big).is_null(), "too large for a block");
+        }
+        leave();
+        assert!(from_pool(Layout::from_size_align(8, 8).unwrap()).is_null());
+    }
 }

@@ -176,6 +176,10 @@ pub struct SchedulerSummary {
     /// Heap allocations the host made on the real-time thread after the handshake (only
     /// counted when the process installs `rtcheck::CountingAlloc`; plug-ins not included).
     pub rt_allocations: Option<u64>,
+    /// Small allocations on the real-time thread served from the preallocated pool instead
+    /// (iceoryx2's one per loan; see `rtcheck`).
+    #[serde(default)]
+    pub rt_pooled_allocations: Option<u64>,
     /// Wake-up lateness against each cycle's start (realtime only).
     pub lateness: LatencySummary,
     /// Time from one sample to the next (lockstep round trip through the plant).

@@ -144,6 +144,40 @@ pub fn termination_flag() -> Arc<AtomicBool> {
     .clone()
 }
 
+/// Where iceoryx2 keeps its files (node details, static service configs) unless
+/// `$BACKDRIVE_ICEORYX2_ROOT` or an iceoryx2 config file says otherwise: on tmpfs. iceoryx2
+/// `fsync`s every one of those files, and its default folder (`/tmp/iceoryx2/`) is on the
+/// disk here: about 19 fsyncs per process start, 0.5 to 12 ms each on a busy disk (measured),
+/// the largest part of a run's start-up. Its shared-memory segments are in `/dev/shm` anyway.
+pub const ICEORYX2_ROOT: &str = "/dev/shm/backdrive-iceoryx2/";
+
+/// The iceoryx2 configuration every backdrive process uses (same files, same services):
+/// iceoryx2's own (its config files, else defaults) with the root folder moved to
+/// [`ICEORYX2_ROOT`] when it is iceoryx2's default.
+pub fn iceoryx2_config() -> &'static Config {
+    static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    CONFIG.get_or_init(|| {
+        set_log_level_from_env_or(LogLevel::Error);
+        let mut c = Config::global_config().clone();
+        let root = std::env::var("BACKDRIVE_ICEORYX2_ROOT").ok();
+        let default_root = c.global.root_path() == Config::default().global.root_path();
+        let wanted = match root {
+            Some(r) => Some(if r.ends_with('/') { r } else { format!("{r}/") }),
+            None if default_root => Some(ICEORYX2_ROOT.to_string()),
+            None => None,
+        };
+        if let Some(p) = wanted.and_then(|w| Path::new(w.as_bytes()).ok()) {
+            c.global.set_root_path(&p);
+        }
+        c
+    })
+}
+
+/// iceoryx2's root folder as a path (for tools and tests that look at its files).
+pub fn iceoryx2_root() -> std::path::PathBuf {
+    std::path::PathBuf::from(iceoryx2_config().global.root_path().to_string())
+}
+
 /// Creates a node named `name` with iceoryx2's own signal handling off (we install ours, so a
 /// loop that never blocks still shuts down cleanly). Creating a node also removes resources of
 /// dead nodes left by a crashed run.
@@ -158,6 +192,7 @@ pub fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
     // always dropped (and its files removed) instead of the process dying with it.
     let _ = termination_flag();
     let node = NodeBuilder::new()
+        .config(iceoryx2_config())
         .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
@@ -177,14 +212,18 @@ pub(crate) fn retry<T, E: Debug>(
     mut f: impl FnMut() -> Result<T, E>,
 ) -> Result<T, TransportError> {
     // Two processes may race to create the same service; one of them then sees a transient
-    // "being created" error. Retry for a while before giving up.
+    // "being created" error, which lasts well under a millisecond. Retry for a while before
+    // giving up, starting with short sleeps (a fixed 5 ms sleep cost every start-up race
+    // 5 ms) and backing off to 5 ms.
     let start = Instant::now();
+    let mut pause = Duration::from_micros(50);
     loop {
         match f() {
             Ok(v) => return Ok(v),
             Err(e) if start.elapsed() < Duration::from_secs(5) => {
                 let _ = e;
-                std::thread::sleep(Duration::from_millis(5));
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(Duration::from_millis(5));
             }
             Err(e) => {
                 return Err(TransportError::Service {

@@ -8,9 +8,9 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-/// iceoryx2's folder in the temp directory (its default `root-path`).
+/// iceoryx2's folder as backdrive configures it (on tmpfs, see core's transport).
 pub fn iceoryx2_root() -> PathBuf {
-    std::env::temp_dir().join("iceoryx2")
+    backdrive_core::transport::iceoryx2_root()
 }
 
 fn entries(dir: &Path) -> Vec<PathBuf> {
@@ -68,9 +68,12 @@ pub fn shm_files_of(pid: u32) -> BTreeSet<PathBuf> {
     out
 }
 
-/// The names in `/dev/shm` now.
+/// The files in `/dev/shm` now (not folders: iceoryx2's root folder lives there too).
 pub fn shm_now() -> BTreeSet<PathBuf> {
-    entries(Path::new("/dev/shm")).into_iter().collect()
+    entries(Path::new("/dev/shm"))
+        .into_iter()
+        .filter(|p| !p.is_dir())
+        .collect()
 }
 
 /// Whether any live process maps or holds `file` open.

@@ -9,7 +9,8 @@ use backdrive_core::config::{Experiment, plugin_search_dirs};
 use clap::Parser;
 use std::path::PathBuf;
 
-// Counts heap allocations on the real-time thread (reported as `rt_allocations`).
+// Counts heap allocations on the real-time thread (reported as `rt_allocations`) and serves
+// iceoryx2's per-loan one from a preallocated pool (`rt_pooled_allocations`).
 #[global_allocator]
 static ALLOC: backdrive_core::rtcheck::CountingAlloc = backdrive_core::rtcheck::CountingAlloc;
 
@@ -44,6 +45,7 @@ fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
     };
     let summary =
         backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs).context("scheduler")?;
+    backdrive_core::clock::mark("scheduler done");
     let json = serde_json::to_string_pretty(&summary)?;
     match &a.summary {
         Some(p) => {
@@ -55,6 +57,7 @@ fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
 }
 
 fn main() {
+    backdrive_core::clock::mark("scheduler main");
     backdrive_core::rtcheck::installed();
     if let Err(e) = scheduler_main(SchedulerArgs::parse()) {
         // One line with the whole cause chain; the launcher shows it to the user.

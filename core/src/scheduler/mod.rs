@@ -111,6 +111,7 @@ pub fn run_scheduler(
     // Before any other port (the control thread's too): a second scheduler on this instance
     // is refused here and never touches the running bench.
     let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
+    crate::clock::mark("scheduler claimed");
     let mut cache = PluginCache::new(plugin_dirs);
     let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
     ctrl.start(&[], None)?;
@@ -123,6 +124,7 @@ pub fn run_scheduler(
         }
         None => (None, None),
     };
+    crate::clock::mark("controller created");
     let handoff = Arc::new(Handoff::default());
     let live = Arc::new(LiveStatus::default());
     let control = ControlParts {
@@ -134,11 +136,13 @@ pub fn run_scheduler(
         plan: Plan::new(active, fallback_meta),
     };
     let control = spawn_control(control, exp)?;
+    crate::clock::mark("control thread ready");
     let summary = rt_loop::rt_loop(exp, instance, ctrl, fallback, &handoff, &live, &file);
     live.finished.store(true, Ordering::Release);
     let report = control
         .join()
         .unwrap_or_else(|_| Ok(ControlReport::default()));
+    crate::clock::mark("control thread joined");
     let mut summary = summary?;
     merge_report(&mut summary, report?);
     Ok(summary)

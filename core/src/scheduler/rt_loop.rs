@@ -226,15 +226,18 @@ pub(super) fn rt_loop(
             ..Default::default()
         },
     };
+    crate::clock::mark("loop ports open");
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
         .with_policy(super::fault::FaultPolicy::of(&exp.faults));
     clock::tighten_timer_slack();
     let r = lp.run(&mut logic);
+    crate::clock::mark("loop over");
     crate::rtcheck::leave();
     r?;
     let mut summary = lp.summary;
     summary.incidents.extend(lp.watch.incidents());
     summary.rt_allocations = crate::rtcheck::count();
+    summary.rt_pooled_allocations = crate::rtcheck::pooled();
     lp.timing.summarise(&mut summary);
     if let Some(a) = logic.active() {
         summary.final_controller = a.plugin().name().to_string();
@@ -315,6 +318,7 @@ impl Loop<'_> {
             });
             self.summary.cycles += 1;
             if last_cycle.is_none() {
+                crate::clock::mark("first cycle");
                 // From here on the loop is in steady state: count what it allocates.
                 crate::rtcheck::enter();
             }

@@ -99,7 +99,7 @@ impl Claim {
 /// removed here so nothing of a killed run survives the next start.
 pub fn remove_dead_nodes() {
     let mut orphans = Vec::new();
-    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+    let _ = Node::<Ipc>::list(super::iceoryx2_config(), |state| {
         if let NodeState::Dead(view) = state {
             let partial = view.details().is_none();
             let id = view.id().value();
@@ -113,11 +113,11 @@ pub fn remove_dead_nodes() {
     if orphans.is_empty() {
         return;
     }
-    let dir = Config::global_config().global.node_dir();
+    let dir = super::iceoryx2_config().global.node_dir();
     let dir = std::path::PathBuf::from(dir.to_string());
     for id in orphans {
         let _ = std::fs::remove_dir_all(dir.join(id.to_string()));
-        let prefix = format!("{}{id}.", Config::global_config().global.prefix);
+        let prefix = format!("{}{id}.", super::iceoryx2_config().global.prefix);
         for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
             if e.file_name().to_string_lossy().starts_with(&prefix) {
                 let _ = std::fs::remove_file(e.path());
@@ -131,7 +131,7 @@ pub fn holder(instance: &str, role: Role) -> Option<String> {
     let wanted = role.node_name(instance);
     let own = std::process::id();
     let mut found = None;
-    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+    let _ = Node::<Ipc>::list(super::iceoryx2_config(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details()
             && d.name().as_str() == wanted

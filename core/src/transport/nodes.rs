@@ -10,7 +10,7 @@ pub fn services_of(instance: &str) -> Result<Vec<String>, TransportError> {
     use iceoryx2::service::Service as _;
     let prefix = Names::new(instance).service("");
     let mut found = Vec::new();
-    Ipc::list(Config::global_config(), |s| {
+    Ipc::list(super::iceoryx2_config(), |s| {
         let name = s.static_details.name().to_string();
         if name.starts_with(&prefix) {
             found.push(name);
@@ -38,7 +38,7 @@ pub const DRIVER_NODE_PREFIXES: &[&str] = &[
 pub fn driver_nodes(instance: &str) -> Result<Vec<u128>, TransportError> {
     use iceoryx2::node::NodeView as _;
     let mut ids = Vec::new();
-    Node::<Ipc>::list(Config::global_config(), |state| {
+    Node::<Ipc>::list(super::iceoryx2_config(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details().as_ref()
         {

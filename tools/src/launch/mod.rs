@@ -131,12 +131,15 @@ pub fn launch(
     stop: &AtomicBool,
 ) -> anyhow::Result<RunResult> {
     let started = Instant::now();
+    backdrive_core::clock::mark("launch()");
     if stop.load(Ordering::Relaxed) {
         return Err(Interrupted("starting").into());
     }
     // First: a second bench on an instance in use is refused before it starts anything.
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
+    backdrive_core::clock::mark("launcher claimed");
     let run_dir = run_dir::RunDir::create()?;
+    backdrive_core::clock::mark("run dir");
     let dir = run_dir.path();
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
@@ -162,6 +165,7 @@ pub fn launch(
         )?),
         None => None,
     };
+    backdrive_core::clock::mark("spawning");
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
@@ -179,7 +183,9 @@ pub fn launch(
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
         plant_json.clone(),
     );
+    backdrive_core::clock::mark("spawned");
     let (mut procs, sup) = bench.run(stop);
+    backdrive_core::clock::mark("supervision over");
     if let Some((0, _)) = sup.failure {
         // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
         // let it get there (and report it) before it is stopped.
@@ -194,6 +200,7 @@ pub fn launch(
         }
     }
     drop(monitor);
+    backdrive_core::clock::mark("monitor dropped");
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
         finish_recording(
@@ -212,7 +219,9 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
+    backdrive_core::clock::mark("messages");
     let (scheduler, plant, incidents) = read_results(&sched_json, opts, &sup)?;
+    backdrive_core::clock::mark("results read");
     Ok(RunResult {
         instance: instance.to_string(),
         scheduler,
@@ -378,7 +387,7 @@ fn finish_recording(r: &mut Proc, file: PathBuf, problem: Option<String>) -> Rec
             problem = Some("recorder stopped responding while finalising (process stopped)".into());
             break;
         }
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(supervise::POLL);
     }
     if r.poll().is_none() && problem.is_none() {
         problem = Some("recorder did not finish finalising within 30 s".into());

@@ -103,7 +103,7 @@ impl Proc {
         self.signal(libc::SIGCONT);
         let t = Instant::now();
         while self.poll().is_none() && t.elapsed() < grace {
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(super::supervise::POLL);
         }
         if self.poll().is_none() {
             self.ended_by_launcher = Some("SIGKILL from the launcher after it ignored SIGTERM");

@@ -18,6 +18,8 @@ use std::time::{Duration, Instant};
 
 /// The launcher's name in incidents.
 const LAUNCHER: &str = "backdrive-run";
+/// Supervision's polling period: how late the end of a run is noticed (it was 5 ms).
+pub(super) const POLL: Duration = Duration::from_millis(1);
 /// Grace a child gets to shut down cleanly once the launcher asks it to.
 const GRACE: Duration = Duration::from_secs(3);
 /// After SIGINT/SIGTERM to the launcher, children are killed after this long at most.
@@ -169,7 +171,7 @@ impl<'a> Bench<'a> {
             if self.step() {
                 break;
             }
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(POLL);
         }
         (self.procs, self.out)
     }
