@@ -37,14 +37,14 @@ fn proposed_keeps_backlash_and_follows_model_at_10khz() {
     check_proposed(&v, 5000.0);
     assert_eq!(v["result"]["scheduler"]["controller"], "pd_torsional");
     assert_eq!(f(&v, "result.scheduler.faults"), 0.0);
-    // The loop allocates nothing itself; iceoryx2 0.10 allocates one Rc per loan (the loop
-    // publishes two samples per cycle, counted from the second cycle on) and a few times when
-    // a peer connects or disconnects.
+    // The loop allocates nothing itself; iceoryx2 0.10 allocates one Rc per loan, served from
+    // the real-time pool (unrecorded, the loop publishes only the command: one per cycle,
+    // counted from the second cycle on); a few reach the allocator when a peer connects or
+    // disconnects.
     let allocs = f(&v, "result.scheduler.rt_allocations");
-    assert!(
-        (2.0 * 4999.0..=2.0 * 4999.0 + 8.0).contains(&allocs),
-        "{allocs}"
-    );
+    assert!(allocs <= 8.0, "{allocs}");
+    let pooled = f(&v, "result.scheduler.rt_pooled_allocations");
+    assert!((4999.0..=4999.0 + 8.0).contains(&pooled), "{pooled}");
 }
 
 #[test]

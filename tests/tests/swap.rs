@@ -62,13 +62,15 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
     assert_eq!(s["faults"], 0, "{s}");
     assert_eq!(s["final_controller"], "pd_torsional");
     // 400 changes applied on the loop thread without an allocation of our own: only
-    // iceoryx2's one per loan (two loans per cycle) and a few when a peer disconnects at the
-    // end (an allocation per change would add hundreds).
+    // iceoryx2's one per loan (one per cycle, the command; served from the real-time pool) and
+    // a few when a peer disconnects at the end (an allocation per change would add hundreds).
     let cycles = s["cycles"].as_u64().unwrap();
     let allocs = s["rt_allocations"].as_u64().unwrap();
+    assert!(allocs <= 8, "{allocs}: {s}");
+    let pooled = s["rt_pooled_allocations"].as_u64().unwrap();
     assert!(
-        (2 * (cycles - 1)..=2 * (cycles - 1) + 8).contains(&allocs),
-        "{allocs}: {s}"
+        (cycles - 1..=cycles - 1 + 8).contains(&pooled),
+        "{pooled}: {s}"
     );
 
     // No gap: one trace row per cycle, each with the command the plant received for it.

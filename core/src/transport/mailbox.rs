@@ -37,6 +37,8 @@ pub struct Inbox<T: Debug + ZeroCopySend + 'static> {
     stop: Arc<AtomicBool>,
     /// Announces a blocking wait to the peer's [`Outbox`] (see `wake`).
     wake: Option<WakeFlag>,
+    /// Blocking waits that ended without a notification and then found a message.
+    late: std::cell::Cell<u64>,
 }
 
 /// The outcome of one wait.
@@ -64,6 +66,7 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             strategy,
             stop: super::termination_flag(),
             wake: None,
+            late: std::cell::Cell::new(0),
         })
     }
 
@@ -75,6 +78,13 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
         }
         self.wake = flag;
         self
+    }
+
+    /// Blocking waits so far that ran out their time slice without a notification although
+    /// a message then was there: lost wake-ups (or a peer stalled between its send and its
+    /// notification). The wake protocol keeps this at zero.
+    pub fn late_wakeups(&self) -> u64 {
+        self.late.get()
     }
 
     /// Name of the data service.
@@ -126,12 +136,18 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
         };
         let start = Instant::now();
         let mut polls = 0u32;
+        let mut unwoken = false;
         loop {
             while let Some(s) = self.try_next() {
+                if unwoken {
+                    self.late.set(self.late.get() + 1);
+                    unwoken = false;
+                }
                 if accept(&s) {
                     return Received::Message(s);
                 }
             }
+            unwoken = false;
             polls = polls.wrapping_add(1);
             if spin == Duration::MAX && polls % 64 != 0 {
                 std::hint::spin_loop();
@@ -162,7 +178,9 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             } else {
                 // Wake at least every 50 ms to notice signals and the timeout.
                 let slice = (timeout - waited).min(Duration::from_millis(50));
-                let _ = self.listener.timed_wait(|_| {}, slice);
+                let mut events = 0u32;
+                let _ = self.listener.timed_wait(|_| events += 1, slice);
+                unwoken = events == 0;
             }
         }
     }

@@ -1,0 +1,156 @@
+//! The transport's wake-up protocol between two threads (each with its own iceoryx2 node, as
+//! two processes would have): a ping-pong of many round trips in event and spin-then-wait
+//! mode, where the publisher notifies only when the waiter announced it may block, loses no
+//! wake-up. And a publisher for optional data sends nothing while nobody subscribes.
+
+use backdrive_core::config::WaitStrategy;
+use backdrive_core::sample::{ActuatorCommand, LoopStats, SensorSample};
+use backdrive_core::transport::{Inbox, Optional, Outbox, Received, WakeFlag, node, subscriber};
+use std::time::Duration;
+
+const ROUND_TRIPS: u64 = 5_000;
+/// Longer than `PRECISE_BELOW`, so every wait blocks on the event, not on short sleeps.
+const WAIT: Duration = Duration::from_secs(20);
+
+fn unique(tag: &str) -> String {
+    format!("wake-{tag}-{}", std::process::id())
+}
+
+/// The echo side: answers every ping; returns its late wake-ups.
+fn echo(inst: String, w: WaitStrategy, flags: (Option<WakeFlag>, Option<WakeFlag>)) -> u64 {
+    let node = node(&format!("backdrive-test-echo-{inst}")).unwrap();
+    let svc = |l: &str| format!("backdrive/{inst}/{l}");
+    let inbox: Inbox<SensorSample> = Inbox::new(&node, &svc("ping"), &svc("ping_ev"), w)
+        .unwrap()
+        .with_wake(flags.0);
+    let outbox: Outbox<ActuatorCommand> = Outbox::new(&node, &svc("pong"), &svc("pong_ev"), w)
+        .unwrap()
+        .with_wake(flags.1);
+    let mut next = 0;
+    while next < ROUND_TRIPS {
+        match inbox.wait_for(WAIT, |s| s.cycle >= next) {
+            Received::Message(s) => {
+                next = s.cycle + 1;
+                outbox.publish(ActuatorCommand::answering(&s)).unwrap();
+            }
+            _ => panic!("echo: no ping {next}"),
+        }
+    }
+    inbox.late_wakeups()
+}
+
+/// Runs [`ROUND_TRIPS`] round trips, each side's publisher reading the flag its peer's
+/// waiter announces on; returns the late wake-ups of both sides.
+fn ping_pong(tag: &str, w: WaitStrategy) -> (u64, u64) {
+    let inst = unique(tag);
+    let (ping_flag, pong_flag) = (WakeFlag::local(), WakeFlag::local());
+    let echo_flags = (Some(ping_flag), Some(pong_flag));
+    let i = inst.clone();
+    let node = node(&format!("backdrive-test-ping-{inst}")).unwrap();
+    let svc = |l: &str| format!("backdrive/{inst}/{l}");
+    let outbox: Outbox<SensorSample> = Outbox::new(&node, &svc("ping"), &svc("ping_ev"), w)
+        .unwrap()
+        .with_wake(Some(ping_flag));
+    let inbox: Inbox<ActuatorCommand> = Inbox::new(&node, &svc("pong"), &svc("pong_ev"), w)
+        .unwrap()
+        .with_wake(Some(pong_flag));
+    let echo = std::thread::spawn(move || echo(i, w, echo_flags));
+    // Connect: repeat ping 0 until it is answered.
+    let mut s = SensorSample::default();
+    loop {
+        outbox.publish(s).unwrap();
+        if let Received::Message(_) = inbox.wait_for(Duration::from_millis(5), |c| c.cycle == 0) {
+            break;
+        }
+    }
+    for k in 1..ROUND_TRIPS {
+        s.cycle = k;
+        outbox.publish(s).unwrap();
+        match inbox.wait_for(WAIT, |c| c.cycle == k) {
+            Received::Message(_) => {}
+            _ => panic!("no pong {k}"),
+        }
+    }
+    let theirs = echo.join().unwrap();
+    (inbox.late_wakeups(), theirs)
+}
+
+#[test]
+fn event_mode_loses_no_wake_up() {
+    let (ours, theirs) = ping_pong("event", WaitStrategy::Event);
+    // A peer stalled by the host between its send and its notification for a whole 50 ms
+    // slice would count once; a lost wake-up protocol counts on most round trips.
+    assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
+}
+
+#[test]
+fn spin_then_wait_loses_no_wake_up() {
+    // A 1 µs spin: most waits end up blocking, racing the peer's send.
+    let w = WaitStrategy::SpinThenWait { spin_us: 1 };
+    let (ours, theirs) = ping_pong("stw", w);
+    assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
+}
+
+#[test]
+fn the_counter_sees_a_waiter_nobody_wakes() {
+    // A broken protocol: the waiter never announces, so its peer (reading a flag nobody
+    // sets) never notifies; each message then waits out the waiter's 50 ms slice.
+    let inst = unique("silent");
+    let w = WaitStrategy::Event;
+    let n = node(&format!("backdrive-test-waiter-{inst}")).unwrap();
+    let svc = |l: &str| format!("backdrive/{inst}/{l}");
+    let inbox: Inbox<SensorSample> = Inbox::new(&n, &svc("ping"), &svc("ping_ev"), w).unwrap();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let i = inst.clone();
+    let publisher = std::thread::spawn(move || {
+        let node = node(&format!("backdrive-test-silent-{i}")).unwrap();
+        let svc = |l: &str| format!("backdrive/{i}/{l}");
+        let o: Outbox<SensorSample> = Outbox::new(&node, &svc("ping"), &svc("ping_ev"), w)
+            .unwrap()
+            .with_wake(Some(WakeFlag::local()));
+        ready_tx.send(()).unwrap();
+        for k in 0..3 {
+            // Well inside the waiter's blocking wait.
+            std::thread::sleep(Duration::from_millis(10));
+            o.publish(SensorSample {
+                cycle: k,
+                ..Default::default()
+            })
+            .unwrap();
+            std::thread::sleep(Duration::from_millis(70));
+        }
+    });
+    ready_rx.recv().unwrap();
+    for k in 0..3 {
+        match inbox.wait_for(WAIT, |c| c.cycle == k) {
+            Received::Message(_) => {}
+            _ => panic!("no message {k}"),
+        }
+    }
+    publisher.join().unwrap();
+    assert_eq!(inbox.late_wakeups(), 3);
+}
+
+#[test]
+fn optional_data_is_sent_only_while_someone_subscribes() {
+    let inst = unique("optional");
+    let node = node(&format!("backdrive-test-optional-{inst}")).unwrap();
+    let name = format!("backdrive/{inst}/loop_stats");
+    let stats = Optional::<LoopStats>::new(&node, &name).unwrap();
+    assert!(!stats.wanted());
+    stats.publish(LoopStats {
+        cycle: 1,
+        ..Default::default()
+    });
+    let sub = subscriber::<LoopStats>(&node, &name).unwrap();
+    assert!(stats.wanted());
+    assert!(sub.receive().unwrap().is_none(), "nothing was sent before");
+    stats.publish(LoopStats {
+        cycle: 2,
+        ..Default::default()
+    });
+    let got = sub.receive().unwrap().expect("sent while subscribed");
+    assert_eq!(got.cycle, 2);
+    drop(sub);
+    assert!(!stats.wanted());
+}
