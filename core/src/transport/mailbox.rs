@@ -149,7 +149,7 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             }
             unwoken = false;
             polls = polls.wrapping_add(1);
-            if spin == Duration::MAX && polls % 64 != 0 {
+            if spin == Duration::MAX && !polls.is_multiple_of(64) {
                 std::hint::spin_loop();
                 continue;
             }
