@@ -13,7 +13,7 @@ mod supervise;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
-use backdrive_core::transport::Role;
+use backdrive_core::transport::{Role, WakeShare};
 use process::Proc;
 pub use results::{RecordingResult, RunResult};
 use results::{read_driver_incidents, read_results};
@@ -115,20 +115,28 @@ pub fn launch(
     stop: &AtomicBool,
 ) -> anyhow::Result<RunResult> {
     let started = Instant::now();
+    backdrive_core::clock::mark("launch()");
     if stop.load(Ordering::Relaxed) {
         return Err(Interrupted("starting").into());
     }
     // First: a second bench on an instance in use is refused before it starts anything.
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
+    backdrive_core::clock::mark("launcher claimed");
     let run_dir = run_dir::RunDir::create()?;
+    backdrive_core::clock::mark("run dir");
     let dir = run_dir.path();
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let driver_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
-    let sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
-    let (driver_name, driver_cmd) = driver_command(&cfg, instance, &driver_json, opts)?;
+    // The scheduler's and the drivers' shared "about to block" flags (transport::wake).
+    let wake = WakeShare::create().context("cannot create the wake-flag memfd")?;
+    let mut sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
+    let (driver_name, mut driver_cmd) = driver_command(&cfg, instance, &driver_json, opts)?;
+    for c in [&mut sched_cmd, &mut driver_cmd] {
+        c.env(wake.env().0, wake.env().1);
+    }
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
     let mut recorder = match &opts.record {
         Some(file) => Some(start_recorder(
@@ -141,13 +149,14 @@ pub fn launch(
         )?),
         None => None,
     };
+    backdrive_core::clock::mark("spawning");
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
         Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
     ];
     let mut respawn = |attempt: u32, duration_s: f64| {
-        respawn_driver(exp, instance, opts, dir, attempt, duration_s)
+        respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
     };
     let restartable = matches!(opts.driver, Driver::PlantSim | Driver::PassThrough);
     let bench = supervise::Bench::new(
@@ -158,7 +167,9 @@ pub fn launch(
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
         driver_json.clone(),
     );
+    backdrive_core::clock::mark("spawned");
     let (mut procs, sup) = bench.run(stop);
+    backdrive_core::clock::mark("supervision over");
     if let Some((0, _)) = sup.failure {
         // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
         // let it get there (and report it) before it is stopped.
@@ -173,6 +184,7 @@ pub fn launch(
         }
     }
     drop(monitor);
+    backdrive_core::clock::mark("monitor dropped");
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
         finish_recording(
@@ -191,7 +203,9 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
+    backdrive_core::clock::mark("messages");
     let (scheduler, plant, driver_report, incidents) = read_results(&sched_json, opts, &sup)?;
+    backdrive_core::clock::mark("results read");
     Ok(RunResult {
         instance: instance.to_string(),
         driver: opts.driver.name(),
@@ -211,7 +225,7 @@ fn respawn_driver(
     exp: &Experiment,
     instance: &str,
     opts: &LaunchOptions,
-    dir: &Path,
+    (dir, wake): (&Path, &WakeShare),
     attempt: u32,
     duration_s: f64,
 ) -> anyhow::Result<(Proc, PathBuf)> {
@@ -221,7 +235,8 @@ fn respawn_driver(
     std::fs::write(&cfg, rest.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let summary = dir.join(format!("plant-{attempt}.json"));
-    let (name, cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    let (name, mut cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    cmd.env(wake.env().0, wake.env().1);
     Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }
 
@@ -348,7 +363,7 @@ fn finish_recording(r: &mut Proc, file: PathBuf, problem: Option<String>) -> Rec
             problem = Some("recorder stopped responding while finalising (process stopped)".into());
             break;
         }
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(supervise::POLL);
     }
     if r.poll().is_none() && problem.is_none() {
         problem = Some("recorder did not finish finalising within 30 s".into());
