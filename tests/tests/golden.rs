@@ -4,7 +4,9 @@
 //!
 //! The checksums are `sha256sum` of `backdrive run <config> --trace <file>`; after a change
 //! that is meant to alter results, regenerate `tests/golden/lockstep-traces.sha256` with that
-//! command and say why in the commit.
+//! command and say why in the commit, with the evidence that the new traces agree with the old
+//! ones where they should (`tests/golden/compare_traces.py <old dir> <new dir>`; the exact
+//! plant integrator's is in `tests/golden/exact-integrator-evidence.md`).
 
 use backdrive_e2e::*;
 use sha2::{Digest, Sha256};
