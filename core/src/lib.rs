@@ -18,6 +18,7 @@ pub mod incident;
 pub mod loader;
 pub mod passthrough;
 pub mod plugin_file;
+pub mod realtime;
 pub mod rtcheck;
 pub mod scheduler;
 pub mod stats;

@@ -121,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     summary.commands_missed = report.commands_missed;
     summary.interrupted = report.interrupted;
     summary.incidents = report.incidents;
+    summary.realtime = report.realtime;
     summary.peak_rss_kib = summary::peak_rss_kib();
     let json = serde_json::to_string_pretty(&summary)?;
     match &args.summary {

@@ -3,6 +3,7 @@
 use crate::launch::RunResult;
 use backdrive_core::config::{Experiment, Mode, Override};
 use backdrive_core::incident::Incident;
+use backdrive_core::realtime::RtReport;
 use backdrive_core::stats::SchedulerSummary;
 use backdrive_plant_sim::PlantSummary;
 use std::path::Path;
@@ -34,6 +35,11 @@ pub fn print_summary(
     println!(
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
         s.wall_s, r.wall_s
+    );
+    let driver_rt = r.plant.as_ref().map(|p| &p.realtime);
+    print_realtime(
+        std::iter::once(&s.realtime)
+            .chain(driver_rt.or(r.driver_report.as_ref().map(|d| &d.realtime))),
     );
     print_changes(s);
     // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
@@ -82,6 +88,13 @@ fn print_loop(s: &SchedulerSummary, commands_missed: Option<u64>, mode: Mode) {
             "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}{missed}",
             s.lateness.p50_us, s.lateness.p99_us, s.lateness.max_us, s.stale_samples,
         );
+    }
+}
+
+/// One line per process whose real-time options were used or refused.
+fn print_realtime<'a>(reports: impl Iterator<Item = &'a RtReport>) {
+    for r in reports.filter(|r| r.used()) {
+        println!("  real time      {}: {}", r.process, r.describe());
     }
 }
 
