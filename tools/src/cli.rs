@@ -132,15 +132,24 @@ pub enum Cmd {
         #[arg(long)]
         jobs: Option<usize>,
     },
-    /// Measure the loop's round trip against a bare iceoryx2 ping-pong of the same payloads.
+    /// Measure each claim against a baseline taken in the same run: loop vs raw iceoryx2,
+    /// real time idle and under a CPU hog, plug-in ABI cost, plant cost, the paper's scenario
+    /// end to end, swaps on a running loop, and the machine. Prints a table and writes
+    /// `bench.json` and `bench.md`.
     Bench {
-        /// Round trips per measurement.
-        #[arg(long, default_value_t = 20000)]
-        cycles: u64,
-        /// Scenario whose plant, rate and wall time are measured.
-        #[arg(long, default_value = "configs/paper/proposed.ron")]
-        scenario: PathBuf,
+        /// Short runs: the whole bench within about a minute.
+        #[arg(long)]
+        quick: bool,
+        /// Output folder for `bench.json` and `bench.md`.
+        #[arg(long, default_value = crate::cmd::bench::DEFAULT_OUT)]
+        out: PathBuf,
+        /// Scenario to measure instead of the embedded paper scenario (configs/paper/proposed.ron).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
     },
+    /// (internal) One busy process of `backdrive bench`'s CPU hog.
+    #[command(hide = true)]
+    BenchHog,
     /// (internal) Echo side of `backdrive bench`.
     #[command(hide = true)]
     BenchPong {

@@ -37,7 +37,10 @@ pub fn main(cli: Cli) -> i32 {
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     // A run's Ctrl-C/SIGTERM handling from the first instant, so a signal during start-up
     // stops it cleanly (exit 130) instead of killing it with its children half started.
-    if matches!(cli.command, Cmd::Run(_) | Cmd::Replay { .. }) {
+    if matches!(
+        cli.command,
+        Cmd::Run(_) | Cmd::Replay { .. } | Cmd::Bench { .. }
+    ) {
         let _ = launch::stop_flag();
     }
     let r = match cli.command {
@@ -82,7 +85,12 @@ pub fn main(cli: Cli) -> i32 {
                 jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
             cmd::compare::run(&configs, &out, &set, jobs).map(|_| 0)
         }
-        Cmd::Bench { cycles, scenario } => cmd::bench::run(cycles, &scenario).map(|_| 0),
+        Cmd::Bench {
+            quick,
+            out,
+            scenario,
+        } => cmd::bench::run(quick, &out, scenario.as_deref()).map(|_| 0),
+        Cmd::BenchHog => cmd::bench::hog(),
         Cmd::BenchPong {
             instance,
             wait,

@@ -1,0 +1,85 @@
+//! Figure 7, `machine`: what the numbers were measured on — CPU, cores, kernel — and which
+//! real-time options this process may use (probed here, then reverted) and which the runs used
+//! (as their processes reported them).
+
+use serde::Serialize;
+use serde_json::Value;
+
+/// The machine and its real-time options.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    /// `model name` from /proc/cpuinfo.
+    pub cpu_model: String,
+    /// Online CPUs.
+    pub cores: usize,
+    /// Kernel release.
+    pub kernel: String,
+    /// Kernel version string (build flags such as `PREEMPT_RT`).
+    pub kernel_version: String,
+    /// The kernel is a PREEMPT_RT kernel.
+    pub preempt_rt: bool,
+    /// CPUs isolated from the scheduler (`isolcpus`), as the kernel lists them.
+    pub isolated_cpus: String,
+    /// SCHED_FIFO could be set on a thread of this process.
+    pub sched_fifo_available: bool,
+    /// `mlockall` succeeded for this process.
+    pub mlockall_available: bool,
+    /// What the runs' processes reported about the RT options they applied (their `realtime`
+    /// summaries), or why none are reported.
+    pub rt_used: Value,
+}
+
+fn read(path: &str) -> String {
+    std::fs::read_to_string(path)
+        .map(|s| s.trim().to_string())
+        .unwrap_or_default()
+}
+
+/// Probes the machine; `rt_used` is filled in by the `realtime` figure.
+pub fn probe() -> Machine {
+    let cpu_model = read("/proc/cpuinfo")
+        .lines()
+        .find_map(|l| l.strip_prefix("model name").map(|r| r.trim_start_matches([' ', '\t', ':']).to_string()))
+        .unwrap_or_else(|| "unknown".into());
+    let kernel_version = read("/proc/sys/kernel/version");
+    Machine {
+        cpu_model,
+        cores: std::thread::available_parallelism().map_or(0, |n| n.get()),
+        kernel: read("/proc/sys/kernel/osrelease"),
+        preempt_rt: kernel_version.contains("PREEMPT_RT") || read("/sys/kernel/realtime") == "1",
+        kernel_version,
+        isolated_cpus: read("/sys/devices/system/cpu/isolated"),
+        sched_fifo_available: std::thread::spawn(try_fifo).join().unwrap_or(false),
+        mlockall_available: try_mlockall(),
+        rt_used: Value::Null,
+    }
+}
+
+/// Whether SCHED_FIFO can be set; probed on a throw-away thread, so nothing else changes.
+fn try_fifo() -> bool {
+    let p = libc::sched_param { sched_priority: 1 };
+    // SAFETY: sets the policy of the calling (throw-away) thread; `p` is valid for the call.
+    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0 }
+}
+
+/// Whether `mlockall` is permitted; locked memory is released again at once.
+fn try_mlockall() -> bool {
+    // SAFETY: plain syscalls on this process's own address space.
+    unsafe {
+        let ok = libc::mlockall(libc::MCL_CURRENT) == 0;
+        if ok {
+            libc::munlockall();
+        }
+        ok
+    }
+}
+
+/// Sets SCHED_FIFO `priority` on the calling thread (the bench's own bare loop); false when
+/// refused.
+pub fn set_fifo(priority: i32) -> bool {
+    let p = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: sets the policy of the calling thread; `p` is valid for the call.
+    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0 }
+}

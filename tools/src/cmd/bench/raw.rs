@@ -1,0 +1,230 @@
+//! The baseline of `loop_vs_transport`: a ping-pong written directly against iceoryx2 (no
+//! backdrive transport wrapper), [`SensorSample`] out and [`ActuatorCommand`] back, between this
+//! process and a `backdrive bench-pong` child, waiting the same way the loop does.
+//!
+//! Each direction is one publish-subscribe service plus, unless the strategy is pure spinning,
+//! one event service whose notifier wakes the peer. Nodes are created with iceoryx2's signal
+//! handling off, like every backdrive process, so Ctrl-C goes to the bench's own flag.
+
+use crate::launch::exe_dir;
+use anyhow::{Context, anyhow, bail};
+use backdrive_core::clock::now_ns;
+use backdrive_core::config::WaitStrategy;
+use backdrive_core::sample::{ActuatorCommand, SensorSample};
+use backdrive_core::stats::{Histogram, LatencySummary};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+type Ipc = ipc::Service;
+
+/// One direction of the ping-pong: a publisher and (for waiting strategies) a notifier.
+struct Tx<T: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Option<Notifier<Ipc>>,
+}
+
+/// The other end: a subscriber and (for waiting strategies) a listener.
+struct Rx<T: Debug + ZeroCopySend + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    listener: Option<Listener<Ipc>>,
+    spin: Duration,
+}
+
+fn err(what: &str, e: impl Debug) -> anyhow::Error {
+    anyhow!("raw iceoryx2 ping-pong: {what}: {e:?}")
+}
+
+fn raw_node(name: &str) -> anyhow::Result<Node<Ipc>> {
+    set_log_level_from_env_or(LogLevel::Error);
+    let n = NodeName::new(name).map_err(|e| err("node name", e))?;
+    NodeBuilder::new()
+        .name(&n)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| err("node", e))
+}
+
+/// Retries `f` for up to 5 s: the two processes race to create the same services.
+fn retry<T, E: Debug>(what: &str, mut f: impl FnMut() -> Result<T, E>) -> anyhow::Result<T> {
+    let t = Instant::now();
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(_) if t.elapsed() < Duration::from_secs(5) => {
+                std::thread::sleep(Duration::from_millis(2))
+            }
+            Err(e) => return Err(err(what, e)),
+        }
+    }
+}
+
+fn names(instance: &str, dir: &str) -> anyhow::Result<(ServiceName, ServiceName)> {
+    let d = format!("backdrive-bench/{instance}/{dir}");
+    let e = format!("{d}_ready");
+    Ok((
+        ServiceName::new(&d).map_err(|x| err("service name", x))?,
+        ServiceName::new(&e).map_err(|x| err("service name", x))?,
+    ))
+}
+
+fn waits(w: WaitStrategy) -> bool {
+    !matches!(w, WaitStrategy::Spin)
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
+    fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
+        let (d, e) = names(instance, dir)?;
+        let svc = retry("service", || {
+            node.service_builder(&d)
+                .publish_subscribe::<T>()
+                .open_or_create()
+        })?;
+        let publisher = retry("publisher", || svc.publisher_builder().create())?;
+        let notifier = if waits(w) {
+            let ev = retry("event", || node.service_builder(&e).event().open_or_create())?;
+            Some(retry("notifier", || ev.notifier_builder().create())?)
+        } else {
+            None
+        };
+        Ok(Self {
+            publisher,
+            notifier,
+        })
+    }
+
+    #[inline]
+    fn send(&self, v: T) -> anyhow::Result<()> {
+        self.publisher
+            .send_copy(v)
+            .map_err(|e| err("send", e))?;
+        if let Some(n) = &self.notifier {
+            n.notify().map_err(|e| err("notify", e))?;
+        }
+        Ok(())
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
+    fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
+        let (d, e) = names(instance, dir)?;
+        let svc = retry("service", || {
+            node.service_builder(&d)
+                .publish_subscribe::<T>()
+                .open_or_create()
+        })?;
+        let subscriber = retry("subscriber", || svc.subscriber_builder().create())?;
+        let listener = if waits(w) {
+            let ev = retry("event", || node.service_builder(&e).event().open_or_create())?;
+            Some(retry("listener", || ev.listener_builder().create())?)
+        } else {
+            None
+        };
+        let spin = match w {
+            WaitStrategy::Spin => Duration::MAX,
+            WaitStrategy::Event => Duration::ZERO,
+            WaitStrategy::SpinThenWait { spin_us } => Duration::from_micros(spin_us.into()),
+        };
+        Ok(Self {
+            subscriber,
+            listener,
+            spin,
+        })
+    }
+
+    /// The first message accepted by `ok` within `timeout`, waiting the strategy's way.
+    #[inline]
+    fn wait(&self, timeout: Duration, ok: impl Fn(&T) -> bool) -> anyhow::Result<Option<T>> {
+        let t = Instant::now();
+        loop {
+            while let Some(s) = self.subscriber.receive().map_err(|e| err("receive", e))? {
+                if ok(&s) {
+                    return Ok(Some(*s));
+                }
+            }
+            let waited = t.elapsed();
+            if waited >= timeout {
+                return Ok(None);
+            }
+            match &self.listener {
+                Some(l) if waited >= self.spin => {
+                    let _ = l.timed_wait(|_| {}, (timeout - waited).min(Duration::from_millis(20)));
+                }
+                _ => std::hint::spin_loop(),
+            }
+        }
+    }
+}
+
+/// The echo side (`backdrive bench-pong`): answers each ping until `count` were answered.
+pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
+    let w: WaitStrategy = serde_json::from_str(wait_json).context("--wait")?;
+    let node = raw_node(&format!("backdrive-bench-pong-{instance}"))?;
+    let rx = Rx::<SensorSample>::open(&node, instance, "ping", w)?;
+    let tx = Tx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
+    let mut next = 0u64;
+    while next < count {
+        match rx.wait(Duration::from_secs(30), |s| s.cycle >= next)? {
+            Some(s) => {
+                next = s.cycle + 1;
+                tx.send(ActuatorCommand::answering(&s))?;
+            }
+            None => bail!("bench-pong: no ping within 30 s"),
+        }
+    }
+    Ok(())
+}
+
+/// Round trips [µs] of `count` pings against a `bench-pong` child, waiting the `w` way.
+pub fn ping_pong(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<LatencySummary> {
+    let node = raw_node(&format!("backdrive-bench-ping-{instance}"))?;
+    let tx = Tx::<SensorSample>::open(&node, instance, "ping", w)?;
+    let rx = Rx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
+    let mut child = Command::new(exe_dir()?.join("backdrive"))
+        .args(["bench-pong", "--instance", instance, "--wait"])
+        .arg(serde_json::to_string(&w)?)
+        .arg("--count")
+        .arg(count.to_string())
+        .stdin(Stdio::null())
+        .spawn()
+        .context("cannot start `backdrive bench-pong`")?;
+    let stop = crate::launch::stop_flag();
+    let result = (|| {
+        // Connection: repeat ping 0 until the echo process answers it.
+        let mut s = SensorSample::default();
+        loop {
+            tx.send(s)?;
+            if rx.wait(Duration::from_millis(20), |c| c.cycle == 0)?.is_some() {
+                break;
+            }
+            if let Some(st) = child.try_wait()? {
+                bail!("bench-pong exited early: {st}");
+            }
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(crate::launch::Interrupted("measuring the raw ping-pong").into());
+            }
+        }
+        let mut h = Histogram::new();
+        for k in 1..count {
+            s.cycle = k;
+            s.joints[0].motor_angle = k as f64;
+            let t0 = now_ns();
+            tx.send(s)?;
+            match rx.wait(Duration::from_secs(30), |c| c.cycle == k)? {
+                Some(_) => h.record(now_ns() - t0),
+                None => bail!("no pong for ping {k} within 30 s"),
+            }
+        }
+        Ok(h.summary())
+    })();
+    if result.is_err() {
+        let _ = child.kill();
+    }
+    let _ = child.wait();
+    result
+}

@@ -1,0 +1,275 @@
+//! Figure 2, `realtime`: the scheduler with the [`super::loop_driver`] in real-time mode at
+//! 1 kHz and 10 kHz against a bare loop in this process with the same timer strategy as the
+//! driver (absolute `clock_nanosleep` to 50 µs before the deadline, then spin, 1 ns timer
+//! slack): lateness against the ideal grid and missed deadlines. Each rate idle and under the
+//! [`Hogs`], with and without the RT options (bare loop: SCHED_FIFO on its thread; bench:
+//! the config's `realtime` section). Plus the proposed controller on the plant simulator at
+//! 1 kHz under the hog with the RT options: does it stay inside the backlash?
+//!
+//! Goals: `ratio_p99` ≤ 1.1 idle; under the hog with RT options ≤ 0.1 % missed at 1 kHz and
+//! the proposed controller inside the backlash.
+
+use super::dist::{Dist, Goal, Ratios};
+use super::hog::Hogs;
+use super::{Ctx, loop_driver, machine};
+use crate::launch::Driver;
+use backdrive_core::clock::{now_ns, sleep_until, tighten_timer_slack};
+use backdrive_core::stats::Histogram;
+use serde::Serialize;
+use serde_json::{Value, json};
+
+/// The RT options the "with" rows ask for (through the generic overrides).
+pub fn rt_on_overrides() -> Vec<String> {
+    [
+        "realtime.scheduler.priority=80",
+        "realtime.scheduler.lock_memory=true",
+        "realtime.scheduler.timer_slack_ns=1",
+        "realtime.driver.priority=79",
+        "realtime.driver.lock_memory=true",
+        "realtime.driver.timer_slack_ns=1",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// The "without" rows: nothing applied (`RealtimeConfig::off()` as overrides).
+fn rt_off_overrides() -> Vec<String> {
+    [
+        "realtime.scheduler.priority=0",
+        "realtime.scheduler.lock_memory=false",
+        "realtime.scheduler.cpus=[]",
+        "realtime.driver.priority=0",
+        "realtime.driver.lock_memory=false",
+        "realtime.driver.cpus=[]",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// Priority of the bare loop's thread with RT options.
+const BARE_PRIORITY: i32 = 80;
+
+/// One condition's row.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Control rate [Hz].
+    pub rate_hz: f64,
+    /// `idle` or `hog` (one busy process per core).
+    pub load: &'static str,
+    /// The RT options were asked for.
+    pub rt_options: bool,
+    /// Cycles of each run.
+    pub cycles: u64,
+    /// Bare loop's lateness [µs].
+    pub bare_lateness_us: Dist,
+    /// Bare loop's misses (woke more than a period late).
+    pub bare_missed: u64,
+    /// The bare loop's thread got SCHED_FIFO.
+    pub bare_fifo: bool,
+    /// Loop's lateness at the scheduler [µs].
+    pub loop_lateness_us: Dist,
+    /// Loop's missed deadlines (command after the next period began, or a skipped sample).
+    pub loop_missed: u64,
+    /// `loop_missed` in % of the cycles.
+    pub loop_missed_pct: f64,
+    /// Loop over bare loop, per lateness quantile.
+    #[serde(flatten)]
+    pub ratios: Ratios,
+}
+
+/// The proposed controller with the plant under the hog and the RT options, at 1 kHz.
+#[derive(Debug, Clone, Serialize)]
+pub struct Proposed {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Missed deadlines.
+    pub missed: u64,
+    /// In % of the cycles.
+    pub missed_pct: f64,
+    /// Largest |Δθ| [mrad].
+    pub max_abs_dtheta_mrad: f64,
+    /// Backlash half-width ε [mrad].
+    pub backlash_eps_mrad: f64,
+    /// Stayed inside the backlash.
+    pub within_backlash: bool,
+    /// Max |Δθ| over ε.
+    pub ratio_dtheta_to_eps: f64,
+}
+
+/// The figure.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// Seconds per run.
+    pub run_s: f64,
+    /// The driver of the loop runs.
+    pub driver: &'static str,
+    /// The overrides the "with RT options" rows add (empty when the config has no `realtime`
+    /// section; see `rt_options_error`).
+    pub rt_on: Vec<String>,
+    /// Why the RT options could not be asked for, if they could not.
+    pub rt_options_error: Option<String>,
+    /// One row per rate × load × options.
+    pub rows: Vec<Row>,
+    /// The proposed controller under the hog (with RT options when available).
+    pub proposed_under_hog: Proposed,
+    /// Idle rows: `ratio_p99 <= 1.1`.
+    pub goal_idle_ratio_p99: Goal,
+    /// 1 kHz under the hog with RT options: `loop_missed_pct <= 0.1`.
+    pub goal_hog_missed_pct: Goal,
+    /// The proposed controller stays inside the backlash under the hog.
+    pub goal_within_backlash: Goal,
+    /// What the runs' processes reported about their RT options (scheduler and driver).
+    #[serde(skip)]
+    pub rt_used: Value,
+}
+
+/// The bare loop for `seconds` at `rate_hz`: lateness histogram, misses, FIFO granted.
+fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            let got = fifo && machine::set_fifo(BARE_PRIORITY);
+            tighten_timer_slack();
+            let period = (1e9 / rate_hz).round() as u64;
+            let n = (seconds * rate_hz) as u64;
+            let mut h = Histogram::new();
+            let mut missed = 0;
+            let t0 = now_ns();
+            for k in 1..=n {
+                let deadline = t0 + k * period;
+                sleep_until(deadline, 50_000);
+                let late = now_ns() - deadline;
+                h.record(late);
+                missed += u64::from(late > period);
+            }
+            (h, missed, got)
+        })
+        .join()
+        .expect("bare loop thread")
+    })
+}
+
+/// The experiment of one loop run, or why the RT options cannot be asked for.
+fn loop_experiment(
+    ctx: &Ctx,
+    rate_hz: f64,
+    seconds: f64,
+    rt: &[String],
+    plugin: &[&str],
+) -> anyhow::Result<backdrive_core::config::Experiment> {
+    let mut o = vec![
+        "mode=Realtime".to_string(),
+        format!("rate_hz={rate_hz}"),
+        format!("duration_s={seconds}"),
+    ];
+    o.extend(plugin.iter().map(|s| s.to_string()));
+    o.extend_from_slice(rt);
+    ctx.experiment(&o)
+}
+
+const NONE: [&str; 2] = ["controller.plugin=none", "controller.params=()"];
+
+/// Measures every condition, idle first, then under the hog.
+pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
+    let seconds = ctx.pick(1.0, 5.0);
+    // Can the options be asked for at all (does the config know the section)?
+    let (rt_on, rt_off, rt_options_error) =
+        match loop_experiment(ctx, 1000.0, seconds, &rt_on_overrides(), &NONE) {
+            Ok(_) => (rt_on_overrides(), rt_off_overrides(), None),
+            Err(e) => (Vec::new(), Vec::new(), Some(format!("{e:#}"))),
+        };
+    let options: Vec<bool> = if rt_options_error.is_none() {
+        vec![false, true]
+    } else {
+        vec![false]
+    };
+    let mut rows = Vec::new();
+    let mut rt_used = json!({});
+    for load in ["idle", "hog"] {
+        let _hogs = (load == "hog").then(Hogs::start).transpose()?;
+        for rate_hz in [1000.0, 10_000.0] {
+            for &rt in &options {
+                let (h, bare_missed, bare_fifo) = bare_loop(rate_hz, seconds, rt);
+                let exp = loop_experiment(ctx, rate_hz, seconds, if rt { &rt_on } else { &rt_off }, &NONE)?;
+                let r = ctx.launch(&exp, loop_driver().0)?;
+                if rt {
+                    rt_used = json!({
+                        "scheduler": serde_json::to_value(&r.scheduler)?.get("realtime").cloned().unwrap_or(Value::Null),
+                        "driver": serde_json::to_value(&r.plant)?.get("realtime").cloned().unwrap_or(Value::Null),
+                    });
+                }
+                let bare = Dist::from_summary(&h.summary(), 1.0);
+                let lp = Dist::from_summary(&r.scheduler.lateness, 1.0);
+                let cycles = r.scheduler.cycles.max(1);
+                rows.push(Row {
+                    rate_hz,
+                    load,
+                    rt_options: rt,
+                    cycles,
+                    ratios: Ratios::of(&lp, &bare),
+                    bare_lateness_us: bare,
+                    bare_missed,
+                    bare_fifo,
+                    loop_lateness_us: lp,
+                    loop_missed: r.scheduler.missed_deadlines,
+                    loop_missed_pct: 100.0 * r.scheduler.missed_deadlines as f64 / cycles as f64,
+                });
+            }
+        }
+        if load == "hog" {
+            let proposed = proposed_under_hog(ctx, ctx.pick(2.0, 10.0), &rt_on)?;
+            return Ok(finish(seconds, rt_on, rt_options_error, rows, proposed, rt_used));
+        }
+    }
+    unreachable!("the hog pass returns")
+}
+
+fn proposed_under_hog(ctx: &Ctx, seconds: f64, rt: &[String]) -> anyhow::Result<Proposed> {
+    let exp = loop_experiment(ctx, 1000.0, seconds, rt, &[])?;
+    let r = ctx.launch(&exp, Driver::PlantSim)?;
+    let cycles = r.scheduler.cycles.max(1);
+    Ok(Proposed {
+        cycles,
+        missed: r.scheduler.missed_deadlines,
+        missed_pct: 100.0 * r.scheduler.missed_deadlines as f64 / cycles as f64,
+        max_abs_dtheta_mrad: r.plant.max_abs_dtheta * 1e3,
+        backlash_eps_mrad: r.plant.backlash_eps * 1e3,
+        within_backlash: r.plant.within_backlash,
+        ratio_dtheta_to_eps: super::dist::ratio(r.plant.max_abs_dtheta, r.plant.backlash_eps),
+    })
+}
+
+fn finish(
+    run_s: f64,
+    rt_on: Vec<String>,
+    rt_options_error: Option<String>,
+    rows: Vec<Row>,
+    proposed: Proposed,
+    rt_used: Value,
+) -> Figure {
+    let worst_idle = rows
+        .iter()
+        .filter(|r| r.load == "idle")
+        .map(|r| r.ratios.ratio_p99)
+        .fold(0.0, f64::max);
+    let hog_1k = rows
+        .iter()
+        .filter(|r| r.load == "hog" && r.rate_hz == 1000.0 && r.rt_options)
+        .map(|r| r.loop_missed_pct)
+        .next()
+        .unwrap_or(f64::INFINITY);
+    Figure {
+        run_s,
+        driver: loop_driver().1,
+        goal_idle_ratio_p99: Goal::at_most("worst idle ratio_p99", worst_idle, 1.1),
+        goal_hog_missed_pct: Goal::at_most("1 kHz hog RT loop_missed_pct", hog_1k, 0.1),
+        goal_within_backlash: Goal {
+            goal: "proposed controller within the backlash under the hog (RT options)".into(),
+            met: proposed.within_backlash && rt_options_error.is_none(),
+        },
+        rt_on,
+        rt_options_error,
+        rows,
+        proposed_under_hog: proposed,
+        rt_used,
+    }
+}

@@ -1,0 +1,207 @@
+//! `bench.json` (the [`Bench`] as it is) and `bench.md` (one table per figure, also printed).
+
+use super::Bench;
+use anyhow::Context;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Writes `bench.json` and `bench.md` into `out`.
+pub fn write(b: &Bench, md: &str, out: &Path) -> anyhow::Result<()> {
+    let json = out.join("bench.json");
+    std::fs::write(&json, serde_json::to_string_pretty(b)? + "\n")
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    let mdf = out.join("bench.md");
+    std::fs::write(&mdf, md).with_context(|| format!("cannot write {}", mdf.display()))?;
+    Ok(())
+}
+
+/// The tables of every figure.
+pub fn markdown(b: &Bench) -> String {
+    let mut s = String::new();
+    let mode = if b.quick { " --quick" } else { "" };
+    let _ = writeln!(
+        s,
+        "# backdrive bench{mode}\n\nbackdrive {}, scenario {}, middleware figures driven by `{}`, \
+         {:.1} s in all. Distributions are p50 / p99 / p99.9 / max.\n",
+        b.version, b.scenario_config, b.loop_driver, b.bench_wall_s
+    );
+    transport(&mut s, b);
+    realtime(&mut s, b);
+    plugin(&mut s, b);
+    plant(&mut s, b);
+    scenario(&mut s, b);
+    swap(&mut s, b);
+    machine(&mut s, b);
+    s
+}
+
+fn transport(s: &mut String, b: &Bench) {
+    let f = &b.loop_vs_transport;
+    let _ = writeln!(
+        s,
+        "## 1. loop_vs_transport\n\nFull lockstep loop (`{}` driver, `none`) cycle time vs raw iceoryx2 \
+         ping-pong round trip, {} / {} B payloads.\n\n| wait | raw µs | loop µs | ratio_p50 | ratio_p99 | goal ratio_p50 ≤ 1.3 |\n|---|---|---|---|---|---|",
+        f.driver, f.payload_bytes.0, f.payload_bytes.1
+    );
+    for r in &f.rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.2} | {:.2} | {} |",
+            r.wait,
+            r.raw_us.show(1),
+            r.loop_us.show(1),
+            r.ratios.ratio_p50,
+            r.ratios.ratio_p99,
+            r.goal.word()
+        );
+    }
+    s.push('\n');
+}
+
+fn realtime(s: &mut String, b: &Bench) {
+    let f = &b.realtime;
+    let _ = writeln!(
+        s,
+        "## 2. realtime\n\nLateness at the scheduler (`{}` driver, `none`) vs a bare timer loop, {} s per run. \
+         RT options: {}.\n\n| rate | load | RT | bare lateness µs | bare missed | loop lateness µs | loop missed | ratio_p99 |\n|---|---|---|---|---|---|---|---|",
+        f.driver,
+        f.run_s,
+        f.rt_options_error
+            .as_deref()
+            .map_or_else(|| f.rt_on.join(" "), |e| format!("unavailable ({e})"))
+    );
+    for r in &f.rows {
+        let _ = writeln!(
+            s,
+            "| {} Hz | {} | {} | {} | {} | {} | {} ({:.3} %) | {:.2} |",
+            r.rate_hz,
+            r.load,
+            if r.rt_options { "yes" } else { "no" },
+            r.bare_lateness_us.show(1),
+            r.bare_missed,
+            r.loop_lateness_us.show(1),
+            r.loop_missed,
+            r.loop_missed_pct,
+            r.ratios.ratio_p99
+        );
+    }
+    let p = &f.proposed_under_hog;
+    let _ = writeln!(
+        s,
+        "\nProposed controller on the plant, 1 kHz under the hog: {} missed of {} ({:.3} %), max |Δθ| {:.3} mrad vs ε {:.3} mrad ({}).\n\
+         Goals: {} — {}; {} — {}; {} — {}.\n",
+        p.missed,
+        p.cycles,
+        p.missed_pct,
+        p.max_abs_dtheta_mrad,
+        p.backlash_eps_mrad,
+        if p.within_backlash { "inside" } else { "OUTSIDE" },
+        f.goal_idle_ratio_p99.goal,
+        f.goal_idle_ratio_p99.word(),
+        f.goal_hog_missed_pct.goal,
+        f.goal_hog_missed_pct.word(),
+        f.goal_within_backlash.goal,
+        f.goal_within_backlash.word()
+    );
+}
+
+fn plugin(s: &mut String, b: &Bench) {
+    let f = &b.plugin_overhead_ns;
+    let _ = writeln!(
+        s,
+        "## 3. plugin_overhead_ns\n\nOne step through the ABI vs linked statically, ns per step (batches of {}).\n\n\
+         | plug-in | ABI ns | static ns | overhead ns | ratio_p50 | goal ≤ 5 ns |\n|---|---|---|---|---|---|",
+        f.batch
+    );
+    for r in &f.rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} | {:.2} | {} |",
+            r.plugin,
+            r.abi_ns.show(1),
+            r.static_ns.show(1),
+            r.overhead_ns,
+            r.ratio_p50,
+            r.goal.word()
+        );
+    }
+    s.push('\n');
+}
+
+fn plant(s: &mut String, b: &Bench) {
+    let _ = writeln!(
+        s,
+        "## 4. plant_ns_per_period\n\n| rate | substeps | ns per period | ratio_to_period |\n|---|---|---|---|"
+    );
+    for r in &b.plant_ns_per_period.rows {
+        let _ = writeln!(
+            s,
+            "| {} Hz | {} | {} | {:.4} |",
+            r.rate_hz,
+            r.substeps,
+            r.ns.show(0),
+            r.ratio_to_period
+        );
+    }
+    s.push('\n');
+}
+
+fn scenario(s: &mut String, b: &Bench) {
+    let f = &b.scenario;
+    let _ = writeln!(
+        s,
+        "## 5. scenario\n\n{} runs of {} cycles ({} s simulated), process start included: wall {} ms, loop alone {} ms; \
+         real-time factor {:.1}, wall/loop {:.2}. Goal {}: {}.\n",
+        f.runs,
+        f.cycles,
+        f.simulated_s,
+        f.wall_ms.show(1),
+        f.loop_wall_ms.show(1),
+        f.ratio_real_time,
+        f.ratio_wall_to_loop,
+        f.goal.goal,
+        f.goal.word()
+    );
+}
+
+fn swap(s: &mut String, b: &Bench) {
+    let f = &b.swap;
+    let _ = writeln!(
+        s,
+        "## 6. swap\n\n{} swaps and {} sets requested at {} Hz real time ({} applied, {} sets, {} refused) over {} cycles: \
+         {} missed deadlines; change-cycle compute {} µs vs ordinary {} µs, ratio_max {:.2}. \
+         Goals: {} — {}; {} — {}.\n",
+        f.swaps_requested,
+        f.sets_requested,
+        f.rate_hz,
+        f.swaps,
+        f.sets,
+        f.refused,
+        f.cycles,
+        f.missed_deadlines,
+        f.change_compute_us.show(1),
+        f.compute_us.show(1),
+        f.ratio_max,
+        f.goal_missed.goal,
+        f.goal_missed.word(),
+        f.goal_ratio.goal,
+        f.goal_ratio.word()
+    );
+}
+
+fn machine(s: &mut String, b: &Bench) {
+    let m = &b.machine;
+    let _ = writeln!(
+        s,
+        "## 7. machine\n\n{}, {} cores, Linux {} (PREEMPT_RT: {}), isolated CPUs: {}; SCHED_FIFO available: {}, \
+         mlockall available: {}; RT options used: {}\n",
+        m.cpu_model,
+        m.cores,
+        m.kernel,
+        if m.preempt_rt { "yes" } else { "no" },
+        if m.isolated_cpus.is_empty() { "none" } else { &m.isolated_cpus },
+        m.sched_fifo_available,
+        m.mlockall_available,
+        m.rt_used
+    );
+}
