@@ -132,7 +132,13 @@ mod tests {
 
     #[test]
     fn ratios_stay_finite_on_a_zero_baseline() {
-        let r = Ratios::of(&Dist { p50: 2.0, ..Dist::default() }, &Dist::default());
+        let r = Ratios::of(
+            &Dist {
+                p50: 2.0,
+                ..Dist::default()
+            },
+            &Dist::default(),
+        );
         assert!(r.ratio_p50.is_finite() && r.ratio_p50 > 0.0);
         assert!(r.ratio_max.is_finite() && r.ratio_max > 0.0);
         assert_eq!(ratio(3.0, 1.5), 2.0);

@@ -28,7 +28,8 @@ impl Hogs {
                     Ok(())
                 });
             }
-            hogs.0.push(c.spawn().context("cannot start `backdrive bench-hog`")?);
+            hogs.0
+                .push(c.spawn().context("cannot start `backdrive bench-hog`")?);
         }
         Ok(hogs)
     }

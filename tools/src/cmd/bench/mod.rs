@@ -33,10 +33,10 @@ use std::sync::atomic::AtomicBool;
 /// Default output folder of `backdrive bench` (relative to the working directory).
 pub const DEFAULT_OUT: &str = "bench-out";
 
-/// The driver of the middleware-only figures: the pass-through driver once it exists, the
-/// plant simulator until then (one line to switch).
+/// The driver of the middleware-only figures: the pass-through driver (each command echoed
+/// into the next sample, no physics), so the loop's cost is the middleware's alone.
 pub fn loop_driver() -> (Driver, &'static str) {
-    (Driver::PlantSim, "plant-sim")
+    (Driver::PassThrough, "passthrough")
 }
 
 /// What every figure's measurement gets: the scenario, the plug-in directories, the size of
@@ -180,6 +180,10 @@ pub fn run(quick: bool, out: &Path, scenario: Option<&Path>) -> anyhow::Result<(
     let md = report::markdown(&bench);
     print!("{md}");
     report::write(&bench, &md, out)?;
-    println!("wrote {} and {}", out.join("bench.json").display(), out.join("bench.md").display());
+    println!(
+        "wrote {} and {}",
+        out.join("bench.json").display(),
+        out.join("bench.md").display()
+    );
     Ok(())
 }

@@ -46,7 +46,11 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
             let t0 = now_ns();
             for _ in 0..batch {
                 // A 20 Hz square command of ±0.05 Nm: crosses the backlash both ways.
-                let u = if (k / (rate_hz as u64 / 40)) % 2 == 0 { 0.05 } else { -0.05 };
+                let u = if (k / (rate_hz as u64 / 40)) % 2 == 0 {
+                    0.05
+                } else {
+                    -0.05
+                };
                 p.set_command(std::hint::black_box(u));
                 p.advance();
                 k += 1;

@@ -18,9 +18,18 @@ use std::hint::black_box;
 const CONTROLLERS: [(&str, &str); 5] = [
     ("none", include_str!("../../../../configs/paper/none.ron")),
     ("pd_torsional", super::scenario::PROPOSED),
-    ("impedance_dob", include_str!("../../../../configs/paper/conv1.ron")),
-    ("impedance_force", include_str!("../../../../configs/paper/conv2.ron")),
-    ("damper", include_str!("../../../../configs/examples/damper.ron")),
+    (
+        "impedance_dob",
+        include_str!("../../../../configs/paper/conv1.ron"),
+    ),
+    (
+        "impedance_force",
+        include_str!("../../../../configs/paper/conv2.ron"),
+    ),
+    (
+        "damper",
+        include_str!("../../../../configs/examples/damper.ron"),
+    ),
 ];
 
 /// Steps per timed batch.
@@ -154,8 +163,12 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         };
         let (abi_ns, static_ns) = match name {
             "none" => interleaved::<none::NoControl>(ctx, &params, &info, batches)?,
-            "pd_torsional" => interleaved::<pd_torsional::PdTorsional>(ctx, &params, &info, batches)?,
-            "impedance_dob" => interleaved::<impedance_dob::ImpedanceDob>(ctx, &params, &info, batches)?,
+            "pd_torsional" => {
+                interleaved::<pd_torsional::PdTorsional>(ctx, &params, &info, batches)?
+            }
+            "impedance_dob" => {
+                interleaved::<impedance_dob::ImpedanceDob>(ctx, &params, &info, batches)?
+            }
             "impedance_force" => {
                 interleaved::<impedance_force::ImpedanceForce>(ctx, &params, &info, batches)?
             }
@@ -171,8 +184,5 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
             static_ns,
         });
     }
-    Ok(Figure {
-        batch: BATCH,
-        rows,
-    })
+    Ok(Figure { batch: BATCH, rows })
 }

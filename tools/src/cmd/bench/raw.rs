@@ -87,7 +87,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
         })?;
         let publisher = retry("publisher", || svc.publisher_builder().create())?;
         let notifier = if waits(w) {
-            let ev = retry("event", || node.service_builder(&e).event().open_or_create())?;
+            let ev = retry("event", || {
+                node.service_builder(&e).event().open_or_create()
+            })?;
             Some(retry("notifier", || ev.notifier_builder().create())?)
         } else {
             None
@@ -100,9 +102,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
 
     #[inline]
     fn send(&self, v: T) -> anyhow::Result<()> {
-        self.publisher
-            .send_copy(v)
-            .map_err(|e| err("send", e))?;
+        self.publisher.send_copy(v).map_err(|e| err("send", e))?;
         if let Some(n) = &self.notifier {
             n.notify().map_err(|e| err("notify", e))?;
         }
@@ -120,7 +120,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
         })?;
         let subscriber = retry("subscriber", || svc.subscriber_builder().create())?;
         let listener = if waits(w) {
-            let ev = retry("event", || node.service_builder(&e).event().open_or_create())?;
+            let ev = retry("event", || {
+                node.service_builder(&e).event().open_or_create()
+            })?;
             Some(retry("listener", || ev.listener_builder().create())?)
         } else {
             None
@@ -199,7 +201,10 @@ pub fn ping_pong(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<
         let mut s = SensorSample::default();
         loop {
             tx.send(s)?;
-            if rx.wait(Duration::from_millis(20), |c| c.cycle == 0)?.is_some() {
+            if rx
+                .wait(Duration::from_millis(20), |c| c.cycle == 0)?
+                .is_some()
+            {
                 break;
             }
             if let Some(st) = child.try_wait()? {

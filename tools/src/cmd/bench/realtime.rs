@@ -189,13 +189,16 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         for rate_hz in [1000.0, 10_000.0] {
             for &rt in &options {
                 let (h, bare_missed, bare_fifo) = bare_loop(rate_hz, seconds, rt);
-                let exp = loop_experiment(ctx, rate_hz, seconds, if rt { &rt_on } else { &rt_off }, &NONE)?;
+                let exp = loop_experiment(
+                    ctx,
+                    rate_hz,
+                    seconds,
+                    if rt { &rt_on } else { &rt_off },
+                    &NONE,
+                )?;
                 let r = ctx.launch(&exp, loop_driver().0)?;
                 if rt {
-                    rt_used = json!({
-                        "scheduler": serde_json::to_value(&r.scheduler)?.get("realtime").cloned().unwrap_or(Value::Null),
-                        "driver": serde_json::to_value(&r.plant)?.get("realtime").cloned().unwrap_or(Value::Null),
-                    });
+                    rt_used = reported_rt(&r)?;
                 }
                 let bare = Dist::from_summary(&h.summary(), 1.0);
                 let lp = Dist::from_summary(&r.scheduler.lateness, 1.0);
@@ -217,24 +220,48 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         }
         if load == "hog" {
             let proposed = proposed_under_hog(ctx, ctx.pick(2.0, 10.0), &rt_on)?;
-            return Ok(finish(seconds, rt_on, rt_options_error, rows, proposed, rt_used));
+            return Ok(finish(
+                seconds,
+                rt_on,
+                rt_options_error,
+                rows,
+                proposed,
+                rt_used,
+            ));
         }
     }
     unreachable!("the hog pass returns")
+}
+
+/// The `realtime` reports of a run's scheduler and driver (null where a process has none).
+fn reported_rt(r: &crate::launch::RunResult) -> anyhow::Result<Value> {
+    let v = serde_json::to_value(r)?;
+    let driver = ["driver_report", "plant"]
+        .iter()
+        .find_map(|k| v.get(k).and_then(|d| d.get("realtime")).cloned())
+        .unwrap_or(Value::Null);
+    Ok(json!({
+        "scheduler": v["scheduler"].get("realtime").cloned().unwrap_or(Value::Null),
+        "driver": driver,
+    }))
 }
 
 fn proposed_under_hog(ctx: &Ctx, seconds: f64, rt: &[String]) -> anyhow::Result<Proposed> {
     let exp = loop_experiment(ctx, 1000.0, seconds, rt, &[])?;
     let r = ctx.launch(&exp, Driver::PlantSim)?;
     let cycles = r.scheduler.cycles.max(1);
+    let p = r
+        .plant
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("the plant simulator reported no summary"))?;
     Ok(Proposed {
         cycles,
         missed: r.scheduler.missed_deadlines,
         missed_pct: 100.0 * r.scheduler.missed_deadlines as f64 / cycles as f64,
-        max_abs_dtheta_mrad: r.plant.max_abs_dtheta * 1e3,
-        backlash_eps_mrad: r.plant.backlash_eps * 1e3,
-        within_backlash: r.plant.within_backlash,
-        ratio_dtheta_to_eps: super::dist::ratio(r.plant.max_abs_dtheta, r.plant.backlash_eps),
+        max_abs_dtheta_mrad: p.max_abs_dtheta * 1e3,
+        backlash_eps_mrad: p.backlash_eps * 1e3,
+        within_backlash: p.within_backlash,
+        ratio_dtheta_to_eps: super::dist::ratio(p.max_abs_dtheta, p.backlash_eps),
     })
 }
 

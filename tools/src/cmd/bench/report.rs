@@ -95,7 +95,11 @@ fn realtime(s: &mut String, b: &Bench) {
         p.missed_pct,
         p.max_abs_dtheta_mrad,
         p.backlash_eps_mrad,
-        if p.within_backlash { "inside" } else { "OUTSIDE" },
+        if p.within_backlash {
+            "inside"
+        } else {
+            "OUTSIDE"
+        },
         f.goal_idle_ratio_p99.goal,
         f.goal_idle_ratio_p99.word(),
         f.goal_hog_missed_pct.goal,
@@ -199,7 +203,11 @@ fn machine(s: &mut String, b: &Bench) {
         m.cores,
         m.kernel,
         if m.preempt_rt { "yes" } else { "no" },
-        if m.isolated_cpus.is_empty() { "none" } else { &m.isolated_cpus },
+        if m.isolated_cpus.is_empty() {
+            "none"
+        } else {
+            &m.isolated_cpus
+        },
         m.sched_fifo_available,
         m.mlockall_available,
         m.rt_used

@@ -40,7 +40,11 @@ pub struct Figure {
 pub fn load(path: Option<&Path>) -> anyhow::Result<(Experiment, String, Option<PathBuf>)> {
     if let Some(p) = path {
         let exp = backdrive_plant_sim::load_experiment(p)?;
-        return Ok((exp, p.display().to_string(), p.parent().map(Path::to_path_buf)));
+        return Ok((
+            exp,
+            p.display().to_string(),
+            p.parent().map(Path::to_path_buf),
+        ));
     }
     // The simulator's sections are checked from RON text in a file, so the embedded text goes
     // through one (errors would name it; they cannot happen for a file the tests load).

@@ -45,6 +45,15 @@ fn strategies() -> [WaitStrategy; 3] {
     ]
 }
 
+/// The strategy as `spin`, `spin-then-wait 20us` or `event`.
+fn label(w: WaitStrategy) -> String {
+    match w {
+        WaitStrategy::Spin => "spin".into(),
+        WaitStrategy::SpinThenWait { spin_us } => format!("spin-then-wait {spin_us}us"),
+        WaitStrategy::Event => "event".into(),
+    }
+}
+
 /// Measures every wait strategy: raw first, then the loop, one after the other.
 pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
     let cycles = ctx.pick(20_000u64, 100_000);
@@ -68,7 +77,7 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         let loop_us = Dist::from_summary(&r.scheduler.cycle_time, 1.0);
         let ratios = Ratios::of(&loop_us, &raw_us);
         rows.push(Row {
-            wait: serde_json::to_string(&w)?.trim_matches('"').to_string(),
+            wait: label(w),
             goal: Goal::at_most("ratio_p50", ratios.ratio_p50, 1.3),
             raw_us,
             loop_us,
