@@ -24,16 +24,33 @@ fn plugin_dir() -> PathBuf {
         .to_path_buf()
 }
 
-fn sample(k: u64) -> SensorSample {
-    let mut s = SensorSample {
-        cycle: k,
-        time: k as f64 * 1e-4,
-        joint_count: 1,
-        ..SensorSample::default()
-    };
-    s.joints[0].motor_angle = 1e-3 * (k as f64 * 0.01).sin();
-    s.joints[0].load_angle = 1e-3 * (k as f64 * 0.01 - 0.2).sin();
-    s
+/// A slow motion of both encoders, precomputed so the benchmark measures the step only.
+struct Samples(Vec<SensorSample>);
+
+impl Samples {
+    fn new() -> Self {
+        Self(
+            (0..1024u64)
+                .map(|k| {
+                    let mut s = SensorSample {
+                        joint_count: 1,
+                        ..SensorSample::default()
+                    };
+                    s.joints[0].motor_angle = 1e-3 * (k as f64 * 0.01).sin();
+                    s.joints[0].load_angle = 1e-3 * (k as f64 * 0.01 - 0.2).sin();
+                    s
+                })
+                .collect(),
+        )
+    }
+
+    /// Sample of cycle `k` (cycles keep increasing as the motion repeats).
+    #[inline]
+    fn at(&mut self, k: u64) -> &SensorSample {
+        let s = &mut self.0[(k % 1024) as usize];
+        s.cycle = k;
+        s
+    }
 }
 
 const INFO: CreateInfo = CreateInfo {
@@ -49,11 +66,11 @@ fn bench_plugin<C: Controller>(c: &mut Criterion, params: &str) {
     abi.start(&[], None).expect("start");
     let mut stat = C::new(C::parse_params(params).expect("params"), &INFO).expect("new");
     let mut g = c.benchmark_group(format!("plugin_step/{}", C::NAME));
-    let (mut k, mut out) = (0u64, ActuatorCommand::default());
+    let (mut k, mut out, mut samples) = (0u64, ActuatorCommand::default(), Samples::new());
     g.bench_function("abi", |b| {
         b.iter(|| {
             k += 1;
-            let _ = abi.step(black_box(&sample(k)), &mut out);
+            let _ = abi.step(black_box(samples.at(k)), &mut out);
         })
     });
     let mut last = None;
@@ -62,7 +79,7 @@ fn bench_plugin<C: Controller>(c: &mut Criterion, params: &str) {
             k += 1;
             let ctx = StepContext::between(last, k, INFO.period_s);
             last = Some(k);
-            let _ = stat.process(&ctx, black_box(&sample(k)), &mut out);
+            let _ = stat.process(&ctx, black_box(samples.at(k)), &mut out);
         })
     });
     g.finish();
@@ -95,11 +112,11 @@ impl Step for Noop {
 fn cycle_logic(c: &mut Criterion) {
     let handoff = Handoff::<Noop>::default();
     let mut logic = CycleLogic::new(&handoff, Noop, None, 20);
-    let (mut k, mut out) = (0u64, ActuatorCommand::default());
+    let (mut k, mut out, mut samples) = (0u64, ActuatorCommand::default(), Samples::new());
     c.bench_function("cycle_logic/noop", |b| {
         b.iter(|| {
             k += 1;
-            black_box(logic.cycle(black_box(&sample(k)), &mut out));
+            black_box(logic.cycle(black_box(samples.at(k)), &mut out));
         })
     });
 }
