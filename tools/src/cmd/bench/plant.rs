@@ -46,7 +46,7 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
             let t0 = now_ns();
             for _ in 0..batch {
                 // A 20 Hz square command of ±0.05 Nm: crosses the backlash both ways.
-                let u = if (k / (rate_hz as u64 / 40)) % 2 == 0 {
+                let u = if (k / (rate_hz as u64 / 40)).is_multiple_of(2) {
                     0.05
                 } else {
                     -0.05
