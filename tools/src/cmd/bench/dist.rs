@@ -118,6 +118,12 @@ impl Goal {
     }
 }
 
+impl std::fmt::Display for Goal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} — {}", self.goal, self.word())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

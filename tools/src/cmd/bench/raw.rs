@@ -73,26 +73,41 @@ fn names(instance: &str, dir: &str) -> anyhow::Result<(ServiceName, ServiceName)
     ))
 }
 
-fn waits(w: WaitStrategy) -> bool {
-    !matches!(w, WaitStrategy::Spin)
+/// Opens direction `dir`'s publish-subscribe service for `T` and, when `w` ever waits, its
+/// event service.
+#[allow(clippy::type_complexity)]
+fn services<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    instance: &str,
+    dir: &str,
+    w: WaitStrategy,
+) -> anyhow::Result<(
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
+    Option<iceoryx2::service::port_factory::event::PortFactory<Ipc>>,
+)> {
+    let (d, e) = names(instance, dir)?;
+    let svc = retry("service", || {
+        node.service_builder(&d)
+            .publish_subscribe::<T>()
+            .open_or_create()
+    })?;
+    let ev = if matches!(w, WaitStrategy::Spin) {
+        None
+    } else {
+        Some(retry("event", || {
+            node.service_builder(&e).event().open_or_create()
+        })?)
+    };
+    Ok((svc, ev))
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
     fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
-        let (d, e) = names(instance, dir)?;
-        let svc = retry("service", || {
-            node.service_builder(&d)
-                .publish_subscribe::<T>()
-                .open_or_create()
-        })?;
+        let (svc, ev) = services::<T>(node, instance, dir, w)?;
         let publisher = retry("publisher", || svc.publisher_builder().create())?;
-        let notifier = if waits(w) {
-            let ev = retry("event", || {
-                node.service_builder(&e).event().open_or_create()
-            })?;
-            Some(retry("notifier", || ev.notifier_builder().create())?)
-        } else {
-            None
+        let notifier = match ev {
+            Some(ev) => Some(retry("notifier", || ev.notifier_builder().create())?),
+            None => None,
         };
         Ok(Self {
             publisher,
@@ -112,20 +127,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
     fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
-        let (d, e) = names(instance, dir)?;
-        let svc = retry("service", || {
-            node.service_builder(&d)
-                .publish_subscribe::<T>()
-                .open_or_create()
-        })?;
+        let (svc, ev) = services::<T>(node, instance, dir, w)?;
         let subscriber = retry("subscriber", || svc.subscriber_builder().create())?;
-        let listener = if waits(w) {
-            let ev = retry("event", || {
-                node.service_builder(&e).event().open_or_create()
-            })?;
-            Some(retry("listener", || ev.listener_builder().create())?)
-        } else {
-            None
+        let listener = match ev {
+            Some(ev) => Some(retry("listener", || ev.listener_builder().create())?),
+            None => None,
         };
         let spin = match w {
             WaitStrategy::Spin => Duration::MAX,

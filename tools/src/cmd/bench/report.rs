@@ -89,7 +89,7 @@ fn realtime(s: &mut String, b: &Bench) {
     let _ = writeln!(
         s,
         "\nProposed controller on the plant, 1 kHz under the hog: {} missed of {} ({:.3} %), max |Δθ| {:.3} mrad vs ε {:.3} mrad ({}).\n\
-         Goals: {} — {}; {} — {}; {} — {}.\n",
+         Goals: {}; {}; {}.\n",
         p.missed,
         p.cycles,
         p.missed_pct,
@@ -100,12 +100,9 @@ fn realtime(s: &mut String, b: &Bench) {
         } else {
             "OUTSIDE"
         },
-        f.goal_idle_ratio_p99.goal,
-        f.goal_idle_ratio_p99.word(),
-        f.goal_hog_missed_pct.goal,
-        f.goal_hog_missed_pct.word(),
-        f.goal_within_backlash.goal,
-        f.goal_within_backlash.word()
+        f.goal_idle_ratio_p99,
+        f.goal_hog_missed_pct,
+        f.goal_within_backlash
     );
 }
 
@@ -155,7 +152,7 @@ fn scenario(s: &mut String, b: &Bench) {
     let _ = writeln!(
         s,
         "## 5. scenario\n\n{} runs of {} cycles ({} s simulated), process start included: wall {} ms, loop alone {} ms; \
-         real-time factor {:.1}, wall/loop {:.2}. Goal {}: {}.\n",
+         real-time factor {:.1}, wall/loop {:.2}. Goal {}.\n",
         f.runs,
         f.cycles,
         f.simulated_s,
@@ -163,8 +160,7 @@ fn scenario(s: &mut String, b: &Bench) {
         f.loop_wall_ms.show(1),
         f.ratio_real_time,
         f.ratio_wall_to_loop,
-        f.goal.goal,
-        f.goal.word()
+        f.goal
     );
 }
 
@@ -174,7 +170,7 @@ fn swap(s: &mut String, b: &Bench) {
         s,
         "## 6. swap\n\n{} swaps and {} sets requested at {} Hz real time ({} applied, {} sets, {} refused) over {} cycles: \
          {} missed deadlines; change-cycle compute {} µs vs ordinary {} µs, ratio_max {:.2}. \
-         Goals: {} — {}; {} — {}.\n",
+         Goals: {}; {}.\n",
         f.swaps_requested,
         f.sets_requested,
         f.rate_hz,
@@ -186,10 +182,8 @@ fn swap(s: &mut String, b: &Bench) {
         f.change_compute_us.show(1),
         f.compute_us.show(1),
         f.ratio_max,
-        f.goal_missed.goal,
-        f.goal_missed.word(),
-        f.goal_ratio.goal,
-        f.goal_ratio.word()
+        f.goal_missed,
+        f.goal_ratio
     );
 }
 
