@@ -162,7 +162,10 @@ pub fn run(quick: bool, out: &Path, scenario: Option<&Path>) -> anyhow::Result<(
     let realtime = realtime::measure(&ctx)?;
     step("swap");
     let swap = swap::measure(&ctx, &realtime.rt_on)?;
-    machine.rt_used = realtime.rt_used.clone();
+    machine.rt_used = match &realtime.rt_options_error {
+        None => realtime.rt_used.clone(),
+        Some(e) => serde_json::json!({ "not_asked_for": e }),
+    };
     let bench = Bench {
         version: env!("CARGO_PKG_VERSION"),
         quick,
