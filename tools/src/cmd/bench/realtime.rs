@@ -32,15 +32,18 @@ pub fn rt_on_overrides() -> Vec<String> {
     .to_vec()
 }
 
-/// The "without" rows: nothing applied (`RealtimeConfig::off()` as overrides).
+/// The "without" rows: nothing applied, as `RealtimeConfig::off()` (in real time the
+/// section's auto values would otherwise ask for SCHED_FIFO, `mlockall` and a 1 ns slack).
 fn rt_off_overrides() -> Vec<String> {
     [
         "realtime.scheduler.priority=0",
         "realtime.scheduler.lock_memory=false",
         "realtime.scheduler.cpus=[]",
+        "realtime.scheduler.timer_slack_ns=0",
         "realtime.driver.priority=0",
         "realtime.driver.lock_memory=false",
         "realtime.driver.cpus=[]",
+        "realtime.driver.timer_slack_ns=0",
     ]
     .map(String::from)
     .to_vec()
