@@ -7,6 +7,8 @@ use serde::Serialize;
 /// A distribution of one quantity (its unit is in the field name that holds it).
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Dist {
+    /// Smallest (exact, where the quantiles of a histogram are bucket edges).
+    pub min: f64,
     /// Median.
     pub p50: f64,
     /// 99th percentile.
@@ -23,6 +25,7 @@ impl Dist {
     /// From a histogram summary [µs], scaled by `scale` (1.0 keeps µs, 1e-3 gives ms).
     pub fn from_summary(s: &LatencySummary, scale: f64) -> Self {
         Self {
+            min: s.min_us * scale,
             p50: s.p50_us * scale,
             p99: s.p99_us * scale,
             p999: s.p999_us * scale,
@@ -39,6 +42,7 @@ impl Dist {
         v.sort_by(f64::total_cmp);
         let q = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
         Self {
+            min: v[0],
             p50: q(0.5),
             p99: q(0.99),
             p999: q(0.999),
@@ -72,6 +76,8 @@ pub fn ratio(a: f64, b: f64) -> f64 {
 /// Quantile-by-quantile ratios of a measurement against its baseline.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Ratios {
+    /// Minima: exact also where the quantiles are 0.5 µs histogram buckets.
+    pub ratio_min: f64,
     /// Medians.
     pub ratio_p50: f64,
     /// 99th percentiles.
@@ -86,6 +92,7 @@ impl Ratios {
     /// `of` against `baseline`.
     pub fn of(of: &Dist, baseline: &Dist) -> Self {
         Self {
+            ratio_min: ratio(of.min, baseline.min),
             ratio_p50: ratio(of.p50, baseline.p50),
             ratio_p99: ratio(of.p99, baseline.p99),
             ratio_p999: ratio(of.p999, baseline.p999),
@@ -132,7 +139,7 @@ mod tests {
     fn quantiles_by_nearest_rank() {
         let mut v: Vec<f64> = (1..=1000).rev().map(f64::from).collect();
         let d = Dist::from_values(&mut v);
-        assert_eq!((d.p50, d.p99, d.p999, d.max), (500.0, 990.0, 999.0, 1000.0));
+        assert_eq!((d.min, d.p50, d.p99, d.p999, d.max), (1.0, 500.0, 990.0, 999.0, 1000.0));
         assert_eq!(d.count, 1000);
     }
 
