@@ -139,7 +139,10 @@ mod tests {
     fn quantiles_by_nearest_rank() {
         let mut v: Vec<f64> = (1..=1000).rev().map(f64::from).collect();
         let d = Dist::from_values(&mut v);
-        assert_eq!((d.min, d.p50, d.p99, d.p999, d.max), (1.0, 500.0, 990.0, 999.0, 1000.0));
+        assert_eq!(
+            (d.min, d.p50, d.p99, d.p999, d.max),
+            (1.0, 500.0, 990.0, 999.0, 1000.0)
+        );
         assert_eq!(d.count, 1000);
     }
 
