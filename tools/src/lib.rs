@@ -7,8 +7,8 @@
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
 //! processes, [`recording`] writes, reads and replays MCAP recordings, and [`paper`] holds the
 //! paper's metrics and figures. This crate may depend on `backdrive-core` (runtime, config,
-//! transport) and `backdrive-plant-sim` (trace format, experiment reading), and on the shipped
-//! controller crates as rlibs for `backdrive bench` only; nothing depends on it.
+//! transport) and `backdrive-plant-sim` (trace format, experiment reading); nothing depends
+//! on it.
 
 #![warn(missing_docs)]
 

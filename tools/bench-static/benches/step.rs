@@ -1,4 +1,4 @@
-//! In-process micro-benchmarks (criterion, `cargo bench -p backdrive`):
+//! In-process micro-benchmarks (criterion, `cargo bench -p backdrive-bench-static`):
 //!
 //! * `plugin_step/<name>/{abi,static}`: one controller step through the plug-in ABI (the
 //!   `.so` loaded by core's loader) against the same controller crate linked statically;

@@ -1,6 +1,6 @@
-//! Link setting of the `backdrive` binaries.
+//! Link setting of `backdrive-bench-static` (and its benchmarks).
 //!
-//! `backdrive bench` links the shipped controller crates statically (as rlibs) to measure the
+//! This crate links the shipped controller crates statically (as rlibs) to measure the
 //! plug-in ABI against a direct call. Each of them also exports the plug-in entry symbol
 //! `backdrive_plugin_entry` (for its own cdylib), so the five definitions meet in one
 //! executable. The executable never calls that symbol (plug-ins are loaded from their `.so`),
