@@ -89,7 +89,8 @@ fn watch(instance: &str, s: &Shared) {
             s.scheduler.store(m.cycle, Ordering::Relaxed);
             s.driver.store(m.driver_cycle, Ordering::Relaxed);
         }
-        std::thread::sleep(PROGRESS_PERIOD);
+        // Slower than the sampling: the launcher's thread should cost the bench nothing.
+        std::thread::sleep(PROGRESS_PERIOD * 3);
     }
 }
 

@@ -18,8 +18,12 @@ use std::time::{Duration, Instant};
 
 /// The launcher's name in incidents.
 const LAUNCHER: &str = "backdrive-run";
-/// Supervision's polling period: how late the end of a run is noticed (it was 5 ms).
+/// Supervision's polling period: how late the end of a run is noticed (it was 5 ms). Each
+/// round is one `waitpid` per child; the `/proc` reads of the stall check run every
+/// [`STALL_EVERY`] rounds only, so the launcher takes no more CPU from the bench than before.
 pub(super) const POLL: Duration = Duration::from_millis(1);
+/// Rounds between stall checks (5 ms).
+const STALL_EVERY: u32 = 5;
 /// Grace a child gets to shut down cleanly once the launcher asks it to.
 const GRACE: Duration = Duration::from_secs(3);
 /// After SIGINT/SIGTERM to the launcher, children are killed after this long at most.
@@ -51,6 +55,7 @@ pub(super) struct Bench<'a> {
     pub(super) monitor: &'a Monitor,
     pub(super) respawn: Option<&'a mut Respawn<'a>>,
     stalled: [Option<Instant>; 3],
+    rounds: u32,
     out: Supervised,
 }
 
@@ -119,6 +124,7 @@ impl<'a> Bench<'a> {
             monitor,
             respawn,
             stalled: [None; 3],
+            rounds: 0,
             out: Supervised {
                 failure: None,
                 interrupted: false,
@@ -167,7 +173,10 @@ impl<'a> Bench<'a> {
                     p.stop(GRACE);
                 }
             }
-            self.watch_recorder();
+            self.rounds = self.rounds.wrapping_add(1);
+            if self.rounds.is_multiple_of(STALL_EVERY) {
+                self.watch_recorder();
+            }
             if self.step() {
                 break;
             }
@@ -178,8 +187,13 @@ impl<'a> Bench<'a> {
 
     /// One round of checks; true when supervision is over.
     fn step(&mut self) -> bool {
+        let stall_round = self.rounds.is_multiple_of(STALL_EVERY);
         for i in 0..2 {
-            let stalled = self.check_stall(i);
+            let stalled = if stall_round {
+                self.check_stall(i)
+            } else {
+                None
+            };
             let st = self.procs[i].poll();
             let died =
                 st.is_some_and(|s| !s.success()) && self.procs[i].ended_by_launcher.is_none();
