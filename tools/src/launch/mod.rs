@@ -131,15 +131,12 @@ pub fn launch(
     stop: &AtomicBool,
 ) -> anyhow::Result<RunResult> {
     let started = Instant::now();
-    backdrive_core::clock::mark("launch()");
     if stop.load(Ordering::Relaxed) {
         return Err(Interrupted("starting").into());
     }
     // First: a second bench on an instance in use is refused before it starts anything.
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
-    backdrive_core::clock::mark("launcher claimed");
     let run_dir = run_dir::RunDir::create()?;
-    backdrive_core::clock::mark("run dir");
     let dir = run_dir.path();
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
@@ -150,9 +147,9 @@ pub fn launch(
     let wake = WakeShare::create().context("cannot create the wake-flag memfd")?;
     let mut sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
     let (driver_name, mut plant_cmd) = driver_command(&cfg, instance, &plant_json, opts)?;
-    for c in [&mut sched_cmd, &mut plant_cmd] {
-        c.env(wake.env().0, wake.env().1);
-    }
+    let (key, fd) = wake.env();
+    sched_cmd.env(key, &fd);
+    plant_cmd.env(key, &fd);
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
     let mut recorder = match &opts.record {
         Some(file) => Some(start_recorder(
@@ -165,7 +162,6 @@ pub fn launch(
         )?),
         None => None,
     };
-    backdrive_core::clock::mark("spawning");
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
@@ -183,9 +179,7 @@ pub fn launch(
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
         plant_json.clone(),
     );
-    backdrive_core::clock::mark("spawned");
     let (mut procs, sup) = bench.run(stop);
-    backdrive_core::clock::mark("supervision over");
     if let Some((0, _)) = sup.failure {
         // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
         // let it get there (and report it) before it is stopped.
@@ -200,7 +194,6 @@ pub fn launch(
         }
     }
     drop(monitor);
-    backdrive_core::clock::mark("monitor dropped");
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
         finish_recording(
@@ -219,7 +212,6 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
-    backdrive_core::clock::mark("messages");
     let (scheduler, plant, incidents) = read_results(&sched_json, opts, &sup)?;
     backdrive_core::clock::mark("results read");
     Ok(RunResult {
