@@ -32,7 +32,9 @@ pub struct PlantConfig {
     pub current_loop_hz: f64,
     /// Encoder resolution in bits per revolution; `None` = no quantisation.
     pub encoder_bits: Option<u32>,
-    /// Largest RK4 substep [s]; each control period is split into equal substeps no longer.
+    /// Largest substep [s]; each control period is split into equal substeps no longer. The
+    /// exact integrator checks the dead-zone side at every substep end (a contact that starts
+    /// and ends within one substep is not seen); the RK4 reference steps this long.
     pub max_substep_s: f64,
     /// Force-sensor channel options.
     pub force_sensor: ForceSensorConfig,
@@ -112,6 +114,21 @@ impl Default for DisturbanceConfig {
             constant: 0.0,
             sine: None,
             lowpass_hz: Some(500.0),
+        }
+    }
+}
+
+impl DisturbanceConfig {
+    /// The paper's load (Section IV): a 0.02 Nm step on [0.05 s, 0.25 s) through the default
+    /// 500 Hz low-pass, as in configs/paper/*.ron.
+    pub fn paper() -> Self {
+        Self {
+            step: Some(StepProfile {
+                amplitude: 0.02,
+                start_s: 0.05,
+                end_s: 0.25,
+            }),
+            ..Default::default()
         }
     }
 }

@@ -23,8 +23,10 @@
 
 mod error;
 mod finite_value;
+mod inject;
 mod load;
 mod overrides;
+mod realtime;
 mod ron_json;
 mod schema;
 mod sections;
@@ -32,8 +34,13 @@ mod validate;
 mod watchdog;
 
 pub use error::ConfigError;
+pub use inject::InjectConfig;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
 pub use overrides::{Override, merge_params};
+pub use realtime::{
+    AUTO_DRIVER_PRIORITY, AUTO_SCHEDULER_PRIORITY, AUTO_TIMER_SLACK_NS, MAX_CPU, MAX_PRIORITY,
+    ProcessRt, RealtimeConfig, RtRole,
+};
 pub use ron_json::{override_value, parse_override_value, ron_to_json};
 pub use schema::{
     Change, ControllerConfig, DEFAULT_BLEND_CYCLES, DEFAULT_STARTUP_TIMEOUT_S, DEFAULT_WAIT,

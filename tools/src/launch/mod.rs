@@ -1,58 +1,28 @@
 //! Starts the processes of one bench run, supervises them and collects their summaries.
 //!
-//! The plant simulator and the scheduler are separate OS processes that find each other through
-//! iceoryx2 services namespaced by the instance name. If either fails, the other is stopped
-//! (SIGTERM, then SIGKILL after a grace period) and the failing child's own message is
-//! returned. Every child is reaped before [`launch`] returns, whatever happens.
+//! The driver (plant simulator, pass-through or replay) and the scheduler are separate OS
+//! processes that find each other through iceoryx2 services namespaced by the instance name.
+//! If either fails, the other is stopped (SIGTERM, then SIGKILL after a grace period) and the
+//! failing child's own message is returned. Every child is reaped before [`launch`] returns, whatever happens.
 
 mod monitor;
 mod process;
+mod results;
 mod run_dir;
 mod supervise;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
-use backdrive_core::incident::{Incident, merge};
-use backdrive_core::stats::SchedulerSummary;
 use backdrive_core::transport::{Role, WakeShare};
-use backdrive_plant_sim::PlantSummary;
 use process::Proc;
+pub use results::{RecordingResult, RunResult};
+use results::{read_driver_incidents, read_results};
 pub use run_dir::PREFIX as RUN_DIR_PREFIX;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// What one run produced.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct RunResult {
-    /// Instance name used.
-    pub instance: String,
-    /// Scheduler's summary.
-    pub scheduler: SchedulerSummary,
-    /// Plant simulator's summary.
-    pub plant: PlantSummary,
-    /// Wall time of the whole run including process start [s].
-    pub wall_s: f64,
-    /// The recording, if one was made, and how the recorder ended.
-    pub recording: Option<RecordingResult>,
-    /// Every incident of the run (the launcher's, the scheduler's and each driver's), by cycle.
-    pub incidents: Vec<Incident>,
-    /// Times the driver was restarted.
-    pub driver_restarts: u32,
-}
-
-/// How a recording went.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct RecordingResult {
-    /// The file.
-    pub file: PathBuf,
-    /// The recorder exited cleanly and finalised the file.
-    pub finalized: bool,
-    /// What went wrong, if anything.
-    pub problem: Option<String>,
-}
 
 /// Options of one launch.
 #[derive(Debug, Clone, Default)]
@@ -77,6 +47,9 @@ pub enum Driver {
     /// The plant simulator.
     #[default]
     PlantSim,
+    /// The pass-through driver (`backdrive-passthrough`): each command echoed into the next
+    /// sample, no physics, to measure the middleware alone.
+    PassThrough,
     /// Recorded sensor samples, cycle by cycle (`backdrive replay`).
     Replay {
         /// The recording.
@@ -90,6 +63,17 @@ pub enum Driver {
 /// the command exits with 130. Everything started was stopped and cleaned up.
 #[derive(Debug)]
 pub struct Interrupted(pub &'static str);
+
+impl Driver {
+    /// The name in results and summaries: `sim`, `passthrough` or `replay`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::PlantSim => "sim",
+            Self::PassThrough => "passthrough",
+            Self::Replay { .. } => "replay",
+        }
+    }
+}
 
 impl std::fmt::Display for Interrupted {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -141,15 +125,14 @@ pub fn launch(
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
-    let plant_json = dir.join("plant.json");
+    let driver_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
     // The scheduler's and the drivers' shared "about to block" flags (transport::wake).
     let wake = WakeShare::create().context("cannot create the wake-flag memfd")?;
     let mut sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
-    let (driver_name, mut plant_cmd) = driver_command(&cfg, instance, &plant_json, opts)?;
-    let (key, fd) = wake.env();
-    sched_cmd.env(key, &fd);
-    plant_cmd.env(key, &fd);
+    let (driver_name, mut driver_cmd) = driver_command(&cfg, instance, &driver_json, opts)?;
+    wake.share_with(&mut sched_cmd);
+    wake.share_with(&mut driver_cmd);
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
     let mut recorder = match &opts.record {
         Some(file) => Some(start_recorder(
@@ -165,19 +148,19 @@ pub fn launch(
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
-        Proc::spawn(driver_name, plant_cmd, opts.forward_stderr)?,
+        Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
     ];
     let mut respawn = |attempt: u32, duration_s: f64| {
         respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
     };
-    let restartable = matches!(opts.driver, Driver::PlantSim);
+    let restartable = matches!(opts.driver, Driver::PlantSim | Driver::PassThrough);
     let bench = supervise::Bench::new(
         exp,
         procs,
         recorder.as_mut(),
         &monitor,
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
-        plant_json.clone(),
+        driver_json.clone(),
     );
     let (mut procs, sup) = bench.run(stop);
     if let Some((0, _)) = sup.failure {
@@ -212,37 +195,18 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
-    let (scheduler, plant, incidents) = read_results(&sched_json, opts, &sup)?;
-    backdrive_core::clock::mark("results read");
+    let (scheduler, plant, driver_report, incidents) = read_results(&sched_json, opts, &sup)?;
     Ok(RunResult {
         instance: instance.to_string(),
+        driver: opts.driver.name(),
         scheduler,
         plant,
+        driver_report,
         wall_s: started.elapsed().as_secs_f64(),
         recording,
         incidents,
         driver_restarts: sup.driver_summaries.len() as u32 - 1,
     })
-}
-
-/// The children's summaries of a run that ended normally, and every process's incidents
-/// merged by cycle.
-fn read_results(
-    sched_json: &Path,
-    opts: &LaunchOptions,
-    sup: &supervise::Supervised,
-) -> anyhow::Result<(SchedulerSummary, PlantSummary, Vec<Incident>)> {
-    let scheduler: SchedulerSummary = read_json(sched_json)?;
-    let (plant, plant_incidents) = match opts.driver {
-        Driver::PlantSim => read_plants(&sup.driver_summaries)?,
-        Driver::Replay { .. } => (PlantSummary::default(), Vec::new()),
-    };
-    let incidents = merge([
-        sup.incidents.clone(),
-        scheduler.incidents.clone(),
-        plant_incidents,
-    ]);
-    Ok((scheduler, plant, incidents))
 }
 
 /// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it
@@ -262,7 +226,7 @@ fn respawn_driver(
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let summary = dir.join(format!("plant-{attempt}.json"));
     let (name, mut cmd) = driver_command(&cfg, instance, &summary, opts)?;
-    cmd.env(wake.env().0, wake.env().1);
+    wake.share_with(&mut cmd);
     Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }
 
@@ -307,6 +271,16 @@ fn driver_command(
                 }
             }
             ("plant-sim", c)
+        }
+        Driver::PassThrough => {
+            if opts.trace.is_some() {
+                bail!(
+                    "the pass-through driver has no plant, so it writes no trace (drop --trace/--out, or use --driver sim)"
+                );
+            }
+            let mut c = peer_command("backdrive-passthrough", cfg, instance)?;
+            c.arg("--summary").arg(summary);
+            ("passthrough", c)
         }
         Driver::Replay {
             recording,
@@ -427,43 +401,13 @@ fn failure_message(
     if !other.is_empty() && !sup.interrupted {
         text.push_str(&format!("\n{} said: {}", procs[1 - i].name, other));
     }
-    if let Ok((_, incidents)) = read_plants(&sup.driver_summaries) {
-        for inc in &incidents {
-            text.push_str(&format!(
-                "\n{} at cycle {}: {}",
-                inc.process, inc.cycle, inc.detail
-            ));
-        }
+    for inc in &read_driver_incidents(&sup.driver_summaries) {
+        text.push_str(&format!(
+            "\n{} at cycle {}: {}",
+            inc.process, inc.cycle, inc.detail
+        ));
     }
     text
-}
-
-/// The last driver's summary, and the incidents of every driver that wrote one, their cycles
-/// moved onto the scheduler's numbering (a restarted driver counts from 0).
-fn read_plants(files: &[(PathBuf, u64)]) -> anyhow::Result<(PlantSummary, Vec<Incident>)> {
-    let mut incidents = Vec::new();
-    let mut last = None;
-    for (i, (f, offset)) in files.iter().enumerate() {
-        let s = if i + 1 == files.len() {
-            read_json::<PlantSummary>(f)?
-        } else if let Ok(s) = read_json::<PlantSummary>(f) {
-            s
-        } else {
-            continue; // killed: it wrote nothing
-        };
-        incidents.extend(s.incidents.iter().cloned().map(|mut inc| {
-            inc.cycle += offset;
-            inc
-        }));
-        last = Some(s);
-    }
-    Ok((last.unwrap_or_default(), incidents))
-}
-
-fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
-    let text = std::fs::read_to_string(p)
-        .with_context(|| format!("child wrote no summary {}", p.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("bad summary {}", p.display()))
 }
 
 /// The flag raised by SIGINT/SIGTERM to this process (core's, shared with every loop).
