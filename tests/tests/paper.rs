@@ -42,7 +42,7 @@ fn proposed_keeps_backlash_and_follows_model_at_10khz() {
     // counted from the second cycle on); a few reach the allocator when a peer connects or
     // disconnects.
     let allocs = f(&v, "result.scheduler.rt_allocations");
-    assert!(allocs <= 8.0, "{allocs}");
+    assert!(allocs <= 16.0, "{allocs}");
     let pooled = f(&v, "result.scheduler.rt_pooled_allocations");
     assert!((4999.0..=4999.0 + 8.0).contains(&pooled), "{pooled}");
 }

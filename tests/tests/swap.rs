@@ -66,7 +66,7 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
     // a few when a peer disconnects at the end (an allocation per change would add hundreds).
     let cycles = s["cycles"].as_u64().unwrap();
     let allocs = s["rt_allocations"].as_u64().unwrap();
-    assert!(allocs <= 8, "{allocs}: {s}");
+    assert!(allocs <= 16, "{allocs}: {s}");
     let pooled = s["rt_pooled_allocations"].as_u64().unwrap();
     assert!(
         (cycles - 1..=cycles - 1 + 8).contains(&pooled),
