@@ -134,4 +134,10 @@ impl WakeShare {
     pub fn env(&self) -> (&'static str, String) {
         (WAKE_FD_ENV, self.fd.as_raw_fd().to_string())
     }
+
+    /// Gives the child `cmd` will start these flags.
+    pub fn share_with(&self, cmd: &mut std::process::Command) {
+        let (key, fd) = self.env();
+        cmd.env(key, fd);
+    }
 }

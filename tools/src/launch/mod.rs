@@ -115,15 +115,12 @@ pub fn launch(
     stop: &AtomicBool,
 ) -> anyhow::Result<RunResult> {
     let started = Instant::now();
-    backdrive_core::clock::mark("launch()");
     if stop.load(Ordering::Relaxed) {
         return Err(Interrupted("starting").into());
     }
     // First: a second bench on an instance in use is refused before it starts anything.
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
-    backdrive_core::clock::mark("launcher claimed");
     let run_dir = run_dir::RunDir::create()?;
-    backdrive_core::clock::mark("run dir");
     let dir = run_dir.path();
     let cfg = dir.join("experiment.json");
     std::fs::write(&cfg, exp.to_json()?)
@@ -134,9 +131,8 @@ pub fn launch(
     let wake = WakeShare::create().context("cannot create the wake-flag memfd")?;
     let mut sched_cmd = scheduler_command(&cfg, instance, &sched_json, opts)?;
     let (driver_name, mut driver_cmd) = driver_command(&cfg, instance, &driver_json, opts)?;
-    for c in [&mut sched_cmd, &mut driver_cmd] {
-        c.env(wake.env().0, wake.env().1);
-    }
+    wake.share_with(&mut sched_cmd);
+    wake.share_with(&mut driver_cmd);
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
     let mut recorder = match &opts.record {
         Some(file) => Some(start_recorder(
@@ -149,7 +145,6 @@ pub fn launch(
         )?),
         None => None,
     };
-    backdrive_core::clock::mark("spawning");
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
@@ -167,9 +162,7 @@ pub fn launch(
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
         driver_json.clone(),
     );
-    backdrive_core::clock::mark("spawned");
     let (mut procs, sup) = bench.run(stop);
-    backdrive_core::clock::mark("supervision over");
     if let Some((0, _)) = sup.failure {
         // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
         // let it get there (and report it) before it is stopped.
@@ -184,7 +177,6 @@ pub fn launch(
         }
     }
     drop(monitor);
-    backdrive_core::clock::mark("monitor dropped");
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
         finish_recording(
@@ -203,9 +195,7 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
-    backdrive_core::clock::mark("messages");
     let (scheduler, plant, driver_report, incidents) = read_results(&sched_json, opts, &sup)?;
-    backdrive_core::clock::mark("results read");
     Ok(RunResult {
         instance: instance.to_string(),
         driver: opts.driver.name(),
@@ -236,7 +226,7 @@ fn respawn_driver(
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let summary = dir.join(format!("plant-{attempt}.json"));
     let (name, mut cmd) = driver_command(&cfg, instance, &summary, opts)?;
-    cmd.env(wake.env().0, wake.env().1);
+    wake.share_with(&mut cmd);
     Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }
 
