@@ -332,9 +332,11 @@ fn killed_recorder_is_reported_by_signal_and_the_bench_completes() {
 #[test]
 fn lockstep_dead_driver_is_found_by_liveness_not_a_timeout() {
     let _one = serial();
-    let (run, launcher) = start_run("ls-kill", "20", &[]);
+    // 60 s of lockstep take a few seconds since the plant is integrated exactly (20 s were
+    // over before the kill): long enough that the kill lands mid-run on any machine.
+    let (run, launcher) = start_run("ls-kill", "60", &[]);
     let plant = wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(Duration::from_millis(500));
     kill(plant, libc::SIGKILL);
     let out = finish(run);
     assert!(out.status.success(), "{}", out.stderr);
@@ -346,7 +348,7 @@ fn lockstep_dead_driver_is_found_by_liveness_not_a_timeout() {
     let ms = number_after(lost[0]["detail"].as_str().unwrap(), "declared ");
     assert!(ms < 150.0, "{}", lost[0]);
     assert_eq!(incidents(&v, "driver_back").len(), 1);
-    assert_eq!(v["result"]["scheduler"]["cycles"], 200_000);
+    assert_eq!(v["result"]["scheduler"]["cycles"], 600_000);
 }
 
 #[test]
