@@ -11,7 +11,14 @@
 
 use serde::{Deserialize, Serialize};
 
-const FINE_BUCKETS: usize = 4000; // 0.5 µs wide: 0 .. 2 ms (a 1 kHz period fits)
+// Three tiers, so a µs-scale round trip is resolved to a few percent (a 0.5 µs bucket is a
+// third of a 1.5 µs median, too coarse to compare the loop with the bare transport) while
+// a whole 1 kHz period and millisecond stalls still fit in a few pages.
+const MICRO_BUCKETS: usize = 800; // 25 ns wide: 0 .. 20 µs
+const MICRO_NS: u64 = 25;
+const MICRO_TOP: u64 = MICRO_NS * MICRO_BUCKETS as u64;
+const FINE_BUCKETS: usize = 4000; // 0.5 µs wide: 0 .. 2 ms (a 1 kHz period fits); the
+// buckets below MICRO_TOP stay empty
 const FINE_NS: u64 = 500;
 const COARSE_BUCKETS: usize = 2000; // 10 µs wide: 2 ms .. 22 ms
 const COARSE_NS: u64 = 10_000;
@@ -19,6 +26,7 @@ const COARSE_NS: u64 = 10_000;
 /// Fixed-bucket histogram of nanosecond durations; `record` never allocates.
 #[derive(Clone)]
 pub struct Histogram {
+    micro: Box<[u64; MICRO_BUCKETS]>,
     fine: Box<[u64; FINE_BUCKETS]>,
     coarse: Box<[u64; COARSE_BUCKETS]>,
     overflow: u64,
@@ -38,6 +46,7 @@ impl Histogram {
     /// An empty histogram (allocates once, here).
     pub fn new() -> Self {
         Self {
+            micro: Box::new([0; MICRO_BUCKETS]),
             fine: Box::new([0; FINE_BUCKETS]),
             coarse: Box::new([0; COARSE_BUCKETS]),
             overflow: 0,
@@ -52,7 +61,9 @@ impl Histogram {
     #[inline]
     pub fn record(&mut self, ns: u64) {
         let fine_top = FINE_NS * FINE_BUCKETS as u64;
-        if ns < fine_top {
+        if ns < MICRO_TOP {
+            self.micro[(ns / MICRO_NS) as usize] += 1;
+        } else if ns < fine_top {
             self.fine[(ns / FINE_NS) as usize] += 1;
         } else {
             let i = ((ns - fine_top) / COARSE_NS) as usize;
@@ -71,7 +82,8 @@ impl Histogram {
     /// Reads and writes back every bucket, so the pages of an unused histogram are resident
     /// before the loop records into it (called after `mlockall`; the counts are unchanged).
     pub fn prefault(&mut self) {
-        for b in self.fine.iter_mut().chain(self.coarse.iter_mut()) {
+        let all = self.micro.iter_mut().chain(self.fine.iter_mut());
+        for b in all.chain(self.coarse.iter_mut()) {
             // black_box: the compiler may not drop the store as a no-op.
             *b = std::hint::black_box(*b);
         }
@@ -84,6 +96,12 @@ impl Histogram {
         }
         let target = ((q * self.count as f64).ceil() as u64).max(1);
         let mut acc = 0;
+        for (i, c) in self.micro.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                return ((i as u64 + 1) * MICRO_NS).min(self.max);
+            }
+        }
         for (i, c) in self.fine.iter().enumerate() {
             acc += c;
             if acc >= target {
@@ -123,8 +141,8 @@ impl Histogram {
 #[path = "stats_tests.rs"]
 mod tests;
 
-/// Distribution of a duration [µs]; quantiles are bucket upper edges (0.5 µs wide below 2 ms,
-/// 10 µs up to 22 ms, beyond that the maximum).
+/// Distribution of a duration [µs]; quantiles are bucket upper edges (25 ns wide below 20 µs,
+/// 0.5 µs below 2 ms, 10 µs up to 22 ms, beyond that the maximum).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct LatencySummary {
     /// Number of values.

@@ -1,6 +1,6 @@
 //! Quantiles of the latency histogram against known distributions.
 
-use super::{COARSE_NS, FINE_NS, Histogram, LatencySummary};
+use super::{COARSE_NS, FINE_NS, Histogram, LatencySummary, MICRO_NS};
 use approx::assert_relative_eq;
 
 /// The quantile lies in the bucket of the true value: at most one bucket width above it.
@@ -71,10 +71,10 @@ fn a_rare_outlier_shows_in_the_tail_only() {
         h.record(if i % 100 == 0 { 1_000_000 } else { 1_000 });
     }
     let s = h.summary();
-    // 1 µs lies in the bucket [1, 1.5) µs. Exactly 1% outliers: the 990th of 1000 values is
+    // 1 µs lies in the bucket [1, 1.025) µs. Exactly 1% outliers: the 990th of 1000 values is
     // still an ordinary one, the 999th an outlier, whose quantile is capped at the maximum.
-    assert_relative_eq!(s.p50_us, 1.5);
-    assert_relative_eq!(s.p99_us, 1.5);
+    assert_relative_eq!(s.p50_us, 1.025);
+    assert_relative_eq!(s.p99_us, 1.025);
     assert_relative_eq!(s.p999_us, 1000.0);
     assert_relative_eq!(s.max_us, 1000.0);
 }
@@ -88,4 +88,23 @@ fn values_beyond_the_buckets_give_the_maximum() {
     assert_eq!(h.quantile(0.5), 50_000_000);
     assert_eq!(h.summary().min_us, 30_000.0);
     assert_eq!(Histogram::new().summary(), LatencySummary::default());
+}
+
+#[test]
+fn microsecond_medians_are_told_apart_to_a_few_percent() {
+    // A 1.5 µs and a 2.0 µs round trip (with jitter of ±0.2 µs) fell into neighbouring 0.5 µs
+    // buckets; below 20 µs the quantile is within one 25 ns bucket of the true value.
+    for median in [1_500u64, 2_000, 19_000] {
+        let mut h = Histogram::new();
+        for i in 0..=400 {
+            h.record(median - 200 + i);
+        }
+        assert_within_bucket(&h, 0.5, median, MICRO_NS);
+    }
+    // The tiers meet without a gap: 19.99 µs and 20.0 µs land in neighbouring buckets.
+    let mut h = Histogram::new();
+    h.record(19_990);
+    h.record(20_000);
+    assert_eq!(h.quantile(0.5), 20_000);
+    assert_eq!(h.quantile(1.0), 20_000);
 }

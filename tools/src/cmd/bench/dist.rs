@@ -76,7 +76,7 @@ pub fn ratio(a: f64, b: f64) -> f64 {
 /// Quantile-by-quantile ratios of a measurement against its baseline.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Ratios {
-    /// Minima: exact also where the quantiles are 0.5 µs histogram buckets.
+    /// Minima: exact, where the quantiles are bucket edges.
     pub ratio_min: f64,
     /// Medians.
     pub ratio_p50: f64,

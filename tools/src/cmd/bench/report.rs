@@ -40,7 +40,7 @@ fn transport(s: &mut String, b: &Bench) {
     let _ = writeln!(
         s,
         "## 1. loop_vs_transport\n\nFull lockstep loop (`{}` driver, `none`) cycle time vs raw iceoryx2 \
-         ping-pong round trip, {} / {} B payloads (quantiles are 0.5 µs buckets; minima exact).\n\n| wait | raw µs | loop µs | ratio_min | ratio_p50 | ratio_p99 | goal ratio_p50 ≤ 1.3 |\n|---|---|---|---|---|---|---|",
+         ping-pong round trip, {} / {} B payloads (quantiles are 25 ns buckets below 20 µs, 0.5 µs above; minima exact).\n\n| wait | raw µs | loop µs | ratio_min | ratio_p50 | ratio_p99 | goal ratio_p50 ≤ 1.3 |\n|---|---|---|---|---|---|---|",
         f.driver, f.payload_bytes.0, f.payload_bytes.1
     );
     for r in &f.rows {
