@@ -39,12 +39,6 @@ pub fn sleep_until(deadline_ns: u64, spin_ns: u64) {
     }
 }
 
-/// Sets this thread's timer slack to 1 ns so absolute sleeps wake on time (default 50 µs).
-pub fn tighten_timer_slack() {
-    // SAFETY: PR_SET_TIMERSLACK takes an unsigned long and affects only this thread.
-    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
-}
-
 /// Start-up timeline: with `BACKDRIVE_MARKS=<file>` set, appends `<now_ns> <pid> <label>` to
 /// that file (every process of a run inherits it), so the phases of a run's start and end can
 /// be laid side by side on one clock. Off the real-time path; a no-op without the variable.

@@ -22,7 +22,7 @@ pub const PASSTHROUGH_JOINTS: u32 = 1;
 
 /// Node-name prefix of the pass-through driver process (one of the generic driver prefixes, so
 /// the scheduler's lockstep liveness check knows it).
-pub const PASSTHROUGH_NODE_PREFIX: &str = "backdrive-driver-";
+pub const PASSTHROUGH_NODE_PREFIX: &str = crate::transport::DRIVER_NODE_PREFIX;
 
 /// A driver backend that echoes the applied torque into the next sample (see the module doc).
 #[derive(Debug, Clone, Default)]

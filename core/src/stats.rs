@@ -10,6 +10,7 @@
 //! ```
 
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 // Three tiers, so a µs-scale round trip is resolved to a few percent (a 0.5 µs bucket is a
 // third of a 1.5 µs median, too coarse to compare the loop with the bare transport) while
@@ -133,6 +134,24 @@ impl Histogram {
             p99_us: us(self.quantile(0.99)),
             p999_us: us(self.quantile(0.999)),
             max_us: us(self.max),
+        }
+    }
+}
+
+/// Writes a process's end-of-run summary as pretty JSON to `to` (where the launcher reads it)
+/// or, without a path, to stdout. The error names the file.
+pub fn write_summary<T: Serialize>(summary: &T, to: Option<&Path>) -> std::io::Result<()> {
+    let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+    match to {
+        Some(p) => std::fs::write(p, json).map_err(|e| {
+            std::io::Error::new(
+                e.kind(),
+                format!("cannot write summary {}: {e}", p.display()),
+            )
+        }),
+        None => {
+            println!("{json}");
+            Ok(())
         }
     }
 }

@@ -32,7 +32,10 @@ pub mod wake;
 
 pub use claim::{Claim, Role, holder};
 pub use mailbox::{Inbox, Optional, Outbox, POLL_STEP, PRECISE_BELOW, Received};
-pub use nodes::{DRIVER_NODE_PREFIXES, driver_nodes, services_of};
+pub use nodes::{
+    DRIVER_NODE_PREFIX, DRIVER_NODE_PREFIXES, PLANT_SIM_NODE_PREFIX, REPLAY_NODE_PREFIX,
+    driver_nodes, services_of,
+};
 pub use wake::{Waiter, WakeFlag, WakeShare};
 
 use crate::config::WaitStrategy;
@@ -207,7 +210,9 @@ fn service_name(name: &str) -> Result<ServiceName, TransportError> {
     })
 }
 
-pub(crate) fn retry<T, E: Debug>(
+/// Runs `f` until it succeeds, for up to 5 s (services' creation race between processes); the
+/// error names `service`.
+pub fn retry<T, E: Debug>(
     service: &str,
     mut f: impl FnMut() -> Result<T, E>,
 ) -> Result<T, TransportError> {

@@ -67,14 +67,17 @@ pub struct Args {
 /// sections checked (from the RON text itself, so errors have positions) and stored back
 /// resolved, defaults included, ready for `--set` and for the child processes.
 pub fn load_experiment(path: &Path) -> Result<Experiment, ConfigError> {
-    let text = read_text(path)?;
-    let file = path.display().to_string();
-    let mut exp = Experiment::from_str_any(&text, &file)?;
-    let sim = if is_json(&text) {
-        SimConfig::from_experiment(&exp, &file)?
+    load_experiment_str(&read_text(path)?, &path.display().to_string())
+}
+
+/// [`load_experiment`] of the text of a file; errors name `file`.
+pub fn load_experiment_str(text: &str, file: &str) -> Result<Experiment, ConfigError> {
+    let mut exp = Experiment::from_str_any(text, file)?;
+    let sim = if is_json(text) {
+        SimConfig::from_experiment(&exp, file)?
     } else {
-        let sim = SimConfig::from_ron(&text, &file)?;
-        sim.check_resolution(&exp, &file)?;
+        let sim = SimConfig::from_ron(text, file)?;
+        sim.check_resolution(&exp, file)?;
         sim
     };
     sim.store(&mut exp)?;
@@ -106,7 +109,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let wait = exp.mode == Mode::Lockstep;
         sim.stream_trace(TraceWriter::create(t, args.extended_trace, wait)?);
     }
-    let node = format!("backdrive-plant-sim-{}", args.instance);
+    let node = format!(
+        "{}{}",
+        backdrive_core::transport::PLANT_SIM_NODE_PREFIX,
+        args.instance
+    );
     let result = run_driver(&mut sim, &exp, &args.instance, &node);
     let (mut summary, trace) = sim.finish();
     trace?;
@@ -123,11 +130,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     summary.incidents = report.incidents;
     summary.realtime = report.realtime;
     summary.peak_rss_kib = summary::peak_rss_kib();
-    let json = serde_json::to_string_pretty(&summary)?;
-    match &args.summary {
-        Some(p) => std::fs::write(p, json)
-            .with_context(|| format!("cannot write summary {}", p.display()))?,
-        None => println!("{json}"),
-    }
+    backdrive_core::stats::write_summary(&summary, args.summary.as_deref())?;
     Ok(())
 }

@@ -95,7 +95,7 @@ pub fn tmp_dirs_of(pid: u32) -> Vec<PathBuf> {
             let name = p.file_name().map(|n| n.to_string_lossy().into_owned());
             let name = name.unwrap_or_default();
             let owner = std::fs::read_to_string(p.join("owner")).unwrap_or_default();
-            (name.starts_with("backdrive-run-")
+            (name.starts_with(backdrive_tools::launch::RUN_DIR_PREFIX)
                 && owner.split_whitespace().next() == Some(&pid.to_string()))
                 || name == format!("backdrive-plugins-{pid}")
                 || (name.starts_with("backdrive-") && name.ends_with(&format!("-{pid}")))

@@ -36,11 +36,7 @@ pub fn print_summary(
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
         s.wall_s, r.wall_s
     );
-    let driver_rt = r.plant.as_ref().map(|p| &p.realtime);
-    print_realtime(
-        std::iter::once(&s.realtime)
-            .chain(driver_rt.or(r.driver_report.as_ref().map(|d| &d.realtime))),
-    );
+    print_realtime(std::iter::once(&s.realtime).chain(r.driver_realtime()));
     print_changes(s);
     // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
     print_incidents(&r.incidents);

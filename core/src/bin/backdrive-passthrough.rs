@@ -35,13 +35,7 @@ fn passthrough_main(a: Args) -> anyhow::Result<()> {
     let node = format!("{PASSTHROUGH_NODE_PREFIX}{}", a.instance);
     let report = run_driver(&mut PassThrough::new(), &exp, &a.instance, &node)
         .context("pass-through driver")?;
-    let json = serde_json::to_string_pretty(&report)?;
-    match &a.summary {
-        Some(p) => {
-            std::fs::write(p, json).with_context(|| format!("cannot write {}", p.display()))?
-        }
-        None => println!("{json}"),
-    }
+    backdrive_core::stats::write_summary(&report, a.summary.as_deref())?;
     Ok(())
 }
 

@@ -46,13 +46,7 @@ fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
     let summary =
         backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs).context("scheduler")?;
     backdrive_core::clock::mark("scheduler done");
-    let json = serde_json::to_string_pretty(&summary)?;
-    match &a.summary {
-        Some(p) => {
-            std::fs::write(p, json).with_context(|| format!("cannot write {}", p.display()))?
-        }
-        None => println!("{json}"),
-    }
+    backdrive_core::stats::write_summary(&summary, a.summary.as_deref())?;
     Ok(())
 }
 

@@ -31,6 +31,17 @@ pub enum WaitStrategy {
     },
 }
 
+impl WaitStrategy {
+    /// How long a waiter busy-polls before it blocks (`Duration::MAX`: never blocks).
+    pub fn spin_budget(self) -> std::time::Duration {
+        match self {
+            Self::Spin => std::time::Duration::MAX,
+            Self::Event => std::time::Duration::ZERO,
+            Self::SpinThenWait { spin_us } => std::time::Duration::from_micros(spin_us.into()),
+        }
+    }
+}
+
 /// Which plug-in runs and with which parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

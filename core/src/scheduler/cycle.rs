@@ -324,9 +324,10 @@ impl<'h, C: Step> CycleLogic<'h, C> {
         self.history = [*s; HISTORY];
         self.hist_len = 1;
         self.blend.stop();
-        let (last, history) = (self.last_cmd, self.history);
         if let Some(a) = self.active.as_mut()
-            && a.ctrl.start_rt(&history[HISTORY - 1..], &last).is_err()
+            && a.ctrl
+                .start_rt(std::slice::from_ref(s), &self.last_cmd)
+                .is_err()
         {
             // Counted as a fault; the controller still steps, its own faults are handled there.
             self.faults += 1;

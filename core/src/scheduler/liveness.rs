@@ -124,7 +124,7 @@ impl DriverWatch {
 
     /// The incidents, with their texts (after the loop).
     pub(super) fn incidents(&self) -> Vec<Incident> {
-        let process = "backdrive-scheduler";
+        let process = super::control_thread::SCHEDULER;
         let periods = self.sample_periods;
         self.events
             .iter()

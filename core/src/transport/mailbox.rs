@@ -129,11 +129,7 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     ) -> Received<T> {
         // Spin mode reads the clock only every 64 empty polls: a clock read costs as much as
         // a poll, and the timeout is long (a slice of a watchdog period at least).
-        let spin = match self.strategy {
-            WaitStrategy::Spin => Duration::MAX,
-            WaitStrategy::Event => Duration::ZERO,
-            WaitStrategy::SpinThenWait { spin_us } => Duration::from_micros(spin_us as u64),
-        };
+        let spin = self.strategy.spin_budget();
         let start = Instant::now();
         let mut polls = 0u32;
         let mut unwoken = false;

@@ -24,12 +24,19 @@ pub fn services_of(instance: &str) -> Result<Vec<String>, TransportError> {
     Ok(found)
 }
 
-/// Node-name prefixes of drivers: a driver's node is `<prefix><instance>` (the plant simulator,
-/// the replay driver, and `backdrive-driver-` for any other, e.g. a hardware driver).
+/// Node-name prefix of the plant simulator (its node is `<prefix><instance>`).
+pub const PLANT_SIM_NODE_PREFIX: &str = "backdrive-plant-sim-";
+/// Node-name prefix of the replay driver.
+pub const REPLAY_NODE_PREFIX: &str = "backdrive-replay-";
+/// Node-name prefix of any other driver (the pass-through driver, a hardware driver).
+pub const DRIVER_NODE_PREFIX: &str = "backdrive-driver-";
+
+/// Node-name prefixes of drivers, which the scheduler's lockstep liveness check looks for:
+/// every driver names its node with one of them, so none is taken for dead.
 pub const DRIVER_NODE_PREFIXES: &[&str] = &[
-    "backdrive-plant-sim-",
-    "backdrive-replay-",
-    "backdrive-driver-",
+    PLANT_SIM_NODE_PREFIX,
+    REPLAY_NODE_PREFIX,
+    DRIVER_NODE_PREFIX,
 ];
 
 /// The iceoryx2 ids of the live driver nodes of `instance` (a node whose process died is

@@ -78,11 +78,6 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     })
 }
 
-/// Every process's incidents (launcher, scheduler, drivers), merged by cycle.
-fn incidents(r: &RunResult) -> Vec<backdrive_core::incident::Incident> {
-    r.incidents.clone()
-}
-
 /// Where the config came from, for error messages: the file, and the overrides if any.
 fn origin(config: &Path, overrides: &[Override]) -> String {
     if overrides.is_empty() {
@@ -161,7 +156,7 @@ fn report(
             "trace": trace,
             "figures": written,
             "result": r,
-            "incidents": incidents(r),
+            "incidents": &r.incidents,
         });
         println!("{v}");
     } else {

@@ -13,7 +13,6 @@ use std::time::Duration;
 /// `u64::MAX`: nothing seen yet.
 const NONE: u64 = u64::MAX;
 
-#[derive(Default)]
 struct Shared {
     scheduler: AtomicU64,
     driver: AtomicU64,

@@ -44,6 +44,12 @@ impl RunResult {
         plant.or(self.driver_report.as_ref().map(|r| r.commands_missed))
     }
 
+    /// The driver's real-time report (the simulator's or another driver's), if it wrote one.
+    pub fn driver_realtime(&self) -> Option<&backdrive_core::realtime::RtReport> {
+        let plant = self.plant.as_ref().map(|p| &p.realtime);
+        plant.or(self.driver_report.as_ref().map(|d| &d.realtime))
+    }
+
     /// The driver was stopped by a signal before the end.
     pub fn driver_interrupted(&self) -> bool {
         self.plant.as_ref().is_some_and(|p| p.interrupted)

@@ -73,7 +73,10 @@ pub fn replay_driver(
         &mut b,
         &own,
         instance,
-        &format!("backdrive-replay-{instance}"),
+        &format!(
+            "{}{instance}",
+            backdrive_core::transport::REPLAY_NODE_PREFIX
+        ),
     )?;
     let mut out =
         Vec::with_capacity(report.cycles as usize * std::mem::size_of::<ActuatorCommand>());

@@ -33,11 +33,6 @@ impl Hogs {
         }
         Ok(hogs)
     }
-
-    /// Number of hog processes.
-    pub fn count(&self) -> usize {
-        self.0.len()
-    }
 }
 
 impl Drop for Hogs {

@@ -2,6 +2,7 @@
 //! real-time options this process may use (probed here, then reverted) and which the runs used
 //! (as their processes reported them).
 
+use backdrive_core::config::ProcessRt;
 use serde::Serialize;
 use serde_json::Value;
 
@@ -60,9 +61,14 @@ pub fn probe() -> Machine {
 
 /// Whether SCHED_FIFO can be set; probed on a throw-away thread, so nothing else changes.
 fn try_fifo() -> bool {
-    let p = libc::sched_param { sched_priority: 1 };
-    // SAFETY: sets the policy of the calling (throw-away) thread; `p` is valid for the call.
-    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0 }
+    let rt = ProcessRt {
+        priority: Some(1),
+        ..Default::default()
+    };
+    backdrive_core::realtime::apply(&rt, "probe")
+        .applied
+        .priority
+        == 1
 }
 
 /// Whether `mlockall` is permitted; locked memory is released again at once.
@@ -75,14 +81,4 @@ fn try_mlockall() -> bool {
         }
         ok
     }
-}
-
-/// Sets SCHED_FIFO `priority` on the calling thread (the bench's own bare loop); false when
-/// refused.
-pub fn set_fifo(priority: i32) -> bool {
-    let p = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: sets the policy of the calling thread; `p` is valid for the call.
-    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0 }
 }

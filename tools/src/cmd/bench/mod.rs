@@ -70,23 +70,13 @@ impl Ctx {
 
     /// Runs `exp` to completion with `driver` as a fresh instance.
     pub fn launch(&self, exp: &Experiment, driver: Driver) -> anyhow::Result<RunResult> {
-        self.launch_until(exp, driver, &self.stop)
+        self.launch_as(exp, driver, &self.instance(), &self.stop)
     }
 
     /// A fresh instance name for one run.
     pub fn instance(&self) -> String {
         let n = self.runs.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         format!("bench{}-{n}", std::process::id())
-    }
-
-    /// Runs `exp` with `driver` as a fresh instance; `stop` ends it early.
-    pub fn launch_until(
-        &self,
-        exp: &Experiment,
-        driver: Driver,
-        stop: &AtomicBool,
-    ) -> anyhow::Result<RunResult> {
-        self.launch_as(exp, driver, &self.instance(), stop)
     }
 
     /// Runs `exp` with `driver` as `instance`; `stop` ends it early.

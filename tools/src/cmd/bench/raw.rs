@@ -3,8 +3,9 @@
 //! process and a `backdrive bench-pong` child, waiting the same way the loop does.
 //!
 //! Each direction is one publish-subscribe service plus, unless the strategy is pure spinning,
-//! one event service whose notifier wakes the peer. Nodes are created with iceoryx2's signal
-//! handling off, like every backdrive process, so Ctrl-C goes to the bench's own flag.
+//! one event service whose notifier wakes the peer. Set-up (nodes, retries of the services'
+//! creation race) is core's, as for every backdrive process, so both sides share the iceoryx2
+//! root and signal handling; everything timed is plain iceoryx2.
 
 use crate::launch::exe_dir;
 use anyhow::{Context, anyhow, bail};
@@ -12,6 +13,7 @@ use backdrive_core::clock::now_ns;
 use backdrive_core::config::WaitStrategy;
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 use backdrive_core::stats::{Histogram, LatencySummary};
+use backdrive_core::transport::{node, retry};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -40,30 +42,6 @@ fn err(what: &str, e: impl Debug) -> anyhow::Error {
     anyhow!("raw iceoryx2 ping-pong: {what}: {e:?}")
 }
 
-fn raw_node(name: &str) -> anyhow::Result<Node<Ipc>> {
-    set_log_level_from_env_or(LogLevel::Error);
-    let n = NodeName::new(name).map_err(|e| err("node name", e))?;
-    NodeBuilder::new()
-        .name(&n)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
-        .map_err(|e| err("node", e))
-}
-
-/// Retries `f` for up to 5 s: the two processes race to create the same services.
-fn retry<T, E: Debug>(what: &str, mut f: impl FnMut() -> Result<T, E>) -> anyhow::Result<T> {
-    let t = Instant::now();
-    loop {
-        match f() {
-            Ok(v) => return Ok(v),
-            Err(_) if t.elapsed() < Duration::from_secs(5) => {
-                std::thread::sleep(Duration::from_millis(2))
-            }
-            Err(e) => return Err(err(what, e)),
-        }
-    }
-}
-
 fn names(instance: &str, dir: &str) -> anyhow::Result<(ServiceName, ServiceName)> {
     let d = format!("backdrive-bench/{instance}/{dir}");
     let e = format!("{d}_ready");
@@ -86,7 +64,7 @@ fn services<T: Debug + ZeroCopySend + 'static>(
     Option<iceoryx2::service::port_factory::event::PortFactory<Ipc>>,
 )> {
     let (d, e) = names(instance, dir)?;
-    let svc = retry("service", || {
+    let svc = retry("raw ping-pong service", || {
         node.service_builder(&d)
             .publish_subscribe::<T>()
             .open_or_create()
@@ -94,7 +72,7 @@ fn services<T: Debug + ZeroCopySend + 'static>(
     let ev = if matches!(w, WaitStrategy::Spin) {
         None
     } else {
-        Some(retry("event", || {
+        Some(retry("raw ping-pong event", || {
             node.service_builder(&e).event().open_or_create()
         })?)
     };
@@ -104,9 +82,13 @@ fn services<T: Debug + ZeroCopySend + 'static>(
 impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
     fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
         let (svc, ev) = services::<T>(node, instance, dir, w)?;
-        let publisher = retry("publisher", || svc.publisher_builder().create())?;
+        let publisher = retry("raw ping-pong publisher", || {
+            svc.publisher_builder().create()
+        })?;
         let notifier = match ev {
-            Some(ev) => Some(retry("notifier", || ev.notifier_builder().create())?),
+            Some(ev) => Some(retry("raw ping-pong notifier", || {
+                ev.notifier_builder().create()
+            })?),
             None => None,
         };
         Ok(Self {
@@ -128,16 +110,16 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
 impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
     fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
         let (svc, ev) = services::<T>(node, instance, dir, w)?;
-        let subscriber = retry("subscriber", || svc.subscriber_builder().create())?;
+        let subscriber = retry("raw ping-pong subscriber", || {
+            svc.subscriber_builder().create()
+        })?;
         let listener = match ev {
-            Some(ev) => Some(retry("listener", || ev.listener_builder().create())?),
+            Some(ev) => Some(retry("raw ping-pong listener", || {
+                ev.listener_builder().create()
+            })?),
             None => None,
         };
-        let spin = match w {
-            WaitStrategy::Spin => Duration::MAX,
-            WaitStrategy::Event => Duration::ZERO,
-            WaitStrategy::SpinThenWait { spin_us } => Duration::from_micros(spin_us.into()),
-        };
+        let spin = w.spin_budget();
         Ok(Self {
             subscriber,
             listener,
@@ -172,7 +154,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
 /// The echo side (`backdrive bench-pong`): answers each ping until `count` were answered.
 pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
     let w: WaitStrategy = serde_json::from_str(wait_json).context("--wait")?;
-    let node = raw_node(&format!("backdrive-bench-pong-{instance}"))?;
+    let node = node(&format!("backdrive-bench-pong-{instance}"))?;
     let rx = Rx::<SensorSample>::open(&node, instance, "ping", w)?;
     let tx = Tx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
     let mut next = 0u64;
@@ -190,7 +172,7 @@ pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
 
 /// Round trips [µs] of `count` pings against a `bench-pong` child, waiting the `w` way.
 pub fn ping_pong(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<LatencySummary> {
-    let node = raw_node(&format!("backdrive-bench-ping-{instance}"))?;
+    let node = node(&format!("backdrive-bench-ping-{instance}"))?;
     let tx = Tx::<SensorSample>::open(&node, instance, "ping", w)?;
     let rx = Rx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
     let mut child = Command::new(exe_dir()?.join("backdrive"))

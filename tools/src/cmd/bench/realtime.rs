@@ -11,9 +11,11 @@
 
 use super::dist::{Dist, Goal, Ratios};
 use super::hog::Hogs;
-use super::{Ctx, loop_driver, machine};
+use super::{Ctx, loop_driver};
 use crate::launch::Driver;
-use backdrive_core::clock::{now_ns, sleep_until, tighten_timer_slack};
+use backdrive_core::clock::{now_ns, sleep_until};
+use backdrive_core::config::ProcessRt;
+use backdrive_core::realtime;
 use backdrive_core::stats::Histogram;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -50,7 +52,7 @@ fn rt_off_overrides() -> Vec<String> {
 }
 
 /// Priority of the bare loop's thread with RT options.
-const BARE_PRIORITY: i32 = 80;
+const BARE_PRIORITY: u8 = 80;
 
 /// One condition's row.
 #[derive(Debug, Clone, Serialize)]
@@ -130,8 +132,14 @@ pub struct Figure {
 fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
     std::thread::scope(|s| {
         s.spawn(|| {
-            let got = fifo && machine::set_fifo(BARE_PRIORITY);
-            tighten_timer_slack();
+            // The same set-up the bench's processes do (core's realtime::apply), minus the
+            // memory locking: FIFO when asked for, 1 ns timer slack always.
+            let rt = ProcessRt {
+                priority: Some(if fifo { BARE_PRIORITY } else { 0 }),
+                timer_slack_ns: Some(1),
+                ..Default::default()
+            };
+            let got = fifo && realtime::apply(&rt, "bare loop").applied.priority == BARE_PRIORITY;
             let period = (1e9 / rate_hz).round() as u64;
             let n = (seconds * rate_hz) as u64;
             let mut h = Histogram::new();
@@ -139,7 +147,7 @@ fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
             let t0 = now_ns();
             for k in 1..=n {
                 let deadline = t0 + k * period;
-                sleep_until(deadline, 50_000);
+                sleep_until(deadline, realtime::CLOCK_SPIN_NS);
                 let late = now_ns() - deadline;
                 h.record(late);
                 missed += u64::from(late > period);
@@ -201,7 +209,7 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
                 )?;
                 let r = ctx.launch(&exp, loop_driver().0)?;
                 if rt {
-                    rt_used = reported_rt(&r)?;
+                    rt_used = reported_rt(&r);
                 }
                 let bare = Dist::from_summary(&h.summary(), 1.0);
                 let lp = Dist::from_summary(&r.scheduler.lateness, 1.0);
@@ -236,17 +244,9 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
     unreachable!("the hog pass returns")
 }
 
-/// The `realtime` reports of a run's scheduler and driver (null where a process has none).
-fn reported_rt(r: &crate::launch::RunResult) -> anyhow::Result<Value> {
-    let v = serde_json::to_value(r)?;
-    let driver = ["driver_report", "plant"]
-        .iter()
-        .find_map(|k| v.get(k).and_then(|d| d.get("realtime")).cloned())
-        .unwrap_or(Value::Null);
-    Ok(json!({
-        "scheduler": v["scheduler"].get("realtime").cloned().unwrap_or(Value::Null),
-        "driver": driver,
-    }))
+/// The `realtime` reports of a run's scheduler and driver (null where the driver has none).
+fn reported_rt(r: &crate::launch::RunResult) -> Value {
+    json!({"scheduler": r.scheduler.realtime, "driver": r.driver_realtime()})
 }
 
 fn proposed_under_hog(ctx: &Ctx, seconds: f64, rt: &[String]) -> anyhow::Result<Proposed> {

@@ -5,10 +5,8 @@
 use super::Ctx;
 use super::dist::{Dist, Goal, ratio};
 use crate::launch::Driver;
-use anyhow::Context;
 use backdrive_core::config::Experiment;
 use serde::Serialize;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The paper's scenario (`configs/paper/proposed.ron`), as built into the binary.
@@ -46,17 +44,9 @@ pub fn load(path: Option<&Path>) -> anyhow::Result<(Experiment, String, Option<P
             p.parent().map(Path::to_path_buf),
         ));
     }
-    // The simulator's sections are checked from RON text in a file, so the embedded text goes
-    // through one (errors would name it; they cannot happen for a file the tests load).
-    let mut f = tempfile::Builder::new()
-        .prefix("backdrive-bench-")
-        .suffix(".ron")
-        .tempfile()
-        .context("cannot create a temporary scenario file")?;
-    f.write_all(PROPOSED.as_bytes())
-        .context("cannot write the temporary scenario file")?;
-    let exp = backdrive_plant_sim::load_experiment(f.path())?;
-    Ok((exp, "configs/paper/proposed.ron (embedded)".into(), None))
+    let label = "configs/paper/proposed.ron (embedded)";
+    let exp = backdrive_plant_sim::load_experiment_str(PROPOSED, label)?;
+    Ok((exp, label.into(), None))
 }
 
 /// Runs the scenario as configured, a few times.
