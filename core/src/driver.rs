@@ -134,6 +134,8 @@ pub fn run_driver<B: Backend>(
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
     };
+    // The scheduler answered, so its listener exists: connect to it now, not on the loop.
+    run.ports.sensor.connect();
     run.report.realtime = crate::realtime::apply_for(exp, crate::config::RtRole::Driver);
     // ---- real-time path from here: no allocation, no logging ----
     let r = match exp.mode {

@@ -12,8 +12,10 @@
 //!   (`rt_allocations`), as is a small request when the pool is exhausted.
 //!
 //! Measured: the loop's own code allocates nothing; iceoryx2 0.10 allocates one small `Rc`
-//! (`ChunkMutSharedState::new`, 40 bytes) in every `loan`, i.e. one per published sample, and a
-//! few more when a peer connects or disconnects. The pool takes the per-loan ones, so a run
+//! (`ChunkMutSharedState::new`, 48 bytes) in every `loan`, i.e. one per published sample, and a
+//! few more when a peer connects or disconnects (a notifier opens its connection to a new
+//! listener inside the next `notify`: some 100 allocations and a socket, which is why both
+//! sides call `Outbox::connect` after the handshake, before this count starts). The pool takes the per-loan ones, so a run
 //! reports `rt_allocations` of at most a handful and `rt_pooled_allocations` of one per
 //! published message (the command; loop statistics too while recorded) — the end-to-end tests
 //! hold both to that, so any allocation added to the loop shows up. Plug-ins have their own
@@ -31,7 +33,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::{Cell, UnsafeCell};
 use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, Ordering};
 
-/// Size of a pool block [bytes]: iceoryx2's per-loan `Rc` (40 bytes) fits.
+/// Size of a pool block [bytes]: iceoryx2's per-loan `Rc` (48 bytes) fits.
 pub const BLOCK: usize = 64;
 /// Blocks in the pool: the loop holds one or two at a time; the rest is headroom.
 pub const BLOCKS: usize = 1024;

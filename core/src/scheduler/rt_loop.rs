@@ -276,6 +276,7 @@ impl Loop<'_> {
             };
             if last_cycle.is_none() {
                 // After the handshake sample, before its command: see realtime.rs.
+                self.io.command.connect();
                 self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
                 self.timing.prefault();
             }

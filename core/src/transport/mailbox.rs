@@ -230,6 +230,18 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outbox<T> {
         self
     }
 
+    /// Connects to the peer's listener now, off the real-time path. iceoryx2 opens a
+    /// notifier's connection to a listener that appeared after the notifier lazily, inside the
+    /// next `notify` (opening a socket and allocating); with [`Notify::WhenAsleep`] that next
+    /// notify may come long after the loop started, so each side calls this once its peer is
+    /// known to be there (after the handshake). The one stray wake-up it may cause is harmless:
+    /// a woken [`Inbox`] looks at its queue and waits again.
+    pub fn connect(&self) {
+        if !matches!(self.notify, Notify::Never) {
+            let _ = self.notifier.notify();
+        }
+    }
+
     /// Loans a slot in shared memory, lets `fill` write the message in place, sends it and
     /// wakes the peer if it may be asleep. Real-time path: zero-copy, no allocation of ours.
     #[inline]
