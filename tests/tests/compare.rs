@@ -97,6 +97,21 @@ fn paper_comparison_reproduces_section_iv_claims() {
             .unwrap()
             .contains("<svg")
     );
+    // Figures name methods by what they are, and the self-excited rigid-body DOB run gets a
+    // panel of its own in Fig. 16 (its 0.4 Nm would flatten the others' 0.1 Nm).
+    let fig16 = std::fs::read_to_string(dir.join("fig16.svg")).unwrap();
+    for label in [
+        "proposed",
+        "conv1 (two-inertia DOB)",
+        "conv2 (force sensor)",
+    ] {
+        assert!(fig16.contains(label), "{label} not in fig16.svg");
+    }
+    assert!(fig16.contains("conv1 (rigid-body DOB) on its own scale"));
+    assert!(!fig16.contains(">conv1_rigid<"), "a file name as a label");
+    // Not on a terminal: one plain line per run, no progress-bar frames.
+    assert!(!out.stderr.contains('\r'), "{:?}", out.stderr);
+    assert_eq!(out.stderr.matches(" done (").count(), 5, "{}", out.stderr);
     assert!(
         std::fs::read_to_string(dir.join("metrics.md"))
             .unwrap()

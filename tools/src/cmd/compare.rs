@@ -7,7 +7,7 @@ use crate::paper::analysis::{Metrics, Trace};
 use crate::paper::{Method, write_figures, write_metrics};
 use anyhow::{Context, bail};
 use backdrive_core::config::plugin_search_dirs;
-use std::io::Write;
+use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -38,29 +38,50 @@ pub fn method_names(configs: &[PathBuf]) -> Vec<String> {
         .collect()
 }
 
+/// Progress of the runs: an indicatif bar on a terminal; elsewhere (a file, a pipe, CI) one
+/// plain line per finished run, never `\r` frames.
 struct Progress {
-    total: usize,
-    done: usize,
+    bar: ProgressBar,
     running: Vec<String>,
 }
 
 impl Progress {
-    fn draw(&self) {
-        let width = 30;
-        let filled = width * self.done / self.total.max(1);
-        eprint!(
-            "\r[{}{}] {}/{} {:<50}",
-            "#".repeat(filled),
-            "-".repeat(width - filled),
-            self.done,
-            self.total,
-            if self.running.is_empty() {
-                "done".to_string()
-            } else {
-                format!("running: {}", self.running.join(", "))
-            }
-        );
-        let _ = std::io::stderr().flush();
+    fn new(total: usize) -> Self {
+        let bar = ProgressBar::new(total as u64);
+        if let Ok(style) = ProgressStyle::with_template("[{bar:30}] {pos}/{len} {wide_msg}") {
+            bar.set_style(style.progress_chars("#-"));
+        }
+        Self {
+            bar,
+            running: Vec::new(),
+        }
+    }
+
+    fn start(&mut self, name: &str) {
+        self.running.push(name.to_string());
+        self.show();
+    }
+
+    fn finish(&mut self, name: &str, ok: bool) {
+        self.running.retain(|n| n != name);
+        self.bar.inc(1);
+        if self.bar.is_hidden() {
+            eprintln!(
+                "compare: {name} {} ({}/{})",
+                if ok { "done" } else { "failed" },
+                self.bar.position(),
+                self.bar.length().unwrap_or(0)
+            );
+        }
+        self.show();
+    }
+
+    fn show(&self) {
+        self.bar.set_message(if self.running.is_empty() {
+            "done".to_string()
+        } else {
+            format!("running: {}", self.running.join(", "))
+        });
     }
 }
 
@@ -68,24 +89,15 @@ impl Progress {
 fn run_all(methods: &[Method], out: &Path, jobs: usize) -> anyhow::Result<()> {
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
-    let progress = Mutex::new(Progress {
-        total: methods.len(),
-        done: 0,
-        running: Vec::new(),
-    });
+    let progress = Mutex::new(Progress::new(methods.len()));
     let errors = Mutex::new(Vec::<String>::new());
-    progress.lock().unwrap().draw();
     std::thread::scope(|s| {
         for _ in 0..jobs.max(1) {
             s.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     let Some(m) = methods.get(i) else { break };
-                    {
-                        let mut p = progress.lock().unwrap();
-                        p.running.push(m.name.clone());
-                        p.draw();
-                    }
+                    progress.lock().unwrap().start(&m.name);
                     let opts = LaunchOptions {
                         trace: Some(out.join(format!("{}.csv", m.name))),
                         extended_trace: true,
@@ -94,22 +106,20 @@ fn run_all(methods: &[Method], out: &Path, jobs: usize) -> anyhow::Result<()> {
                         ..Default::default()
                     };
                     let inst = format!("cmp{}-{i}", std::process::id());
-                    if let Err(e) = launch(&m.exp, &inst, &opts, &stop) {
+                    let r = launch(&m.exp, &inst, &opts, &stop);
+                    if let Err(e) = &r {
                         errors.lock().unwrap().push(format!(
                             "{} ({}): {e:#}",
                             m.name,
                             m.config.display()
                         ));
                     }
-                    let mut p = progress.lock().unwrap();
-                    p.running.retain(|n| n != &m.name);
-                    p.done += 1;
-                    p.draw();
+                    progress.lock().unwrap().finish(&m.name, r.is_ok());
                 }
             });
         }
     });
-    eprintln!();
+    progress.into_inner().unwrap().bar.finish();
     let errors = errors.into_inner().unwrap();
     if !errors.is_empty() {
         bail!(

@@ -2,9 +2,9 @@
 //! velocity), Fig. 15 (torsional angle), Fig. 16 (joint and load-side torque) and, when a
 //! disturbance-observer controller is among the methods, Fig. 12 (its force estimate).
 
-use super::Method;
 use super::analysis::Trace;
 use super::plots::{PALETTE, Panel, Series, figure};
+use super::{Method, labels};
 use plotters::style::RGBColor;
 use std::path::Path;
 
@@ -66,13 +66,13 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
         "(b) ω_L errors from the model response",
         "ω_L − ω_model [rad/s]",
     );
-    for (i, (m, tr)) in methods.iter().zip(traces).enumerate() {
+    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
         let t = tr.need("t")?;
         let (wl, wm) = (tr.need("omega_l")?, tr.need("omega_model")?);
         a.series
-            .push(series(&m.name, color(i), false, t, wl.iter().copied()));
+            .push(series(m, color(i), false, t, wl.iter().copied()));
         b.series.push(series(
-            &m.name,
+            m,
             color(i),
             false,
             t,
@@ -90,7 +90,7 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
         &out.join("fig14"),
         "Fig. 14 — load-side velocity",
         "time [s]",
-        &[a, b],
+        &own_scale(vec![a, b]),
     )
 }
 
@@ -98,9 +98,9 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
 fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
     let t0 = traces[0].need("t")?;
     let mut p = panel("Δθ responses (dashed: ±ε)", "Δθ = θ_M − θ_L [mrad]");
-    for (i, (m, tr)) in methods.iter().zip(traces).enumerate() {
+    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
         p.series.push(series(
-            &m.name,
+            m,
             color(i),
             false,
             tr.need("t")?,
@@ -116,7 +116,7 @@ fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
         &out.join("fig15"),
         "Fig. 15 — torsional angle",
         "time [s]",
-        &[p],
+        &own_scale(vec![p]),
     )
 }
 
@@ -125,13 +125,13 @@ fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
     let t0 = traces[0].need("t")?;
     let mut a = panel("(a) joint torque T_s", "T_s [Nm]");
     let mut b = panel("(b) load-side torque T_L = T_s + d_L", "T_L [Nm]");
-    for (i, (m, tr)) in methods.iter().zip(traces).enumerate() {
+    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
         let t = tr.need("t")?;
         let (ts, dl) = (tr.need("shaft_torque")?, tr.need("d_l")?);
         a.series
-            .push(series(&m.name, color(i), false, t, ts.iter().copied()));
+            .push(series(m, color(i), false, t, ts.iter().copied()));
         b.series.push(series(
-            &m.name,
+            m,
             color(i),
             false,
             t,
@@ -149,13 +149,14 @@ fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
         &out.join("fig16"),
         "Fig. 16 — joint and load-side torque",
         "time [s]",
-        &[a, b],
+        &own_scale(vec![a, b]),
     )
 }
 
 /// Fig. 12: observer estimates against d_L, one panel per DOB method; false if there is none.
 fn fig12(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<bool> {
     let mut panels = Vec::new();
+    let names = labels(methods);
     let mut dobs: Vec<(usize, &Method, &Trace)> = methods
         .iter()
         .zip(traces)
@@ -173,7 +174,7 @@ fn fig12(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<boo
         let t = tr.need("t")?;
         let letter = (b'a' + panels.len() as u8) as char;
         panels.push(Panel {
-            title: format!("({letter}) {} — {observer} model based DOB", m.name),
+            title: format!("({letter}) {} — {observer} model based DOB", names[i]),
             y_label: "torque [Nm]".into(),
             series: vec![
                 series(
@@ -203,4 +204,91 @@ fn fig12(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<boo
         &panels,
     )?;
     Ok(true)
+}
+
+/// How much larger than every other method's a method's peak must be to be drawn on its own.
+const OWN_SCALE_RATIO: f64 = 3.0;
+
+/// Moves a method whose peak |y| in a panel exceeds [`OWN_SCALE_RATIO`] × every other
+/// method's (the self-excited rigid-body DOB run) into a panel of its own right after it, with
+/// the panel's references (dashed series), so it does not flatten the others. Needs three
+/// methods or more: with two there is no "others" to compare against.
+fn own_scale(panels: Vec<Panel>) -> Vec<Panel> {
+    let mut out = Vec::new();
+    for mut p in panels {
+        let peak = |s: &Series| s.points.iter().map(|q| q.1.abs()).fold(0.0, f64::max);
+        let mut peaks: Vec<(usize, f64)> = p
+            .series
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.dashed)
+            .map(|(i, s)| (i, peak(s)))
+            .collect();
+        peaks.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let split = peaks.len() >= 3 && peaks[0].1 > OWN_SCALE_RATIO * peaks[1].1;
+        if !split {
+            out.push(p);
+            continue;
+        }
+        let lone = p.series.remove(peaks[0].0);
+        let mut own = Panel {
+            title: format!("{} — {} on its own scale", p.title, lone.name),
+            y_label: p.y_label.clone(),
+            series: vec![lone],
+        };
+        own.series
+            .extend(p.series.iter().filter(|s| s.dashed).cloned());
+        out.push(p);
+        out.push(own);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(name: &str, peak: f64, dashed: bool) -> Series {
+        series(name, BLACK, dashed, &[0.0, 1.0], [0.0, peak].into_iter())
+    }
+
+    #[test]
+    fn a_method_ten_times_larger_gets_its_own_panel_with_the_references() {
+        let p = Panel {
+            title: "(a) x".into(),
+            y_label: "y".into(),
+            series: vec![
+                s("a", 1.0, false),
+                s("big", 10.0, false),
+                s("c", 2.0, false),
+                s("ref", 1.0, true),
+            ],
+        };
+        let out = own_scale(vec![p]);
+        assert_eq!(out.len(), 2);
+        let names = |p: &Panel| p.series.iter().map(|s| s.name.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&out[0]), ["a", "c", "ref"]);
+        assert_eq!(names(&out[1]), ["big", "ref"]);
+        assert!(out[1].title.contains("big"));
+    }
+
+    #[test]
+    fn comparable_methods_stay_together() {
+        let p = Panel {
+            title: "x".into(),
+            y_label: "y".into(),
+            series: vec![s("a", 1.0, false), s("b", 2.9, false), s("c", 2.0, false)],
+        };
+        assert_eq!(own_scale(vec![p]).len(), 1);
+        let two = Panel {
+            title: "x".into(),
+            y_label: "y".into(),
+            series: vec![s("a", 1.0, false), s("b", 100.0, false)],
+        };
+        assert_eq!(
+            own_scale(vec![two]).len(),
+            1,
+            "two methods: nothing to compare against"
+        );
+    }
 }

@@ -1,11 +1,15 @@
-//! Figures with plotters: stacked panels of time series, written as PNG and SVG.
+//! Figures with plotters: stacked panels of time series, written as SVG, and as PNG rendered
+//! from that very SVG with resvg, so the two cannot differ (plotters' own bitmap backend drew
+//! wide lines past the plot area and broke thin ones into dots).
 //!
-//! Text is drawn with the bundled DejaVu Sans (`assets/`, Bitstream Vera licence) through
-//! plotters' pure-Rust `ab_glyph` renderer, so plotting needs no system font libraries.
+//! Text is laid out with the bundled DejaVu Sans (`assets/`, Bitstream Vera licence) through
+//! plotters' pure-Rust `ab_glyph` renderer and rendered with the same font by resvg, so
+//! plotting needs no system font libraries.
 
-use anyhow::anyhow;
+use anyhow::{Context, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
 static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
@@ -74,9 +78,69 @@ fn bounds(panel: &Panel) -> ((f64, f64), (f64, f64)) {
     if x0 > x1 {
         return ((0.0, 1.0), (-1.0, 1.0));
     }
-    let pad = ((y1 - y0) * 0.06).max(1e-12);
-    ((x0, x1.max(x0 + 1e-12)), (y0 - pad, y1 + pad))
+    ((x0, nice_end(x0, x1)), y_range(y0, y1))
 }
+
+/// The x axis ends on the first round value at or after the last sample (a trace of 0.5 s
+/// sampled at 10 kHz ends at 0.4999 s; its axis ends at 0.5).
+fn nice_end(x0: f64, x1: f64) -> f64 {
+    let span = (x1 - x0).max(1e-12);
+    let step = 10f64.powf(span.log10().floor()) / 20.0;
+    let end = (x1 / step - 1e-9).ceil() * step;
+    end.max(x1).max(x0 + 1e-12)
+}
+
+/// A y range with a 6 % margin; a constant signal gets a symmetric range around its value
+/// (±1 around zero) instead of a 1e-12-wide one whose ticks all read "0.0".
+fn y_range(y0: f64, y1: f64) -> (f64, f64) {
+    let scale = y0.abs().max(y1.abs());
+    if y1 - y0 <= 1e-9 * scale.max(1e-300) || scale == 0.0 {
+        let half = if scale == 0.0 { 1.0 } else { 0.1 * scale };
+        let c = 0.5 * (y0 + y1);
+        return (c - half, c + half);
+    }
+    let pad = (y1 - y0) * 0.06;
+    (y0 - pad, y1 + pad)
+}
+
+/// Draws the legend of `series` in the panel's right margin (outside the plot, so it never
+/// covers data): a swatch per series, dashed for a dashed series, and its name.
+fn legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    series: &[Series],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    const ROW: i32 = 20;
+    let (w, _) = area.dim_in_pixel();
+    let x = w as i32 - LEGEND_W as i32 + 8;
+    let y0 = 44;
+    let h = ROW * series.len() as i32 + 8;
+    area.draw(&Rectangle::new(
+        [(x - 6, y0 - 6), (w as i32 - 12, y0 + h - 6)],
+        RGBColor(160, 160, 160).stroke_width(1),
+    ))?;
+    for (i, s) in series.iter().enumerate() {
+        let y = y0 + ROW * i as i32 + 6;
+        let style = s.color.stroke_width(3);
+        let segs: &[(i32, i32)] = if s.dashed {
+            &[(0, 8), (13, 21)]
+        } else {
+            &[(0, 24)]
+        };
+        for &(a, b) in segs {
+            area.draw(&PathElement::new(vec![(x + a, y), (x + b, y)], style))?;
+        }
+        let font = ("sans-serif", 14).into_font().color(&BLACK);
+        area.draw(&Text::new(
+            s.name.clone(),
+            (x + 32, y),
+            font.pos(Pos::new(HPos::Left, VPos::Center)),
+        ))?;
+    }
+    Ok(())
+}
+
+/// Room right of each plot for its legend, so the legend never covers data [px].
+const LEGEND_W: u32 = 230;
 
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
@@ -96,6 +160,7 @@ where
         let mut chart = ChartBuilder::on(area)
             .caption(&p.title, ("sans-serif", 18))
             .margin(12)
+            .margin_right(LEGEND_W)
             .x_label_area_size(42)
             .y_label_area_size(80)
             .build_cartesian_2d(x0..x1, y0..y1)
@@ -116,48 +181,114 @@ where
                 .iter()
                 .copied()
                 .filter(|(x, y)| x.is_finite() && y.is_finite());
-            let anno = if s.dashed {
+            if s.dashed {
                 chart
                     .draw_series(DashedLineSeries::new(pts, 8, 5, style))
-                    .map_err(e)?
+                    .map_err(e)?;
             } else {
-                chart.draw_series(LineSeries::new(pts, style)).map_err(e)?
-            };
-            let c = s.color;
-            anno.label(s.name.clone()).legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3))
-            });
+                chart.draw_series(LineSeries::new(pts, style)).map_err(e)?;
+            }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(e)?;
+        legend(area, &p.series).map_err(e)?;
     }
     root.present().map_err(e)?;
     Ok(())
 }
 
-/// Writes `<stem>.png` and `<stem>.svg`.
+/// Writes `<stem>.svg` and `<stem>.png`, the PNG rendered from the SVG.
 pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel]) -> anyhow::Result<()> {
     init_fonts()?;
-    let h = 360 * panels.len() as u32 + 40;
-    let png = stem.with_extension("png");
+    let (w, h) = (1100 + LEGEND_W, 360 * panels.len() as u32 + 40);
+    let mut svg = String::new();
     draw(
-        BitMapBackend::new(&png, (1100, h)).into_drawing_area(),
+        SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(),
         title,
         x_label,
         panels,
     )?;
-    let svg = stem.with_extension("svg");
-    draw(
-        SVGBackend::new(&svg, (1100, h)).into_drawing_area(),
-        title,
-        x_label,
-        panels,
-    )?;
+    let svg_path = stem.with_extension("svg");
+    std::fs::write(&svg_path, &svg)
+        .with_context(|| format!("cannot write {}", svg_path.display()))?;
+    let png_path = stem.with_extension("png");
+    let png = render_png(&svg).with_context(|| format!("rendering {}", png_path.display()))?;
+    std::fs::write(&png_path, png)
+        .with_context(|| format!("cannot write {}", png_path.display()))?;
     Ok(())
+}
+
+/// Renders an SVG (ours) to PNG bytes with the bundled font as "sans-serif".
+pub fn render_png(svg: &str) -> anyhow::Result<Vec<u8>> {
+    use resvg::{tiny_skia, usvg};
+    static FONTS: std::sync::OnceLock<std::sync::Arc<usvg::fontdb::Database>> =
+        std::sync::OnceLock::new();
+    let fontdb = FONTS.get_or_init(|| {
+        let mut db = usvg::fontdb::Database::new();
+        db.load_font_data(FONT.to_vec());
+        db.set_sans_serif_family("DejaVu Sans");
+        std::sync::Arc::new(db)
+    });
+    let opt = usvg::Options {
+        font_family: "DejaVu Sans".into(),
+        fontdb: fontdb.clone(),
+        ..Default::default()
+    };
+    let tree = usvg::Tree::from_str(svg, &opt).map_err(|e| anyhow!("invalid SVG: {e}"))?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = tiny_skia::Pixmap::new(size.width(), size.height())
+        .ok_or_else(|| anyhow!("empty figure ({}×{})", size.width(), size.height()))?;
+    resvg::render(&tree, tiny_skia::Transform::default(), &mut pixmap.as_mut());
+    pixmap
+        .encode_png()
+        .map_err(|e| anyhow!("PNG encoding failed: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn axis_ends_on_a_round_value_at_or_after_the_last_sample() {
+        assert!((nice_end(0.0, 0.4999) - 0.5).abs() < 1e-12);
+        assert!((nice_end(0.0, 0.5) - 0.5).abs() < 1e-12);
+        assert!(nice_end(0.0, 0.5001) >= 0.5001);
+        assert!((nice_end(0.0, 9.99) - 10.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_constant_panel_gets_a_readable_range() {
+        assert_eq!(y_range(0.0, 0.0), (-1.0, 1.0));
+        let (a, b) = y_range(2.0, 2.0);
+        assert!((a - 1.8).abs() < 1e-12 && (b - 2.2).abs() < 1e-12);
+        let (a, b) = y_range(-1.0, 3.0);
+        assert!(a < -1.0 && b > 3.0 && (b - a - 4.48).abs() < 1e-9);
+    }
+
+    #[test]
+    fn png_is_the_rendered_svg() {
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("f");
+        let p = Panel {
+            title: "t".into(),
+            y_label: "y".into(),
+            series: vec![Series {
+                name: "s".into(),
+                color: PALETTE[0],
+                dashed: true,
+                points: (0..100).map(|i| (i as f64, (i as f64).sin())).collect(),
+            }],
+        };
+        figure(&stem, "T", "x", &[p]).unwrap();
+        let png = std::fs::read(stem.with_extension("png")).unwrap();
+        let svg = std::fs::read_to_string(stem.with_extension("svg")).unwrap();
+        assert_eq!(png, render_png(&svg).unwrap());
+        assert_eq!(&png[1..4], b"PNG");
+        // Text was rendered (the title, labels): more than white and the one line colour.
+        let img = resvg::tiny_skia::Pixmap::decode_png(&png).unwrap();
+        let colours: std::collections::HashSet<_> = img
+            .pixels()
+            .iter()
+            .map(|p| (p.red(), p.green(), p.blue()))
+            .collect();
+        assert!(colours.len() > 20, "{} colours", colours.len());
+    }
 }
