@@ -147,6 +147,13 @@ pub enum Cmd {
         #[arg(long)]
         scenario: Option<PathBuf>,
     },
+    /// Print a shell completion script, e.g. `backdrive completions bash > ~/.local/share/bash-completion/completions/backdrive`.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff), e.g. `backdrive man > backdrive.1`.
+    Man,
     /// (internal) One busy process of `backdrive bench`'s CPU hog.
     #[command(hide = true)]
     BenchHog,
@@ -170,7 +177,7 @@ pub enum Cmd {
 pub struct RunArgs {
     /// Experiment config (RON).
     pub config: PathBuf,
-    /// Write one CSV row per control cycle here.
+    /// Write one CSV row per control cycle here (`-`: to stdout, the summary then on stderr).
     #[arg(long)]
     pub trace: Option<PathBuf>,
     /// Write everything into this folder: `<name>.csv` (trace with `d_hat,omega_l_ref`),

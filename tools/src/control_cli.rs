@@ -1,6 +1,7 @@
 //! The command line's side of the control protocol: building `switch` and `set` requests from
 //! arguments, and printing the scheduler's typed answers.
 
+use crate::exit;
 use backdrive_core::control::{Answer, ChangeDone, ControlClient, Listing, Request, Status};
 use std::path::PathBuf;
 
@@ -47,7 +48,7 @@ pub fn set_request(assignments: &[String]) -> anyhow::Result<Request> {
 }
 
 /// Sends `req` to `instance` and prints the answer (as JSON with `json`); returns the exit
-/// code: 0 done, 2 refused.
+/// code: [`exit::OK`] done, [`exit::REFUSED`] refused.
 pub fn control_cmd(instance: &str, req: Request, json: bool) -> anyhow::Result<i32> {
     let client = ControlClient::connect(instance)?;
     let answer = client.call(&req, std::time::Duration::from_secs(10))?;
@@ -61,7 +62,11 @@ pub fn control_cmd(instance: &str, req: Request, json: bool) -> anyhow::Result<i
             Answer::Done(d) => print_done(d),
         }
     }
-    Ok(if answer.is_ok() { 0 } else { 2 })
+    Ok(if answer.is_ok() {
+        exit::OK
+    } else {
+        exit::REFUSED
+    })
 }
 
 fn print_status(s: &Status) {

@@ -15,6 +15,7 @@
 pub mod cli;
 pub mod cmd;
 pub mod control_cli;
+pub mod exit;
 pub mod experiment;
 pub mod launch;
 pub mod paper;
@@ -43,6 +44,7 @@ pub fn main(cli: Cli) -> i32 {
     ) {
         let _ = launch::stop_flag();
     }
+    let json = wants_json(&cli.command);
     let r = match cli.command {
         Cmd::Run(a) => cmd::run::run(a),
         Cmd::Info { file, json } => cmd::info::info(&file, json),
@@ -91,6 +93,19 @@ pub fn main(cli: Cli) -> i32 {
             scenario,
         } => cmd::bench::run(quick, &out, scenario.as_deref()).map(|_| 0),
         Cmd::BenchHog => cmd::bench::hog(),
+        Cmd::Completions { shell } => {
+            clap_complete::generate(
+                shell,
+                &mut <Cli as clap::CommandFactory>::command(),
+                "backdrive",
+                &mut std::io::stdout(),
+            );
+            Ok(exit::OK)
+        }
+        Cmd::Man => clap_mangen::Man::new(<Cli as clap::CommandFactory>::command())
+            .render(&mut std::io::stdout())
+            .map(|_| exit::OK)
+            .map_err(anyhow::Error::from),
         Cmd::BenchPong {
             instance,
             wait,
@@ -99,13 +114,41 @@ pub fn main(cli: Cli) -> i32 {
     };
     match r {
         Ok(code) => code,
-        Err(e) if e.chain().any(|c| c.is::<launch::Interrupted>()) => {
-            eprintln!("backdrive: {e:#}");
-            130
-        }
         Err(e) => {
-            eprintln!("error: {e:#}");
-            1
+            let interrupted = e.chain().any(|c| c.is::<launch::Interrupted>());
+            let code = if interrupted {
+                exit::INTERRUPTED
+            } else {
+                exit::FAILED
+            };
+            if interrupted {
+                eprintln!("backdrive: {e:#}");
+            } else {
+                eprintln!("error: {e:#}");
+            }
+            // With --json the error is JSON on stdout too, so a script reading stdout never
+            // gets a half answer.
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"error": format!("{e:#}"), "exit_code": code})
+                );
+            }
+            code
         }
+    }
+}
+
+/// The command asked for JSON output.
+fn wants_json(c: &Cmd) -> bool {
+    match c {
+        Cmd::Run(a) => a.json,
+        Cmd::Info { json, .. }
+        | Cmd::Replay { json, .. }
+        | Cmd::Status { json, .. }
+        | Cmd::List { json, .. }
+        | Cmd::Switch { json, .. }
+        | Cmd::Set { json, .. } => *json,
+        _ => false,
     }
 }

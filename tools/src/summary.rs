@@ -6,10 +6,21 @@ use backdrive_core::incident::Incident;
 use backdrive_core::realtime::RtReport;
 use backdrive_core::stats::SchedulerSummary;
 use backdrive_plant_sim::PlantSummary;
+use std::io::Write;
 use std::path::Path;
 
-/// Prints the summary of run `r` of `config` (with `overrides`) on stdout.
+/// One line of the summary; a summary that cannot be written (a closed pipe) is not an error
+/// of the run.
+macro_rules! out {
+    ($w:expr, $($t:tt)*) => {{
+        let _ = writeln!($w, $($t)*);
+    }};
+}
+
+/// Writes the summary of run `r` of `config` (with `overrides`) to `w` (stdout, or stderr
+/// when the trace goes to stdout).
 pub fn print_summary(
+    w: &mut dyn Write,
     config: &Path,
     overrides: &[Override],
     trace: Option<&Path>,
@@ -17,37 +28,46 @@ pub fn print_summary(
     r: &RunResult,
 ) {
     let s = &r.scheduler;
-    println!(
+    out!(
+        w,
         "backdrive run {}  (instance {})",
         config.display(),
         r.instance
     );
     if !overrides.is_empty() {
         let o: Vec<String> = overrides.iter().map(|o| o.to_string()).collect();
-        println!("  overrides      {}", o.join(" "));
+        out!(w, "  overrides      {}", o.join(" "));
     }
-    println!("  controller     {} ({})", s.controller, s.controller_path);
+    out!(
+        w,
+        "  controller     {} ({})",
+        s.controller,
+        s.controller_path
+    );
     if r.plant.is_none() {
         // Only the simulator has plant metrics; say which driver ran instead of inventing them.
-        println!("  driver         {} (no plant metrics)", r.driver);
+        out!(w, "  driver         {} (no plant metrics)", r.driver);
     }
-    print_loop(s, r.commands_missed(), exp.mode);
-    println!(
+    print_loop(w, s, r.commands_missed(), exp.mode);
+    out!(
+        w,
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",
-        s.wall_s, r.wall_s
+        s.wall_s,
+        r.wall_s
     );
-    print_realtime(std::iter::once(&s.realtime).chain(r.driver_realtime()));
-    print_changes(s);
+    print_realtime(w, std::iter::once(&s.realtime).chain(r.driver_realtime()));
+    print_changes(w, s);
     // Every process's incidents (launcher, scheduler, drivers), merged by cycle.
-    print_incidents(&r.incidents);
+    print_incidents(w, &r.incidents);
     if let Some(p) = &r.plant {
-        print_plant(p);
+        print_plant(w, p);
     }
     if let Some(t) = trace {
-        println!("  trace          {}", t.display());
+        out!(w, "  trace          {}", t.display());
     }
     if let Some(rec) = &r.recording {
-        println!(
+        out!(
+            w,
             "  recording      {}{}",
             rec.file.display(),
             if rec.finalized {
@@ -60,8 +80,9 @@ pub fn print_summary(
 }
 
 /// Rate, cycles and timing of the loop; lateness only in real time.
-fn print_loop(s: &SchedulerSummary, commands_missed: Option<u64>, mode: Mode) {
-    println!(
+fn print_loop(w: &mut dyn Write, s: &SchedulerSummary, commands_missed: Option<u64>, mode: Mode) {
+    out!(
+        w,
         "  loop           {:.0} Hz {}, {} cycles, {} missed deadlines{}",
         s.rate_hz,
         s.mode,
@@ -69,35 +90,46 @@ fn print_loop(s: &SchedulerSummary, commands_missed: Option<u64>, mode: Mode) {
         s.missed_deadlines,
         if s.interrupted { ", INTERRUPTED" } else { "" }
     );
-    println!(
+    out!(
+        w,
         "  compute        p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
-        s.compute.p50_us, s.compute.p99_us, s.compute.max_us
+        s.compute.p50_us,
+        s.compute.p99_us,
+        s.compute.max_us
     );
-    println!(
+    out!(
+        w,
         "  cycle time     p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs  (sample to sample, through the plant)",
-        s.cycle_time.p50_us, s.cycle_time.p99_us, s.cycle_time.max_us
+        s.cycle_time.p50_us,
+        s.cycle_time.p99_us,
+        s.cycle_time.max_us
     );
     if mode == Mode::Realtime {
         let missed =
             commands_missed.map_or(String::new(), |m| format!(", driver missed {m} commands"));
-        println!(
+        out!(
+            w,
             "  lateness       p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs; stale samples {}{missed}",
-            s.lateness.p50_us, s.lateness.p99_us, s.lateness.max_us, s.stale_samples,
+            s.lateness.p50_us,
+            s.lateness.p99_us,
+            s.lateness.max_us,
+            s.stale_samples,
         );
     }
 }
 
 /// One line per process whose real-time options were used or refused.
-fn print_realtime<'a>(reports: impl Iterator<Item = &'a RtReport>) {
+fn print_realtime<'a>(w: &mut dyn Write, reports: impl Iterator<Item = &'a RtReport>) {
     for r in reports.filter(|r| r.used()) {
-        println!("  real time      {}: {}", r.process, r.describe());
+        out!(w, "  real time      {}: {}", r.process, r.describe());
     }
 }
 
 /// Controller changes and faults, when there were any.
-fn print_changes(s: &SchedulerSummary) {
+fn print_changes(w: &mut dyn Write, s: &SchedulerSummary) {
     if s.swaps + s.param_changes + s.refused_changes > 0 {
-        println!(
+        out!(
+            w,
             "  changes        {} swaps, {} parameter changes, {} refused; request-to-active ≤ {} cycles (mean {:.1}); worst compute {:.1} µs on change cycles vs {:.1} µs ordinary; active at end: {}",
             s.swaps,
             s.param_changes,
@@ -112,8 +144,12 @@ fn print_changes(s: &SchedulerSummary) {
     if let Some((k, m)) = &s.first_fault {
         let n = s.faults;
         let plural = if n == 1 { "" } else { "s" };
-        println!("  FAULT          {n} fault{plural}, first at cycle {k}: {m}");
-        println!(
+        out!(
+            w,
+            "  FAULT          {n} fault{plural}, first at cycle {k}: {m}"
+        );
+        out!(
+            w,
             "  active at end  {}{}",
             s.final_controller,
             if s.final_faulted {
@@ -129,23 +165,28 @@ fn print_changes(s: &SchedulerSummary) {
 const SHOWN_INCIDENTS: usize = 20;
 
 /// Every incident with its cycle, kind and process (the first [`SHOWN_INCIDENTS`]).
-fn print_incidents(incidents: &[Incident]) {
+fn print_incidents(w: &mut dyn Write, incidents: &[Incident]) {
     if incidents.is_empty() {
         return;
     }
-    println!("  incidents      {}", incidents.len());
+    out!(w, "  incidents      {}", incidents.len());
     for i in incidents.iter().take(SHOWN_INCIDENTS) {
         let kind = serde_json::to_value(i.kind)
             .ok()
             .and_then(|v| v.as_str().map(str::to_string))
             .unwrap_or_default();
-        println!(
+        out!(
+            w,
             "    cycle {:<8} {:<17} {}: {}",
-            i.cycle, kind, i.process, i.detail
+            i.cycle,
+            kind,
+            i.process,
+            i.detail
         );
     }
     if incidents.len() > SHOWN_INCIDENTS {
-        println!(
+        out!(
+            w,
             "    ... and {} more (all in --json)",
             incidents.len() - SHOWN_INCIDENTS
         );
@@ -153,8 +194,9 @@ fn print_incidents(incidents: &[Incident]) {
 }
 
 /// How the plant moved: backlash and load-side velocity against the model.
-fn print_plant(p: &PlantSummary) {
-    println!(
+fn print_plant(w: &mut dyn Write, p: &PlantSummary) {
+    out!(
+        w,
         "  backlash       max |Δθ| {:.3} mrad vs ε {:.3} mrad: {}",
         p.max_abs_dtheta * 1e3,
         p.backlash_eps * 1e3,
@@ -169,8 +211,12 @@ fn print_plant(p: &PlantSummary) {
     } else {
         0.0
     };
-    println!(
+    out!(
+        w,
         "  ω_L vs model   RMS error {:.3e} rad/s, max {:.3e} rad/s ({:.2} % of the model's peak {:.3} rad/s)",
-        p.omega_l_rms_error, p.omega_l_max_error, rel, p.omega_model_peak
+        p.omega_l_rms_error,
+        p.omega_l_max_error,
+        rel,
+        p.omega_model_peak
     );
 }

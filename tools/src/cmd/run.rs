@@ -13,11 +13,14 @@ use std::path::{Path, PathBuf};
 
 /// Exit code of a run that completed but ended with no controller active (a fault retired it
 /// and no fallback took over, so the bench was at zero torque at the end).
-pub const EXIT_FAULTED: i32 = 4;
+pub const EXIT_FAULTED: i32 = crate::exit::FAULTED;
 
 /// Runs `backdrive run`; returns the exit code (3: recording problem, 130: interrupted,
 /// [`EXIT_FAULTED`]: ended faulted).
 pub fn run(a: RunArgs) -> anyhow::Result<i32> {
+    if a.json && a.trace.as_deref() == Some(Path::new("-")) {
+        anyhow::bail!("--trace - and --json both write to stdout: give --trace a file name");
+    }
     let (mut exp, overrides) = load_experiment(&a.config, &a.set, a.mode.as_deref(), a.duration)?;
     if let Some(i) = &a.instance {
         exp.instance = Some(i.clone());
@@ -39,7 +42,25 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         .config
         .file_stem()
         .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
-    let (trace, record) = output_files(&a, &exp, &stem)?;
+    // `--trace -`: the plant writes into a private temporary file, copied to stdout after the
+    // run (the plant is another process; its stdout is not ours). The summary then goes to
+    // stderr so stdout holds the CSV alone.
+    let to_stdout = a.trace.as_deref() == Some(Path::new("-"));
+    let stdout_trace = if to_stdout {
+        Some(
+            tempfile::Builder::new()
+                .prefix("backdrive-trace-")
+                .suffix(".csv")
+                .tempfile()
+                .context("cannot create a temporary file for --trace -")?,
+        )
+    } else {
+        None
+    };
+    let (mut trace, record) = output_files(&a, &exp, &stem)?;
+    if let Some(t) = &stdout_trace {
+        trace = Some(t.path().to_path_buf());
+    }
     let opts = LaunchOptions {
         trace: trace.clone(),
         extended_trace: a.out.is_some() && a.trace.is_none(),
@@ -58,7 +79,32 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         (Some(o), Some(t)) => write_paper_output(o, t, &stem, &a.config, &exp)?,
         _ => Vec::new(),
     };
-    report(&a, &overrides, trace.as_deref(), &written, &exp, &r);
+    if let Some(t) = &stdout_trace {
+        let mut f = t
+            .reopen()
+            .context("cannot read back the trace for --trace -")?;
+        std::io::copy(&mut f, &mut std::io::stdout().lock())
+            .context("writing the trace to stdout")?;
+        report(
+            &mut std::io::stderr(),
+            &a,
+            &overrides,
+            Some(Path::new("-")),
+            &written,
+            &exp,
+            &r,
+        );
+    } else {
+        report(
+            &mut std::io::stdout(),
+            &a,
+            &overrides,
+            trace.as_deref(),
+            &written,
+            &exp,
+            &r,
+        );
+    }
     if let Some(rec) = &r.recording
         && let Some(p) = &rec.problem
     {
@@ -142,6 +188,7 @@ fn write_paper_output(
 
 /// Prints the result: one JSON object with `--json`, else the summary and the figures.
 fn report(
+    w: &mut dyn std::io::Write,
     a: &RunArgs,
     overrides: &[Override],
     trace: Option<&Path>,
@@ -158,12 +205,12 @@ fn report(
             "result": r,
             "incidents": &r.incidents,
         });
-        println!("{v}");
+        let _ = writeln!(w, "{v}");
     } else {
-        print_summary(&a.config, overrides, trace, exp, r);
+        print_summary(w, &a.config, overrides, trace, exp, r);
         if !written.is_empty() {
             let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-            println!("  figures        {} (and .svg)", names.join(", "));
+            let _ = writeln!(w, "  figures        {} (and .svg)", names.join(", "));
         }
     }
 }
