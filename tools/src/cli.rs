@@ -72,6 +72,9 @@ pub enum Cmd {
         /// Print as JSON.
         #[arg(long)]
         json: bool,
+        /// Read every message and check every chunk's CRC instead of answering from the summary.
+        #[arg(long)]
+        verify: bool,
     },
     /// Export a recording as the per-cycle trace CSV (same columns as `run --trace`).
     Export {

@@ -45,7 +45,7 @@ pub fn main(cli: Cli) -> i32 {
     }
     let r = match cli.command {
         Cmd::Run(a) => cmd::run::run(a),
-        Cmd::Info { file, json } => cmd::info::info(&file, json),
+        Cmd::Info { file, json, verify } => cmd::info::info(&file, json, verify),
         Cmd::Export { file, csv } => cmd::export::export(&file, &csv),
         Cmd::Replay {
             file,

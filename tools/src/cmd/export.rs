@@ -1,4 +1,6 @@
-//! `backdrive export`: a recording as the per-cycle trace CSV of `run --trace`.
+//! `backdrive export`: a recording as the per-cycle trace CSV of `run --trace`, always with
+//! the observer columns `d_hat,omega_l_ref` (`NaN` where the controller has none), as
+//! `run --out` writes it: the columns do not depend on the data.
 
 use crate::recording::{Recording, trace_rows};
 use anyhow::{Context, bail};
@@ -15,10 +17,7 @@ pub fn export(path: &Path, csv: &Path) -> anyhow::Result<i32> {
         );
     }
     let rows = trace_rows(&r)?;
-    let extended = rows
-        .iter()
-        .any(|x| x.d_hat.is_finite() || x.omega_l_ref.is_finite());
-    backdrive_plant_sim::write_trace(csv, &rows, extended)
+    backdrive_plant_sim::write_trace(csv, &rows, true)
         .with_context(|| format!("cannot write {}", csv.display()))?;
     eprintln!("wrote {} rows to {}", rows.len(), csv.display());
     if let Some(e) = &r.error {

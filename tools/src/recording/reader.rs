@@ -1,7 +1,8 @@
 //! Reading a recording back, robustly: a truncated or damaged file gives every complete chunk
 //! before the damage, plus a description of it.
 
-use super::schema::{CDR_LE, Pod, from_bytes};
+use super::ros2::{self, EventMsg};
+use super::schema::{CDR_LE, Kind, Pod, from_bytes};
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
@@ -21,10 +22,13 @@ pub struct Recording {
     pub truth: Vec<GroundTruth>,
     /// Loop statistics.
     pub stats: Vec<LoopStats>,
-    /// Control events.
+    /// Control events as `{"cycle", "kind", "detail"}` records.
     pub events: Vec<serde_json::Value>,
-    /// Messages per topic.
+    /// Messages per channel, by short name (`sensor`, …, `joint_states`; see
+    /// [`super::CHANNELS`]), whichever topic names the file uses.
     pub counts: BTreeMap<String, u64>,
+    /// Messages per topic, as the file names them.
+    pub topics: BTreeMap<String, u64>,
     /// Why reading stopped early (truncated or corrupted file), if it did.
     pub error: Option<String>,
     /// The file was finalised (footer present).
@@ -71,10 +75,14 @@ impl Recording {
                     break;
                 }
             };
-            let topic = m.channel.topic.clone();
-            *r.counts.entry(topic.clone()).or_default() += 1;
-            if let Err(e) = r.decode(&topic, &m.data) {
-                r.error = Some(format!("message {i} on `{topic}`: {e}"));
+            *r.topics.entry(m.channel.topic.clone()).or_default() += 1;
+            let Some(kind) = Kind::of_topic(&m.channel.topic) else {
+                continue; // a channel this version does not know
+            };
+            *r.counts.entry(kind.spec().name.to_string()).or_default() += 1;
+            let json = m.channel.message_encoding == "json";
+            if let Err(e) = r.decode(kind, json, &m.data) {
+                r.error = Some(format!("message {i} on `{}`: {e}", m.channel.topic));
                 break;
             }
         }
@@ -96,22 +104,30 @@ impl Recording {
         Ok(r)
     }
 
-    fn decode(&mut self, topic: &str, data: &[u8]) -> Result<(), String> {
+    /// Decodes one message of `kind`; `json` for the events of recordings made before every
+    /// channel was CDR.
+    fn decode(&mut self, kind: Kind, json: bool, data: &[u8]) -> Result<(), String> {
         fn pod<T: Pod>(d: &[u8], what: &str) -> Result<T, String> {
             if d.len() < 4 || d[..4] != CDR_LE {
                 return Err("not little-endian CDR".into());
             }
             from_bytes(&d[4..]).ok_or_else(|| format!("wrong size for {what}"))
         }
-        match topic {
-            "sensor" => self.sensor.push(pod(data, "SensorSample")?),
-            "command" => self.command.push(pod(data, "ActuatorCommand")?),
-            "truth" => self.truth.push(pod(data, "GroundTruth")?),
-            "loop_stats" => self.stats.push(pod(data, "LoopStats")?),
-            "events" => self
+        match kind {
+            Kind::Sensor => self.sensor.push(pod(data, "SensorSample")?),
+            Kind::Command => self.command.push(pod(data, "ActuatorCommand")?),
+            Kind::Truth => self.truth.push(pod(data, "GroundTruth")?),
+            Kind::LoopStats => self.stats.push(pod(data, "LoopStats")?),
+            Kind::Events if json => self
                 .events
                 .push(serde_json::from_slice(data).map_err(|e| format!("bad event JSON: {e}"))?),
-            _ => {}
+            Kind::Events => self.events.push(
+                ros2::decode::<EventMsg>(data)
+                    .map_err(|e| format!("bad event: {e}"))?
+                    .to_record(),
+            ),
+            // Derived from the truth, which is read already.
+            Kind::JointStates => {}
         }
         Ok(())
     }

@@ -1,0 +1,215 @@
+//! Putting messages in log-time order across channels before they are written.
+//!
+//! The recorder drains one service after another, so it receives each channel in batches:
+//! written as received, a file would hold sensor samples of cycles 100–150, then the
+//! commands of the same cycles, and so on (MCAP readers then warn on every message whose
+//! log time is below one already seen). Every message is therefore held for [`HOLD`] of wall
+//! time and released from a heap ordered by log time: anything published within that window
+//! of a later message (an event reported by the control thread a few cycles after it took
+//! effect, a batch drained a pass later) is still written before it. A message that comes
+//! later still is written at the last log time written (its body keeps its own cycle and
+//! time) and counted, so the file stays in order whatever happens.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::time::{Duration, Instant};
+
+/// How long a message waits for earlier ones. It bounds what a SIGKILLed recorder loses on
+/// top of its open chunk.
+pub const HOLD: Duration = Duration::from_millis(100);
+
+/// A message waiting to be written.
+#[derive(Debug)]
+pub struct Pending {
+    /// MCAP log time [ns].
+    pub log_time: u64,
+    /// Channel index.
+    pub channel: usize,
+    /// MCAP sequence number.
+    pub sequence: u32,
+    /// Wall time it was received [ns since the epoch] (the MCAP publish time).
+    pub publish_time: u64,
+    /// The message body.
+    pub data: Vec<u8>,
+    received: Instant,
+    order: u64,
+}
+
+impl PartialEq for Pending {
+    fn eq(&self, o: &Self) -> bool {
+        self.key() == o.key()
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Pending {
+    fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+        self.key().cmp(&o.key())
+    }
+}
+impl Pending {
+    /// Log time, then arrival: equal times keep the order they came in.
+    fn key(&self) -> (u64, u64) {
+        (self.log_time, self.order)
+    }
+}
+
+/// Messages held until they can be written in log-time order.
+#[derive(Debug, Default)]
+pub struct Reorder {
+    heap: BinaryHeap<Reverse<Pending>>,
+    arrivals: u64,
+    last_written: u64,
+    /// Messages that came after a later one had been written, written at its log time.
+    pub restamped: u64,
+    /// Bodies of written messages, reused for the next ones.
+    spare: Vec<Vec<u8>>,
+}
+
+impl Reorder {
+    /// A buffer for a message body (reused from a written one when there is one).
+    pub fn buffer(&mut self) -> Vec<u8> {
+        let mut b = self.spare.pop().unwrap_or_default();
+        b.clear();
+        b
+    }
+
+    /// Returns a written message's body for reuse.
+    pub fn recycle(&mut self, b: Vec<u8>) {
+        if self.spare.len() < 4096 {
+            self.spare.push(b);
+        }
+    }
+
+    /// Holds a message received now.
+    pub fn push(
+        &mut self,
+        log_time: u64,
+        channel: usize,
+        sequence: u32,
+        publish_time: u64,
+        data: Vec<u8>,
+    ) {
+        self.push_at(
+            log_time,
+            channel,
+            sequence,
+            publish_time,
+            data,
+            Instant::now(),
+        );
+    }
+
+    fn push_at(
+        &mut self,
+        log_time: u64,
+        channel: usize,
+        sequence: u32,
+        publish_time: u64,
+        data: Vec<u8>,
+        received: Instant,
+    ) {
+        self.arrivals += 1;
+        self.heap.push(Reverse(Pending {
+            log_time,
+            channel,
+            sequence,
+            publish_time,
+            data,
+            received,
+            order: self.arrivals,
+        }));
+    }
+
+    /// The next message to write: the earliest, once it has waited [`HOLD`] (or at once when
+    /// `all`, at the end of the recording).
+    pub fn pop(&mut self, all: bool) -> Option<Pending> {
+        self.pop_at(all, Instant::now())
+    }
+
+    fn pop_at(&mut self, all: bool, now: Instant) -> Option<Pending> {
+        let ready = {
+            let Reverse(top) = self.heap.peek()?;
+            all || now.saturating_duration_since(top.received) >= HOLD
+        };
+        if !ready {
+            return None;
+        }
+        let Reverse(mut p) = self.heap.pop()?;
+        if p.log_time < self.last_written {
+            p.log_time = self.last_written;
+            self.restamped += 1;
+        }
+        self.last_written = p.log_time;
+        Some(p)
+    }
+
+    /// Messages held.
+    pub fn len(&self) -> usize {
+        self.heap.len()
+    }
+
+    /// Nothing is held.
+    pub fn is_empty(&self) -> bool {
+        self.heap.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn drain(r: &mut Reorder, all: bool, now: Instant) -> Vec<(u64, usize)> {
+        std::iter::from_fn(|| r.pop_at(all, now).map(|p| (p.log_time, p.channel))).collect()
+    }
+
+    #[test]
+    fn batches_of_channels_come_out_in_log_time_order() {
+        let mut r = Reorder::default();
+        let t0 = Instant::now();
+        // Channel 0's cycles 0..3 drained first, then channel 1's same cycles.
+        for ch in 0..2 {
+            for k in 0..3u64 {
+                r.push_at(k * 100, ch, k as u32, 0, Vec::new(), t0);
+            }
+        }
+        assert!(
+            drain(&mut r, false, t0).is_empty(),
+            "held until HOLD passed"
+        );
+        let out = drain(&mut r, false, t0 + HOLD);
+        assert_eq!(
+            out,
+            [(0, 0), (0, 1), (100, 0), (100, 1), (200, 0), (200, 1)]
+        );
+        assert_eq!(r.restamped, 0);
+    }
+
+    #[test]
+    fn a_message_later_than_the_hold_is_written_at_the_last_time_and_counted() {
+        let mut r = Reorder::default();
+        let t0 = Instant::now();
+        r.push_at(500, 0, 5, 0, Vec::new(), t0);
+        assert_eq!(drain(&mut r, false, t0 + HOLD), [(500, 0)]);
+        r.push_at(300, 4, 3, 0, Vec::new(), t0 + HOLD);
+        r.push_at(600, 0, 6, 0, Vec::new(), t0 + HOLD);
+        assert_eq!(drain(&mut r, true, t0 + HOLD), [(500, 4), (600, 0)]);
+        assert_eq!(r.restamped, 1);
+    }
+
+    #[test]
+    fn only_messages_that_have_waited_are_released() {
+        let mut r = Reorder::default();
+        let t0 = Instant::now();
+        r.push_at(10, 0, 0, 0, Vec::new(), t0);
+        r.push_at(20, 0, 1, 0, Vec::new(), t0 + HOLD);
+        assert_eq!(drain(&mut r, false, t0 + HOLD), [(10, 0)]);
+        assert_eq!(r.len(), 1);
+        assert_eq!(drain(&mut r, true, t0 + HOLD), [(20, 0)]);
+        assert!(r.is_empty());
+    }
+}
