@@ -2,6 +2,7 @@
 //! instance name, run commands with a timeout and always reap them.
 
 pub mod leftovers;
+pub mod venv;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

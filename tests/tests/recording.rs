@@ -4,10 +4,42 @@ use backdrive_e2e::*;
 use std::time::Duration;
 
 fn info(file: &std::path::Path) -> (Option<i32>, serde_json::Value) {
-    let out = Reaped::spawn(backdrive(&["info", file.to_str().unwrap(), "--json"])).wait(TIMEOUT);
+    info_with(file, &[])
+}
+
+fn info_with(file: &std::path::Path, extra: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let mut args = vec!["info", file.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
     let v = serde_json::from_str(out.stdout.trim())
         .unwrap_or_else(|e| panic!("{e}: {} {}", out.stdout, out.stderr));
     (out.status.code(), v)
+}
+
+/// Every message of a recording in file order: topic, log time after the recording's
+/// `log_time_origin_ns`, body.
+fn messages(file: &std::path::Path) -> Vec<(String, u64, Vec<u8>)> {
+    let data = std::fs::read(file).unwrap();
+    let origin: u64 = mcap::read::LinearReader::new(&data)
+        .unwrap()
+        .find_map(|r| match r.unwrap() {
+            mcap::records::Record::Metadata(m) if m.name == "backdrive" => {
+                Some(m.metadata["log_time_origin_ns"].parse().unwrap())
+            }
+            _ => None,
+        })
+        .expect("backdrive metadata");
+    mcap::MessageStream::new(&data)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (
+                m.channel.topic.clone(),
+                m.log_time - origin,
+                m.data.to_vec(),
+            )
+        })
+        .collect()
 }
 
 fn replay(file: &std::path::Path, extra: &[&str]) -> serde_json::Value {
@@ -21,26 +53,46 @@ fn replay(file: &std::path::Path, extra: &[&str]) -> serde_json::Value {
 #[test]
 fn recording_has_every_cycle_export_matches_trace_and_replay_is_bit_identical() {
     let dir = scratch("rec");
-    let (rec, trace, csv) = (dir.join("r.mcap"), dir.join("t.csv"), dir.join("e.csv"));
-    run_json(
-        "paper/proposed.ron",
-        &[
-            "--record",
-            rec.to_str().unwrap(),
-            "--trace",
-            trace.to_str().unwrap(),
-        ],
+    // `--out` records and writes the trace with the observer columns, as export does.
+    let (rec, trace, csv) = (
+        dir.join("proposed.mcap"),
+        dir.join("proposed.csv"),
+        dir.join("e.csv"),
     );
+    run_json("paper/proposed.ron", &["--out", dir.to_str().unwrap()]);
     let (code, v) = info(&rec);
     assert_eq!(code, Some(0), "{v}");
     assert_eq!(v["finalized"], true);
-    for ch in ["sensor", "command", "truth", "loop_stats"] {
+    assert_eq!(
+        v["read_from"], "summary",
+        "a finalised file needs no full read"
+    );
+    for ch in ["sensor", "command", "truth", "loop_stats", "joint_states"] {
         assert_eq!(v["channels"][ch], 5000, "{ch}: {v}");
     }
+    assert_eq!(v["topics"]["/backdrive/sensor"], 5000, "{v}");
+    assert_eq!(v["topics"]["/joint_states"], 5000, "{v}");
     assert_eq!(v["command_cycles"], serde_json::json!([0, 4999]));
     assert_eq!(v["command_gaps"], 0);
     assert_eq!(v["recorder_lost_messages"], 0);
+    assert_eq!(
+        v["recorder"]["sensor.count"], 5000,
+        "numbers are numbers: {v}"
+    );
     assert!(v["config"].as_str().unwrap().contains("pd_torsional"));
+    // The summary's answer is the full read's, field for field.
+    let (vcode, mut full) = info_with(&rec, &["--verify"]);
+    assert_eq!((vcode, &full["read_from"]), (Some(0), &"full read".into()));
+    full["read_from"] = v["read_from"].clone();
+    assert_eq!(full, v);
+
+    // In log-time order across every channel, as stored.
+    let msgs = messages(&rec);
+    assert_eq!(msgs.len(), 5 * 5000);
+    assert!(
+        msgs.windows(2).all(|w| w[0].1 <= w[1].1),
+        "messages out of log-time order"
+    );
 
     let out = Reaped::spawn(backdrive(&[
         "export",
@@ -50,10 +102,17 @@ fn recording_has_every_cycle_export_matches_trace_and_replay_is_bit_identical() 
     ]))
     .wait(TIMEOUT);
     assert!(out.status.success(), "{}", out.stderr);
-    assert_eq!(
-        std::fs::read_to_string(&csv).unwrap(),
-        std::fs::read_to_string(&trace).unwrap()
+    let exported = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(exported, std::fs::read_to_string(&trace).unwrap());
+    // The documented columns whatever the controller: pd_torsional has no observer.
+    assert!(
+        exported.starts_with(
+            "t,theta_m,theta_l,omega_m,omega_l,dtheta,torque_ref,torque_motor,shaft_torque,d_l,omega_model,d_hat,omega_l_ref\n"
+        ),
+        "{}",
+        &exported[..200]
     );
+    assert!(column(&csv, "d_hat").iter().all(|x| x.is_nan()));
 
     let same = replay(&rec, &[]);
     assert_eq!(same["cycles"], 5000);
@@ -99,6 +158,19 @@ fn same_config_twice_gives_identical_per_cycle_data() {
         std::fs::read_to_string(&ca).unwrap(),
         std::fs::read_to_string(&cb).unwrap()
     );
+    // Every message body too, and its place on the timeline after each file's own origin;
+    // only wall-clock fields differ: loop statistics' timings and the joint states' stamps.
+    let (ma, mb) = (messages(&a), messages(&b));
+    assert_eq!(ma.len(), mb.len());
+    for ((ta, la, da), (tb, lb, db)) in ma.iter().zip(&mb) {
+        assert_eq!((ta, la), (tb, lb));
+        match ta.as_str() {
+            "/backdrive/loop_stats" => {}
+            // CDR header, then the stamp (i32 sec, u32 nanosec), then the rest.
+            "/joint_states" => assert_eq!(da[12..], db[12..], "{ta} at {la}"),
+            _ => assert_eq!(da, db, "{ta} at {la}"),
+        }
+    }
     // And the replay of one against the other's controller is bit-identical too.
     assert_eq!(replay(&a, &[])["identical"], true);
     std::fs::remove_dir_all(dir).ok();
@@ -244,7 +316,10 @@ fn truncated_corrupted_and_foreign_files_give_clear_errors() {
     }
     let broken = dir.join("broken.mcap");
     std::fs::write(&broken, &bad).unwrap();
+    // The summary alone cannot see inside a chunk; `--verify` checks every chunk's CRC.
     let (code, v) = info(&broken);
+    assert_eq!((code, &v["read_from"]), (Some(0), &"summary".into()), "{v}");
+    let (code, v) = info_with(&broken, &["--verify"]);
     assert_eq!(code, Some(3), "a damaged chunk is a partial read: {v}");
     assert!(v["error"].is_string(), "{v}");
     let n = v["channels"]["sensor"].as_u64().unwrap_or(0);

@@ -209,3 +209,98 @@ fn messages_are_in_log_time_order_across_channels_on_a_real_timeline() {
     assert_eq!(topics, want);
     assert!(Kind::of_topic("/backdrive/loop_stats").is_some());
 }
+
+/// A recording as versions before the ROS 2 layout wrote it: no profile, bare topic names,
+/// `json` events, plant time from 0 as log time, no cycle ranges in the end metadata.
+fn write_old_format(path: &Path) {
+    use super::schema::{CDR_LE, bytes_of};
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/proposed.ron");
+    let exp = Experiment::load(&cfg).unwrap();
+    let f = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new().create(f).unwrap();
+    let none = std::collections::BTreeMap::new();
+    let meta = [("config".to_string(), exp.to_ron().unwrap())].into();
+    w.write_metadata(&mcap::records::Metadata {
+        name: "backdrive".into(),
+        metadata: meta,
+    })
+    .unwrap();
+    let sid = w
+        .add_schema(
+            "backdrive_msgs/msg/SensorSample",
+            "ros2msg",
+            b"uint64 cycle\n",
+        )
+        .unwrap();
+    let sensor = w.add_channel(sid, "sensor", "cdr", &none).unwrap();
+    let eid = w
+        .add_schema("backdrive.ControlEvent", "jsonschema", b"{}")
+        .unwrap();
+    let events = w.add_channel(eid, "events", "json", &none).unwrap();
+    for k in 0..10u64 {
+        let s = SensorSample {
+            cycle: k,
+            time: k as f64 * 1e-4,
+            ..Default::default()
+        };
+        let body = [&CDR_LE[..], bytes_of(&s)].concat();
+        let h = mcap::records::MessageHeader {
+            channel_id: sensor,
+            sequence: k as u32,
+            log_time: k * 100_000,
+            publish_time: 0,
+        };
+        w.write_to_known_channel(&h, &body).unwrap();
+    }
+    let ev = br#"{"cycle":5,"kind":"set","detail":{"plugin":"pd","params":{"k_p":1.0}}}"#;
+    let h = mcap::records::MessageHeader {
+        channel_id: events,
+        sequence: 5,
+        log_time: 500_000,
+        publish_time: 0,
+    };
+    w.write_to_known_channel(&h, ev).unwrap();
+    let end = [("sensor.count".to_string(), "10".to_string())].into();
+    w.write_metadata(&mcap::records::Metadata {
+        name: "backdrive.recording".into(),
+        metadata: end,
+    })
+    .unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_recording_in_the_old_layout_still_reads() {
+    let path = temp_file("old-layout");
+    write_old_format(&path);
+    let r = Recording::read(&path).unwrap();
+    let (facts, read) = crate::cmd::info::facts(&path, false).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    assert!(r.finalized && r.error.is_none(), "{:?}", r.error);
+    assert_eq!(r.sensor.len(), 10);
+    assert_eq!(r.sensor[9].cycle, 9);
+    assert_eq!(r.counts["sensor"], 10);
+    assert_eq!(r.topics["sensor"], 10);
+    assert_eq!(r.events.len(), 1);
+    assert_eq!(r.events[0]["detail"]["params"]["k_p"], 1.0);
+    // Its summary lacks the cycle ranges: info reads it in full instead.
+    assert_eq!(read, "full read");
+    assert_eq!(facts.counts["events"], 1);
+    assert_eq!(facts.cycles[Kind::Sensor as usize], (Some((0, 9)), 0));
+    assert_eq!(facts.topic_of("sensor"), "sensor");
+}
+
+#[test]
+fn info_from_the_summary_equals_the_full_read() {
+    let path = temp_file("summary-facts");
+    write_recording(&path);
+    let (summary, how) = crate::cmd::info::facts(&path, false).unwrap();
+    let (full, _) = crate::cmd::info::facts(&path, true).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(how, "summary");
+    assert_eq!(summary, full);
+    assert_eq!(summary.counts["sensor"], N);
+    assert_eq!(summary.counts["joint_states"], N);
+    assert_eq!(summary.cycles[Kind::Command as usize], (Some((3, 3)), 0));
+    assert_eq!(summary.topic_of("sensor"), "/backdrive/sensor");
+}
