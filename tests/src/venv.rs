@@ -28,7 +28,10 @@ pub fn python() -> PathBuf {
     let rc = unsafe { libc::flock(std::os::fd::AsRawFd::as_raw_fd(&lock), libc::LOCK_EX) };
     assert_eq!(rc, 0, "cannot lock {}/py-venv.lock", target.display());
     let reqs = std::fs::read(requirements()).expect("read tests/python/requirements.txt");
-    let hash = format!("{:x}", sha2::Sha256::digest(&reqs));
+    let hash: String = sha2::Sha256::digest(&reqs)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     let stamp = venv.join("requirements.sha256");
     let py = venv.join("bin/python");
     if std::fs::read_to_string(&stamp).ok().as_deref() == Some(hash.as_str()) && py.is_file() {

@@ -52,9 +52,11 @@ impl Ord for Pending {
     }
 }
 impl Pending {
-    /// Log time, then arrival: equal times keep the order they came in.
-    fn key(&self) -> (u64, u64) {
-        (self.log_time, self.order)
+    /// Log time, then channel, then arrival: messages of one cycle on several channels
+    /// (equal log times) come out in channel order, so two lockstep runs give the same file
+    /// order whatever order the recorder drained them in.
+    fn key(&self) -> (u64, usize, u64) {
+        (self.log_time, self.channel, self.order)
     }
 }
 
@@ -171,8 +173,8 @@ mod tests {
     fn batches_of_channels_come_out_in_log_time_order() {
         let mut r = Reorder::default();
         let t0 = Instant::now();
-        // Channel 0's cycles 0..3 drained first, then channel 1's same cycles.
-        for ch in 0..2 {
+        // Channel 1's cycles 0..3 drained first, then channel 0's same cycles.
+        for ch in [1, 0] {
             for k in 0..3u64 {
                 r.push_at(k * 100, ch, k as u32, 0, Vec::new(), t0);
             }
