@@ -59,6 +59,17 @@ pub fn scratch(tag: &str) -> PathBuf {
         .keep()
 }
 
+/// `backdrive export <file> --csv <csv>`, finished.
+pub fn export(file: &Path, csv: &Path) -> Output {
+    Reaped::spawn(backdrive(&[
+        "export",
+        file.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]))
+    .wait(TIMEOUT)
+}
+
 /// Output of a finished command.
 #[derive(Debug)]
 pub struct Output {

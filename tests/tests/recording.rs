@@ -94,13 +94,7 @@ fn recording_has_every_cycle_export_matches_trace_and_replay_is_bit_identical() 
         "messages out of log-time order"
     );
 
-    let out = Reaped::spawn(backdrive(&[
-        "export",
-        rec.to_str().unwrap(),
-        "--csv",
-        csv.to_str().unwrap(),
-    ]))
-    .wait(TIMEOUT);
+    let out = export(&rec, &csv);
     assert!(out.status.success(), "{}", out.stderr);
     let exported = std::fs::read_to_string(&csv).unwrap();
     assert_eq!(exported, std::fs::read_to_string(&trace).unwrap());
@@ -144,13 +138,7 @@ fn same_config_twice_gives_identical_per_cycle_data() {
     }
     let (ca, cb) = (dir.join("a.csv"), dir.join("b.csv"));
     for (f, c) in [(&a, &ca), (&b, &cb)] {
-        let out = Reaped::spawn(backdrive(&[
-            "export",
-            f.to_str().unwrap(),
-            "--csv",
-            c.to_str().unwrap(),
-        ]))
-        .wait(TIMEOUT);
+        let out = export(f, c);
         assert!(out.status.success(), "{}", out.stderr);
     }
     // Sensor data, commands (with observer diagnostics) and plant states, every cycle.
@@ -334,13 +322,7 @@ fn truncated_corrupted_and_foreign_files_give_clear_errors() {
         "{}",
         out.stderr
     );
-    let out = Reaped::spawn(backdrive(&[
-        "export",
-        cut.to_str().unwrap(),
-        "--csv",
-        dir.join("c.csv").to_str().unwrap(),
-    ]))
-    .wait(TIMEOUT);
+    let out = export(&cut, &dir.join("c.csv"));
     assert_eq!(out.status.code(), Some(3), "{}", out.stderr);
     assert!(out.stderr.contains("truncated"), "{}", out.stderr);
     std::fs::remove_dir_all(dir).ok();

@@ -18,13 +18,7 @@ fn rosbags_and_mcap_ros2_decode_every_message_with_the_exported_values() {
             "schedule=[(cycle: 200, change: Set((k_p: 0.8)))]",
         ],
     );
-    let out = Reaped::spawn(backdrive(&[
-        "export",
-        rec.to_str().unwrap(),
-        "--csv",
-        csv.to_str().unwrap(),
-    ]))
-    .wait(TIMEOUT);
+    let out = export(&rec, &csv);
     assert!(out.status.success(), "{}", out.stderr);
     let out = venv::run_script("check_recording.py", &[&rec, &csv]);
     assert!(

@@ -87,26 +87,8 @@ impl Reorder {
         }
     }
 
-    /// Holds a message received now.
+    /// Holds a message received at `received`.
     pub fn push(
-        &mut self,
-        log_time: u64,
-        channel: usize,
-        sequence: u32,
-        publish_time: u64,
-        data: Vec<u8>,
-    ) {
-        self.push_at(
-            log_time,
-            channel,
-            sequence,
-            publish_time,
-            data,
-            Instant::now(),
-        );
-    }
-
-    fn push_at(
         &mut self,
         log_time: u64,
         channel: usize,
@@ -127,13 +109,9 @@ impl Reorder {
         }));
     }
 
-    /// The next message to write: the earliest, once it has waited [`HOLD`] (or at once when
-    /// `all`, at the end of the recording).
-    pub fn pop(&mut self, all: bool) -> Option<Pending> {
-        self.pop_at(all, Instant::now())
-    }
-
-    fn pop_at(&mut self, all: bool, now: Instant) -> Option<Pending> {
+    /// The next message to write at `now`: the earliest, once it has waited [`HOLD`] (or at
+    /// once when `all`, at the end of the recording).
+    pub fn pop(&mut self, all: bool, now: Instant) -> Option<Pending> {
         let ready = {
             let Reverse(top) = self.heap.peek()?;
             all || now.saturating_duration_since(top.received) >= HOLD
@@ -165,8 +143,12 @@ impl Reorder {
 mod tests {
     use super::*;
 
+    fn put(r: &mut Reorder, log_time: u64, channel: usize, at: Instant) {
+        r.push(log_time, channel, 0, 0, Vec::new(), at);
+    }
+
     fn drain(r: &mut Reorder, all: bool, now: Instant) -> Vec<(u64, usize)> {
-        std::iter::from_fn(|| r.pop_at(all, now).map(|p| (p.log_time, p.channel))).collect()
+        std::iter::from_fn(|| r.pop(all, now).map(|p| (p.log_time, p.channel))).collect()
     }
 
     #[test]
@@ -176,7 +158,7 @@ mod tests {
         // Channel 1's cycles 0..3 drained first, then channel 0's same cycles.
         for ch in [1, 0] {
             for k in 0..3u64 {
-                r.push_at(k * 100, ch, k as u32, 0, Vec::new(), t0);
+                put(&mut r, k * 100, ch, t0);
             }
         }
         assert!(
@@ -192,26 +174,17 @@ mod tests {
     }
 
     #[test]
-    fn a_message_later_than_the_hold_is_written_at_the_last_time_and_counted() {
+    fn only_what_has_waited_is_released_and_a_later_message_is_restamped_and_counted() {
         let mut r = Reorder::default();
         let t0 = Instant::now();
-        r.push_at(500, 0, 5, 0, Vec::new(), t0);
+        put(&mut r, 500, 0, t0);
+        put(&mut r, 600, 0, t0 + HOLD);
         assert_eq!(drain(&mut r, false, t0 + HOLD), [(500, 0)]);
-        r.push_at(300, 4, 3, 0, Vec::new(), t0 + HOLD);
-        r.push_at(600, 0, 6, 0, Vec::new(), t0 + HOLD);
+        assert_eq!(r.len(), 1, "the later one has not waited yet");
+        // Log time 300 arrives after 500 was written: written at 500 instead.
+        put(&mut r, 300, 4, t0 + HOLD);
         assert_eq!(drain(&mut r, true, t0 + HOLD), [(500, 4), (600, 0)]);
         assert_eq!(r.restamped, 1);
-    }
-
-    #[test]
-    fn only_messages_that_have_waited_are_released() {
-        let mut r = Reorder::default();
-        let t0 = Instant::now();
-        r.push_at(10, 0, 0, 0, Vec::new(), t0);
-        r.push_at(20, 0, 1, 0, Vec::new(), t0 + HOLD);
-        assert_eq!(drain(&mut r, false, t0 + HOLD), [(10, 0)]);
-        assert_eq!(r.len(), 1);
-        assert_eq!(drain(&mut r, true, t0 + HOLD), [(20, 0)]);
         assert!(r.is_empty());
     }
 }

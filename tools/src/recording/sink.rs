@@ -136,8 +136,9 @@ impl Sink {
         let mut b = self.order.buffer();
         body(&mut b)?;
         let log = self.origin_ns + log_ns;
+        let now = std::time::Instant::now();
         self.order
-            .push(log, kind as usize, sequence(cycle), wall_ns(), b);
+            .push(log, kind as usize, sequence(cycle), wall_ns(), b, now);
         Ok(())
     }
 
@@ -205,7 +206,7 @@ impl Sink {
 
     /// Writes the held messages that are due (every one when `all`), in log-time order.
     pub(crate) fn write_due(&mut self, all: bool) -> anyhow::Result<()> {
-        while let Some(p) = self.order.pop(all) {
+        while let Some(p) = self.order.pop(all, std::time::Instant::now()) {
             self.w.write_to_known_channel(
                 &mcap::records::MessageHeader {
                     channel_id: self.channels[p.channel],
