@@ -146,17 +146,30 @@ fn same_config_twice_gives_identical_per_cycle_data() {
         std::fs::read_to_string(&ca).unwrap(),
         std::fs::read_to_string(&cb).unwrap()
     );
-    // Every message body too, and its place on the timeline after each file's own origin;
-    // only wall-clock fields differ: loop statistics' timings and the joint states' stamps.
-    let (ma, mb) = (messages(&a), messages(&b));
-    assert_eq!(ma.len(), mb.len());
-    for ((ta, la, da), (tb, lb, db)) in ma.iter().zip(&mb) {
-        assert_eq!((ta, la), (tb, lb));
-        match ta.as_str() {
-            "/backdrive/loop_stats" => {}
-            // CDR header, then the stamp (i32 sec, u32 nanosec), then the rest.
-            "/joint_states" => assert_eq!(da[12..], db[12..], "{ta} at {la}"),
-            _ => assert_eq!(da, db, "{ta} at {la}"),
+    // Every message body of every topic too, and its place on the timeline after each file's
+    // own origin; only wall-clock fields differ: loop statistics' timings and the joint
+    // states' stamps. (Messages of one cycle share a log time; how those interleave across
+    // topics depends on when each reached the recorder, so topics are compared one by one.)
+    let by_topic = |f: &std::path::Path| {
+        let mut m = std::collections::BTreeMap::<String, Vec<(u64, Vec<u8>)>>::new();
+        for (t, l, d) in messages(f) {
+            m.entry(t).or_default().push((l, d));
+        }
+        m
+    };
+    let (ma, mb) = (by_topic(&a), by_topic(&b));
+    assert_eq!(ma.keys().collect::<Vec<_>>(), mb.keys().collect::<Vec<_>>());
+    for (topic, xs) in &ma {
+        let ys = &mb[topic];
+        assert_eq!(xs.len(), ys.len(), "{topic}");
+        for ((la, da), (lb, db)) in xs.iter().zip(ys) {
+            assert_eq!(la, lb, "{topic}");
+            match topic.as_str() {
+                "/backdrive/loop_stats" => {}
+                // CDR header, then the stamp (i32 sec, u32 nanosec), then the rest.
+                "/joint_states" => assert_eq!(da[12..], db[12..], "{topic} at {la}"),
+                _ => assert_eq!(da, db, "{topic} at {la}"),
+            }
         }
     }
     // And the replay of one against the other's controller is bit-identical too.
