@@ -76,7 +76,7 @@ pub enum Cmd {
         #[arg(long)]
         verify: bool,
     },
-    /// Export a recording as the per-cycle trace CSV (same columns as `run --trace`).
+    /// Export a recording as the per-cycle trace CSV: the columns of `run --trace` plus `d_hat,omega_l_ref` (NaN where the controller has none).
     Export {
         /// The MCAP file.
         file: PathBuf,
