@@ -2,6 +2,7 @@
 //! instance name, run commands with a timeout and always reap them.
 
 pub mod leftovers;
+pub mod venv;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -56,6 +57,17 @@ pub fn scratch(tag: &str) -> PathBuf {
         .tempdir()
         .expect("scratch directory")
         .keep()
+}
+
+/// `backdrive export <file> --csv <csv>`, finished.
+pub fn export(file: &Path, csv: &Path) -> Output {
+    Reaped::spawn(backdrive(&[
+        "export",
+        file.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]))
+    .wait(TIMEOUT)
 }
 
 /// Output of a finished command.

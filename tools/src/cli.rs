@@ -72,8 +72,11 @@ pub enum Cmd {
         /// Print as JSON.
         #[arg(long)]
         json: bool,
+        /// Read every message and check every chunk's CRC instead of answering from the summary.
+        #[arg(long)]
+        verify: bool,
     },
-    /// Export a recording as the per-cycle trace CSV (same columns as `run --trace`).
+    /// Export a recording as the per-cycle trace CSV: the columns of `run --trace` plus `d_hat,omega_l_ref` (NaN where the controller has none).
     Export {
         /// The MCAP file.
         file: PathBuf,
