@@ -16,6 +16,7 @@ pub mod cli;
 pub mod cmd;
 pub mod control_cli;
 pub mod experiment;
+pub mod ident;
 pub mod launch;
 pub mod paper;
 pub mod recording;

@@ -1,0 +1,10 @@
+//! System identification through the real loop: the shared bench capture ([`capture`]) and
+//! the tools built on it (`freqresp`, `backlash-id`).
+//!
+//! Every tool here sees only what the scheduler sees — encoder angles, motor-current readings
+//! and the commands sent — read back from a recording of a run through the real processes, so
+//! it works the same on the simulator and on a hardware driver.
+
+pub mod capture;
+
+pub use capture::{Capture, capture};
