@@ -5,6 +5,7 @@
 //! and the commands sent — read back from a recording of a run through the real processes, so
 //! it works the same on the simulator and on a hardware driver.
 
+pub mod backlash;
 pub mod capture;
 
 pub use capture::{Capture, capture};
