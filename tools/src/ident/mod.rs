@@ -6,5 +6,7 @@
 //! it works the same on the simulator and on a hardware driver.
 
 pub mod capture;
+pub mod estimate;
+pub mod fit;
 
 pub use capture::{Capture, capture};

@@ -1,0 +1,329 @@
+//! The frequency-response estimate from one excitation run: the multisine's exact DFT bins,
+//! averaged over every measured period of every phase realisation.
+//!
+//! With the stabilising loop closed, the plant input u = T_M* is correlated with everything
+//! the loop feeds back, so u is not a clean input. The estimate is taken against the
+//! excitation reference r instead: Ĝ = S_ry / S_ru, the ratio of two H1 estimates with the
+//! noise-free input r (r → y and r → u), which is unbiased whatever linear feedback the loop
+//! applies. The coherence reported is that of r → y, |S_ry|² / (S_rr S_yy): 1 for a linear,
+//! noise-free bench; noise (encoder quantisation) and nonlinearity (backlash answers each
+//! realisation's phases differently) pull it below 1.
+//!
+//! No window is needed: each segment is one whole multisine period, on whose grid every
+//! excited line falls exactly. A drift over a segment is taken out as the ramp
+//! (x[end−1] − x[start−1])·i/n, the change over one period (zero in a periodic steady state;
+//! the sample before the segment is the previous period of the same realisation, hence at
+//! least one settling period).
+
+use nalgebra::Complex;
+use std::f64::consts::PI;
+
+/// Errors of the frequency-response identification (estimate and fit).
+#[derive(Debug, thiserror::Error)]
+pub enum FreqrespError {
+    /// The capture does not hold the excitation the layout describes.
+    #[error(
+        "the capture holds {got} cycles, the excitation needs {need} (`duration_s` too short, or cycles were lost)"
+    )]
+    TooShort {
+        /// Cycles captured.
+        got: usize,
+        /// Cycles needed.
+        need: usize,
+    },
+    /// No line of the excitation was found in the band.
+    #[error(
+        "no excited line between {f_min_hz} Hz and {f_max_hz} Hz in the recorded excitation (is the controller `excite` writing r into DIAG_AUX0?)"
+    )]
+    NoLines {
+        /// Band start [Hz].
+        f_min_hz: f64,
+        /// Band end [Hz].
+        f_max_hz: f64,
+    },
+    /// Measuring must start after at least one settling period.
+    #[error("`settle_periods` must be at least 1 for an estimate: the first period after a phase change holds its transient")]
+    NoSettling,
+    /// Too few usable points for the five parameters.
+    #[error("{0} frequency points are too few to fit the two-inertia model (need at least 3)")]
+    TooFewPoints(usize),
+    /// The fit found no physical model.
+    #[error("the two-inertia fit failed: {0}")]
+    Fit(String),
+}
+
+/// How the excitation run is cut into segments (all in control periods).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Layout {
+    /// Samples per multisine period.
+    pub n: usize,
+    /// Periods per realisation left to settle.
+    pub settle: usize,
+    /// Measured periods per realisation.
+    pub periods: usize,
+    /// Realisations.
+    pub realisations: usize,
+    /// Control period [s].
+    pub period_s: f64,
+}
+
+impl Layout {
+    /// Start cycles of every measured segment.
+    pub fn segments(&self) -> Vec<usize> {
+        let block = self.n * (self.settle + self.periods);
+        (0..self.realisations)
+            .flat_map(|b| (0..self.periods).map(move |p| b * block + (self.settle + p) * self.n))
+            .collect()
+    }
+
+    /// Cycles the estimate reads.
+    pub fn cycles_needed(&self) -> usize {
+        self.n * (self.settle + self.periods) * self.realisations
+    }
+}
+
+/// The signals of a run, one value per cycle from cycle 0.
+#[derive(Debug, Clone, Default)]
+pub struct Signals {
+    /// Excitation reference r [Nm].
+    pub r: Vec<f64>,
+    /// Torque reference sent, u = T_M* [Nm].
+    pub u: Vec<f64>,
+    /// Motor encoder θ_M [rad].
+    pub theta_m: Vec<f64>,
+    /// Load encoder θ_L [rad].
+    pub theta_l: Vec<f64>,
+}
+
+/// The measured responses T_M* → θ_M and T_M* → θ_L at the excited lines.
+#[derive(Debug, Clone, Default)]
+pub struct Response {
+    /// Line frequencies [Hz].
+    pub freq_hz: Vec<f64>,
+    /// T_M* → θ_M [rad/Nm].
+    pub g_m: Vec<Complex<f64>>,
+    /// T_M* → θ_L [rad/Nm].
+    pub g_l: Vec<Complex<f64>>,
+    /// Coherence r → θ_M.
+    pub coh_m: Vec<f64>,
+    /// Coherence r → θ_L.
+    pub coh_l: Vec<f64>,
+    /// Segments averaged.
+    pub segments: usize,
+}
+
+/// DFT of one segment at `bins`, after taking out the drift ramp.
+struct Dft {
+    cos: Vec<f64>,
+    sin: Vec<f64>,
+}
+
+impl Dft {
+    fn new(n: usize) -> Self {
+        let w = |i: usize| 2.0 * PI * i as f64 / n as f64;
+        Self {
+            cos: (0..n).map(|i| w(i).cos()).collect(),
+            sin: (0..n).map(|i| w(i).sin()).collect(),
+        }
+    }
+
+    /// X_k = Σ x'[i] e^{−j2πki/n} of x' = x[start..start+n] minus its drift ramp
+    /// (`start` ≥ 1).
+    fn at(&self, x: &[f64], start: usize, k: usize) -> Complex<f64> {
+        let n = self.cos.len();
+        let seg = &x[start..start + n];
+        let slope = (seg[n - 1] - x[start - 1]) / n as f64;
+        let (mut re, mut im, mut idx) = (0.0, 0.0, 0usize);
+        for (i, v) in seg.iter().enumerate() {
+            let v = v - slope * i as f64;
+            re += v * self.cos[idx];
+            im -= v * self.sin[idx];
+            idx += k;
+            if idx >= n {
+                idx -= n;
+            }
+        }
+        Complex::new(re, im)
+    }
+}
+
+/// The excited bins in `[k_lo, k_hi]`: those holding more than 1e-12 of r's power in the
+/// first segment (a multisine line holds about 1/lines of it, an empty bin rounding noise).
+fn excited_bins(dft: &Dft, r: &[f64], start: usize, k_lo: usize, k_hi: usize) -> Vec<usize> {
+    let n = dft.cos.len() as f64;
+    let power: f64 = r[start..start + dft.cos.len()].iter().map(|v| v * v).sum::<f64>() * n;
+    (k_lo..=k_hi)
+        .filter(|&k| power > 0.0 && dft.at(r, start, k).norm_sqr() > 1e-12 * power)
+        .collect()
+}
+
+/// Estimates the responses in the band `[f_min_hz, f_max_hz]` from `s` cut by `layout`.
+pub fn estimate(
+    s: &Signals,
+    layout: &Layout,
+    (f_min_hz, f_max_hz): (f64, f64),
+) -> Result<Response, FreqrespError> {
+    if layout.settle == 0 {
+        return Err(FreqrespError::NoSettling);
+    }
+    let need = layout.cycles_needed();
+    let got = [s.r.len(), s.u.len(), s.theta_m.len(), s.theta_l.len()]
+        .into_iter()
+        .min()
+        .unwrap_or(0);
+    if got < need {
+        return Err(FreqrespError::TooShort { got, need });
+    }
+    let t_p = layout.n as f64 * layout.period_s;
+    let k_lo = ((f_min_hz * t_p).ceil() as usize).max(1);
+    let k_hi = ((f_max_hz * t_p).floor() as usize).min((layout.n - 1) / 2);
+    let dft = Dft::new(layout.n);
+    let segs = layout.segments();
+    let bins = if k_hi >= k_lo {
+        excited_bins(&dft, &s.r, segs[0], k_lo, k_hi)
+    } else {
+        Vec::new()
+    };
+    if bins.is_empty() {
+        return Err(FreqrespError::NoLines { f_min_hz, f_max_hz });
+    }
+    let mut out = Response {
+        segments: segs.len(),
+        ..Default::default()
+    };
+    for &k in &bins {
+        let (mut s_ru, mut s_rm, mut s_rl) =
+            (Complex::default(), Complex::default(), Complex::default());
+        let (mut s_rr, mut s_mm, mut s_ll) = (0.0, 0.0, 0.0);
+        for &start in &segs {
+            let r = dft.at(&s.r, start, k);
+            let (u, m, l) = (
+                dft.at(&s.u, start, k),
+                dft.at(&s.theta_m, start, k),
+                dft.at(&s.theta_l, start, k),
+            );
+            s_ru += r.conj() * u;
+            s_rm += r.conj() * m;
+            s_rl += r.conj() * l;
+            s_rr += r.norm_sqr();
+            s_mm += m.norm_sqr();
+            s_ll += l.norm_sqr();
+        }
+        let coh = |s_ry: Complex<f64>, s_yy: f64| {
+            if s_yy > 0.0 {
+                (s_ry.norm_sqr() / (s_rr * s_yy)).min(1.0)
+            } else {
+                0.0
+            }
+        };
+        out.freq_hz.push(k as f64 / t_p);
+        out.g_m.push(s_rm / s_ru);
+        out.g_l.push(s_rl / s_ru);
+        out.coh_m.push(coh(s_rm, s_mm));
+        out.coh_l.push(coh(s_rl, s_ll));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// A known discrete plant y[k] = a·y[k−1] + b·u[k−1] under feedback u = r − c·y, excited
+    /// by a multisine: the estimate against r recovers b e^{−jω}/(1 − a e^{−jω}), not the
+    /// closed loop, with coherence 1.
+    #[test]
+    fn recovers_a_known_plant_inside_a_feedback_loop() {
+        let (n, a, b, c) = (64usize, 0.9, 0.5, 0.4);
+        let layout = Layout {
+            n,
+            settle: 3,
+            periods: 2,
+            realisations: 2,
+            period_s: 1e-3,
+        };
+        let bins = [2usize, 5, 11];
+        let mut s = Signals::default();
+        let (mut y, mut u_prev) = (0.0f64, 0.0f64);
+        for k in 0..layout.cycles_needed() {
+            let block = k / (n * 5);
+            let r: f64 = bins
+                .iter()
+                .map(|&b| {
+                    (2.0 * PI * (b * k % n) as f64 / n as f64 + block as f64 * b as f64).cos()
+                })
+                .sum();
+            y = a * y + b * u_prev;
+            let u = r - c * y;
+            s.r.push(r);
+            s.u.push(u);
+            s.theta_m.push(y);
+            s.theta_l.push(2.0 * y + 0.1); // a gain and an offset
+            u_prev = u;
+        }
+        let resp = estimate(&s, &layout, (1.0, 400.0)).unwrap();
+        assert_eq!(resp.segments, 4);
+        let t_p = n as f64 * 1e-3;
+        let want: Vec<f64> = bins.iter().map(|&k| k as f64 / t_p).collect();
+        assert_eq!(resp.freq_hz, want);
+        for (i, &k) in bins.iter().enumerate() {
+            let z1 = Complex::from_polar(1.0, -2.0 * PI * k as f64 / n as f64);
+            let g = z1 * b / (Complex::new(1.0, 0.0) - z1 * a);
+            // Settling leaves 0.7^192 (the closed-loop pole a − bc) of the transient.
+            assert_relative_eq!(resp.g_m[i].re, g.re, epsilon = 1e-9);
+            assert_relative_eq!(resp.g_m[i].im, g.im, epsilon = 1e-9);
+            assert_relative_eq!(resp.g_l[i].re, 2.0 * g.re, epsilon = 1e-9);
+            assert_relative_eq!(resp.coh_m[i], 1.0, epsilon = 1e-9);
+        }
+        let no_settling = Layout { settle: 0, ..layout };
+        assert!(matches!(estimate(&s, &no_settling, (1.0, 400.0)), Err(FreqrespError::NoSettling)));
+        let short = Signals {
+            r: s.r[..100].to_vec(),
+            ..s.clone()
+        };
+        assert!(matches!(
+            estimate(&short, &layout, (1.0, 400.0)),
+            Err(FreqrespError::TooShort { .. })
+        ));
+        assert!(matches!(
+            estimate(&s, &layout, (200.0, 400.0)),
+            Err(FreqrespError::NoLines { .. })
+        ));
+    }
+
+    /// Noise uncorrelated with r lowers the coherence; the estimate stays near the truth.
+    #[test]
+    fn noise_lowers_the_coherence() {
+        let n = 100usize;
+        let layout = Layout {
+            n,
+            settle: 1,
+            periods: 8,
+            realisations: 1,
+            period_s: 1e-3,
+        };
+        let mut s = Signals::default();
+        let mut seed = 7u64;
+        for k in 0..layout.cycles_needed() {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let noise = ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 20.0;
+            let r = (2.0 * PI * (3 * k % n) as f64 / n as f64).cos();
+            s.r.push(r);
+            s.u.push(r);
+            s.theta_m.push(3.0 * r + noise);
+            s.theta_l.push(3.0 * r);
+        }
+        let resp = estimate(&s, &layout, (1.0, 400.0)).unwrap();
+        assert_eq!(resp.freq_hz, vec![30.0]);
+        assert!(
+            resp.coh_m[0] < 0.99 && resp.coh_m[0] > 0.5,
+            "{}",
+            resp.coh_m[0]
+        );
+        assert_relative_eq!(resp.coh_l[0], 1.0, epsilon = 1e-9);
+        assert_relative_eq!(resp.g_m[0].re, 3.0, epsilon = 0.6);
+    }
+}
