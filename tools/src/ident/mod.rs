@@ -7,5 +7,7 @@
 
 pub mod backlash;
 pub mod capture;
+pub mod estimate;
+pub mod fit;
 
 pub use capture::{Capture, capture};
