@@ -13,7 +13,8 @@
 //!   must have been free in between for at least [`MIN_FREE_WINDOWS`] averaging windows;
 //! * Δθ(t₁), Δθ(t₂) are the faces of those two contacts (where the shaft torque is zero);
 //! * a width counts only if it is at least [`MIN_COUNTS`] encoder counts (the smallest step seen
-//!   on either encoder) and 1 µrad, and has the sign of σ: a face moved the wrong way is noise.
+//!   on either encoder) and [`MIN_WIDTH_RAD`], and has the sign of σ: a face moved the wrong way
+//!   is noise.
 //!
 //! ε is the mean of the half widths; the spread is their sample standard deviation.
 //!
@@ -74,6 +75,11 @@ pub const MIN_FREE_WINDOWS: f64 = 2.0;
 
 /// Smallest width counted, in encoder counts.
 pub const MIN_COUNTS: f64 = 20.0;
+
+/// Smallest width 2ε counted [rad]: without backlash the faces fitted to a plain two-inertia
+/// oscillation still come out up to ~0.1 mrad either side of zero on the simulated bench, so a
+/// narrower backlash is not told apart from none.
+pub const MIN_WIDTH_RAD: f64 = 1e-3;
 
 /// Why no backlash could be read.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -141,7 +147,11 @@ pub fn estimate(
     }
     let contacts = find_contacts(period_s, theta_m, theta_l);
     let counts = MIN_COUNTS * resolution(theta_m).min(resolution(theta_l));
-    let needed = if counts.is_finite() { counts.max(1e-6) } else { 1e-6 };
+    let needed = if counts.is_finite() {
+        counts.max(MIN_WIDTH_RAD)
+    } else {
+        MIN_WIDTH_RAD
+    };
     let end = theta_m.len() as f64 * period_s;
     let mut widths = Vec::new();
     let mut largest: f64 = 0.0;
@@ -213,7 +223,8 @@ fn check_data(period_s: f64, theta_m: &[f64], theta_l: &[f64]) -> Result<(), Bac
             theta_l.len()
         )));
     }
-    if let Some(k) = (0..theta_m.len()).find(|&k| !(theta_m[k].is_finite() && theta_l[k].is_finite()))
+    if let Some(k) =
+        (0..theta_m.len()).find(|&k| !(theta_m[k].is_finite() && theta_l[k].is_finite()))
     {
         return Err(BacklashError::BadData(format!(
             "sample {k} has a non-finite encoder angle (θ_M {}, θ_L {})",

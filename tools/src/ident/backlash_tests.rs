@@ -1,5 +1,6 @@
-//! The detector on synthetic benches: a motor that follows its velocity reference exactly (a
-//! velocity source), a load on a dead-zone spring integrated finely, encoders quantised.
+//! The detector on synthetic benches: the Table I motor under a PI velocity loop on its
+//! encoder's backward difference (like the `reversal` plug-in, torque held over the period),
+//! the load on a dead-zone spring, integrated finely; encoders quantised.
 
 use super::*;
 use approx::assert_relative_eq;
@@ -8,10 +9,11 @@ const T: f64 = 1e-4;
 const HALF: f64 = 0.25;
 const SPEED: f64 = 0.2;
 
-/// Encoder angles of the Table I load behind a backlash of half width `eps`, the motor
+/// Encoder angles of the Table I bench behind a backlash of half width `eps`, the motor
 /// reversing every `HALF` s `reversals` times; `bits` quantises both encoders.
 fn bench(eps: f64, reversals: u32, bits: Option<u32>) -> (Vec<f64>, Vec<f64>, Vec<Reversal>) {
-    let (k, j_l, d_l) = (99.0, 0.870e-3, 1.71e-3);
+    let (j_m, d_m, k, j_l, d_l) = (1.03e-3, 8.0e-3, 99.0, 0.870e-3, 1.71e-3);
+    let (k_p, k_i) = (0.3, 3.0);
     let sub = 100;
     let h = T / sub as f64;
     let samples = ((f64::from(reversals) + 1.0) * HALF / T).round() as usize;
@@ -29,16 +31,20 @@ fn bench(eps: f64, reversals: u32, bits: Option<u32>) -> (Vec<f64>, Vec<f64>, Ve
         }
         None => x,
     };
-    let (mut th_m, mut th_l, mut w_l) = (0.0, 0.0, 0.0);
+    let (mut th_m, mut w_m, mut th_l, mut w_l) = (0.0, 0.0, 0.0, 0.0);
+    let (mut integral, mut prev) = (0.0, None::<f64>);
     let (mut m, mut l, mut refs) = (Vec::new(), Vec::new(), Vec::new());
     for n in 0..samples {
-        let t = n as f64 * T;
-        m.push(quantise(th_m));
-        l.push(quantise(th_l));
-        refs.push(reference(t));
-        for i in 0..sub {
-            let tt = t + i as f64 * h;
-            th_m += reference(tt) * h;
+        let (em, el) = (quantise(th_m), quantise(th_l));
+        m.push(em);
+        l.push(el);
+        let r = reference(n as f64 * T);
+        refs.push(r);
+        let omega = prev.map_or(0.0, |p| (em - p) / T);
+        prev = Some(em);
+        integral += k_i * (r - omega) * T;
+        let torque = k_p * (r - omega) + integral;
+        for _ in 0..sub {
             let dz = th_m - th_l;
             let shaft = if dz > eps {
                 k * (dz - eps)
@@ -47,7 +53,9 @@ fn bench(eps: f64, reversals: u32, bits: Option<u32>) -> (Vec<f64>, Vec<f64>, Ve
             } else {
                 0.0
             };
+            w_m += (torque - d_m * w_m - shaft) / j_m * h;
             w_l += (shaft - d_l * w_l) / j_l * h;
+            th_m += w_m * h;
             th_l += w_l * h;
         }
     }
@@ -83,7 +91,10 @@ fn width_of_6_mrad_read_from_20_bit_encoders() {
     assert!(e.eps_spread_rad < 0.05 * 6e-3, "{e:?}");
     for w in &e.widths {
         // The load separates before it is hit, and the faces are on either side of zero.
-        assert!(w.t1_s < w.t2_s && w.dtheta_t1_rad * w.dtheta_t2_rad < 0.0, "{w:?}");
+        assert!(
+            w.t1_s < w.t2_s && w.dtheta_t1_rad * w.dtheta_t2_rad < 0.0,
+            "{w:?}"
+        );
     }
 }
 
@@ -103,8 +114,13 @@ fn contacts_start_where_the_shaft_starts_to_twist() {
     let first = c.first().expect("the motor catches the load");
     assert_eq!(first.side, 1.0);
     assert_relative_eq!(first.face_rad, 6e-3, max_relative = 0.01);
-    // The motor starts mid-backlash at 0.2 rad/s and the load rests: it is hit after 30 ms.
-    assert_relative_eq!(first.enter_s, 6e-3 / SPEED, max_relative = 0.02);
+    // The load rests mid-backlash until the motor reaches it: the hit is where the encoders'
+    // difference first passes ε (within a sample).
+    let k = (0..m.len()).find(|&k| m[k] - l[k] > 6e-3).unwrap();
+    assert!(
+        (first.enter_s - k as f64 * T).abs() <= T,
+        "{first:?} vs sample {k}"
+    );
     assert!(first.leave_s > first.enter_s);
 }
 
@@ -129,13 +145,4 @@ fn bad_input_is_named() {
     bad[7] = f64::NAN;
     let e = estimate(T, &m, &bad, &rev).unwrap_err();
     assert!(e.to_string().contains("sample 7"), "{e}");
-}
-
-#[test]
-fn zz_debug() {
-    let (m, l, rev) = bench(2e-3, 6, Some(20));
-    let e = estimate(T, &m, &l, &rev).unwrap();
-    for w in &e.widths { eprintln!("{w:?}"); }
-    for c in &e.contacts { eprintln!("{c:?}"); }
-    panic!();
 }

@@ -42,7 +42,9 @@ pub enum FreqrespError {
         f_max_hz: f64,
     },
     /// Measuring must start after at least one settling period.
-    #[error("`settle_periods` must be at least 1 for an estimate: the first period after a phase change holds its transient")]
+    #[error(
+        "`settle_periods` must be at least 1 for an estimate: the first period after a phase change holds its transient"
+    )]
     NoSettling,
     /// Too few usable points for the five parameters.
     #[error("{0} frequency points are too few to fit the two-inertia model (need at least 3)")]
@@ -151,7 +153,11 @@ impl Dft {
 /// first segment (a multisine line holds about 1/lines of it, an empty bin rounding noise).
 fn excited_bins(dft: &Dft, r: &[f64], start: usize, k_lo: usize, k_hi: usize) -> Vec<usize> {
     let n = dft.cos.len() as f64;
-    let power: f64 = r[start..start + dft.cos.len()].iter().map(|v| v * v).sum::<f64>() * n;
+    let power: f64 = r[start..start + dft.cos.len()]
+        .iter()
+        .map(|v| v * v)
+        .sum::<f64>()
+        * n;
     (k_lo..=k_hi)
         .filter(|&k| power > 0.0 && dft.at(r, start, k).norm_sqr() > 1e-12 * power)
         .collect()
@@ -276,8 +282,14 @@ mod tests {
             assert_relative_eq!(resp.g_l[i].re, 2.0 * g.re, epsilon = 1e-9);
             assert_relative_eq!(resp.coh_m[i], 1.0, epsilon = 1e-9);
         }
-        let no_settling = Layout { settle: 0, ..layout };
-        assert!(matches!(estimate(&s, &no_settling, (1.0, 400.0)), Err(FreqrespError::NoSettling)));
+        let no_settling = Layout {
+            settle: 0,
+            ..layout
+        };
+        assert!(matches!(
+            estimate(&s, &no_settling, (1.0, 400.0)),
+            Err(FreqrespError::NoSettling)
+        ));
         let short = Signals {
             r: s.r[..100].to_vec(),
             ..s.clone()
