@@ -147,6 +147,9 @@ pub enum Cmd {
         #[arg(long)]
         scenario: Option<PathBuf>,
     },
+    /// Identify the backlash: reverse the motor's velocity repeatedly through the real loop
+    /// and read the width 2ε off the two encoders at each reversal (the paper's Fig. 6).
+    BacklashId(BacklashIdArgs),
     /// (internal) One busy process of `backdrive bench`'s CPU hog.
     #[command(hide = true)]
     BenchHog,
@@ -199,6 +202,23 @@ pub struct RunArgs {
     /// echoed into the next sample, no physics: the middleware's own cost; no plant metrics).
     #[arg(long, value_parser = ["sim", "passthrough"], default_value = "sim")]
     pub driver: String,
+}
+
+/// Arguments of `backdrive backlash-id`.
+#[derive(Debug, clap::Args)]
+pub struct BacklashIdArgs {
+    /// Experiment config (RON) whose controller is the `reversal` plug-in, e.g.
+    /// configs/ident/backlash.ron.
+    pub config: PathBuf,
+    /// Write the plot of one reversal (`backlash.png`, `.svg`) into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print `{eps_rad, eps_spread_rad, reversals}` as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Override a config field by its path, e.g. --set plant.backlash_eps=0.002
+    #[arg(long = "set", value_name = "FIELD.PATH=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// Arguments of the recorder process.

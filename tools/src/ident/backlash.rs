@@ -24,6 +24,8 @@
 
 #[path = "backlash_contact.rs"]
 pub mod contact;
+#[path = "backlash_plot.rs"]
+pub mod plot;
 
 use contact::{Contact, WINDOW_S, find_contacts};
 
