@@ -96,6 +96,21 @@ pub enum BacklashError {
          reverses it (the `reversal` plug-in), and a run long enough for one reversal"
     )]
     NoReversal,
+    /// The load encoder showed no contact at all.
+    #[error(
+        "no separation was seen: the load encoder shows no contact with the motor side in the \
+         whole run ({reversals} reversals) — a contact must last at least two {window_ms} ms \
+         averaging windows at the control rate ({rate_hz} Hz here; configs/ident/backlash.ron \
+         runs at 10 kHz), or the motor never reached the load"
+    )]
+    NoContact {
+        /// Reversals in the run.
+        reversals: usize,
+        /// Length of the averaging window [ms].
+        window_ms: f64,
+        /// The control rate [Hz].
+        rate_hz: f64,
+    },
     /// No reversal showed the load leaving one face for the other.
     #[error(
         "no separation was seen at any of the {reversals} reversals ({contacts} contacts \
@@ -148,6 +163,13 @@ pub fn estimate(
         return Err(BacklashError::NoReversal);
     }
     let contacts = find_contacts(period_s, theta_m, theta_l);
+    if contacts.is_empty() {
+        return Err(BacklashError::NoContact {
+            reversals: reversals.len(),
+            window_ms: WINDOW_S * 1e3,
+            rate_hz: 1.0 / period_s,
+        });
+    }
     let counts = MIN_COUNTS * resolution(theta_m).min(resolution(theta_l));
     let needed = if counts.is_finite() {
         counts.max(MIN_WIDTH_RAD)

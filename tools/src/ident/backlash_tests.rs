@@ -139,6 +139,13 @@ fn no_backlash_is_no_separation() {
 fn bad_input_is_named() {
     let (m, l, rev) = bench(6e-3, 1, Some(20));
     assert_eq!(estimate(T, &m, &l, &[]), Err(BacklashError::NoReversal));
+    // The motor never moves: no contact.
+    let still = vec![0.0; m.len()];
+    let e = estimate(T, &still, &still, &rev).unwrap_err();
+    assert!(
+        matches!(e, BacklashError::NoContact { reversals: 1, .. }),
+        "{e}"
+    );
     let e = estimate(T, &m, &l[1..], &rev).unwrap_err();
     assert!(e.to_string().contains("load-encoder samples"), "{e}");
     let mut bad = l.clone();
