@@ -150,6 +150,9 @@ pub enum Cmd {
     /// (internal) One busy process of `backdrive bench`'s CPU hog.
     #[command(hide = true)]
     BenchHog,
+    /// Identify the bench: frequency responses T_M* → θ_M, θ_L through the real loop and a
+    /// two-inertia fit (the paper's Figs 4 and 5).
+    Freqresp(crate::cmd::freqresp::FreqrespArgs),
     /// (internal) Echo side of `backdrive bench`.
     #[command(hide = true)]
     BenchPong {

@@ -40,7 +40,7 @@ pub fn main(cli: Cli) -> i32 {
     // stops it cleanly (exit 130) instead of killing it with its children half started.
     if matches!(
         cli.command,
-        Cmd::Run(_) | Cmd::Replay { .. } | Cmd::Bench { .. }
+        Cmd::Run(_) | Cmd::Replay { .. } | Cmd::Bench { .. } | Cmd::Freqresp(_)
     ) {
         let _ = launch::stop_flag();
     }
@@ -91,6 +91,7 @@ pub fn main(cli: Cli) -> i32 {
             out,
             scenario,
         } => cmd::bench::run(quick, &out, scenario.as_deref()).map(|_| 0),
+        Cmd::Freqresp(a) => cmd::freqresp::run(a),
         Cmd::BenchHog => cmd::bench::hog(),
         Cmd::BenchPong {
             instance,

@@ -1,6 +1,8 @@
 //! `excite`: the excitation of `backdrive freqresp` — a random-phase multisine on the motor
-//! torque reference, T_M* = r(k) − k_p·(θ_M − θ_M0) − k_d·ω_M, with r recorded in the
-//! command's diagnostic slot `DIAG_AUX0` so the tool estimates against it.
+//! torque reference, T_M* = r(k) − k_p·(θ_M − θ_M0) − k_d·ω_M. It records r in the command's
+//! diagnostic slot `DIAG_AUX0` and, in each measured period, that period's index in
+//! `DIAG_AUX1` (NaN while settling), so the tool finds the excitation and its segments in the
+//! recording alone, without reading these parameters.
 //!
 //! Keeping the free plant in range: r is zero-mean (no DC line) and periodic, and a weak PD
 //! loop on the motor encoder holds the operating point against what a zero mean alone does
@@ -23,10 +25,12 @@ use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::BackwardDiff;
-use backdrive_sdk::sample::{ActuatorCommand, DIAG_AUX0, SensorSample};
+use backdrive_sdk::sample::{ActuatorCommand, DIAG_AUX0, DIAG_AUX1, SensorSample};
 
 /// The diagnostic slot holding the excitation r(k) [Nm].
 pub const DIAG_EXCITATION: usize = DIAG_AUX0;
+/// The diagnostic slot holding the index of the measured period (NaN while settling).
+pub const DIAG_SEGMENT: usize = DIAG_AUX1;
 
 /// Parameters, parsed and validated off the real-time thread.
 #[derive(Debug, Clone, Copy, serde::Deserialize)]
@@ -45,7 +49,8 @@ pub struct Params {
     pub lines: usize,
     /// Phase realisations (blocks).
     pub realisations: usize,
-    /// Periods per block left to settle before measuring.
+    /// Periods per block left to settle before measuring (≥ 1: the first period after a
+    /// phase change holds the transient).
     pub settle_periods: usize,
     /// Measured periods per block.
     pub periods: usize,
@@ -108,6 +113,7 @@ impl Validate for Params {
             ));
         }
         for (name, v) in [
+            ("settle_periods", self.settle_periods),
             ("lines", self.lines),
             ("realisations", self.realisations),
             ("periods", self.periods),
@@ -130,12 +136,19 @@ pub struct Excite {
 }
 
 impl Excite {
-    /// r at cycle `k` (wraps after the last block).
-    fn excitation(&self, k: u64) -> f64 {
-        let n = self.n as u64;
-        let block = k / (n * (self.p.settle_periods + self.p.periods) as u64);
+    /// r at cycle `k` and the index of its measured period, if it is in one (the blocks
+    /// repeat after the last).
+    fn excitation(&self, k: u64) -> (f64, Option<u64>) {
+        let (n, settle, periods) = (
+            self.n as u64,
+            self.p.settle_periods as u64,
+            self.p.periods as u64,
+        );
+        let block = k / (n * (settle + periods));
+        let period = k / n - block * (settle + periods);
         let table = &self.tables[(block % self.tables.len() as u64) as usize];
-        table[(k % n) as usize]
+        let segment = (period >= settle).then(|| block * periods + period - settle);
+        (table[(k % n) as usize], segment)
     }
 }
 
@@ -188,9 +201,10 @@ impl Controller for Excite {
         let theta = input.joints[0].motor_angle;
         let origin = *self.origin.get_or_insert(theta);
         let omega = self.vel.step(theta, ctx);
-        let r = self.excitation(input.cycle);
+        let (r, segment) = self.excitation(input.cycle);
         out.torque_ref[0] = r - self.p.k_p * (theta - origin) - self.p.k_d * omega;
         out.diag[0][DIAG_EXCITATION] = r;
+        out.diag[0][DIAG_SEGMENT] = segment.map_or(f64::NAN, |s| s as f64);
         Ok(())
     }
 
@@ -242,6 +256,13 @@ mod tests {
                 let expect = r - 2.0 * 1e-3 * k as f64 - 0.1 * 1.0;
                 approx::assert_relative_eq!(out.torque_ref[0], expect, epsilon = 1e-9);
             }
+            let seg = out.diag[0][DIAG_SEGMENT];
+            match k {
+                0..10 => assert!(seg.is_nan(), "settling at {k}: {seg}"),
+                10..20 => assert_eq!(seg, 0.0),
+                20..30 => assert_eq!(seg, 1.0),
+                _ => assert!(seg.is_nan(), "settling at {k}: {seg}"),
+            }
             last_r.push(r);
         }
         // Periodic within a block (10 samples a period, 3 periods a block), new phases after.
@@ -254,7 +275,11 @@ mod tests {
         let e = Excite::parse_params(r#"{"f_max_hz": 1.0}"#).err().unwrap();
         assert!(e.contains("f_max_hz"), "{e}");
         let e = Excite::parse_params(r#"{"periods": 0}"#).err().unwrap();
-        assert!(e.contains("periods"), "{e}");
+        assert!(e.contains("`periods`"), "{e}");
+        let e = Excite::parse_params(r#"{"settle_periods": 0}"#)
+            .err()
+            .unwrap();
+        assert!(e.contains("`settle_periods`"), "{e}");
         let p = Excite::parse_params(r#"{"period_s": 0.00025}"#).unwrap();
         let e = Excite::new(p, &info(1e-4)).err().unwrap();
         assert!(e.contains("period_s"), "{e}");

@@ -4,6 +4,7 @@
 pub mod bench;
 pub mod compare;
 pub mod export;
+pub mod freqresp;
 pub mod info;
 pub mod replay;
 pub mod run;

@@ -21,29 +21,14 @@ use std::f64::consts::PI;
 /// Errors of the frequency-response identification (estimate and fit).
 #[derive(Debug, thiserror::Error)]
 pub enum FreqrespError {
-    /// The capture does not hold the excitation the layout describes.
+    /// The capture holds no complete measured period.
     #[error(
-        "the capture holds {got} cycles, the excitation needs {need} (`duration_s` too short, or cycles were lost)"
+        "the capture holds no complete measured period of the excitation (the controller must write r into DIAG_AUX0 and the period index into DIAG_AUX1, as `excite` does, and `duration_s` must cover at least one settling and one measured period)"
     )]
-    TooShort {
-        /// Cycles captured.
-        got: usize,
-        /// Cycles needed.
-        need: usize,
-    },
-    /// No line of the excitation was found in the band.
-    #[error(
-        "no excited line between {f_min_hz} Hz and {f_max_hz} Hz in the recorded excitation (is the controller `excite` writing r into DIAG_AUX0?)"
-    )]
-    NoLines {
-        /// Band start [Hz].
-        f_min_hz: f64,
-        /// Band end [Hz].
-        f_max_hz: f64,
-    },
-    /// Measuring must start after at least one settling period.
-    #[error("`settle_periods` must be at least 1 for an estimate: the first period after a phase change holds its transient")]
-    NoSettling,
+    NoSegments,
+    /// The excitation has no line.
+    #[error("the recorded excitation r has no line between DC and Nyquist (is it all zero?)")]
+    NoLines,
     /// Too few usable points for the five parameters.
     #[error("{0} frequency points are too few to fit the two-inertia model (need at least 3)")]
     TooFewPoints(usize),
@@ -52,34 +37,43 @@ pub enum FreqrespError {
     Fit(String),
 }
 
-/// How the excitation run is cut into segments (all in control periods).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Layout {
-    /// Samples per multisine period.
-    pub n: usize,
-    /// Periods per realisation left to settle.
-    pub settle: usize,
-    /// Measured periods per realisation.
-    pub periods: usize,
-    /// Realisations.
-    pub realisations: usize,
-    /// Control period [s].
-    pub period_s: f64,
-}
-
-impl Layout {
-    /// Start cycles of every measured segment.
-    pub fn segments(&self) -> Vec<usize> {
-        let block = self.n * (self.settle + self.periods);
-        (0..self.realisations)
-            .flat_map(|b| (0..self.periods).map(move |p| b * block + (self.settle + p) * self.n))
-            .collect()
+/// The measured periods of a run: their start cycles and their common length n, read
+/// from the segment slot (runs of one finite value); periods cut short, with a missing
+/// sample, or without a sample before them (the drift ramp needs it) are left out.
+pub fn segments(s: &Signals) -> Result<(Vec<usize>, usize), FreqrespError> {
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    let mut i = 0;
+    while i < s.segment.len() {
+        let v = s.segment[i];
+        let mut j = i + 1;
+        while j < s.segment.len() && v.is_finite() && s.segment[j] == v {
+            j += 1;
+        }
+        if v.is_finite() {
+            runs.push((i, j - i));
+        }
+        i = j;
     }
-
-    /// Cycles the estimate reads.
-    pub fn cycles_needed(&self) -> usize {
-        self.n * (self.settle + self.periods) * self.realisations
+    let n = runs
+        .iter()
+        .map(|&(_, len)| len)
+        .max()
+        .ok_or(FreqrespError::NoSegments)?;
+    let complete = |start: usize| {
+        start >= 1
+            && [&s.r, &s.u, &s.theta_m, &s.theta_l].iter().all(|x| {
+                x.len() >= start + n && x[start - 1..start + n].iter().all(|v| v.is_finite())
+            })
+    };
+    let starts: Vec<usize> = runs
+        .into_iter()
+        .filter(|&(start, len)| len == n && complete(start))
+        .map(|(start, _)| start)
+        .collect();
+    if starts.is_empty() || n < 4 {
+        return Err(FreqrespError::NoSegments);
     }
+    Ok((starts, n))
 }
 
 /// The signals of a run, one value per cycle from cycle 0.
@@ -89,6 +83,8 @@ pub struct Signals {
     pub r: Vec<f64>,
     /// Torque reference sent, u = T_M* [Nm].
     pub u: Vec<f64>,
+    /// Index of the measured period a cycle is in; NaN while settling.
+    pub segment: Vec<f64>,
     /// Motor encoder θ_M [rad].
     pub theta_m: Vec<f64>,
     /// Load encoder θ_L [rad].
@@ -108,8 +104,10 @@ pub struct Response {
     pub coh_m: Vec<f64>,
     /// Coherence r → θ_L.
     pub coh_l: Vec<f64>,
-    /// Segments averaged.
+    /// Segments (measured periods) averaged.
     pub segments: usize,
+    /// Samples per segment.
+    pub n: usize,
 }
 
 /// DFT of one segment at `bins`, after taking out the drift ramp.
@@ -151,44 +149,29 @@ impl Dft {
 /// first segment (a multisine line holds about 1/lines of it, an empty bin rounding noise).
 fn excited_bins(dft: &Dft, r: &[f64], start: usize, k_lo: usize, k_hi: usize) -> Vec<usize> {
     let n = dft.cos.len() as f64;
-    let power: f64 = r[start..start + dft.cos.len()].iter().map(|v| v * v).sum::<f64>() * n;
+    let power: f64 = r[start..start + dft.cos.len()]
+        .iter()
+        .map(|v| v * v)
+        .sum::<f64>()
+        * n;
     (k_lo..=k_hi)
         .filter(|&k| power > 0.0 && dft.at(r, start, k).norm_sqr() > 1e-12 * power)
         .collect()
 }
 
-/// Estimates the responses in the band `[f_min_hz, f_max_hz]` from `s` cut by `layout`.
-pub fn estimate(
-    s: &Signals,
-    layout: &Layout,
-    (f_min_hz, f_max_hz): (f64, f64),
-) -> Result<Response, FreqrespError> {
-    if layout.settle == 0 {
-        return Err(FreqrespError::NoSettling);
-    }
-    let need = layout.cycles_needed();
-    let got = [s.r.len(), s.u.len(), s.theta_m.len(), s.theta_l.len()]
-        .into_iter()
-        .min()
-        .unwrap_or(0);
-    if got < need {
-        return Err(FreqrespError::TooShort { got, need });
-    }
-    let t_p = layout.n as f64 * layout.period_s;
-    let k_lo = ((f_min_hz * t_p).ceil() as usize).max(1);
-    let k_hi = ((f_max_hz * t_p).floor() as usize).min((layout.n - 1) / 2);
-    let dft = Dft::new(layout.n);
-    let segs = layout.segments();
-    let bins = if k_hi >= k_lo {
-        excited_bins(&dft, &s.r, segs[0], k_lo, k_hi)
-    } else {
-        Vec::new()
-    };
+/// Estimates the responses at every line of the excitation from the measured periods of
+/// `s`; `period_s` is the control period.
+pub fn estimate(s: &Signals, period_s: f64) -> Result<Response, FreqrespError> {
+    let (segs, n) = segments(s)?;
+    let t_p = n as f64 * period_s;
+    let dft = Dft::new(n);
+    let bins = excited_bins(&dft, &s.r, segs[0], 1, (n - 1) / 2);
     if bins.is_empty() {
-        return Err(FreqrespError::NoLines { f_min_hz, f_max_hz });
+        return Err(FreqrespError::NoLines);
     }
     let mut out = Response {
         segments: segs.len(),
+        n,
         ..Default::default()
     };
     for &k in &bins {
@@ -230,40 +213,43 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
+    /// Blocks of `settle` + `periods` periods of `n` samples; the segment slot as `excite`
+    /// writes it.
+    fn segment_slot(k: usize, n: usize, settle: usize, periods: usize) -> f64 {
+        let (block, p) = (k / (n * (settle + periods)), k / n % (settle + periods));
+        if p >= settle {
+            (block * periods + p - settle) as f64
+        } else {
+            f64::NAN
+        }
+    }
+
     /// A known discrete plant y[k] = a·y[k−1] + b·u[k−1] under feedback u = r − c·y, excited
-    /// by a multisine: the estimate against r recovers b e^{−jω}/(1 − a e^{−jω}), not the
-    /// closed loop, with coherence 1.
+    /// by a multisine with new phases per block: the estimate against r recovers
+    /// b e^{−jω}/(1 − a e^{−jω}), not the closed loop, with coherence 1.
     #[test]
     fn recovers_a_known_plant_inside_a_feedback_loop() {
         let (n, a, b, c) = (64usize, 0.9, 0.5, 0.4);
-        let layout = Layout {
-            n,
-            settle: 3,
-            periods: 2,
-            realisations: 2,
-            period_s: 1e-3,
-        };
         let bins = [2usize, 5, 11];
         let mut s = Signals::default();
         let (mut y, mut u_prev) = (0.0f64, 0.0f64);
-        for k in 0..layout.cycles_needed() {
+        for k in 0..2 * 5 * n {
             let block = k / (n * 5);
             let r: f64 = bins
                 .iter()
-                .map(|&b| {
-                    (2.0 * PI * (b * k % n) as f64 / n as f64 + block as f64 * b as f64).cos()
-                })
+                .map(|&l| (2.0 * PI * (l * k % n) as f64 / n as f64 + (block * l) as f64).cos())
                 .sum();
             y = a * y + b * u_prev;
             let u = r - c * y;
             s.r.push(r);
             s.u.push(u);
+            s.segment.push(segment_slot(k, n, 3, 2));
             s.theta_m.push(y);
             s.theta_l.push(2.0 * y + 0.1); // a gain and an offset
             u_prev = u;
         }
-        let resp = estimate(&s, &layout, (1.0, 400.0)).unwrap();
-        assert_eq!(resp.segments, 4);
+        let resp = estimate(&s, 1e-3).unwrap();
+        assert_eq!((resp.segments, resp.n), (4, n));
         let t_p = n as f64 * 1e-3;
         let want: Vec<f64> = bins.iter().map(|&k| k as f64 / t_p).collect();
         assert_eq!(resp.freq_hz, want);
@@ -276,36 +262,36 @@ mod tests {
             assert_relative_eq!(resp.g_l[i].re, 2.0 * g.re, epsilon = 1e-9);
             assert_relative_eq!(resp.coh_m[i], 1.0, epsilon = 1e-9);
         }
-        let no_settling = Layout { settle: 0, ..layout };
-        assert!(matches!(estimate(&s, &no_settling, (1.0, 400.0)), Err(FreqrespError::NoSettling)));
-        let short = Signals {
-            r: s.r[..100].to_vec(),
+        // A run cut inside its last measured period loses that period only.
+        let mut cut = s.clone();
+        cut.theta_l.truncate(2 * 5 * n - 10);
+        assert_eq!(estimate(&cut, 1e-3).unwrap().segments, 3);
+        // A lost sample drops its period.
+        let mut lost = s.clone();
+        lost.u[3 * n + 5] = f64::NAN;
+        assert_eq!(estimate(&lost, 1e-3).unwrap().segments, 3);
+        let none = Signals {
+            segment: vec![f64::NAN; s.r.len()],
             ..s.clone()
         };
         assert!(matches!(
-            estimate(&short, &layout, (1.0, 400.0)),
-            Err(FreqrespError::TooShort { .. })
+            estimate(&none, 1e-3),
+            Err(FreqrespError::NoSegments)
         ));
-        assert!(matches!(
-            estimate(&s, &layout, (200.0, 400.0)),
-            Err(FreqrespError::NoLines { .. })
-        ));
+        let zero = Signals {
+            r: vec![0.0; s.r.len()],
+            ..s
+        };
+        assert!(matches!(estimate(&zero, 1e-3), Err(FreqrespError::NoLines)));
     }
 
     /// Noise uncorrelated with r lowers the coherence; the estimate stays near the truth.
     #[test]
     fn noise_lowers_the_coherence() {
         let n = 100usize;
-        let layout = Layout {
-            n,
-            settle: 1,
-            periods: 8,
-            realisations: 1,
-            period_s: 1e-3,
-        };
         let mut s = Signals::default();
         let mut seed = 7u64;
-        for k in 0..layout.cycles_needed() {
+        for k in 0..9 * n {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
@@ -313,11 +299,12 @@ mod tests {
             let r = (2.0 * PI * (3 * k % n) as f64 / n as f64).cos();
             s.r.push(r);
             s.u.push(r);
+            s.segment.push(segment_slot(k, n, 1, 8));
             s.theta_m.push(3.0 * r + noise);
             s.theta_l.push(3.0 * r);
         }
-        let resp = estimate(&s, &layout, (1.0, 400.0)).unwrap();
-        assert_eq!(resp.freq_hz, vec![30.0]);
+        let resp = estimate(&s, 1e-3).unwrap();
+        assert_eq!((resp.freq_hz.clone(), resp.segments), (vec![30.0], 8));
         assert!(
             resp.coh_m[0] < 0.99 && resp.coh_m[0] > 0.5,
             "{}",

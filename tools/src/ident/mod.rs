@@ -5,8 +5,10 @@
 //! and the commands sent — read back from a recording of a run through the real processes, so
 //! it works the same on the simulator and on a hardware driver.
 
+pub mod bode;
 pub mod capture;
 pub mod estimate;
 pub mod fit;
+pub mod freqresp;
 
 pub use capture::{Capture, capture};
