@@ -5,6 +5,7 @@ pub mod backlash_id;
 pub mod bench;
 pub mod compare;
 pub mod export;
+pub mod freqresp;
 pub mod info;
 pub mod replay;
 pub mod run;

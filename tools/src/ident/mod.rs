@@ -6,8 +6,10 @@
 //! it works the same on the simulator and on a hardware driver.
 
 pub mod backlash;
+pub mod bode;
 pub mod capture;
 pub mod estimate;
 pub mod fit;
+pub mod freqresp;
 
 pub use capture::{Capture, capture};
