@@ -20,7 +20,11 @@
 //!
 //! On the simulated bench the shaft has no damping, so a hit is nearly elastic: the load bounces
 //! off and drifts back across the gap before the next reversal. t₁ is then that bounce, not the
-//! reversal instant; the faces, and so the width, are the same.
+//! reversal instant; the faces, and so the width, are the same. On a bench whose load stays
+//! pressed against a face after the hit (damping in the gear), the detector sees only the
+//! impact that began that contact (steady pushing leaves the load's acceleration near zero): t₁
+//! is then reported at the end of that impact, earlier than the true separation, while the face
+//! angle, and so the width, is unchanged.
 
 #[path = "backlash_contact.rs"]
 pub mod contact;
@@ -39,7 +43,7 @@ pub struct Reversal {
 }
 
 /// One width read at one reversal.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Width {
     /// The reversal [s].
     pub reversal_s: f64,
