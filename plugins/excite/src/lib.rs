@@ -1,8 +1,9 @@
 //! `excite`: the excitation of `backdrive freqresp` — a random-phase multisine on the motor
 //! torque reference, T_M* = r(k) − k_p·(θ_M − θ_M0) − k_d·ω_M. It records r in the command's
-//! diagnostic slot `DIAG_AUX0` and, in each measured period, that period's index in
-//! `DIAG_AUX1` (NaN while settling), so the tool finds the excitation and its segments in the
-//! recording alone, without reading these parameters.
+//! diagnostic slot `DIAG_AUX0` and, in each measured period, the position in it as
+//! `index + i/n` in `DIAG_AUX1` (the period's index, sample i of n; NaN while settling), so
+//! the tool finds the excitation and whole periods in the recording alone, without reading
+//! these parameters.
 //!
 //! Keeping the free plant in range: r is zero-mean (no DC line) and periodic, and a weak PD
 //! loop on the motor encoder holds the operating point against what a zero mean alone does
@@ -29,7 +30,8 @@ use backdrive_sdk::sample::{ActuatorCommand, DIAG_AUX0, DIAG_AUX1, SensorSample}
 
 /// The diagnostic slot holding the excitation r(k) [Nm].
 pub const DIAG_EXCITATION: usize = DIAG_AUX0;
-/// The diagnostic slot holding the index of the measured period (NaN while settling).
+/// The diagnostic slot holding the position in the measured periods, `index + i/n` (NaN while
+/// settling).
 pub const DIAG_SEGMENT: usize = DIAG_AUX1;
 
 /// Parameters, parsed and validated off the real-time thread.
@@ -204,7 +206,8 @@ impl Controller for Excite {
         let (r, segment) = self.excitation(input.cycle);
         out.torque_ref[0] = r - self.p.k_p * (theta - origin) - self.p.k_d * omega;
         out.diag[0][DIAG_EXCITATION] = r;
-        out.diag[0][DIAG_SEGMENT] = segment.map_or(f64::NAN, |s| s as f64);
+        let i = (input.cycle % self.n as u64) as f64;
+        out.diag[0][DIAG_SEGMENT] = segment.map_or(f64::NAN, |s| s as f64 + i / self.n as f64);
         Ok(())
     }
 
@@ -259,8 +262,8 @@ mod tests {
             let seg = out.diag[0][DIAG_SEGMENT];
             match k {
                 0..10 => assert!(seg.is_nan(), "settling at {k}: {seg}"),
-                10..20 => assert_eq!(seg, 0.0),
-                20..30 => assert_eq!(seg, 1.0),
+                10..20 => assert_eq!(seg, (k - 10) as f64 / 10.0),
+                20..30 => assert_eq!(seg, 1.0 + (k - 20) as f64 / 10.0),
                 _ => assert!(seg.is_nan(), "settling at {k}: {seg}"),
             }
             last_r.push(r);

@@ -56,8 +56,7 @@ pub fn run(a: FreqrespArgs) -> anyhow::Result<i32> {
             exp.controller.plugin
         );
     }
-    let id = identify(&exp, &a.config, current_loop_hz)
-        .with_context(|| format!("freqresp of {}", a.config.display()))?;
+    let id = identify(&exp, &a.config, current_loop_hz)?;
     let written = match &a.out {
         Some(o) => crate::ident::bode::write(o, &id)?,
         None => Vec::new(),
@@ -69,6 +68,9 @@ pub fn run(a: FreqrespArgs) -> anyhow::Result<i32> {
     }
     Ok(0)
 }
+
+/// RMS |ln(G_model/G)| above which the text output warns that the fit is poor.
+const FIT_WARN: f64 = 0.1;
 
 fn print_text(config: &Path, id: &FreqResp, written: &[PathBuf]) {
     let m = &id.fit.model;
@@ -106,6 +108,11 @@ fn print_text(config: &Path, id: &FreqResp, written: &[PathBuf]) {
             .map_or(String::new(), |f| format!(", current loop {f} Hz"))
     );
     println!("  coherence      min {:.4}", id.coherence_min());
+    if id.fit.rms_relative_error > FIT_WARN {
+        println!(
+            "  warning        the two-inertia model does not describe this bench well (RMS log error above {FIT_WARN}): a nonlinearity such as backlash? (try --set plant.backlash_eps=0 on the simulator, or a smaller or larger amplitude)"
+        );
+    }
     for w in written {
         println!("  figure         {}", w.display());
     }

@@ -63,6 +63,9 @@ fn panels(f: &[f64], meas: &[Complex<f64>], model: &[Complex<f64>], coh: &[f64])
 }
 
 fn range(p: &Panel) -> (f64, f64) {
+    if p.line.is_empty() {
+        return (0.0, 1.05); // coherence
+    }
     let ys = p
         .points
         .iter()

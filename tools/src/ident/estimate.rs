@@ -38,39 +38,36 @@ pub enum FreqrespError {
 }
 
 /// The measured periods of a run: their start cycles and their common length n, read
-/// from the segment slot (runs of one finite value); periods cut short, with a missing
-/// sample, or without a sample before them (the drift ramp needs it) are left out.
+/// from the position slot (`index + i/n` in sample i of n of a measured period, NaN
+/// elsewhere). A period cut short, with a missing sample, or without a sample before it (the
+/// drift ramp needs it) is left out.
 pub fn segments(s: &Signals) -> Result<(Vec<usize>, usize), FreqrespError> {
-    let mut runs: Vec<(usize, usize)> = Vec::new();
-    let mut i = 0;
-    while i < s.segment.len() {
-        let v = s.segment[i];
-        let mut j = i + 1;
-        while j < s.segment.len() && v.is_finite() && s.segment[j] == v {
-            j += 1;
-        }
-        if v.is_finite() {
-            runs.push((i, j - i));
-        }
-        i = j;
-    }
-    let n = runs
-        .iter()
-        .map(|&(_, len)| len)
-        .max()
-        .ok_or(FreqrespError::NoSegments)?;
+    let pos = &s.segment;
+    // n from the step of the position within a period.
+    let n = (1..pos.len())
+        .find(|&i| pos[i - 1].is_finite() && pos[i].floor() == pos[i - 1].floor())
+        .map(|i| (1.0 / (pos[i] - pos[i - 1])).round())
+        .filter(|n| n.is_finite() && *n >= 4.0 && *n < 1e9)
+        .ok_or(FreqrespError::NoSegments)? as usize;
+    let at = |k: usize, i: usize| {
+        let v = pos[k];
+        v.is_finite() && ((v - v.floor()) * n as f64 - i as f64).abs() < 1e-3
+    };
     let complete = |start: usize| {
         start >= 1
+            && start + n <= pos.len()
+            && (0..n).all(|i| at(start + i, i) && pos[start + i].floor() == pos[start].floor())
             && [&s.r, &s.u, &s.theta_m, &s.theta_l].iter().all(|x| {
                 x.len() >= start + n && x[start - 1..start + n].iter().all(|v| v.is_finite())
             })
     };
-    let starts: Vec<usize> = runs
-        .into_iter()
-        .filter(|&(start, len)| len == n && complete(start))
-        .map(|(start, _)| start)
+    let starts: Vec<usize> = (0..pos.len())
+        .filter(|&k| {
+            at(k, 0) && (k == 0 || !pos[k - 1].is_finite() || pos[k - 1].floor() != pos[k].floor())
+        })
+        .filter(|&k| complete(k))
         .collect();
-    if starts.is_empty() || n < 4 {
+    if starts.is_empty() {
         return Err(FreqrespError::NoSegments);
     }
     Ok((starts, n))
@@ -83,7 +80,7 @@ pub struct Signals {
     pub r: Vec<f64>,
     /// Torque reference sent, u = T_M* [Nm].
     pub u: Vec<f64>,
-    /// Index of the measured period a cycle is in; NaN while settling.
+    /// Position in the measured periods, `index + i/n`; NaN while settling.
     pub segment: Vec<f64>,
     /// Motor encoder θ_M [rad].
     pub theta_m: Vec<f64>,
@@ -213,12 +210,12 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
-    /// Blocks of `settle` + `periods` periods of `n` samples; the segment slot as `excite`
+    /// Blocks of `settle` + `periods` periods of `n` samples; the position slot as `excite`
     /// writes it.
     fn segment_slot(k: usize, n: usize, settle: usize, periods: usize) -> f64 {
         let (block, p) = (k / (n * (settle + periods)), k / n % (settle + periods));
         if p >= settle {
-            (block * periods + p - settle) as f64
+            (block * periods + p - settle) as f64 + (k % n) as f64 / n as f64
         } else {
             f64::NAN
         }
@@ -276,6 +273,13 @@ mod tests {
         };
         assert!(matches!(
             estimate(&none, 1e-3),
+            Err(FreqrespError::NoSegments)
+        ));
+        // Cut inside the first measured period: nothing complete.
+        let mut early = s.clone();
+        early.segment.truncate(3 * n + 20);
+        assert!(matches!(
+            estimate(&early, 1e-3),
             Err(FreqrespError::NoSegments)
         ));
         let zero = Signals {

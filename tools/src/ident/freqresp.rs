@@ -5,6 +5,7 @@
 use super::capture::{Capture, capture};
 use super::estimate::{Response, Signals, estimate};
 use super::fit::{Fit, Lag, fit, peak_and_dip};
+use anyhow::Context;
 use backdrive_core::config::Experiment;
 use backdrive_core::sample::{DIAG_AUX0, DIAG_AUX1};
 use std::path::Path;
@@ -104,7 +105,13 @@ pub fn identify(
     current_loop_hz: Option<f64>,
 ) -> anyhow::Result<FreqResp> {
     let cap = capture(exp, config_path, "the frequency-response excitation")?;
-    analyse(&cap, current_loop_hz)
+    analyse(&cap, current_loop_hz).with_context(|| {
+        format!(
+            "analysing the excitation run of {} (controller `{}`)",
+            config_path.display(),
+            exp.controller.plugin
+        )
+    })
 }
 
 /// [`identify`] from a capture.
