@@ -398,9 +398,7 @@ mod tests {
     #[test]
     fn too_few_points_are_refused() {
         let mut r = synthetic(&TABLE1, |_| Complex::default());
-        for v in [&mut r.freq_hz] {
-            v.truncate(2);
-        }
+        r.freq_hz.truncate(2);
         r.g_m.truncate(2);
         r.g_l.truncate(2);
         assert!(matches!(fit(&r, &LAG), Err(FreqrespError::TooFewPoints(2))));
