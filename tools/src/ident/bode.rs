@@ -4,7 +4,7 @@
 //! [`crate::paper::plots`].
 
 use super::freqresp::FreqResp;
-use crate::paper::plots::{PALETTE, init_fonts};
+use crate::paper::plots::{PALETTE, draw_legend, init_fonts};
 use anyhow::anyhow;
 use nalgebra::Complex;
 use plotters::coord::Shift;
@@ -134,14 +134,7 @@ where
                     PathElement::new(vec![(x, y), (x + 24, y)], cf.stroke_width(3))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::LowerLeft)
-            .draw()
-            .map_err(e)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerLeft).map_err(e)?;
     }
     root.present().map_err(e)?;
     Ok(())

@@ -128,14 +128,7 @@ where
                 PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3))
             });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .label_font(("sans-serif", 14))
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(e)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(e)?;
     }
     root.present().map_err(e)?;
     Ok(())
@@ -160,4 +153,18 @@ pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel]) -> anyh
         panels,
     )?;
     Ok(())
+}
+
+/// Draws the legend of `chart` at `pos` in the figures' style.
+pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .label_font(("sans-serif", 14))
+        .position(pos)
+        .draw()
 }
