@@ -105,6 +105,9 @@ struct Point {
     g_l: Complex<f64>,
     w_m: f64,
     w_l: f64,
+    /// Coherences (the load's no higher than the motor's: θ_L is reached through θ_M).
+    c_m: f64,
+    c_l: f64,
 }
 
 fn points(resp: &Response, lag: &Lag) -> Vec<Point> {
@@ -117,6 +120,8 @@ fn points(resp: &Response, lag: &Lag) -> Vec<Point> {
                 g_l: resp.g_l[i] / l,
                 w_m: weight(resp.coh_m[i]).sqrt(),
                 w_l: weight(resp.coh_l[i].min(resp.coh_m[i])).sqrt(),
+                c_m: resp.coh_m[i].clamp(0.0, 1.0),
+                c_l: resp.coh_l[i].min(resp.coh_m[i]).clamp(0.0, 1.0),
             }
             // A point with a non-finite value (no input at that line) carries nothing.
         })
@@ -230,7 +235,8 @@ pub struct Fit {
     /// The fitted parameters.
     pub model: TwoInertia,
     /// RMS over the points and both responses of |ln(G_model/G)| (≈ the relative error),
-    /// not weighted by coherence.
+    /// each point weighted by its coherence (a point the excitation does not explain, e.g.
+    /// θ_L far above the resonance under encoder quantisation, says little about the model).
     pub rms_relative_error: f64,
 }
 
@@ -252,15 +258,17 @@ pub fn fit(resp: &Response, lag: &Lag) -> Result<Fit, FreqrespError> {
     }
     start = TwoInertia::from_vec(&v);
     let model = refine(start, &pts);
-    let unweighted: Vec<Point> = pts
+    let by_coherence: Vec<Point> = pts
         .iter()
         .map(|p| Point {
-            w_m: 1.0,
-            w_l: 1.0,
+            w_m: p.c_m.sqrt(),
+            w_l: p.c_l.sqrt(),
             ..*p
         })
         .collect();
-    let rms = (residuals(&model, &unweighted).norm_squared() / (2 * pts.len()) as f64).sqrt();
+    let total: f64 = pts.iter().map(|p| p.c_m + p.c_l).sum();
+    let rms =
+        (residuals(&model, &by_coherence).norm_squared() / total.max(f64::MIN_POSITIVE)).sqrt();
     Ok(Fit {
         model,
         rms_relative_error: rms,
