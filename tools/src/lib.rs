@@ -17,6 +17,7 @@ pub mod cmd;
 pub mod control_cli;
 pub mod exit;
 pub mod experiment;
+pub mod ident;
 pub mod launch;
 pub mod paper;
 pub mod recording;
@@ -40,7 +41,11 @@ pub fn main(cli: Cli) -> i32 {
     // stops it cleanly (exit 130) instead of killing it with its children half started.
     if matches!(
         cli.command,
-        Cmd::Run(_) | Cmd::Replay { .. } | Cmd::Bench { .. }
+        Cmd::Run(_)
+            | Cmd::Replay { .. }
+            | Cmd::Bench { .. }
+            | Cmd::Freqresp(_)
+            | Cmd::BacklashId(_)
     ) {
         let _ = launch::stop_flag();
     }
@@ -92,6 +97,8 @@ pub fn main(cli: Cli) -> i32 {
             out,
             scenario,
         } => cmd::bench::run(quick, &out, scenario.as_deref()).map(|_| 0),
+        Cmd::Freqresp(a) => cmd::freqresp::run(a),
+        Cmd::BacklashId(a) => cmd::backlash_id::run(&a),
         Cmd::BenchHog => cmd::bench::hog(),
         Cmd::Completions { shell } => {
             clap_complete::generate(
@@ -143,6 +150,8 @@ pub fn main(cli: Cli) -> i32 {
 fn wants_json(c: &Cmd) -> bool {
     match c {
         Cmd::Run(a) => a.json,
+        Cmd::BacklashId(a) => a.json,
+        Cmd::Freqresp(a) => a.json,
         Cmd::Info { json, .. }
         | Cmd::Replay { json, .. }
         | Cmd::Status { json, .. }

@@ -197,23 +197,41 @@ where
 
 /// Writes `<stem>.svg` and `<stem>.png`, the PNG rendered from the SVG.
 pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel]) -> anyhow::Result<()> {
+    let size = (1100 + LEGEND_W, 360 * panels.len() as u32 + 40);
+    write_svg_png(stem, size, |area| draw(area, title, x_label, panels))
+}
+
+/// Draws the legend of `chart` at `pos` in the figures' style (for charts other than the
+/// stacked time-series panels, which put theirs beside the plot).
+pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .label_font(("sans-serif", 14))
+        .position(pos)
+        .draw()
+}
+
+/// Draws a figure of `size` px with `draw` once, as SVG, and writes `<stem>.svg` and
+/// `<stem>.png` (the PNG rendered from that SVG, so the two cannot differ).
+pub fn write_svg_png(
+    stem: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(DrawingArea<SVGBackend<'_>, Shift>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     init_fonts()?;
-    let (w, h) = (1100 + LEGEND_W, 360 * panels.len() as u32 + 40);
     let mut svg = String::new();
-    draw(
-        SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area(),
-        title,
-        x_label,
-        panels,
-    )?;
+    draw(SVGBackend::with_string(&mut svg, size).into_drawing_area())?;
     let svg_path = stem.with_extension("svg");
     std::fs::write(&svg_path, &svg)
         .with_context(|| format!("cannot write {}", svg_path.display()))?;
     let png_path = stem.with_extension("png");
     let png = render_png(&svg).with_context(|| format!("rendering {}", png_path.display()))?;
-    std::fs::write(&png_path, png)
-        .with_context(|| format!("cannot write {}", png_path.display()))?;
-    Ok(())
+    std::fs::write(&png_path, png).with_context(|| format!("cannot write {}", png_path.display()))
 }
 
 /// Renders an SVG (ours) to PNG bytes with the bundled font as "sans-serif".
