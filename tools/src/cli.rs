@@ -147,6 +147,9 @@ pub enum Cmd {
         #[arg(long)]
         scenario: Option<PathBuf>,
     },
+    /// Propose K' and K_d for the proposed method from the largest force and the backlash;
+    /// the linearised loop's stability limits, margins and root loci.
+    Design(crate::cmd::design::DesignArgs),
     /// (internal) One busy process of `backdrive bench`'s CPU hog.
     #[command(hide = true)]
     BenchHog,

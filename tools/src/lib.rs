@@ -15,6 +15,7 @@
 pub mod cli;
 pub mod cmd;
 pub mod control_cli;
+pub mod design;
 pub mod experiment;
 pub mod launch;
 pub mod paper;
@@ -90,6 +91,7 @@ pub fn main(cli: Cli) -> i32 {
             out,
             scenario,
         } => cmd::bench::run(quick, &out, scenario.as_deref()).map(|_| 0),
+        Cmd::Design(a) => cmd::design::run(a),
         Cmd::BenchHog => cmd::bench::hog(),
         Cmd::BenchPong {
             instance,

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod compare;
+pub mod design;
 pub mod export;
 pub mod info;
 pub mod replay;
