@@ -46,13 +46,20 @@ fn paper_numbers_give_the_paper_gains_and_limits() {
     let (kp, kd) = (num(&r, "k_p"), num(&r, "k_d"));
     assert!((kp / 31.2 - 1.0).abs() < 1e-3, "K' = {kp}");
     assert!((kd / 0.243 - 1.0).abs() < 1e-3, "K_d = {kd}");
-    assert!(r["rule"].as_str().unwrap().contains("D_M/D_L"), "{}", r["rule"]);
+    assert!(
+        r["rule"].as_str().unwrap().contains("D_M/D_L"),
+        "{}",
+        r["rule"]
+    );
 
     let (j, d, tau) = (1.03e-3, 8.0e-3, 1.0 / (2.0 * std::f64::consts::PI * 1000.0));
     let routh = d * (j + tau * d) / (tau * j);
     assert!((num(&r, "p_only_limit.free") / routh - 1.0).abs() < 1e-6);
     let (p_contact, pd_contact) = (num(&r, "p_only_limit.contact"), num(&r, "pd_limit.contact"));
-    assert!(p_contact > kp && p_contact < 1.5 * kp, "P-only contact limit {p_contact}");
+    assert!(
+        p_contact > kp && p_contact < 1.5 * kp,
+        "P-only contact limit {p_contact}"
+    );
     assert!(pd_contact > 10.0 * kp && num(&r, "pd_limit.free") > 10.0 * kp);
     for side in ["free", "contact"] {
         let m = &r["margins"][side];
@@ -71,10 +78,15 @@ fn paper_numbers_give_the_paper_gains_and_limits() {
     assert!(num(&r, "predicted_peak_dtheta_rad") <= eps / 2.0 * 1.001);
 
     for stem in ["root_locus_p", "root_locus_pd"] {
-        let png = std::fs::metadata(dir.join(format!("{stem}.png"))).unwrap().len();
+        let png = std::fs::metadata(dir.join(format!("{stem}.png")))
+            .unwrap()
+            .len();
         let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).unwrap();
         assert!(png > 10_000, "{stem}.png has {png} bytes");
-        assert!(svg.contains("<svg") && svg.matches("<circle").count() > 100, "{stem}.svg");
+        assert!(
+            svg.contains("<svg") && svg.matches("<circle").count() > 100,
+            "{stem}.svg"
+        );
     }
 
     // The written experiment runs as it is, with the designed gains, inside the backlash.
@@ -128,8 +140,14 @@ fn bad_arguments_give_clear_errors() {
             assert!(out.stderr.contains(e), "`{e}` missing: {}", out.stderr);
         }
     };
-    refused(&["--max-force", "-0.02", "--eps", "0.006"], &["--max-force = -0.02"]);
-    refused(&["--max-force", "0.02", "--eps", "0"], &["--eps = 0", "backlash"]);
+    refused(
+        &["--max-force", "-0.02", "--eps", "0.006"],
+        &["--max-force = -0.02"],
+    );
+    refused(
+        &["--max-force", "0.02", "--eps", "0"],
+        &["--eps = 0", "backlash"],
+    );
     let damper = cfg("examples/damper.ron");
     refused(
         &["--max-force", "0.02", "--eps", "0.006", "--config", &damper],
@@ -139,7 +157,14 @@ fn bad_arguments_give_clear_errors() {
     let fit = dir.join("fit.json");
     std::fs::write(&fit, r#"{"fit": {"j_m": 1e-3, "j_l": 8.7e-4, "k": 99.0}}"#).unwrap();
     refused(
-        &["--max-force", "0.02", "--eps", "0.006", "--fit", fit.to_str().unwrap()],
+        &[
+            "--max-force",
+            "0.02",
+            "--eps",
+            "0.006",
+            "--fit",
+            fit.to_str().unwrap(),
+        ],
         &["fit.json", "fit.d_m"],
     );
     std::fs::remove_dir_all(dir).ok();
@@ -150,8 +175,15 @@ fn bad_arguments_give_clear_errors() {
 /// after the excitation.
 fn growth(csv: &Path) -> f64 {
     let w = column(csv, "omega_m");
-    let dd: Vec<f64> = w.windows(3).map(|x| (x[2] - 2.0 * x[1] + x[0]).abs()).collect();
-    assert!(dd.iter().all(|v| v.is_finite()), "{} has non-finite ω_M", csv.display());
+    let dd: Vec<f64> = w
+        .windows(3)
+        .map(|x| (x[2] - 2.0 * x[1] + x[0]).abs())
+        .collect();
+    assert!(
+        dd.iter().all(|v| v.is_finite()),
+        "{} has non-finite ω_M",
+        csv.display()
+    );
     let n = dd.len();
     let skip = n / 50; // the excitation pulse itself
     let first = dd[skip..skip + n / 5].iter().fold(0.0f64, |a, &b| a.max(b));
@@ -175,7 +207,14 @@ fn simulate(config_rel: &str, gains: &[String], contact: bool, duration: f64) ->
         format!("duration_s={duration}"),
     ]);
     let c = cfg(config_rel);
-    let mut args = vec!["run", &c, "--instance", &inst, "--trace", csv.to_str().unwrap()];
+    let mut args = vec![
+        "run",
+        &c,
+        "--instance",
+        &inst,
+        "--trace",
+        csv.to_str().unwrap(),
+    ];
     for s in &sets {
         args.extend(["--set", s]);
     }
@@ -200,11 +239,36 @@ fn computed_limits_hold_in_direct_simulation() {
     let vel = "velocity_gain_limit";
     let cases = [
         ("paper/proposed.ron", num(&pd, "pd_limit.free"), false, 1.0),
-        ("paper/proposed.ron", num(&pd, "pd_limit.contact"), true, 1.0),
-        ("paper/1khz/conv2.ron", num(&force, &format!("{vel}.impedance_force.free")), false, 0.5),
-        ("paper/1khz/conv2.ron", num(&force, &format!("{vel}.impedance_force.contact")), true, 0.5),
-        ("paper/1khz/conv1.ron", num(&dob, &format!("{vel}.impedance_dob.free")), false, 0.5),
-        ("paper/1khz/conv1.ron", num(&dob, &format!("{vel}.impedance_dob.contact")), true, 0.5),
+        (
+            "paper/proposed.ron",
+            num(&pd, "pd_limit.contact"),
+            true,
+            1.0,
+        ),
+        (
+            "paper/1khz/conv2.ron",
+            num(&force, &format!("{vel}.impedance_force.free")),
+            false,
+            0.5,
+        ),
+        (
+            "paper/1khz/conv2.ron",
+            num(&force, &format!("{vel}.impedance_force.contact")),
+            true,
+            0.5,
+        ),
+        (
+            "paper/1khz/conv1.ron",
+            num(&dob, &format!("{vel}.impedance_dob.free")),
+            false,
+            0.5,
+        ),
+        (
+            "paper/1khz/conv1.ron",
+            num(&dob, &format!("{vel}.impedance_dob.contact")),
+            true,
+            0.5,
+        ),
         (
             "paper/1khz/conv1_rigid.ron",
             num(&rigid, &format!("{vel}.impedance_dob_rigid.contact")),

@@ -55,7 +55,10 @@ fn load(a: &DesignArgs) -> anyhow::Result<(Experiment, String)> {
         }
         None => {
             let label = "configs/paper/proposed.ron (built in)";
-            let exp = backdrive_plant_sim::load_experiment_str(crate::cmd::bench::scenario::PROPOSED, label)?;
+            let exp = backdrive_plant_sim::load_experiment_str(
+                crate::cmd::bench::scenario::PROPOSED,
+                label,
+            )?;
             let overrides: Vec<_> = a.set.iter().map(|s| s.parse()).collect::<Result<_, _>>()?;
             let exp = if overrides.is_empty() {
                 exp
@@ -74,9 +77,13 @@ pub fn run(a: DesignArgs) -> anyhow::Result<i32> {
     let configured = controller_of(&exp.controller, &origin)?;
     let (plant, plant_source) = match &a.fit {
         Some(f) => {
-            let text = std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
+            let text =
+                std::fs::read_to_string(f).with_context(|| format!("reading {}", f.display()))?;
             let name = f.display().to_string();
-            (plant_of_fit(&text, &name, sim.plant.current_loop_hz)?, format!("fit {name}"))
+            (
+                plant_of_fit(&text, &name, sim.plant.current_loop_hz)?,
+                format!("fit {name}"),
+            )
         }
         None => (plant_of(&sim.plant), origin.clone()),
     };
@@ -105,10 +112,16 @@ pub fn run(a: DesignArgs) -> anyhow::Result<i32> {
     } else {
         print!("{}", report.text());
         if let Some(dir) = &a.out {
-            println!("  figures        {0}/root_locus_p.png, {0}/root_locus_pd.png (and .svg)", dir.display());
+            println!(
+                "  figures        {0}/root_locus_p.png, {0}/root_locus_pd.png (and .svg)",
+                dir.display()
+            );
         }
         if let Some(file) = &a.write_config {
-            println!("  config         {} (pd_torsional at the designed gains)", file.display());
+            println!(
+                "  config         {} (pd_torsional at the designed gains)",
+                file.display()
+            );
         }
     }
     Ok(0)
@@ -143,8 +156,18 @@ fn write_loci(r: &Report, dir: &Path) -> anyhow::Result<()> {
         period_s: 1.0 / r.rate_hz,
     };
     for (stem, l, limits, title) in [
-        ("root_locus_p", LocusLoop::P, &r.p_only_limit, "Root locus, P only on Δθ (continuous, as Fig. 8)"),
-        ("root_locus_pd", pd, &r.pd_limit, "Root locus, PD on Δθ at the designed K_d (sampled, as Fig. 9)"),
+        (
+            "root_locus_p",
+            LocusLoop::P,
+            &r.p_only_limit,
+            "Root locus, P only on Δθ (continuous, as Fig. 8)",
+        ),
+        (
+            "root_locus_pd",
+            pd,
+            &r.pd_limit,
+            "Root locus, PD on Δθ at the designed K_d (sampled, as Fig. 9)",
+        ),
     ] {
         let panels: Vec<LocusPanel> = Side::BOTH
             .iter()
@@ -160,7 +183,12 @@ fn write_loci(r: &Report, dir: &Path) -> anyhow::Result<()> {
                     if z.re > b.0 { (z.re, z.norm()) } else { b }
                 });
                 LocusPanel {
-                    title: format!("{} (K' from {:.2} to {:.0} Nm/rad)", s.name(), r.k_p / 100.0, top),
+                    title: format!(
+                        "{} (K' from {:.2} to {:.0} Nm/rad)",
+                        s.name(),
+                        r.k_p / 100.0,
+                        top
+                    ),
                     points: locus(p, s, l, r.k_p / 100.0, top, 240),
                     designed: poles_at(p, s, l, r.k_p),
                     limit,

@@ -138,9 +138,7 @@ pub fn impedance_dob(p: &DobParams, t: f64) -> DiscreteController {
         ObserverModel::TwoInertia => {
             &a_l * n.j_l + &w_l * n.d_l + &a_m * n.j_m + &w_m * n.d_m - r.state(last)
         }
-        ObserverModel::Rigid => {
-            &a_m * (n.j_m + n.j_l) + &w_m * (n.d_m + n.d_l) - r.state(last)
-        }
+        ObserverModel::Rigid => &a_m * (n.j_m + n.j_l) + &w_m * (n.d_m + n.d_l) - r.state(last),
     };
     let aq = lowpass_pole(p.q_cutoff_hz, t);
     let d_hat = r.state(q) * aq + raw * (1.0 - aq);

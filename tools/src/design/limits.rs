@@ -90,7 +90,11 @@ mod tests {
         let p = plant(0.0);
         let (j, d, tau) = (p.j_m, p.d_m, p.tau_c());
         let routh = d * (j + tau * d) / (tau * j);
-        let lim = largest_stable(|g| continuous_p_loop(&p, Side::Free, g).is_stable(), 1e-3, 1e6);
+        let lim = largest_stable(
+            |g| continuous_p_loop(&p, Side::Free, g).is_stable(),
+            1e-3,
+            1e6,
+        );
         assert_relative_eq!(lim.value().unwrap(), routh, max_relative = 1e-6);
     }
 
@@ -118,7 +122,10 @@ mod tests {
     #[test]
     fn reports_no_limit_and_unstable_start() {
         assert_eq!(largest_stable(|_| true, 1.0, 100.0), Limit::NoneUpTo(100.0));
-        assert_eq!(largest_stable(|_| false, 1.0, 100.0), Limit::UnstableFrom(1.0));
+        assert_eq!(
+            largest_stable(|_| false, 1.0, 100.0),
+            Limit::UnstableFrom(1.0)
+        );
         assert_relative_eq!(
             largest_stable(|g| g < 7.3, 1.0, 100.0).value().unwrap(),
             7.3,

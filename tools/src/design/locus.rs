@@ -41,13 +41,18 @@ pub fn poles_at(p: &PlantParams, side: Side, l: LocusLoop, k_p: f64) -> Vec<Comp
             k_d,
             cutoff_hz,
             period_s,
-        } => discrete_loop(p, side, period_s, &pd_torsional(k_p, k_d, cutoff_hz, period_s))
-            .poles()
-            .into_iter()
-            // z = 0 (a pure delay state) has no s-plane image.
-            .filter(|z| z.norm() > 1e-12)
-            .map(|z| z.ln() / period_s)
-            .collect(),
+        } => discrete_loop(
+            p,
+            side,
+            period_s,
+            &pd_torsional(k_p, k_d, cutoff_hz, period_s),
+        )
+        .poles()
+        .into_iter()
+        // z = 0 (a pure delay state) has no s-plane image.
+        .filter(|z| z.norm() > 1e-12)
+        .map(|z| z.ln() / period_s)
+        .collect(),
     }
 }
 

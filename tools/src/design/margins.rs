@@ -45,7 +45,11 @@ fn complex(m: &DMatrix<f64>) -> DMatrix<Complex<f64>> {
 }
 
 /// (zI − A)⁻¹ B for complex z.
-fn resolvent(a: &DMatrix<Complex<f64>>, b: &DMatrix<Complex<f64>>, z: Complex<f64>) -> DMatrix<Complex<f64>> {
+fn resolvent(
+    a: &DMatrix<Complex<f64>>,
+    b: &DMatrix<Complex<f64>>,
+    z: Complex<f64>,
+) -> DMatrix<Complex<f64>> {
     let n = a.nrows();
     let m = DMatrix::<Complex<f64>>::identity(n, n) * z - a;
     m.lu()

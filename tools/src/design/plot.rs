@@ -71,7 +71,10 @@ where
             .draw()
             .map_err(e)?;
         chart
-            .draw_series(LineSeries::new([(0.0, y0), (0.0, y1)], BLACK.stroke_width(1)))
+            .draw_series(LineSeries::new(
+                [(0.0, y0), (0.0, y1)],
+                BLACK.stroke_width(1),
+            ))
             .map_err(e)?;
         let n = p.points.len().max(2) as f64;
         for (i, lp) in p.points.iter().enumerate() {
@@ -127,8 +130,16 @@ pub fn locus_figure(stem: &Path, title: &str, panels: &[LocusPanel]) -> anyhow::
     init_fonts()?;
     let size = (620 * panels.len() as u32, 640);
     let png = stem.with_extension("png");
-    draw(BitMapBackend::new(&png, size).into_drawing_area(), title, panels)?;
+    draw(
+        BitMapBackend::new(&png, size).into_drawing_area(),
+        title,
+        panels,
+    )?;
     let svg = stem.with_extension("svg");
-    draw(SVGBackend::new(&svg, size).into_drawing_area(), title, panels)?;
+    draw(
+        SVGBackend::new(&svg, size).into_drawing_area(),
+        title,
+        panels,
+    )?;
     Ok(())
 }

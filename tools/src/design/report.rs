@@ -1,13 +1,15 @@
 //! The whole analysis of a design request, as one serialisable report, and its text form.
 
+use super::DesignError;
 use super::closed_loop::{continuous_p_loop, discrete_loop};
-use super::controller::{DobParams, DiscreteController, impedance_dob, impedance_force, pd_torsional};
+use super::controller::{
+    DiscreteController, DobParams, impedance_dob, impedance_force, pd_torsional,
+};
 use super::limits::{Limit, largest_stable};
 use super::margins::{LoopGain, Margins};
 use super::plant::{PlantParams, Side};
 use super::rule::{RuleSettings, design, peak_dtheta};
 use super::source::LinearController;
-use super::DesignError;
 use backdrive_core::blocks::ObserverModel;
 use serde::Serialize;
 
@@ -148,11 +150,26 @@ fn velocity_limits(inp: &Inputs, t: f64) -> VelocityLimits {
     };
     let lim = |make: &dyn Fn(f64) -> DiscreteController| {
         sides(|s| {
-            largest_stable(|g| discrete_loop(p, s, t, &make(g)).is_stable(), VEL_RANGE.0, VEL_RANGE.1)
+            largest_stable(
+                |g| discrete_loop(p, s, t, &make(g)).is_stable(),
+                VEL_RANGE.0,
+                VEL_RANGE.1,
+            )
         })
         .values()
     };
-    let with = |o: ObserverModel| move |g: f64| impedance_dob(&DobParams { k_p: g, observer: o, ..dob }, t);
+    let with = |o: ObserverModel| {
+        move |g: f64| {
+            impedance_dob(
+                &DobParams {
+                    k_p: g,
+                    observer: o,
+                    ..dob
+                },
+                t,
+            )
+        }
+    };
     VelocityLimits {
         rate_hz: inp.rate_hz,
         impedance_force: lim(&|g| impedance_force(g, t)),
@@ -191,7 +208,10 @@ fn configured_check(inp: &Inputs, t: f64) -> ConfiguredCheck {
 /// Runs the rule and every analysis.
 pub fn analyse(inp: &Inputs) -> Result<Report, DesignError> {
     if !(inp.rate_hz.is_finite() && inp.rate_hz > 0.0) {
-        return Err(DesignError::Argument(format!("rate_hz = {} must be > 0", inp.rate_hz)));
+        return Err(DesignError::Argument(format!(
+            "rate_hz = {} must be > 0",
+            inp.rate_hz
+        )));
     }
     inp.plant.validate(&inp.plant_source)?;
     let p = &inp.plant;
@@ -204,10 +224,18 @@ pub fn analyse(inp: &Inputs) -> Result<Report, DesignError> {
         } => derivative_cutoff_hz,
         _ => 1000.0,
     };
-    let hold = if p.d_l > 0.0 { 5.0 * p.j_l / p.d_l } else { 1.0 };
+    let hold = if p.d_l > 0.0 {
+        5.0 * p.j_l / p.d_l
+    } else {
+        1.0
+    };
     let peak = peak_dtheta(p, &g, cutoff, t, inp.max_force, hold.min(10.0));
     let p_only = sides(|s| {
-        largest_stable(|k| continuous_p_loop(p, s, k).is_stable(), KP_RANGE.0, KP_RANGE.1)
+        largest_stable(
+            |k| continuous_p_loop(p, s, k).is_stable(),
+            KP_RANGE.0,
+            KP_RANGE.1,
+        )
     });
     let pd = sides(|s| {
         largest_stable(
@@ -266,7 +294,9 @@ impl Report {
     pub fn text(&self) -> String {
         let [p_only, pd] = &self.limits_text;
         let v = &self.velocity_gain_limit;
-        let sv = |s: &Sides<Option<f64>>| format!("free {}, contact {}", opt(s.free, 3), opt(s.contact, 3));
+        let sv = |s: &Sides<Option<f64>>| {
+            format!("free {}, contact {}", opt(s.free, 3), opt(s.contact, 3))
+        };
         let c = &self.configured;
         let verdict = |b: bool| if b { "stable" } else { "UNSTABLE" };
         let (res, anti) = self.plant.resonances_hz();

@@ -56,7 +56,11 @@ pub fn design(
 ) -> Result<Gains, DesignError> {
     let bad = |name: &str, v: f64, why: &str| DesignError::Argument(format!("{name} = {v}: {why}"));
     if !(max_force.is_finite() && max_force > 0.0) {
-        return Err(bad("--max-force", max_force, "must be a positive force [Nm]"));
+        return Err(bad(
+            "--max-force",
+            max_force,
+            "must be a positive force [Nm]",
+        ));
     }
     if !(eps.is_finite() && eps > 0.0) {
         return Err(bad(
@@ -160,8 +164,16 @@ mod tests {
         let p = table1();
         let g = design(&p, 0.02, 6e-3, RuleSettings::default()).unwrap();
         let peak = peak_dtheta(&p, &g, 1000.0, 1e-4, 0.02, 5.0 * p.j_l / p.d_l);
-        assert!(peak <= g.dtheta_bound_rad * 1.001, "{peak} vs {}", g.dtheta_bound_rad);
-        assert!(peak > 0.95 * g.dtheta_bound_rad, "{peak} vs {}", g.dtheta_bound_rad);
+        assert!(
+            peak <= g.dtheta_bound_rad * 1.001,
+            "{peak} vs {}",
+            g.dtheta_bound_rad
+        );
+        assert!(
+            peak > 0.95 * g.dtheta_bound_rad,
+            "{peak} vs {}",
+            g.dtheta_bound_rad
+        );
     }
 
     #[test]
@@ -171,7 +183,12 @@ mod tests {
         assert!(e.to_string().contains("--max-force"), "{e}");
         let e = design(&p, 0.02, 0.0, RuleSettings::default()).unwrap_err();
         assert!(e.to_string().contains("--eps"), "{e}");
-        let e = design(&PlantParams { d_l: 0.0, ..p }, 0.02, 6e-3, RuleSettings::default());
+        let e = design(
+            &PlantParams { d_l: 0.0, ..p },
+            0.02,
+            6e-3,
+            RuleSettings::default(),
+        );
         assert!(e.unwrap_err().to_string().contains("d_l = 0"));
     }
 }

@@ -125,7 +125,11 @@ pub fn controller_of(cc: &ControllerConfig, origin: &str) -> Result<LinearContro
 
 /// The plant of a `freqresp --json` result (`{fit: {j_m, j_l, k, d_m, d_l}, …}`, or those
 /// fields at the top level), with the current loop of `current_loop_hz`.
-pub fn plant_of_fit(text: &str, file: &str, current_loop_hz: f64) -> Result<PlantParams, DesignError> {
+pub fn plant_of_fit(
+    text: &str,
+    file: &str,
+    current_loop_hz: f64,
+) -> Result<PlantParams, DesignError> {
     let err = |message: String| DesignError::Fit {
         file: file.into(),
         message,
@@ -161,21 +165,30 @@ mod tests {
     fn controllers_without_a_linear_model_are_named() {
         let e = controller_of(&cc("damper", serde_json::json!({"b": 0.005})), "x.ron").unwrap_err();
         let s = e.to_string();
-        assert!(s.contains("x.ron") && s.contains("`damper`") && s.contains("no linear model"), "{s}");
+        assert!(
+            s.contains("x.ron") && s.contains("`damper`") && s.contains("no linear model"),
+            "{s}"
+        );
     }
 
     #[test]
     fn dob_params_take_the_plugin_defaults() {
         let c = controller_of(
-            &cc("impedance_dob", serde_json::json!({"k_p": 3.0, "observer": "rigid", "q_cutoff_hz": 30.0})),
+            &cc(
+                "impedance_dob",
+                serde_json::json!({"k_p": 3.0, "observer": "rigid", "q_cutoff_hz": 30.0}),
+            ),
             "x",
         )
         .unwrap();
-        let LinearController::ImpedanceDob(p) = c else { panic!("{c:?}") };
+        let LinearController::ImpedanceDob(p) = c else {
+            panic!("{c:?}")
+        };
         assert_eq!(p.observer, ObserverModel::Rigid);
         assert_eq!(p.nominal, NominalPlant::default());
         assert_eq!(p.j_model, NominalPlant::default().j_l);
-        let e = controller_of(&cc("pd_torsional", serde_json::json!({"k_p": 1.0})), "x").unwrap_err();
+        let e =
+            controller_of(&cc("pd_torsional", serde_json::json!({"k_p": 1.0})), "x").unwrap_err();
         assert!(e.to_string().contains("controller.params.k_d"), "{e}");
     }
 
@@ -185,8 +198,16 @@ mod tests {
         let p = plant_of_fit(ok, "f.json", 1000.0).unwrap();
         assert_eq!(p.k, 99.0);
         let e = plant_of_fit(r#"{"fit": {"j_m": 1e-3}}"#, "f.json", 1000.0).unwrap_err();
-        assert!(e.to_string().contains("f.json") && e.to_string().contains("fit.d_m"), "{e}");
+        assert!(
+            e.to_string().contains("f.json") && e.to_string().contains("fit.d_m"),
+            "{e}"
+        );
         let bad = ok.replace("\"k\": 99", "\"k\": -1");
-        assert!(plant_of_fit(&bad, "f.json", 1000.0).unwrap_err().to_string().contains("`k`"));
+        assert!(
+            plant_of_fit(&bad, "f.json", 1000.0)
+                .unwrap_err()
+                .to_string()
+                .contains("`k`")
+        );
     }
 }
