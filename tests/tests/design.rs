@@ -128,6 +128,41 @@ fn one_khz_velocity_gain_limit_explains_the_divergence_of_3() {
     assert!(num(&bad["configured"]["spectral_radius"], "free") > 1.0);
 }
 
+/// `--fit` takes the plant from a `freqresp --json` result: the same numbers as the config
+/// give the same design, and a different fitted stiffness moves the contact limits only.
+#[test]
+fn a_freqresp_fit_replaces_the_config_plant() {
+    let dir = scratch("fit");
+    let fit = dir.join("fit.json");
+    let write = |k: f64| {
+        let v = serde_json::json!({
+            "resonance_hz": 72.9, "antiresonance_hz": 53.7, "coherence_min": 0.99,
+            "fit": {"j_m": 1.03e-3, "j_l": 0.870e-3, "k": k, "d_m": 8.0e-3, "d_l": 1.71e-3},
+        });
+        std::fs::write(&fit, v.to_string()).unwrap();
+    };
+    let from_config = design(&["--config", &cfg("paper/proposed.ron")]);
+    write(99.0);
+    let same = design(&["--fit", fit.to_str().unwrap()]);
+    assert!(same["plant_source"].as_str().unwrap().starts_with("fit "));
+    for f in ["k_p", "k_d", "pd_limit.contact", "p_only_limit.contact"] {
+        assert_eq!(num(&same, f), num(&from_config, f), "{f}");
+    }
+    write(50.0);
+    let soft = design(&["--fit", fit.to_str().unwrap()]);
+    assert_eq!(num(&soft, "plant.k"), 50.0);
+    assert_eq!(num(&soft, "k_p"), num(&from_config, "k_p"));
+    assert_eq!(
+        num(&soft, "pd_limit.free"),
+        num(&from_config, "pd_limit.free")
+    );
+    assert_ne!(
+        num(&soft, "p_only_limit.contact"),
+        num(&from_config, "p_only_limit.contact")
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
 /// Bad arguments are refused with the argument named, exit code 1.
 #[test]
 fn bad_arguments_give_clear_errors() {

@@ -163,22 +163,11 @@ mod tests {
     use crate::design::controller;
     use approx::assert_relative_eq;
 
-    fn table1() -> PlantParams {
-        PlantParams {
-            j_m: 1.03e-3,
-            d_m: 8.0e-3,
-            k: 99.0,
-            j_l: 0.87e-3,
-            d_l: 1.71e-3,
-            current_loop_hz: 1000.0,
-        }
-    }
-
     /// With the load free, the load's own pole e^{−D_L T/J_L} is in the loop's spectrum
     /// whatever the gains, and the shift eigenvalue z = 1 is gone.
     #[test]
     fn free_loop_keeps_the_load_pole_and_drops_the_shift() {
-        let p = table1();
+        let p = PlantParams::table1();
         let t = 1e-4;
         let c = controller::pd_torsional(31.2, 0.243, 1000.0, t);
         let cl = discrete_loop(&p, Side::Free, t, &c);
@@ -194,10 +183,10 @@ mod tests {
     #[test]
     fn velocity_loop_free_removes_both_shifts() {
         let c = controller::impedance_force(0.5, 1e-3);
-        let cl = discrete_loop(&table1(), Side::Free, 1e-3, &c);
+        let cl = discrete_loop(&PlantParams::table1(), Side::Free, 1e-3, &c);
         assert_eq!(cl.m.nrows(), N + 1 - 2);
         let c = controller::impedance_force(0.5, 1e-3);
-        let cl = discrete_loop(&table1(), Side::Contact, 1e-3, &c);
+        let cl = discrete_loop(&PlantParams::table1(), Side::Contact, 1e-3, &c);
         assert_eq!(cl.m.nrows(), N + 1 - 1);
     }
 
@@ -205,7 +194,7 @@ mod tests {
     /// are the plant's own (resonance pair, current-loop pole, the rigid body's D pole).
     #[test]
     fn continuous_loop_at_zero_gain_has_the_plant_poles() {
-        let p = table1();
+        let p = PlantParams::table1();
         let cl = continuous_p_loop(&p, Side::Contact, 0.0);
         let poles = cl.poles();
         let (res, _) = p.resonances_hz();

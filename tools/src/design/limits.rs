@@ -1,11 +1,8 @@
 //! Stability limits of one gain: the largest value up to which the loop stays stable, by a
 //! geometric scan from a small gain (the first crossing) and bisection on the growth rate.
 
-use serde::Serialize;
-
 /// Where a loop stops being stable as one gain rises.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(rename_all = "snake_case", tag = "kind", content = "value")]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Limit {
     /// Stable below this gain, unstable just above it.
     Bounded(f64),
@@ -74,12 +71,8 @@ mod tests {
 
     fn plant(k: f64) -> PlantParams {
         PlantParams {
-            j_m: 1.03e-3,
-            d_m: 8.0e-3,
             k,
-            j_l: 0.87e-3,
-            d_l: 1.71e-3,
-            current_loop_hz: 1000.0,
+            ..PlantParams::table1()
         }
     }
 

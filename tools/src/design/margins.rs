@@ -182,12 +182,10 @@ mod tests {
     #[test]
     fn gain_margin_of_velocity_loop_matches_its_limit() {
         let p = PlantParams {
-            j_m: 1.03e-3,
             d_m: 0.0,
             k: 0.0,
-            j_l: 0.87e-3,
-            d_l: 1.71e-3,
             current_loop_hz: 1e7,
+            ..PlantParams::table1()
         };
         let t = 1e-3;
         let kp = 0.6;

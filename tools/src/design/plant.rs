@@ -63,6 +63,19 @@ impl Side {
 }
 
 impl PlantParams {
+    /// The paper's Table I bench with its 1 kHz current loop.
+    pub fn table1() -> Self {
+        use backdrive_plant_sim::table1 as t;
+        Self {
+            j_m: t::J_M,
+            d_m: t::D_M,
+            k: t::K,
+            j_l: t::J_L,
+            d_l: t::D_L,
+            current_loop_hz: 1000.0,
+        }
+    }
+
     /// Checks that every parameter is finite and in range; errors name the parameter.
     pub fn validate(&self, origin: &str) -> Result<(), DesignError> {
         let fields = [

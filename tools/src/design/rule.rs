@@ -138,21 +138,10 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
-    fn table1() -> PlantParams {
-        PlantParams {
-            j_m: 1.03e-3,
-            d_m: 8.0e-3,
-            k: 99.0,
-            j_l: 0.87e-3,
-            d_l: 1.71e-3,
-            current_loop_hz: 1000.0,
-        }
-    }
-
     /// The paper's force and backlash land within 0.1 % of its gains (31.2, 0.243).
     #[test]
     fn paper_numbers_give_the_paper_gains() {
-        let g = design(&table1(), 0.02, 6e-3, RuleSettings::default()).unwrap();
+        let g = design(&PlantParams::table1(), 0.02, 6e-3, RuleSettings::default()).unwrap();
         assert_relative_eq!(g.k_p, 31.2, max_relative = 1e-3);
         assert_relative_eq!(g.k_d, 0.243, max_relative = 1e-3);
     }
@@ -161,7 +150,7 @@ mod tests {
     /// quasi-static bound from below (well damped: no overshoot beyond it) and stays inside ε/m.
     #[test]
     fn predicted_peak_is_within_the_bound() {
-        let p = table1();
+        let p = PlantParams::table1();
         let g = design(&p, 0.02, 6e-3, RuleSettings::default()).unwrap();
         let peak = peak_dtheta(&p, &g, 1000.0, 1e-4, 0.02, 5.0 * p.j_l / p.d_l);
         assert!(
@@ -178,7 +167,7 @@ mod tests {
 
     #[test]
     fn bad_arguments_name_themselves() {
-        let p = table1();
+        let p = PlantParams::table1();
         let e = design(&p, -0.02, 6e-3, RuleSettings::default()).unwrap_err();
         assert!(e.to_string().contains("--max-force"), "{e}");
         let e = design(&p, 0.02, 0.0, RuleSettings::default()).unwrap_err();
