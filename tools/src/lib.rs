@@ -6,9 +6,10 @@
 //! [`summary`] the text summary of a run, [`control_cli`] the client side of
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
 //! processes, [`recording`] writes, reads and replays MCAP recordings, and [`paper`] holds the
-//! paper's metrics and figures. This crate may depend on `backdrive-core` (runtime, config,
-//! transport) and `backdrive-plant-sim` (trace format, experiment reading); nothing depends
-//! on it.
+//! paper's metrics and figures, [`design`] the gain design of Section III (linear loop models,
+//! limits, margins, root loci). This crate may depend on `backdrive-core` (runtime, config,
+//! transport), `backdrive-plant-sim` (trace format, experiment reading) and nalgebra (the
+//! design's linear algebra); nothing depends on it.
 
 #![warn(missing_docs)]
 
