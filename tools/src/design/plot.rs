@@ -3,8 +3,8 @@
 //! as crosses and the stability limit's as rings.
 
 use super::locus::LocusPoint;
-use crate::paper::plots::init_fonts;
-use anyhow::anyhow;
+use crate::paper::plots::{init_fonts, render_png};
+use anyhow::{Context, anyhow};
 use nalgebra::Complex;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -125,21 +125,21 @@ where
     Ok(())
 }
 
-/// Writes `<stem>.png` and `<stem>.svg`.
+/// Writes `<stem>.svg` and `<stem>.png`, the PNG rendered from the SVG (as the paper's
+/// figures are).
 pub fn locus_figure(stem: &Path, title: &str, panels: &[LocusPanel]) -> anyhow::Result<()> {
     init_fonts()?;
     let size = (620 * panels.len() as u32, 640);
-    let png = stem.with_extension("png");
+    let mut svg = String::new();
     draw(
-        BitMapBackend::new(&png, size).into_drawing_area(),
+        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
         title,
         panels,
     )?;
-    let svg = stem.with_extension("svg");
-    draw(
-        SVGBackend::new(&svg, size).into_drawing_area(),
-        title,
-        panels,
-    )?;
-    Ok(())
+    let svg_path = stem.with_extension("svg");
+    std::fs::write(&svg_path, &svg)
+        .with_context(|| format!("cannot write {}", svg_path.display()))?;
+    let png_path = stem.with_extension("png");
+    let png = render_png(&svg).with_context(|| format!("rendering {}", png_path.display()))?;
+    std::fs::write(&png_path, png).with_context(|| format!("cannot write {}", png_path.display()))
 }
