@@ -160,6 +160,9 @@ pub enum Cmd {
     /// Identify the backlash: reverse the motor's velocity repeatedly through the real loop
     /// and read the width 2ε off the two encoders at each reversal (the paper's Fig. 6).
     BacklashId(BacklashIdArgs),
+    /// Propose K' and K_d for the proposed method from the largest force and the backlash;
+    /// the linearised loop's stability limits, margins and root loci.
+    Design(crate::cmd::design::DesignArgs),
     /// (internal) One busy process of `backdrive bench`'s CPU hog.
     #[command(hide = true)]
     BenchHog,

@@ -6,15 +6,17 @@
 //! [`summary`] the text summary of a run, [`control_cli`] the client side of
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
 //! processes, [`recording`] writes, reads and replays MCAP recordings, and [`paper`] holds the
-//! paper's metrics and figures. This crate may depend on `backdrive-core` (runtime, config,
-//! transport) and `backdrive-plant-sim` (trace format, experiment reading); nothing depends
-//! on it.
+//! paper's metrics and figures, [`design`] the gain design of Section III (linear loop models,
+//! limits, margins, root loci). This crate may depend on `backdrive-core` (runtime, config,
+//! transport), `backdrive-plant-sim` (trace format, experiment reading) and nalgebra (the
+//! design's linear algebra); nothing depends on it.
 
 #![warn(missing_docs)]
 
 pub mod cli;
 pub mod cmd;
 pub mod control_cli;
+pub mod design;
 pub mod exit;
 pub mod experiment;
 pub mod ident;
@@ -99,6 +101,7 @@ pub fn main(cli: Cli) -> i32 {
         } => cmd::bench::run(quick, &out, scenario.as_deref()).map(|_| 0),
         Cmd::Freqresp(a) => cmd::freqresp::run(a),
         Cmd::BacklashId(a) => cmd::backlash_id::run(&a),
+        Cmd::Design(a) => cmd::design::run(a),
         Cmd::BenchHog => cmd::bench::hog(),
         Cmd::Completions { shell } => {
             clap_complete::generate(
@@ -152,6 +155,7 @@ fn wants_json(c: &Cmd) -> bool {
         Cmd::Run(a) => a.json,
         Cmd::BacklashId(a) => a.json,
         Cmd::Freqresp(a) => a.json,
+        Cmd::Design(a) => a.json,
         Cmd::Info { json, .. }
         | Cmd::Replay { json, .. }
         | Cmd::Status { json, .. }

@@ -4,6 +4,7 @@
 pub mod backlash_id;
 pub mod bench;
 pub mod compare;
+pub mod design;
 pub mod export;
 pub mod freqresp;
 pub mod info;
