@@ -33,6 +33,10 @@ struct SchedulerArgs {
     /// Plug-in directories (default: the config's, $BACKDRIVE_PLUGIN_PATH, this executable's).
     #[arg(long = "plugin-dir")]
     plugin_dirs: Vec<PathBuf>,
+    /// Replace a scheduler that died: join the running driver, whose cycle 0 is this run
+    /// cycle (the launcher passes it when it restarts a scheduler).
+    #[arg(long = "resume-offset")]
+    resume_offset: Option<u64>,
 }
 
 /// Runs the scheduler process.
@@ -43,8 +47,12 @@ fn scheduler_main(a: SchedulerArgs) -> anyhow::Result<()> {
     } else {
         a.plugin_dirs.clone()
     };
+    let resume = a
+        .resume_offset
+        .map(|offset| backdrive_core::scheduler::Resume { offset });
     let summary =
-        backdrive_core::scheduler::run_scheduler(&exp, &a.instance, &dirs).context("scheduler")?;
+        backdrive_core::scheduler::run_scheduler_resumed(&exp, &a.instance, &dirs, resume)
+            .context("scheduler")?;
     backdrive_core::clock::mark("scheduler done");
     backdrive_core::stats::write_summary(&summary, a.summary.as_deref())?;
     Ok(())

@@ -17,7 +17,12 @@ pub struct WatchdogConfig {
     pub sample_periods: u32,
     /// The launcher restarts a driver (plant simulator) that died or stalled.
     pub restart_driver: bool,
-    /// Restarts allowed per run; the next death ends the run.
+    /// The launcher restarts a scheduler that died or stalled (a stalled one is SIGKILLed
+    /// first); the new one continues the run's cycle numbering with the controller that was
+    /// active, primed from the driver's new samples.
+    pub restart_scheduler: bool,
+    /// Restarts allowed per run and per process (driver and scheduler each); the next death
+    /// of that process ends the run.
     pub restart_limit: u32,
     /// A process stopped (SIGSTOP, traced) this long is declared stalled by the launcher [s].
     pub stall_s: f64,
@@ -32,6 +37,7 @@ impl Default for WatchdogConfig {
             command_periods: DEFAULT_COMMAND_PERIODS,
             sample_periods: 2,
             restart_driver: true,
+            restart_scheduler: true,
             restart_limit: 3,
             stall_s: 0.5,
         }

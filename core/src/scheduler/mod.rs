@@ -35,6 +35,7 @@ pub mod fault;
 pub mod handoff;
 mod liveness;
 mod outcomes;
+mod pace;
 mod plan;
 mod rt_loop;
 
@@ -102,11 +103,31 @@ pub enum SchedulerError {
     },
 }
 
+/// How a scheduler started to replace one that died joins the running bench.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Resume {
+    /// Scheduler cycle of the running driver's cycle 0 (0 unless that driver is itself a
+    /// restarted one), so the run's cycle numbering continues.
+    pub offset: u64,
+}
+
 /// Runs the loop of instance `instance` for the configured number of cycles.
 pub fn run_scheduler(
     exp: &Experiment,
     instance: &str,
     plugin_dirs: &[PathBuf],
+) -> Result<SchedulerSummary, SchedulerError> {
+    run_scheduler_resumed(exp, instance, plugin_dirs, None)
+}
+
+/// [`run_scheduler`], or with `resume` a scheduler that replaces a dead one: it serves the
+/// running driver from its next sample to the end of the run, its controller started from
+/// that sample (history and `start`, as after a driver restart) rather than from rest.
+pub fn run_scheduler_resumed(
+    exp: &Experiment,
+    instance: &str,
+    plugin_dirs: &[PathBuf],
+    resume: Option<Resume>,
 ) -> Result<SchedulerSummary, SchedulerError> {
     // Before any other port (the control thread's too): a second scheduler on this instance
     // is refused here and never touches the running bench.
@@ -137,7 +158,8 @@ pub fn run_scheduler(
     };
     let control = spawn_control(control, exp)?;
     crate::clock::mark("control thread ready");
-    let summary = rt_loop::rt_loop(exp, instance, ctrl, fallback, &handoff, &live, &file);
+    let controllers = (ctrl, fallback);
+    let summary = rt_loop::rt_loop(exp, instance, controllers, &handoff, &live, &file, resume);
     live.finished.store(true, Ordering::Release);
     let report = control
         .join()

@@ -8,30 +8,25 @@
 //! Real-time path: from the first sample to the end, no allocation, no locks, no logging, no
 //! syscalls but the transport and the clock (the binary counts allocations, `rt_allocations`).
 
+use super::Resume;
 use super::SchedulerError;
 use super::cycle::{CycleLogic, CycleOutcome};
 use super::handoff::{Handoff, LiveStatus};
 use super::liveness::DriverWatch;
+use super::pace::Pace;
 use crate::clock;
 use crate::config::{Experiment, Mode, RtRole};
 use crate::loader::ControllerInstance;
 use crate::sample::{
-    ActuatorCommand, COMMAND_LAST, LoopStats, RecorderProgress, SENSOR_LAST, STATS_CHANGE,
-    STATS_FAULT, STATS_MISSED, SensorSample,
+    ActuatorCommand, COMMAND_LAST, LoopStats, SENSOR_LAST, STATS_CHANGE, STATS_FAULT, STATS_MISSED,
+    SensorSample,
 };
 use crate::stats::{Histogram, SchedulerSummary};
-use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, node, pubsub, subscriber};
-use iceoryx2::port::subscriber::Subscriber;
+use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, node};
 use iceoryx2::sample::Sample;
-use iceoryx2::service::port_factory::PortFactory as _;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
-
-/// Lockstep waits for a recorder that falls this far behind, so the recording stays complete
-/// at any speed (well inside the subscriber queue depth).
-const PACE_LAG: u64 = (crate::transport::SUBSCRIBER_BUFFER / 4) as u64;
 
 /// Time grid, lateness and compute-time statistics of the loop.
 struct Timing {
@@ -135,63 +130,6 @@ impl Timing {
     }
 }
 
-/// Lockstep pacing on a recorder's progress.
-struct Pace {
-    svc: PortFactory<Ipc, RecorderProgress, ()>,
-    progress: Subscriber<Ipc, RecorderProgress, ()>,
-    recorded: Option<u64>,
-    alive: bool,
-}
-
-impl Pace {
-    fn open(node: &iceoryx2::node::Node<Ipc>, names: &Names) -> Result<Self, SchedulerError> {
-        let name = names.service("recorder_progress");
-        Ok(Self {
-            svc: pubsub::<RecorderProgress>(node, &name)?,
-            progress: subscriber::<RecorderProgress>(node, &name)?,
-            recorded: None,
-            alive: true,
-        })
-    }
-
-    /// Before the cycle after `last`: in lockstep, waits while the recorder lags too far.
-    /// Without a recorder (no publisher on its progress service: one relaxed load of a
-    /// counter in shared memory) nothing is polled.
-    #[inline]
-    fn wait(&mut self, mode: Mode, last: Option<u64>, summary: &mut SchedulerSummary) {
-        if self.recorded.is_none() && self.svc.dynamic_config().number_of_publishers() == 0 {
-            return;
-        }
-        while let Ok(Some(p)) = self.progress.receive() {
-            self.recorded = Some(p.cycles_recorded);
-        }
-        let (Mode::Lockstep, Some(mut r), true, Some(l)) = (mode, self.recorded, self.alive, last)
-        else {
-            return;
-        };
-        if l < r + PACE_LAG {
-            return;
-        }
-        // A recorder that stops progressing for 2 s is taken as dead and the loop goes on
-        // without it. Lockstep only: sleeping here is the one wait outside the transport, and
-        // real-time mode never reaches it.
-        let since = clock::now_ns();
-        while l + 1 > r + PACE_LAG {
-            std::thread::sleep(Duration::from_micros(50));
-            while let Ok(Some(p)) = self.progress.receive() {
-                r = p.cycles_recorded;
-            }
-            if clock::now_ns() - since > 2_000_000_000 {
-                self.alive = false;
-                summary.recorder_lost = true;
-                break;
-            }
-        }
-        self.recorded = Some(r);
-        summary.recorder_waits += 1;
-    }
-}
-
 /// The loop's ports, state and statistics.
 struct Loop<'a> {
     exp: &'a Experiment,
@@ -205,18 +143,21 @@ struct Loop<'a> {
     watch: DriverWatch,
     // Lockstep: the driver's iceoryx2 node ids, to tell its death from a replacement.
     driver_ids: Vec<u128>,
+    /// This scheduler replaces one that died: its first sample is mid-run.
+    resumed: bool,
     summary: SchedulerSummary,
 }
 
-/// Runs the loop of `instance` until the last cycle, a signal, or a lost driver.
+/// Runs the loop of `instance` until the last cycle, a signal, or a lost driver; a `resume`d
+/// loop joins a running driver (see [`Resume`]).
 pub(super) fn rt_loop(
     exp: &Experiment,
     instance: &str,
-    ctrl: ControllerInstance,
-    fallback: Option<ControllerInstance>,
+    (ctrl, fallback): (ControllerInstance, Option<ControllerInstance>),
     handoff: &Handoff,
     live: &LiveStatus,
     file: &Path,
+    resume: Option<Resume>,
 ) -> Result<SchedulerSummary, SchedulerError> {
     let names = Names::new(instance);
     let node = node(&format!("backdrive-scheduler-{instance}"))?;
@@ -230,6 +171,7 @@ pub(super) fn rt_loop(
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
         watch: DriverWatch::new(exp),
         driver_ids: Vec::new(),
+        resumed: resume.is_some(),
         summary: SchedulerSummary {
             rate_hz: exp.rate_hz,
             mode: format!("{:?}", exp.mode),
@@ -238,6 +180,11 @@ pub(super) fn rt_loop(
             ..Default::default()
         },
     };
+    if let Some(r) = resume {
+        // The running driver's cycle 0 is this scheduler cycle: continue the run's numbering.
+        lp.watch.offset = r.offset;
+        lp.timing.epoch = r.offset;
+    }
     crate::clock::mark("loop ports open");
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
         .with_policy(super::fault::FaultPolicy::of(&exp.faults));
@@ -302,8 +249,13 @@ impl Loop<'_> {
                 mapped = m;
                 s = &mapped;
             }
-            if restarted {
+            // A restarted driver, or the first sample of a restarted scheduler: the
+            // controller starts from the plant's state now (history, `start`), so nothing is
+            // differentiated across the jump.
+            if restarted || (self.resumed && last_cycle.is_none()) {
                 logic.resume(s);
+            }
+            if restarted {
                 self.timing.epoch = self.watch.offset;
                 self.timing.clocked = false;
             }
