@@ -7,8 +7,10 @@
 
 mod monitor;
 mod process;
+mod restart;
 mod results;
 mod run_dir;
+mod schedulers;
 mod supervise;
 
 use anyhow::{Context, anyhow, bail};
@@ -16,6 +18,7 @@ use backdrive_core::config::Experiment;
 use backdrive_core::transport::{Role, WakeShare};
 use process::Proc;
 pub use results::{RecordingResult, RunResult};
+pub use schedulers::SchedulerPart;
 use results::{read_driver_incidents, read_results};
 pub use run_dir::PREFIX as RUN_DIR_PREFIX;
 use std::io::{BufRead, BufReader};
@@ -150,8 +153,14 @@ pub fn launch(
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
         Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
     ];
-    let mut respawn = |attempt: u32, duration_s: f64| {
-        respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
+    let mut respawn = |attempt: u32, what: supervise::Restart| match what {
+        supervise::Restart::Driver { duration_s } => {
+            respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
+        }
+        supervise::Restart::Scheduler { offset, active } => {
+            let rest = restart::scheduler_experiment(exp, active.as_ref());
+            respawn_scheduler(&rest, instance, opts, (dir, &wake), attempt, offset)
+        }
     };
     let restartable = matches!(opts.driver, Driver::PlantSim | Driver::PassThrough);
     let bench = supervise::Bench::new(
@@ -160,7 +169,7 @@ pub fn launch(
         recorder.as_mut(),
         &monitor,
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
-        driver_json.clone(),
+        (driver_json.clone(), sched_json.clone()),
     );
     let (mut procs, sup) = bench.run(stop);
     if let Some((0, _)) = sup.failure {
@@ -186,7 +195,8 @@ pub fn launch(
         )
     });
     // A child stopped by our SIGTERM before it was running failed because we stopped it.
-    if sup.interrupted && (sup.failure.is_some() || !sched_json.is_file()) {
+    let last_sched = sup.schedulers.last().map(|r| r.summary.clone());
+    if sup.interrupted && (sup.failure.is_some() || !last_sched.is_some_and(|f| f.is_file())) {
         return Err(Interrupted("the bench was starting").into());
     }
     if let Some((i, why)) = &sup.failure {
@@ -195,18 +205,42 @@ pub fn launch(
     for p in procs.iter_mut() {
         p.message();
     }
-    let (scheduler, plant, driver_report, incidents) = read_results(&sched_json, opts, &sup)?;
+    let ((scheduler, scheduler_processes), plant, driver_report, incidents) =
+        read_results(opts, &sup)?;
     Ok(RunResult {
         instance: instance.to_string(),
         driver: opts.driver.name(),
         scheduler,
+        scheduler_processes,
         plant,
         driver_report,
         wall_s: started.elapsed().as_secs_f64(),
         recording,
         incidents,
         driver_restarts: sup.driver_summaries.len() as u32 - 1,
+        scheduler_restarts: sup.schedulers.len() as u32 - 1,
     })
+}
+
+/// Starts replacement scheduler number `attempt` with experiment `rest` (see
+/// [`restart::scheduler_experiment`]), joining the running driver whose cycle 0 is run cycle
+/// `offset`; returns it and its summary file.
+fn respawn_scheduler(
+    rest: &Experiment,
+    instance: &str,
+    opts: &LaunchOptions,
+    (dir, wake): (&Path, &WakeShare),
+    attempt: u32,
+    offset: u64,
+) -> anyhow::Result<(Proc, PathBuf)> {
+    let cfg = dir.join(format!("experiment-scheduler-{attempt}.json"));
+    std::fs::write(&cfg, rest.to_json()?)
+        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let summary = dir.join(format!("scheduler-{attempt}.json"));
+    let mut cmd = scheduler_command(&cfg, instance, &summary, opts)?;
+    cmd.arg("--resume-offset").arg(offset.to_string());
+    wake.share_with(&mut cmd);
+    Ok((Proc::spawn("scheduler", cmd, opts.forward_stderr)?, summary))
 }
 
 /// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it

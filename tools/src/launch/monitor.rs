@@ -4,18 +4,38 @@
 //! itself publishes nothing for it (no `loop_stats` subscription, none on `sensor`), so an
 //! unrecorded run sends no statistics at all. Used to report the last cycle each side was
 //! seen at when one dies, and to give a restarted driver the rest of the run.
+//!
+//! The same thread asks the scheduler's control thread for its `status` every
+//! [`STATUS_EVERY`] (off the loop: the control thread answers), so a restarted scheduler
+//! loads the controller that was active when the previous one died, switches included.
 
+use backdrive_core::control::{ActiveStatus, Answer, ControlClient, Request};
 use backdrive_core::transport::{Names, PROGRESS_PERIOD, Progress, node, subscriber};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::Duration;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 /// `u64::MAX`: nothing seen yet.
 const NONE: u64 = u64::MAX;
 
+/// How often the active controller is asked for (a status request costs the control thread
+/// tens of µs; the loop nothing).
+pub(super) const STATUS_EVERY: Duration = Duration::from_millis(100);
+
+/// The active controller as of scheduler cycle `cycle` (status answers are taken after the
+/// cycle they report, so every change up to it is in `active`).
+#[derive(Debug, Clone)]
+pub(super) struct ActiveAt {
+    pub(super) cycle: u64,
+    pub(super) active: ActiveStatus,
+}
+
 struct Shared {
     scheduler: AtomicU64,
+    /// Cycles done by the current scheduler process (its own count).
+    scheduler_cycles: AtomicU64,
     driver: AtomicU64,
+    active: Mutex<Option<ActiveAt>>,
     stop: AtomicBool,
 }
 
@@ -30,7 +50,9 @@ impl Monitor {
     pub(super) fn start(instance: &str) -> Self {
         let shared = Arc::new(Shared {
             scheduler: AtomicU64::new(NONE),
+            scheduler_cycles: AtomicU64::new(0),
             driver: AtomicU64::new(NONE),
+            active: Mutex::new(None),
             stop: AtomicBool::new(false),
         });
         let s = Arc::clone(&shared);
@@ -65,6 +87,25 @@ impl Monitor {
         last
     }
 
+    /// Cycles the current scheduler process did, as last seen (its own count, from 0).
+    pub(super) fn scheduler_cycles(&self) -> u64 {
+        self.shared.scheduler_cycles.load(Ordering::Relaxed)
+    }
+
+    /// A new scheduler process is starting: its count begins again.
+    pub(super) fn scheduler_replaced(&self) {
+        self.shared.scheduler_cycles.store(0, Ordering::Relaxed);
+    }
+
+    /// The active controller at the last status answer, if one came.
+    pub(super) fn active(&self) -> Option<ActiveAt> {
+        self.shared
+            .active
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+    }
+
     /// The last sample (the driver's own numbering) the scheduler got from the driver, if any.
     pub(super) fn driver_cycle(&self) -> Option<u64> {
         some(self.shared.driver.load(Ordering::Relaxed))
@@ -83,13 +124,41 @@ fn watch(instance: &str, s: &Shared) {
     let Ok(progress) = subscriber::<Progress>(&node, &names.service("progress")) else {
         return;
     };
+    let mut client: Option<ControlClient> = None;
+    let mut asked = Instant::now();
     while !s.stop.load(Ordering::Relaxed) {
         while let Ok(Some(m)) = progress.receive() {
             s.scheduler.store(m.cycle, Ordering::Relaxed);
+            s.scheduler_cycles.store(m.cycles, Ordering::Relaxed);
             s.driver.store(m.driver_cycle, Ordering::Relaxed);
+        }
+        if asked.elapsed() >= STATUS_EVERY {
+            asked = Instant::now();
+            ask_status(instance, &mut client, s);
         }
         // Slower than the sampling: the launcher's thread should cost the bench nothing.
         std::thread::sleep(PROGRESS_PERIOD * 3);
+    }
+}
+
+/// One status request; a client that gets no answer (its scheduler died) is dropped and the
+/// next round connects again, to whichever scheduler serves the instance then.
+fn ask_status(instance: &str, client: &mut Option<ControlClient>, s: &Shared) {
+    if client.is_none() {
+        *client = ControlClient::connect(instance).ok();
+    }
+    let Some(c) = client.as_ref() else {
+        return;
+    };
+    match c.call(&Request::Status, Duration::from_millis(50)) {
+        Ok(Answer::Status(st)) => {
+            let at = ActiveAt {
+                cycle: st.cycle,
+                active: st.active,
+            };
+            *s.active.lock().unwrap_or_else(|e| e.into_inner()) = Some(at);
+        }
+        _ => *client = None,
     }
 }
 

@@ -3,6 +3,7 @@
 
 use super::Driver;
 use super::LaunchOptions;
+use super::schedulers::{SchedulerPart, merge_schedulers};
 use super::supervise;
 use anyhow::Context;
 use backdrive_core::driver::DriverReport;
@@ -18,8 +19,10 @@ pub struct RunResult {
     pub instance: String,
     /// Which driver ran ([`Driver::name`]).
     pub driver: &'static str,
-    /// Scheduler's summary.
+    /// Scheduler's summary, over every scheduler process of the run (see `schedulers`).
     pub scheduler: SchedulerSummary,
+    /// Each scheduler process, in order (one unless the launcher replaced a dead one).
+    pub scheduler_processes: Vec<SchedulerPart>,
     /// Plant simulator's summary; only when the simulator drove the bench (no other driver
     /// has plant metrics, and none are made up).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -35,6 +38,8 @@ pub struct RunResult {
     pub incidents: Vec<Incident>,
     /// Times the driver was restarted.
     pub driver_restarts: u32,
+    /// Times the scheduler was restarted.
+    pub scheduler_restarts: u32,
 }
 
 impl RunResult {
@@ -68,21 +73,21 @@ pub struct RecordingResult {
     pub problem: Option<String>,
 }
 
-/// The children's summaries of a run that ended normally (the scheduler's, the plant's or
-/// the driver's report), and every process's incidents merged by cycle.
+/// The children's summaries of a run that ended normally (the schedulers' merged, with the
+/// list of scheduler processes; the plant's or the driver's report), and every process's
+/// incidents merged by cycle.
 pub(super) type Results = (
-    SchedulerSummary,
+    (SchedulerSummary, Vec<SchedulerPart>),
     Option<PlantSummary>,
     Option<DriverReport>,
     Vec<Incident>,
 );
 
 pub(super) fn read_results(
-    sched_json: &Path,
     opts: &LaunchOptions,
     sup: &supervise::Supervised,
 ) -> anyhow::Result<Results> {
-    let scheduler: SchedulerSummary = read_json(sched_json)?;
+    let (scheduler, parts) = merge_schedulers(&sup.schedulers)?;
     let files = &sup.driver_summaries;
     let (plant, report) = match opts.driver {
         Driver::PlantSim => (Some(read_last_driver(files)?), None),
@@ -98,7 +103,7 @@ pub(super) fn read_results(
         scheduler.incidents.clone(),
         driver_incidents,
     ]);
-    Ok((scheduler, plant, report, incidents))
+    Ok(((scheduler, parts), plant, report, incidents))
 }
 
 /// The summary of the last driver that ran (a plant summary or a driver report).

@@ -2,13 +2,16 @@
 //! recorder are detected, reported as incidents with the process's name, the signal by name
 //! (or the exit status) and the last cycle each side saw, and handled by the restart policy
 //! (`watchdog:` in the experiment): a dead or stalled driver is restarted for the rest of the
-//! run up to `restart_limit` times, anything else ends the run.
+//! run, and a dead or stalled scheduler is replaced by one that joins the running driver,
+//! each up to `restart_limit` times; anything else ends the run.
 //!
 //! Nothing here waits without a bound: a stopped child (SIGSTOP) is found from `/proc` within
 //! `watchdog.stall_s` and ended with SIGTERM + SIGCONT (so it still writes its summary), and
-//! SIGKILL only after a grace period; a signal the launcher sent itself is never blamed.
+//! SIGKILL only after a grace period; a stalled scheduler that will be replaced is SIGKILLed at
+//! once (continued, it would publish commands from a state seconds old next to its
+//! replacement). A signal the launcher sent itself is never blamed.
 
-use super::monitor::Monitor;
+use super::monitor::{ActiveAt, Monitor};
 use super::process::Proc;
 use backdrive_core::config::Experiment;
 use backdrive_core::incident::{Incident, IncidentKind};
@@ -29,8 +32,39 @@ const GRACE: Duration = Duration::from_secs(3);
 /// After SIGINT/SIGTERM to the launcher, children are killed after this long at most.
 const INTERRUPT_CAP: Duration = Duration::from_secs(10);
 
-/// Starts a replacement driver: `(attempt, duration_s)` → the process and its summary file.
-pub(super) type Respawn<'a> = dyn FnMut(u32, f64) -> anyhow::Result<(Proc, PathBuf)> + 'a;
+/// What a replacement process must do.
+#[derive(Debug, Clone)]
+pub(super) enum Restart {
+    /// A driver for the last `duration_s` of the run.
+    Driver {
+        /// Seconds left.
+        duration_s: f64,
+    },
+    /// A scheduler joining the running driver (whose cycle 0 is run cycle `offset`), with the
+    /// controller active at the last status answer, if one came.
+    Scheduler {
+        /// Run cycle of the running driver's cycle 0.
+        offset: u64,
+        /// The active controller, and as of which cycle.
+        active: Option<ActiveAt>,
+    },
+}
+
+/// Starts a replacement: `(attempt, what)` → the process and its summary file.
+pub(super) type Respawn<'a> = dyn FnMut(u32, Restart) -> anyhow::Result<(Proc, PathBuf)> + 'a;
+
+/// One scheduler process of the run.
+#[derive(Debug, Clone)]
+pub(super) struct SchedulerRun {
+    /// Its summary file (absent when it was killed).
+    pub(super) summary: PathBuf,
+    /// Cycles it did as last seen on `progress` (its summary, when written, is exact).
+    pub(super) cycles_seen: u64,
+    /// Last run cycle seen from it.
+    pub(super) last_cycle: Option<u64>,
+    /// How it ended, if it failed (`killed by SIGKILL`, ...).
+    pub(super) ended: Option<String>,
+}
 
 /// How supervision ended.
 pub(super) struct Supervised {
@@ -43,6 +77,8 @@ pub(super) struct Supervised {
     /// Summary files of every driver that ran (the first, then each restart), each with the
     /// scheduler cycle its cycle 0 corresponds to.
     pub(super) driver_summaries: Vec<(PathBuf, u64)>,
+    /// Every scheduler process that ran (the first, then each restart).
+    pub(super) schedulers: Vec<SchedulerRun>,
     /// Why the recorder ended early, if it did.
     pub(super) recorder_problem: Option<String>,
 }
@@ -115,7 +151,7 @@ impl<'a> Bench<'a> {
         recorder: Option<&'a mut Proc>,
         monitor: &'a Monitor,
         respawn: Option<&'a mut Respawn<'a>>,
-        first_summary: PathBuf,
+        (first_driver, first_scheduler): (PathBuf, PathBuf),
     ) -> Self {
         Self {
             exp,
@@ -129,7 +165,13 @@ impl<'a> Bench<'a> {
                 failure: None,
                 interrupted: false,
                 incidents: Vec::new(),
-                driver_summaries: vec![(first_summary, 0)],
+                driver_summaries: vec![(first_driver, 0)],
+                schedulers: vec![SchedulerRun {
+                    summary: first_scheduler,
+                    cycles_seen: 0,
+                    last_cycle: None,
+                    ended: None,
+                }],
                 recorder_problem: None,
             },
         }
@@ -208,7 +250,11 @@ impl<'a> Bench<'a> {
                 }
                 None => continue,
             };
-            if i == 1 && self.try_restart() {
+            let restarted = match i {
+                0 => self.try_restart_scheduler(),
+                _ => self.try_restart(),
+            };
+            if restarted {
                 continue;
             }
             self.out.failure = Some((i, text));
@@ -238,7 +284,13 @@ impl<'a> Bench<'a> {
                     self.last_cycles()
                 );
                 self.incident(IncidentKind::ProcessStalled, detail.clone());
-                self.procs[i].stop(GRACE);
+                if i == 0 && self.may_restart_scheduler() {
+                    let p = &mut self.procs[0];
+                    let _ = p.child.kill();
+                    p.status = p.child.wait().ok();
+                } else {
+                    self.procs[i].stop(GRACE);
+                }
                 self.procs[i].ended_by_launcher = Some("stalled");
                 self.stalled[i] = None;
                 Some(detail)
@@ -266,7 +318,10 @@ impl<'a> Bench<'a> {
         // The new driver runs exactly the cycles left, so both sides end together.
         let done = self.monitor.settled_scheduler_cycle().map_or(0, |c| c + 1);
         let remaining = n.saturating_sub(done).max(1);
-        match respawn(attempt, remaining as f64 / self.exp.rate_hz) {
+        let what = Restart::Driver {
+            duration_s: remaining as f64 / self.exp.rate_hz,
+        };
+        match respawn(attempt, what) {
             Ok((p, summary)) => {
                 self.procs[1] = p;
                 self.out.driver_summaries.push((summary, done));
@@ -281,6 +336,73 @@ impl<'a> Bench<'a> {
                 self.incident(
                     IncidentKind::ProcessDied,
                     format!("cannot restart the driver: {e:#}"),
+                );
+                false
+            }
+        }
+    }
+
+    /// Whether the policy lets a failed scheduler be replaced now: allowed, under the limit,
+    /// the driver still running and no signal ending the run.
+    fn may_restart_scheduler(&mut self) -> bool {
+        let w = &self.exp.watchdog;
+        let attempt = self.out.schedulers.len() as u32;
+        w.restart_scheduler
+            && attempt <= w.restart_limit
+            && self.respawn.is_some()
+            && !self.out.interrupted
+            && self.procs[1].poll().is_none()
+    }
+
+    /// Replaces a failed scheduler by one that joins the running driver if the policy allows;
+    /// true if it did. The dead one's count is kept as last seen (a killed process writes no
+    /// summary).
+    fn try_restart_scheduler(&mut self) -> bool {
+        let last_cycle = self.monitor.scheduler_cycle();
+        if let Some(run) = self.out.schedulers.last_mut() {
+            run.cycles_seen = self.monitor.scheduler_cycles();
+            run.last_cycle = last_cycle;
+            run.ended = Some(describe_end(&self.procs[0]));
+        }
+        if !self.may_restart_scheduler() {
+            return false;
+        }
+        let attempt = self.out.schedulers.len() as u32;
+        let offset = self.out.driver_summaries.last().map_or(0, |d| d.1);
+        let active = self.monitor.active();
+        let what = Restart::Scheduler {
+            offset,
+            active: active.clone(),
+        };
+        let Some(respawn) = self.respawn.as_mut() else {
+            return false;
+        };
+        match respawn(attempt, what) {
+            Ok((p, summary)) => {
+                self.procs[0] = p;
+                self.monitor.scheduler_replaced();
+                self.out.schedulers.push(SchedulerRun {
+                    summary,
+                    cycles_seen: 0,
+                    last_cycle: None,
+                    ended: None,
+                });
+                let controller = active.map_or_else(
+                    || "the configured controller (no status answer yet)".to_string(),
+                    |a| format!("{} (active at cycle {})", a.active.plugin, a.cycle),
+                );
+                let detail = format!(
+                    "scheduler restarted ({attempt} of {} allowed), joining the running driver after cycle {}, with {controller}",
+                    self.exp.watchdog.restart_limit,
+                    last_cycle.map_or("none".to_string(), |c| c.to_string()),
+                );
+                self.incident(IncidentKind::ProcessRestarted, detail);
+                true
+            }
+            Err(e) => {
+                self.incident(
+                    IncidentKind::ProcessDied,
+                    format!("cannot restart the scheduler: {e:#}"),
                 );
                 false
             }
