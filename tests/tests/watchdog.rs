@@ -4,128 +4,12 @@
 //! hang. Timing is checked on the processes' own reports (cycles, periods, measured delays),
 //! never on the test's wall clock except as a generous "nothing hangs" bound.
 
-use backdrive_e2e::{Output, Reaped, backdrive, config, instance, scratch};
+mod fault_kit;
+
+use backdrive_e2e::{Output, Reaped, config, instance, scratch};
+use fault_kit::*;
 use serde_json::Value;
-use std::time::{Duration, Instant};
-
-/// Nothing may take longer than this (runs are a few seconds long).
-const HANG: Duration = Duration::from_secs(60);
-
-/// One bench at a time: real-time runs of this file share 2 cores with the rest of the suite.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The pid of `parent`'s child whose command line contains `name`, if one is running.
-fn child_pid(parent: u32, name: &str) -> Option<i32> {
-    for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        let ppid = stat
-            .rsplit_once(')')
-            .and_then(|(_, r)| r.split_whitespace().nth(1))
-            .and_then(|p| p.parse::<u32>().ok());
-        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        if ppid == Some(parent) && String::from_utf8_lossy(&cmd).contains(name) {
-            return Some(pid);
-        }
-    }
-    None
-}
-
-/// Waits until `parent` has a child `name` other than `not`, and returns its pid.
-fn wait_child(parent: u32, name: &str, not: Option<i32>) -> i32 {
-    let t = Instant::now();
-    loop {
-        if let Some(p) = child_pid(parent, name)
-            && Some(p) != not
-        {
-            return p;
-        }
-        assert!(t.elapsed() < HANG, "{name} never started");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn kill(pid: i32, sig: i32) {
-    // SAFETY: kill(2) on a process of the bench this test started.
-    unsafe { libc::kill(pid, sig) };
-}
-
-/// Starts a real-time 1 kHz run of the proposed controller for `duration` s.
-fn start(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
-    let mut args = vec!["--mode", "realtime", "--set", "rate_hz=1000"];
-    args.extend_from_slice(extra);
-    start_run(tag, duration, &args)
-}
-
-/// Starts `backdrive run proposed.ron --json` with a unique instance, `duration` and `extra`;
-/// returns it and the launcher's pid.
-fn start_run(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
-    let cfg = config("paper/proposed.ron");
-    let inst = instance(tag);
-    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
-    args.extend_from_slice(&["--duration", duration]);
-    args.extend_from_slice(extra);
-    let r = Reaped::spawn(backdrive(&args));
-    let pid = r.0.as_ref().unwrap().id();
-    (r, pid)
-}
-
-/// Waits for the run to end within [`HANG`] (the wait itself fails the test otherwise).
-fn finish(r: Reaped) -> Output {
-    let t = Instant::now();
-    let out = r.wait(HANG);
-    assert!(t.elapsed() < HANG);
-    out
-}
-
-fn json(out: &Output) -> Value {
-    serde_json::from_str(out.stdout.trim())
-        .unwrap_or_else(|e| panic!("bad JSON ({e}): {}\n{}", out.stdout, out.stderr))
-}
-
-fn incidents<'a>(v: &'a Value, kind: &str) -> Vec<&'a Value> {
-    v["result"]["incidents"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|i| i["kind"] == kind)
-        .collect()
-}
-
-/// The number after `key` in `text`, e.g. `declared 2.10 periods` → 2.10 for key `declared `.
-fn number_after(text: &str, key: &str) -> f64 {
-    let rest = &text[text
-        .find(key)
-        .unwrap_or_else(|| panic!("no `{key}` in {text}"))
-        + key.len()..];
-    let n: String = rest
-        .chars()
-        .take_while(|c| c.is_ascii_digit() || *c == '.')
-        .collect();
-    n.parse()
-        .unwrap_or_else(|_| panic!("no number after `{key}` in {text}"))
-}
-
-/// Seeded xorshift: the same kill times on every run of the test.
-fn delays(seed: u64, n: usize) -> Vec<Duration> {
-    let mut s = seed;
-    (0..n)
-        .map(|_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            Duration::from_millis(200 + s % 400)
-        })
-        .collect()
-}
+use std::time::Duration;
 
 #[test]
 fn plant_killed_at_seeded_random_times_is_lost_restarted_and_served() {
@@ -202,11 +86,17 @@ fn plant_killed_without_restart_ends_the_run_naming_it_and_the_signal() {
 }
 
 #[test]
-fn scheduler_killed_the_plant_zeroes_torque_within_its_watchdog_periods() {
+fn scheduler_killed_without_restart_the_plant_zeroes_torque_within_its_watchdog_periods() {
     let _one = serial();
     let dir = scratch("kill-sched");
     let trace = dir.join("t.csv");
-    let (run, launcher) = start("kill-sched", "30", &["--trace", trace.to_str().unwrap()]);
+    let t = trace.to_str().unwrap();
+    let no_restart = ["--set", "watchdog.restart_scheduler=false"];
+    let (run, launcher) = start(
+        "kill-sched",
+        "30",
+        &[&no_restart[..], &["--trace", t]].concat(),
+    );
     let sched = wait_child(launcher, "backdrive-scheduler", None);
     std::thread::sleep(Duration::from_millis(1200));
     kill(sched, libc::SIGKILL);
@@ -252,12 +142,14 @@ fn scheduler_killed_the_plant_zeroes_torque_within_its_watchdog_periods() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// Sends `sig` to `name` of a real-time run (with a recording) and returns the run's output.
-fn fault_one(tag: &str, name: &str, duration: &str, sig: i32) -> Output {
+/// Sends `sig` to `name` of a real-time run (with a recording and `extra` arguments) and
+/// returns the run's output.
+fn fault_one(tag: &str, name: &str, duration: &str, sig: i32, extra: &[&str]) -> Output {
     let _one = serial();
     let dir = scratch(tag);
     let rec = dir.join("r.mcap");
-    let (run, launcher) = start(tag, duration, &["--record", rec.to_str().unwrap()]);
+    let args = [&["--record", rec.to_str().unwrap()], extra].concat();
+    let (run, launcher) = start(tag, duration, &args);
     let pid = wait_child(launcher, name, None);
     wait_child(launcher, "backdrive-plant-sim", None);
     std::thread::sleep(Duration::from_millis(800));
@@ -268,7 +160,7 @@ fn fault_one(tag: &str, name: &str, duration: &str, sig: i32) -> Output {
 }
 
 fn stop_one(tag: &str, name: &str, duration: &str) -> Output {
-    fault_one(tag, name, duration, libc::SIGSTOP)
+    fault_one(tag, name, duration, libc::SIGSTOP, &[])
 }
 
 /// The stall's reported delay (the launcher's own measurement) is within 2 s.
@@ -300,8 +192,15 @@ fn stopped_plant_is_detected_restarted_and_the_run_completes() {
 }
 
 #[test]
-fn stopped_scheduler_is_detected_and_the_run_ends() {
-    let out = stop_one("stop-sched", "backdrive-scheduler", "600");
+fn stopped_scheduler_without_restart_is_detected_and_the_run_ends() {
+    let no_restart = ["--set", "watchdog.restart_scheduler=false"];
+    let out = fault_one(
+        "stop-sched",
+        "backdrive-scheduler",
+        "600",
+        libc::SIGSTOP,
+        &no_restart,
+    );
     assert_stall_reported(&out, "scheduler");
     assert_eq!(out.status.code(), Some(1), "{}", out.stderr);
     assert!(out.stderr.contains("zero torque"), "{}", out.stderr);
@@ -320,7 +219,7 @@ fn stopped_recorder_is_detected_and_the_recording_finalised() {
 
 #[test]
 fn killed_recorder_is_reported_by_signal_and_the_bench_completes() {
-    let out = fault_one("kill-rec", "backdrive-recorder", "4", libc::SIGKILL);
+    let out = fault_one("kill-rec", "backdrive-recorder", "4", libc::SIGKILL, &[]);
     assert_eq!(out.status.code(), Some(3), "{}", out.stderr);
     assert!(
         out.stderr.contains("recorder died (killed by SIGKILL)"),

@@ -358,7 +358,8 @@ impl<'a> Bench<'a> {
     /// true if it did. The dead one's count is kept as last seen (a killed process writes no
     /// summary).
     fn try_restart_scheduler(&mut self) -> bool {
-        let last_cycle = self.monitor.scheduler_cycle();
+        // Its last progress messages may still be in the monitor's queue.
+        let last_cycle = self.monitor.settled_scheduler_cycle();
         if let Some(run) = self.out.schedulers.last_mut() {
             run.cycles_seen = self.monitor.scheduler_cycles();
             run.last_cycle = last_cycle;

@@ -1,0 +1,127 @@
+//! Helpers of the fault-injection tests (`watchdog.rs`, `restart.rs`): real-time benches
+//! started through `backdrive run`, their children found by name and signalled, their JSON
+//! summaries and incidents read. Each test file uses a part of them.
+#![allow(dead_code)]
+
+use backdrive_e2e::{Output, Reaped, backdrive, config, instance};
+use serde_json::Value;
+use std::time::{Duration, Instant};
+
+/// Nothing may take longer than this (runs are a few seconds long).
+pub const HANG: Duration = Duration::from_secs(60);
+
+/// One bench at a time: real-time runs of this file share 2 cores with the rest of the suite.
+pub static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The pid of `parent`'s child whose command line contains `name`, if one is running.
+pub fn child_pid(parent: u32, name: &str) -> Option<i32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, r)| r.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        if ppid == Some(parent) && String::from_utf8_lossy(&cmd).contains(name) {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// Waits until `parent` has a child `name` other than `not`, and returns its pid.
+pub fn wait_child(parent: u32, name: &str, not: Option<i32>) -> i32 {
+    let t = Instant::now();
+    loop {
+        if let Some(p) = child_pid(parent, name)
+            && Some(p) != not
+        {
+            return p;
+        }
+        assert!(t.elapsed() < HANG, "{name} never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub fn kill(pid: i32, sig: i32) {
+    // SAFETY: kill(2) on a process of the bench this test started.
+    unsafe { libc::kill(pid, sig) };
+}
+
+/// Starts a real-time 1 kHz run of the proposed controller for `duration` s.
+pub fn start(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
+    let mut args = vec!["--mode", "realtime", "--set", "rate_hz=1000"];
+    args.extend_from_slice(extra);
+    start_run(tag, duration, &args)
+}
+
+/// Starts `backdrive run proposed.ron --json` with a unique instance, `duration` and `extra`;
+/// returns it and the launcher's pid.
+pub fn start_run(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
+    let cfg = config("paper/proposed.ron");
+    let inst = instance(tag);
+    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
+    args.extend_from_slice(&["--duration", duration]);
+    args.extend_from_slice(extra);
+    let r = Reaped::spawn(backdrive(&args));
+    let pid = r.0.as_ref().unwrap().id();
+    (r, pid)
+}
+
+/// Waits for the run to end within [`HANG`] (the wait itself fails the test otherwise).
+pub fn finish(r: Reaped) -> Output {
+    let t = Instant::now();
+    let out = r.wait(HANG);
+    assert!(t.elapsed() < HANG);
+    out
+}
+
+pub fn json(out: &Output) -> Value {
+    serde_json::from_str(out.stdout.trim())
+        .unwrap_or_else(|e| panic!("bad JSON ({e}): {}\n{}", out.stdout, out.stderr))
+}
+
+pub fn incidents<'a>(v: &'a Value, kind: &str) -> Vec<&'a Value> {
+    v["result"]["incidents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| i["kind"] == kind)
+        .collect()
+}
+
+/// The number after `key` in `text`, e.g. `declared 2.10 periods` → 2.10 for key `declared `.
+pub fn number_after(text: &str, key: &str) -> f64 {
+    let rest = &text[text
+        .find(key)
+        .unwrap_or_else(|| panic!("no `{key}` in {text}"))
+        + key.len()..];
+    let n: String = rest
+        .chars()
+        .take_while(|c| c.is_ascii_digit() || *c == '.')
+        .collect();
+    n.parse()
+        .unwrap_or_else(|_| panic!("no number after `{key}` in {text}"))
+}
+
+/// Seeded xorshift: the same kill times on every run of the test.
+pub fn delays(seed: u64, n: usize) -> Vec<Duration> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            Duration::from_millis(200 + s % 400)
+        })
+        .collect()
+}

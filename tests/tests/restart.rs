@@ -1,0 +1,227 @@
+//! Restarts with real processes: a killed or stopped scheduler is replaced by one that joins
+//! the running plant and finishes the run; a killed plant is replaced and served again. After
+//! either, the commands the plant receives (its own trace) continue from the plant's state
+//! with no kick from differentiating across the restart.
+
+mod fault_kit;
+
+use backdrive_e2e::{column, scratch};
+use fault_kit::*;
+use serde_json::Value;
+use std::path::Path;
+use std::time::Duration;
+
+/// The proposed controller's gains in configs/paper/proposed.ron (K' and K_d).
+const K_P: f64 = 31.2;
+const K_D: f64 = 0.243;
+
+/// Commands checked after a restart.
+const AFTER: usize = 5;
+
+/// Largest |τ[j+1] − τ[j]| over rows `from..to` of the trace's `torque_ref`.
+fn max_step(torque: &[f64], from: usize, to: usize) -> f64 {
+    torque[from..to]
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max)
+}
+
+fn part<'a>(v: &'a Value, i: usize) -> &'a Value {
+    &v["result"]["scheduler_processes"][i]
+}
+
+/// The plant-side story of a lost scheduler, in the plant's numbering: the cycle its
+/// watchdog zeroed the torque and the cycle fresh commands came back.
+fn zero_and_back(v: &Value) -> (usize, usize) {
+    let zero = incidents(v, "safe_torque")[0]["cycle"].as_u64().unwrap();
+    let back = incidents(v, "scheduler_back")
+        .into_iter()
+        .map(|i| i["cycle"].as_u64().unwrap())
+        .find(|c| *c > zero)
+        .expect("no scheduler_back after the safe torque");
+    (zero as usize, back as usize)
+}
+
+#[test]
+fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
+    let _one = serial();
+    let dir = scratch("rs-kill-sched");
+    let trace = dir.join("t.csv");
+    let (run, launcher) = start("rs-kill-sched", "3", &["--trace", trace.to_str().unwrap()]);
+    let sched = wait_child(launcher, "backdrive-scheduler", None);
+    wait_child(launcher, "backdrive-plant-sim", None);
+    std::thread::sleep(Duration::from_millis(1200));
+    kill(sched, libc::SIGKILL);
+    let out = finish(run);
+    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
+    let v = json(&out);
+    let died = incidents(&v, "process_died");
+    assert_eq!(died.len(), 1, "{died:?}");
+    let text = died[0]["detail"].as_str().unwrap();
+    assert!(
+        text.contains("scheduler died (killed by SIGKILL)"),
+        "{text}"
+    );
+    let restarted = incidents(&v, "process_restarted");
+    assert_eq!(restarted.len(), 1);
+    assert!(
+        restarted[0]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("pd_torsional (active at cycle"),
+        "{}",
+        restarted[0]
+    );
+    assert!(!incidents(&v, "scheduler_lost").is_empty());
+    let (zero, back) = zero_and_back(&v);
+    assert!(zero < back);
+    // Every scheduler process is in the summary: the killed one as last seen, the replacement
+    // from its own summary, and the run's total is their sum.
+    let r = &v["result"];
+    assert_eq!(r["scheduler_restarts"], 1);
+    assert_eq!(part(&v, 0)["summary_written"], false);
+    assert_eq!(part(&v, 0)["ended"], "killed by SIGKILL");
+    let (c0, c1) = (
+        part(&v, 0)["cycles"].as_u64().unwrap(),
+        part(&v, 1)["cycles"].as_u64().unwrap(),
+    );
+    assert!(c0 > 500 && c1 > 500, "{c0} {c1}");
+    assert_eq!(r["scheduler"]["cycles"].as_u64().unwrap(), c0 + c1);
+    // The replacement continued the run's numbering and ran it to its end.
+    assert_eq!(r["plant"]["cycles"], 3000);
+    assert_eq!(r["plant"]["interrupted"], false);
+    // The plant's own trace: zero torque within its watchdog periods of the last command...
+    let torque = column(&trace, "torque_ref");
+    assert_eq!(torque.len(), 3000, "the trace covers the whole run");
+    let last_live = torque[..zero].iter().rposition(|t| *t != 0.0).unwrap();
+    assert!(
+        zero - last_live <= 11,
+        "zero {zero}, last command {last_live}"
+    );
+    assert!(torque[zero..back].iter().all(|t| *t == 0.0));
+    // ...then the new scheduler's first commands: the controller's law on the plant's state
+    // now (which drifted uncontrolled, so the proportional term may step), never a kick from
+    // differentiating across the gap (its unprimed first difference would see the whole
+    // travel since cycle 0 in one period).
+    let (dtheta, wm, wl) = (
+        column(&trace, "dtheta"),
+        column(&trace, "omega_m"),
+        column(&trace, "omega_l"),
+    );
+    // Each command and each step between them stays within twice the law's terms on the true
+    // state plus the run's ordinary cycle-to-cycle step (the derivative starts from the
+    // primed history, i.e. from zero, and reaches the true relative velocity next cycle).
+    let ordinary = max_step(&torque, 1, last_live);
+    for j in back..back + AFTER {
+        let law = K_P * dtheta[j].abs() + K_D * (wl[j] - wm[j]).abs();
+        let step = (torque[j] - torque[j - 1]).abs();
+        assert!(
+            torque[j].abs().max(step) <= 2.0 * law + ordinary,
+            "cycle {j}: torque {} (step {step}) vs law bound {law} (ordinary step {ordinary})",
+            torque[j]
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn stopped_scheduler_is_killed_and_replaced_and_the_run_completes() {
+    let _one = serial();
+    let (run, launcher) = start("rs-stop-sched", "3", &[]);
+    let sched = wait_child(launcher, "backdrive-scheduler", None);
+    wait_child(launcher, "backdrive-plant-sim", None);
+    std::thread::sleep(Duration::from_millis(800));
+    kill(sched, libc::SIGSTOP);
+    let out = finish(run);
+    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
+    let v = json(&out);
+    let stalled = incidents(&v, "process_stalled");
+    assert_eq!(stalled.len(), 1, "{stalled:?}");
+    let text = stalled[0]["detail"].as_str().unwrap();
+    assert!(text.contains("scheduler stopped responding"), "{text}");
+    assert!(number_after(text, "for ") <= 2.0, "{text}");
+    assert_eq!(incidents(&v, "process_restarted").len(), 1);
+    assert_eq!(v["result"]["scheduler_restarts"], 1);
+    assert_eq!(part(&v, 0)["ended"], "ended by the launcher (stalled)");
+    zero_and_back(&v);
+    assert_eq!(v["result"]["plant"]["cycles"], 3000);
+}
+
+/// Channel message counts of a recording (`backdrive info --json`).
+fn recorded(file: &Path) -> Value {
+    let out = finish(backdrive_e2e::Reaped::spawn(backdrive_e2e::backdrive(&[
+        "info",
+        file.to_str().unwrap(),
+        "--json",
+    ])));
+    assert!(out.status.success(), "{}", out.stderr);
+    serde_json::from_str::<Value>(&out.stdout).unwrap()["channels"].clone()
+}
+
+#[test]
+fn lockstep_scheduler_killed_is_replaced_and_the_recording_keeps_every_cycle() {
+    let _one = serial();
+    let dir = scratch("rs-ls-sched");
+    let rec = dir.join("r.mcap");
+    // 10 s of lockstep take a few seconds: the kill lands mid-run.
+    let (run, launcher) = start_run("rs-ls-sched", "10", &["--record", rec.to_str().unwrap()]);
+    let sched = wait_child(launcher, "backdrive-scheduler", None);
+    wait_child(launcher, "backdrive-plant-sim", None);
+    std::thread::sleep(Duration::from_millis(500));
+    kill(sched, libc::SIGKILL);
+    let out = finish(run);
+    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
+    let v = json(&out);
+    let r = &v["result"];
+    assert_eq!(r["scheduler_restarts"], 1);
+    assert_eq!(r["recording"]["finalized"], true, "{}", r["recording"]);
+    // The plant waited for the replacement (lockstep: nothing moves meanwhile) and applied a
+    // command every cycle; the lockstep plant names the loss and the return.
+    assert_eq!(r["plant"]["cycles"], 100_000);
+    assert_eq!(incidents(&v, "scheduler_lost").len(), 1);
+    assert_eq!(incidents(&v, "scheduler_back").len(), 1);
+    let c1 = part(&v, 1)["cycles"].as_u64().unwrap();
+    assert!(c1 > 10_000 && c1 < 100_000, "{c1}");
+    // Every command the plant applied is in the recording, from both schedulers.
+    let ch = recorded(&rec);
+    assert!(ch["command"].as_u64().unwrap() >= 100_000, "{ch}");
+    assert!(ch["sensor"].as_u64().unwrap() >= 100_000, "{ch}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
+    let _one = serial();
+    let dir = scratch("rs-kill-plant");
+    let trace = dir.join("t.csv");
+    let (run, launcher) = start("rs-kill-plant", "3", &["--trace", trace.to_str().unwrap()]);
+    let plant = wait_child(launcher, "backdrive-plant-sim", None);
+    // After the disturbance the bench has travelled about 2 rad from where a restarted plant
+    // starts: a difference across the restart would see that jump in one period.
+    std::thread::sleep(Duration::from_millis(1000));
+    kill(plant, libc::SIGKILL);
+    let out = finish(run);
+    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
+    let v = json(&out);
+    assert_eq!(v["result"]["driver_restarts"], 1);
+    assert!(
+        incidents(&v, "driver_back")
+            .iter()
+            .any(|i| i["detail"].as_str().unwrap().contains("new driver")),
+        "{v}"
+    );
+    // The trace of the restarted plant starts at its cycle 0, right after `driver_back`; it
+    // sees the scenario's disturbance again, so its later rows are ordinary control.
+    let torque = column(&trace, "torque_ref");
+    let n = torque.len() - 1; // the last row is sensed, never answered
+    assert!(n > 1000, "{n}");
+    let ordinary = max_step(&torque, AFTER, n);
+    assert!(ordinary > 0.0);
+    let first = torque[0].abs().max(max_step(&torque, 0, AFTER + 1));
+    assert!(
+        first <= ordinary,
+        "first commands {:?} vs ordinary step {ordinary}",
+        &torque[..AFTER + 1]
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
