@@ -26,7 +26,7 @@ fn max_step(torque: &[f64], from: usize, to: usize) -> f64 {
         .fold(0.0, f64::max)
 }
 
-fn part<'a>(v: &'a Value, i: usize) -> &'a Value {
+fn part(v: &Value, i: usize) -> &Value {
     &v["result"]["scheduler_processes"][i]
 }
 
@@ -210,14 +210,25 @@ fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
             .any(|i| i["detail"].as_str().unwrap().contains("new driver")),
         "{v}"
     );
-    // The trace of the restarted plant starts at its cycle 0, right after `driver_back`; it
-    // sees the scenario's disturbance again, so its later rows are ordinary control.
-    let torque = column(&trace, "torque_ref");
+    // One trace for the run, row k = run cycle k: the killed plant's rows (those its writer
+    // had not written are NaN), then the restarted plant's from run cycle `from` on.
+    let all = column(&trace, "torque_ref");
+    assert_eq!(all.len(), 3000);
+    let from = v["result"]["plant_from_cycle"].as_u64().unwrap() as usize;
+    let lost = v["result"]["trace_rows_lost"].as_u64().unwrap() as usize;
+    assert!(from > 500 && lost < from, "{from} {lost}");
+    assert!(all[..from - lost].iter().all(|t| t.is_finite()));
+    assert!(all[from - lost..from].iter().all(|t| t.is_nan()));
+    let t = column(&trace, "t");
+    assert!((t[from] - from as f64 * 1e-3).abs() < 1e-9, "{}", t[from]);
+    // The restarted plant's rows start at its cycle 0, right after `driver_back`; it sees
+    // the scenario's disturbance again, so its later rows are ordinary control.
+    let torque = &all[from..];
     let n = torque.len() - 1; // the last row is sensed, never answered
     assert!(n > 1000, "{n}");
-    let ordinary = max_step(&torque, AFTER, n);
+    let ordinary = max_step(torque, AFTER, n);
     assert!(ordinary > 0.0);
-    let first = torque[0].abs().max(max_step(&torque, 0, AFTER + 1));
+    let first = torque[0].abs().max(max_step(torque, 0, AFTER + 1));
     assert!(
         first <= ordinary,
         "first commands {:?} vs ordinary step {ordinary}",

@@ -12,6 +12,7 @@ mod results;
 mod run_dir;
 mod schedulers;
 mod supervise;
+mod trace_join;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
@@ -207,6 +208,7 @@ pub fn launch(
     }
     let ((scheduler, scheduler_processes), plant, driver_report, incidents) =
         read_results(opts, &sup)?;
+    let trace_rows_lost = join_plant_traces(exp, opts, dir, &sup.driver_summaries)?;
     Ok(RunResult {
         instance: instance.to_string(),
         driver: opts.driver.name(),
@@ -219,6 +221,8 @@ pub fn launch(
         incidents,
         driver_restarts: sup.driver_summaries.len() as u32 - 1,
         scheduler_restarts: sup.schedulers.len() as u32 - 1,
+        plant_from_cycle: sup.driver_summaries.last().map_or(0, |d| d.1),
+        trace_rows_lost,
     })
 }
 
@@ -243,6 +247,33 @@ fn respawn_scheduler(
     Ok((Proc::spawn("scheduler", cmd, opts.forward_stderr)?, summary))
 }
 
+/// The trace file of restarted plant number `attempt` in the run folder `dir`.
+fn plant_trace(dir: &Path, attempt: u32) -> PathBuf {
+    dir.join(format!("trace-{attempt}.csv"))
+}
+
+/// After plant restarts, joins every plant's trace into `opts.trace` (see `trace_join`);
+/// returns the rows that were lost with a killed plant.
+fn join_plant_traces(
+    exp: &Experiment,
+    opts: &LaunchOptions,
+    dir: &Path,
+    drivers: &[(PathBuf, u64)],
+) -> anyhow::Result<u64> {
+    let (Some(out), true) = (&opts.trace, drivers.len() > 1) else {
+        return Ok(0);
+    };
+    let parts: Vec<(PathBuf, u64)> = drivers
+        .iter()
+        .enumerate()
+        .map(|(i, (_, offset))| match i {
+            0 => (out.clone(), 0),
+            _ => (plant_trace(dir, i as u32), *offset),
+        })
+        .collect();
+    trace_join::join_traces(out, &parts, exp.period_s())
+}
+
 /// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it
 /// and its summary file.
 fn respawn_driver(
@@ -259,7 +290,12 @@ fn respawn_driver(
     std::fs::write(&cfg, rest.to_json()?)
         .with_context(|| format!("cannot write {}", cfg.display()))?;
     let summary = dir.join(format!("plant-{attempt}.json"));
-    let (name, mut cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    // Each plant process traces into its own file; the launcher joins them at the end.
+    let mut opts = opts.clone();
+    if opts.trace.is_some() {
+        opts.trace = Some(plant_trace(dir, attempt));
+    }
+    let (name, mut cmd) = driver_command(&cfg, instance, &summary, &opts)?;
     wake.share_with(&mut cmd);
     Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }

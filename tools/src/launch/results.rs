@@ -24,7 +24,9 @@ pub struct RunResult {
     /// Each scheduler process, in order (one unless the launcher replaced a dead one).
     pub scheduler_processes: Vec<SchedulerPart>,
     /// Plant simulator's summary; only when the simulator drove the bench (no other driver
-    /// has plant metrics, and none are made up).
+    /// has plant metrics, and none are made up). After plant restarts it is the last plant
+    /// process's, over run cycles `plant_from_cycle..` (a killed plant writes no summary);
+    /// the trace covers every plant process.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub plant: Option<PlantSummary>,
     /// The driver's own report, for a driver without a plant summary (pass-through).
@@ -40,6 +42,11 @@ pub struct RunResult {
     pub driver_restarts: u32,
     /// Times the scheduler was restarted.
     pub scheduler_restarts: u32,
+    /// Run cycle of the last plant process's cycle 0: what `plant` covers from (0 without a
+    /// restart).
+    pub plant_from_cycle: u64,
+    /// Trace rows a killed plant never wrote (`NaN` rows in the joined trace).
+    pub trace_rows_lost: u64,
 }
 
 impl RunResult {
