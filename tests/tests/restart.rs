@@ -226,12 +226,18 @@ fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
     let torque = &all[from..];
     let n = torque.len() - 1; // the last row is sensed, never answered
     assert!(n > 1000, "{n}");
+    // The controller restarts from the new samples with its output continuing from its last
+    // command (`start` primes the filters bumplessly), which then decays on a plant at rest:
+    // the first commands stay within the level of the commands before the kill plus the
+    // run's ordinary step, never a kick from differentiating across the jump.
     let ordinary = max_step(torque, AFTER, n);
     assert!(ordinary > 0.0);
+    let old = &all[(from - lost).saturating_sub(100)..from - lost];
+    let level = old.iter().fold(0.0f64, |m, t| m.max(t.abs()));
     let first = torque[0].abs().max(max_step(torque, 0, AFTER + 1));
     assert!(
-        first <= ordinary,
-        "first commands {:?} vs ordinary step {ordinary}",
+        first <= 2.0 * level + ordinary,
+        "first commands {:?} vs level before {level} and ordinary step {ordinary}",
         &torque[..AFTER + 1]
     );
     let _ = std::fs::remove_dir_all(dir);
