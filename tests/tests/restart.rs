@@ -5,7 +5,7 @@
 
 mod fault_kit;
 
-use backdrive_e2e::{column, scratch};
+use backdrive_e2e::{Reaped, column, scratch};
 use fault_kit::*;
 use serde_json::Value;
 use std::path::Path;
@@ -42,19 +42,26 @@ fn zero_and_back(v: &Value) -> (usize, usize) {
     (zero as usize, back as usize)
 }
 
+/// Waits until `run` has both peers, sends `sig` to its `victim` `after_ms` later, and
+/// returns the JSON of the run, which must complete.
+fn signalled((run, launcher): (Reaped, u32), victim: &str, after_ms: u64, sig: i32) -> Value {
+    let pid = wait_child(launcher, victim, None);
+    wait_child(launcher, "backdrive-scheduler", None);
+    wait_child(launcher, "backdrive-plant-sim", None);
+    std::thread::sleep(Duration::from_millis(after_ms));
+    kill(pid, sig);
+    let out = finish(run);
+    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
+    json(&out)
+}
+
 #[test]
 fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
     let _one = serial();
     let dir = scratch("rs-kill-sched");
     let trace = dir.join("t.csv");
-    let (run, launcher) = start("rs-kill-sched", "3", &["--trace", trace.to_str().unwrap()]);
-    let sched = wait_child(launcher, "backdrive-scheduler", None);
-    wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(1200));
-    kill(sched, libc::SIGKILL);
-    let out = finish(run);
-    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
-    let v = json(&out);
+    let run = start("rs-kill-sched", "3", &["--trace", trace.to_str().unwrap()]);
+    let v = signalled(run, "backdrive-scheduler", 1200, libc::SIGKILL);
     let died = incidents(&v, "process_died");
     assert_eq!(died.len(), 1, "{died:?}");
     let text = died[0]["detail"].as_str().unwrap();
@@ -127,14 +134,8 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
 #[test]
 fn stopped_scheduler_is_killed_and_replaced_and_the_run_completes() {
     let _one = serial();
-    let (run, launcher) = start("rs-stop-sched", "3", &[]);
-    let sched = wait_child(launcher, "backdrive-scheduler", None);
-    wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(800));
-    kill(sched, libc::SIGSTOP);
-    let out = finish(run);
-    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
-    let v = json(&out);
+    let run = start("rs-stop-sched", "3", &[]);
+    let v = signalled(run, "backdrive-scheduler", 800, libc::SIGSTOP);
     let stalled = incidents(&v, "process_stalled");
     assert_eq!(stalled.len(), 1, "{stalled:?}");
     let text = stalled[0]["detail"].as_str().unwrap();
@@ -149,7 +150,7 @@ fn stopped_scheduler_is_killed_and_replaced_and_the_run_completes() {
 
 /// Channel message counts of a recording (`backdrive info --json`).
 fn recorded(file: &Path) -> Value {
-    let out = finish(backdrive_e2e::Reaped::spawn(backdrive_e2e::backdrive(&[
+    let out = finish(Reaped::spawn(backdrive_e2e::backdrive(&[
         "info",
         file.to_str().unwrap(),
         "--json",
@@ -164,14 +165,8 @@ fn lockstep_scheduler_killed_is_replaced_and_the_recording_keeps_every_cycle() {
     let dir = scratch("rs-ls-sched");
     let rec = dir.join("r.mcap");
     // 10 s of lockstep take a few seconds: the kill lands mid-run.
-    let (run, launcher) = start_run("rs-ls-sched", "10", &["--record", rec.to_str().unwrap()]);
-    let sched = wait_child(launcher, "backdrive-scheduler", None);
-    wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(500));
-    kill(sched, libc::SIGKILL);
-    let out = finish(run);
-    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
-    let v = json(&out);
+    let run = start_run("rs-ls-sched", "10", &["--record", rec.to_str().unwrap()]);
+    let v = signalled(run, "backdrive-scheduler", 500, libc::SIGKILL);
     let r = &v["result"];
     assert_eq!(r["scheduler_restarts"], 1);
     assert_eq!(r["recording"]["finalized"], true, "{}", r["recording"]);
@@ -194,15 +189,10 @@ fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
     let _one = serial();
     let dir = scratch("rs-kill-plant");
     let trace = dir.join("t.csv");
-    let (run, launcher) = start("rs-kill-plant", "3", &["--trace", trace.to_str().unwrap()]);
-    let plant = wait_child(launcher, "backdrive-plant-sim", None);
+    let run = start("rs-kill-plant", "3", &["--trace", trace.to_str().unwrap()]);
     // After the disturbance the bench has travelled about 2 rad from where a restarted plant
     // starts: a difference across the restart would see that jump in one period.
-    std::thread::sleep(Duration::from_millis(1000));
-    kill(plant, libc::SIGKILL);
-    let out = finish(run);
-    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
-    let v = json(&out);
+    let v = signalled(run, "backdrive-plant-sim", 1000, libc::SIGKILL);
     assert_eq!(v["result"]["driver_restarts"], 1);
     assert!(
         incidents(&v, "driver_back")

@@ -126,9 +126,7 @@ pub fn launch(
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
     let run_dir = run_dir::RunDir::create()?;
     let dir = run_dir.path();
-    let cfg = dir.join("experiment.json");
-    std::fs::write(&cfg, exp.to_json()?)
-        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let cfg = write_experiment(dir, "experiment.json", exp)?;
     let driver_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
     // The scheduler's and the drivers' shared "about to block" flags (transport::wake).
@@ -173,19 +171,7 @@ pub fn launch(
         (driver_json.clone(), sched_json.clone()),
     );
     let (mut procs, sup) = bench.run(stop);
-    if let Some((0, _)) = sup.failure {
-        // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
-        // let it get there (and report it) before it is stopped.
-        let periods = f64::from(exp.watchdog.command_periods) + 5.0;
-        std::thread::sleep(Duration::from_secs_f64((periods * exp.period_s()).min(2.0)));
-    }
-    if sup.failure.is_some() {
-        // Stop the surviving peer first: a driver still republishing its handshake would keep
-        // the recorder from ever going idle.
-        for p in procs.iter_mut() {
-            p.stop(Duration::from_secs(3));
-        }
-    }
+    wind_down(exp, &mut procs, &sup);
     drop(monitor);
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
@@ -237,14 +223,38 @@ fn respawn_scheduler(
     attempt: u32,
     offset: u64,
 ) -> anyhow::Result<(Proc, PathBuf)> {
-    let cfg = dir.join(format!("experiment-scheduler-{attempt}.json"));
-    std::fs::write(&cfg, rest.to_json()?)
-        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let cfg = write_experiment(dir, &format!("experiment-scheduler-{attempt}.json"), rest)?;
     let summary = dir.join(format!("scheduler-{attempt}.json"));
     let mut cmd = scheduler_command(&cfg, instance, &summary, opts)?;
     cmd.arg("--resume-offset").arg(offset.to_string());
     wake.share_with(&mut cmd);
     Ok((Proc::spawn("scheduler", cmd, opts.forward_stderr)?, summary))
+}
+
+/// After a failure that ended the run, stops the survivor (once a lost scheduler's driver
+/// had time to zero the torque).
+fn wind_down(exp: &Experiment, procs: &mut [Proc; 2], sup: &supervise::Supervised) {
+    if let Some((0, _)) = sup.failure {
+        // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
+        // let it get there (and report it) before it is stopped.
+        let periods = f64::from(exp.watchdog.command_periods) + 5.0;
+        std::thread::sleep(Duration::from_secs_f64((periods * exp.period_s()).min(2.0)));
+    }
+    if sup.failure.is_some() {
+        // Stop the surviving peer first: a driver still republishing its handshake would keep
+        // the recorder from ever going idle.
+        for p in procs.iter_mut() {
+            p.stop(Duration::from_secs(3));
+        }
+    }
+}
+
+/// Writes `exp` as JSON to `dir/name` for a child; returns the path.
+fn write_experiment(dir: &Path, name: &str, exp: &Experiment) -> anyhow::Result<PathBuf> {
+    let cfg = dir.join(name);
+    std::fs::write(&cfg, exp.to_json()?)
+        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    Ok(cfg)
 }
 
 /// The trace file of restarted plant number `attempt` in the run folder `dir`.
@@ -286,9 +296,7 @@ fn respawn_driver(
 ) -> anyhow::Result<(Proc, PathBuf)> {
     let mut rest = exp.clone();
     rest.duration_s = duration_s;
-    let cfg = dir.join(format!("experiment-{attempt}.json"));
-    std::fs::write(&cfg, rest.to_json()?)
-        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let cfg = write_experiment(dir, &format!("experiment-{attempt}.json"), &rest)?;
     let summary = dir.join(format!("plant-{attempt}.json"));
     // Each plant process traces into its own file; the launcher joins them at the end.
     let mut opts = opts.clone();
