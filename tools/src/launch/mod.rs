@@ -7,9 +7,12 @@
 
 mod monitor;
 mod process;
+mod restart;
 mod results;
 mod run_dir;
+mod schedulers;
 mod supervise;
+mod trace_join;
 
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
@@ -18,6 +21,7 @@ use process::Proc;
 pub use results::{RecordingResult, RunResult};
 use results::{read_driver_incidents, read_results};
 pub use run_dir::PREFIX as RUN_DIR_PREFIX;
+pub use schedulers::SchedulerPart;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -122,9 +126,7 @@ pub fn launch(
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
     let run_dir = run_dir::RunDir::create()?;
     let dir = run_dir.path();
-    let cfg = dir.join("experiment.json");
-    std::fs::write(&cfg, exp.to_json()?)
-        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let cfg = write_experiment(dir, "experiment.json", exp)?;
     let driver_json = dir.join("plant.json");
     let sched_json = dir.join("scheduler.json");
     // The scheduler's and the drivers' shared "about to block" flags (transport::wake).
@@ -150,8 +152,14 @@ pub fn launch(
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
         Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
     ];
-    let mut respawn = |attempt: u32, duration_s: f64| {
-        respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
+    let mut respawn = |attempt: u32, what: supervise::Restart| match what {
+        supervise::Restart::Driver { duration_s } => {
+            respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
+        }
+        supervise::Restart::Scheduler { offset, active } => {
+            let rest = restart::scheduler_experiment(exp, active.as_ref());
+            respawn_scheduler(&rest, instance, opts, (dir, &wake), attempt, offset)
+        }
     };
     let restartable = matches!(opts.driver, Driver::PlantSim | Driver::PassThrough);
     let bench = supervise::Bench::new(
@@ -160,9 +168,72 @@ pub fn launch(
         recorder.as_mut(),
         &monitor,
         restartable.then_some(&mut respawn as &mut supervise::Respawn),
-        driver_json.clone(),
+        (driver_json.clone(), sched_json.clone()),
     );
     let (mut procs, sup) = bench.run(stop);
+    wind_down(exp, &mut procs, &sup);
+    drop(monitor);
+    // The bench is done (or failed): let the recorder drain and finalise its file.
+    let recording = recorder.as_mut().map(|r| {
+        finish_recording(
+            r,
+            opts.record.clone().unwrap_or_default(),
+            sup.recorder_problem.clone(),
+        )
+    });
+    // A child stopped by our SIGTERM before it was running failed because we stopped it.
+    let last_sched = sup.schedulers.last().map(|r| r.summary.clone());
+    if sup.interrupted && (sup.failure.is_some() || !last_sched.is_some_and(|f| f.is_file())) {
+        return Err(Interrupted("the bench was starting").into());
+    }
+    if let Some((i, why)) = &sup.failure {
+        bail!(failure_message(&mut procs, *i, why, &sup));
+    }
+    for p in procs.iter_mut() {
+        p.message();
+    }
+    let ((scheduler, scheduler_processes), plant, driver_report, incidents) =
+        read_results(opts, &sup)?;
+    let trace_rows_lost = join_plant_traces(exp, opts, dir, &sup.driver_summaries)?;
+    Ok(RunResult {
+        instance: instance.to_string(),
+        driver: opts.driver.name(),
+        scheduler,
+        scheduler_processes,
+        plant,
+        driver_report,
+        wall_s: started.elapsed().as_secs_f64(),
+        recording,
+        incidents,
+        driver_restarts: sup.driver_summaries.len() as u32 - 1,
+        scheduler_restarts: sup.schedulers.len() as u32 - 1,
+        plant_from_cycle: sup.driver_summaries.last().map_or(0, |d| d.1),
+        trace_rows_lost,
+    })
+}
+
+/// Starts replacement scheduler number `attempt` with experiment `rest` (see
+/// [`restart::scheduler_experiment`]), joining the running driver whose cycle 0 is run cycle
+/// `offset`; returns it and its summary file.
+fn respawn_scheduler(
+    rest: &Experiment,
+    instance: &str,
+    opts: &LaunchOptions,
+    (dir, wake): (&Path, &WakeShare),
+    attempt: u32,
+    offset: u64,
+) -> anyhow::Result<(Proc, PathBuf)> {
+    let cfg = write_experiment(dir, &format!("experiment-scheduler-{attempt}.json"), rest)?;
+    let summary = dir.join(format!("scheduler-{attempt}.json"));
+    let mut cmd = scheduler_command(&cfg, instance, &summary, opts)?;
+    cmd.arg("--resume-offset").arg(offset.to_string());
+    wake.share_with(&mut cmd);
+    Ok((Proc::spawn("scheduler", cmd, opts.forward_stderr)?, summary))
+}
+
+/// After a failure that ended the run, stops the survivor (once a lost scheduler's driver
+/// had time to zero the torque).
+fn wind_down(exp: &Experiment, procs: &mut [Proc; 2], sup: &supervise::Supervised) {
     if let Some((0, _)) = sup.failure {
         // A lost scheduler: the driver's own watchdog zeroes the torque within its periods;
         // let it get there (and report it) before it is stopped.
@@ -176,37 +247,41 @@ pub fn launch(
             p.stop(Duration::from_secs(3));
         }
     }
-    drop(monitor);
-    // The bench is done (or failed): let the recorder drain and finalise its file.
-    let recording = recorder.as_mut().map(|r| {
-        finish_recording(
-            r,
-            opts.record.clone().unwrap_or_default(),
-            sup.recorder_problem.clone(),
-        )
-    });
-    // A child stopped by our SIGTERM before it was running failed because we stopped it.
-    if sup.interrupted && (sup.failure.is_some() || !sched_json.is_file()) {
-        return Err(Interrupted("the bench was starting").into());
-    }
-    if let Some((i, why)) = &sup.failure {
-        bail!(failure_message(&mut procs, *i, why, &sup));
-    }
-    for p in procs.iter_mut() {
-        p.message();
-    }
-    let (scheduler, plant, driver_report, incidents) = read_results(&sched_json, opts, &sup)?;
-    Ok(RunResult {
-        instance: instance.to_string(),
-        driver: opts.driver.name(),
-        scheduler,
-        plant,
-        driver_report,
-        wall_s: started.elapsed().as_secs_f64(),
-        recording,
-        incidents,
-        driver_restarts: sup.driver_summaries.len() as u32 - 1,
-    })
+}
+
+/// Writes `exp` as JSON to `dir/name` for a child; returns the path.
+fn write_experiment(dir: &Path, name: &str, exp: &Experiment) -> anyhow::Result<PathBuf> {
+    let cfg = dir.join(name);
+    std::fs::write(&cfg, exp.to_json()?)
+        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    Ok(cfg)
+}
+
+/// The trace file of restarted plant number `attempt` in the run folder `dir`.
+fn plant_trace(dir: &Path, attempt: u32) -> PathBuf {
+    dir.join(format!("trace-{attempt}.csv"))
+}
+
+/// After plant restarts, joins every plant's trace into `opts.trace` (see `trace_join`);
+/// returns the rows that were lost with a killed plant.
+fn join_plant_traces(
+    exp: &Experiment,
+    opts: &LaunchOptions,
+    dir: &Path,
+    drivers: &[(PathBuf, u64)],
+) -> anyhow::Result<u64> {
+    let (Some(out), true) = (&opts.trace, drivers.len() > 1) else {
+        return Ok(0);
+    };
+    let parts: Vec<(PathBuf, u64)> = drivers
+        .iter()
+        .enumerate()
+        .map(|(i, (_, offset))| match i {
+            0 => (out.clone(), 0),
+            _ => (plant_trace(dir, i as u32), *offset),
+        })
+        .collect();
+    trace_join::join_traces(out, &parts, exp.period_s())
 }
 
 /// Starts replacement driver number `attempt` for the last `duration_s` of the run; returns it
@@ -221,11 +296,14 @@ fn respawn_driver(
 ) -> anyhow::Result<(Proc, PathBuf)> {
     let mut rest = exp.clone();
     rest.duration_s = duration_s;
-    let cfg = dir.join(format!("experiment-{attempt}.json"));
-    std::fs::write(&cfg, rest.to_json()?)
-        .with_context(|| format!("cannot write {}", cfg.display()))?;
+    let cfg = write_experiment(dir, &format!("experiment-{attempt}.json"), &rest)?;
     let summary = dir.join(format!("plant-{attempt}.json"));
-    let (name, mut cmd) = driver_command(&cfg, instance, &summary, opts)?;
+    // Each plant process traces into its own file; the launcher joins them at the end.
+    let mut opts = opts.clone();
+    if opts.trace.is_some() {
+        opts.trace = Some(plant_trace(dir, attempt));
+    }
+    let (name, mut cmd) = driver_command(&cfg, instance, &summary, &opts)?;
     wake.share_with(&mut cmd);
     Ok((Proc::spawn(name, cmd, opts.forward_stderr)?, summary))
 }
