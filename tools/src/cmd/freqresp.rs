@@ -66,7 +66,7 @@ pub fn run(a: FreqrespArgs) -> anyhow::Result<i32> {
     } else {
         print_text(&a.config, &id, &written);
     }
-    Ok(0)
+    Ok(crate::exit::OK)
 }
 
 /// RMS |ln(G_model/G)| above which the text output warns that the fit is poor.

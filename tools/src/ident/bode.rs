@@ -1,11 +1,11 @@
 //! Bode plots of `freqresp --out`, like the paper's Figs 4 and 5: the measured points, the
 //! fitted model (times the known lag, so both show the same path T_M* → θ), and the
-//! coherence, on a log-frequency axis. PNG and SVG, with the bundled font of
-//! [`crate::paper::plots`].
+//! coherence, on a log-frequency axis. SVG, and PNG rendered from it, with the bundled font
+//! of [`crate::paper::plots`].
 
 use super::freqresp::FreqResp;
-use crate::paper::plots::{PALETTE, draw_legend, init_fonts};
-use anyhow::anyhow;
+use crate::paper::plots::{PALETTE, init_fonts, render_png};
+use anyhow::{Context, anyhow};
 use nalgebra::Complex;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -134,29 +134,38 @@ where
                     PathElement::new(vec![(x, y), (x + 24, y)], cf.stroke_width(3))
                 });
         }
-        draw_legend(&mut chart, SeriesLabelPosition::LowerLeft).map_err(e)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(160, 160, 160))
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::LowerLeft)
+            .draw()
+            .map_err(e)?;
     }
     root.present().map_err(e)?;
     Ok(())
 }
 
-/// Writes `<stem>.png` and `<stem>.svg`; returns both.
+/// Writes `<stem>.svg` and `<stem>.png` (rendered from the SVG, like the paper figures);
+/// returns both.
 fn figure(stem: &Path, title: &str, panels: &[Panel]) -> anyhow::Result<Vec<PathBuf>> {
     init_fonts()?;
     let size = (1000, 300 * panels.len() as u32 + 40);
-    let png = stem.with_extension("png");
+    let mut svg = String::new();
     draw(
-        BitMapBackend::new(&png, size).into_drawing_area(),
+        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
         title,
         panels,
     )?;
-    let svg = stem.with_extension("svg");
-    draw(
-        SVGBackend::new(&svg, size).into_drawing_area(),
-        title,
-        panels,
-    )?;
-    Ok(vec![png, svg])
+    let svg_path = stem.with_extension("svg");
+    std::fs::write(&svg_path, &svg)
+        .with_context(|| format!("cannot write {}", svg_path.display()))?;
+    let png_path = stem.with_extension("png");
+    let png = render_png(&svg).with_context(|| format!("rendering {}", png_path.display()))?;
+    std::fs::write(&png_path, png)
+        .with_context(|| format!("cannot write {}", png_path.display()))?;
+    Ok(vec![png_path, svg_path])
 }
 
 /// Writes `freqresp_motor.{png,svg}` (Fig. 4: T_M* → θ_M) and `freqresp_load.{png,svg}`
