@@ -5,8 +5,9 @@
 //! [`experiment`] a config with the command line's overrides and its preflight check,
 //! [`summary`] the text summary of a run, [`control_cli`] the client side of
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
-//! processes, [`recording`] writes, reads and replays MCAP recordings, and [`paper`] holds the
-//! paper's metrics and figures. This crate may depend on `backdrive-core` (runtime, config,
+//! processes, [`recording`] writes, reads and replays MCAP recordings, [`paper`] holds the
+//! paper's metrics and figures, and [`ident`] identifies a bench through the real loop
+//! (`freqresp`). This crate may depend on `backdrive-core` (runtime, config,
 //! transport) and `backdrive-plant-sim` (trace format, experiment reading); nothing depends
 //! on it.
 
