@@ -1,7 +1,7 @@
 //! Bode plots of `freqresp --out`, like the paper's Figs 4 and 5: the measured points, the
 //! fitted model (times the known lag, so both show the same path T_M* → θ), and the
-//! coherence, on a log-frequency axis. PNG and SVG, with the bundled font of
-//! [`crate::paper::plots`].
+//! coherence, on a log-frequency axis. SVG, and PNG rendered from it, with the bundled font
+//! of [`crate::paper::plots`].
 
 use super::freqresp::FreqResp;
 use crate::paper::plots::{PALETTE, draw_legend, write_svg_png};
