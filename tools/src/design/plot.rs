@@ -3,8 +3,8 @@
 //! as crosses and the stability limit's as rings.
 
 use super::locus::LocusPoint;
-use crate::paper::plots::{init_fonts, render_png};
-use anyhow::{Context, anyhow};
+use crate::paper::plots::write_svg_png;
+use anyhow::anyhow;
 use nalgebra::Complex;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -128,18 +128,6 @@ where
 /// Writes `<stem>.svg` and `<stem>.png`, the PNG rendered from the SVG (as the paper's
 /// figures are).
 pub fn locus_figure(stem: &Path, title: &str, panels: &[LocusPanel]) -> anyhow::Result<()> {
-    init_fonts()?;
     let size = (620 * panels.len() as u32, 640);
-    let mut svg = String::new();
-    draw(
-        SVGBackend::with_string(&mut svg, size).into_drawing_area(),
-        title,
-        panels,
-    )?;
-    let svg_path = stem.with_extension("svg");
-    std::fs::write(&svg_path, &svg)
-        .with_context(|| format!("cannot write {}", svg_path.display()))?;
-    let png_path = stem.with_extension("png");
-    let png = render_png(&svg).with_context(|| format!("rendering {}", png_path.display()))?;
-    std::fs::write(&png_path, png).with_context(|| format!("cannot write {}", png_path.display()))
+    write_svg_png(stem, size, |area| draw(area, title, panels))
 }
