@@ -246,6 +246,21 @@ fn refused_changes_leave_the_loop_running_unchanged() {
     let bad = find("test_bad_abi");
     assert!(bad.abi.contains("built for ABI version 1"), "{bad:?}");
     assert_eq!(bad.controller, None);
+    // Test fixtures are marked, and the text listing shows only the real plug-ins.
+    assert!(bad.fixture && !find("pd_torsional").fixture);
+    let text = Reaped::spawn(backdrive(&["list", "--instance", &bench.instance])).wait(TIMEOUT);
+    assert!(text.status.success(), "{}", text.stderr);
+    assert!(
+        text.stdout.contains("available  pd_torsional"),
+        "{}",
+        text.stdout
+    );
+    assert!(!text.stdout.contains("available  test_"), "{}", text.stdout);
+    assert!(
+        text.stdout.contains("test fixtures `test_*` not shown"),
+        "{}",
+        text.stdout
+    );
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
     assert_eq!(s["swaps"], 0);

@@ -112,8 +112,12 @@ fn print_listing(l: &Listing) {
             p.file.display()
         );
     }
-    for p in &l.available {
+    for p in l.available.iter().filter(|p| !p.fixture) {
         println!("available  {:<18} {}  {}", p.name, p.abi, p.file.display());
+    }
+    let fixtures = l.available.iter().filter(|p| p.fixture).count();
+    if fixtures > 0 {
+        println!("({fixtures} test fixtures `test_*` not shown; `--json` lists them, marked)");
     }
 }
 

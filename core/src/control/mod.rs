@@ -29,8 +29,8 @@ pub use event::{
     ControlEvent, EVENT_DETAIL_BYTES, Event, EventError, EventKind, EventRecord, UnknownEventKind,
 };
 pub use protocol::{
-    ActiveStatus, Answer, AvailablePlugin, ChangeDone, ChangeOp, ControllerState, FallbackStatus,
-    Listing, LoadedPlugin, Refusal, Request, Status,
+    ActiveStatus, Answer, AvailablePlugin, ChangeDone, ChangeOp, ControllerState, FIXTURE_PREFIX,
+    FallbackStatus, Listing, LoadedPlugin, Refusal, Request, Status,
 };
 pub use wire::{
     ActiveRequest, CONTROL_MSG_BYTES, ControlClient, ControlError, ControlMsg, ControlServer,

@@ -176,7 +176,14 @@ pub struct AvailablePlugin {
     pub version: Option<String>,
     /// "ok", or why the loader refused it.
     pub abi: String,
+    /// A test fixture (`plugins/testkit/`, named `test_*`), not a controller to run a bench
+    /// with; cargo builds them into the same folder as the real plug-ins.
+    #[serde(default)]
+    pub fixture: bool,
 }
+
+/// Name prefix of the test-fixture plug-ins (`plugins/testkit/`).
+pub const FIXTURE_PREFIX: &str = "test_";
 
 /// Answer to [`Request::List`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -375,6 +382,7 @@ mod tests {
                     controller: Some("pd".into()),
                     version: Some("0.1.0".into()),
                     abi: "ok".into(),
+                    fixture: false,
                 },
                 AvailablePlugin {
                     name: "bad".into(),
@@ -382,6 +390,7 @@ mod tests {
                     controller: None,
                     version: None,
                     abi: "ABI version 999".into(),
+                    fixture: false,
                 },
             ],
             dirs: vec!["/p".into()],

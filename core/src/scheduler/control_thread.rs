@@ -374,6 +374,7 @@ fn available_in(dir: &std::path::Path) -> Vec<AvailablePlugin> {
             Err(e) => (None, None, e.to_string()),
         };
         out.push(AvailablePlugin {
+            fixture: stem.starts_with(crate::control::FIXTURE_PREFIX),
             name: stem.to_string(),
             file,
             controller,
