@@ -53,7 +53,12 @@ pub fn main(cli: Cli) -> i32 {
         let _ = launch::stop_flag();
     }
     let json = wants_json(&cli.command);
-    let r = match cli.command {
+    report(dispatch(cli.command), json)
+}
+
+/// Runs one subcommand; its exit code or its error.
+fn dispatch(command: Cmd) -> anyhow::Result<i32> {
+    match command {
         Cmd::Run(a) => cmd::run::run(a),
         Cmd::Info { file, json, verify } => cmd::info::info(&file, json, verify),
         Cmd::Export { file, csv } => cmd::export::export(&file, &csv),
@@ -122,7 +127,11 @@ pub fn main(cli: Cli) -> i32 {
             wait,
             count,
         } => cmd::bench::pong(&instance, &wait, count).map(|_| 0),
-    };
+    }
+}
+
+/// The exit code of `r`, printing an error (as JSON too with `json`).
+fn report(r: anyhow::Result<i32>, json: bool) -> i32 {
     match r {
         Ok(code) => code,
         Err(e) => {

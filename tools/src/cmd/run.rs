@@ -42,21 +42,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         .config
         .file_stem()
         .map_or("run".to_string(), |s| s.to_string_lossy().into_owned());
-    // `--trace -`: the plant writes into a private temporary file, copied to stdout after the
-    // run (the plant is another process; its stdout is not ours). The summary then goes to
-    // stderr so stdout holds the CSV alone.
-    let to_stdout = a.trace.as_deref() == Some(Path::new("-"));
-    let stdout_trace = if to_stdout {
-        Some(
-            tempfile::Builder::new()
-                .prefix("backdrive-trace-")
-                .suffix(".csv")
-                .tempfile()
-                .context("cannot create a temporary file for --trace -")?,
-        )
-    } else {
-        None
-    };
+    let stdout_trace = stdout_trace(&a)?;
     let (mut trace, record) = output_files(&a, &exp, &stem)?;
     if let Some(t) = &stdout_trace {
         trace = Some(t.path().to_path_buf());
@@ -122,6 +108,21 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     } else {
         0
     })
+}
+
+/// With `--trace -`, the private temporary file the plant writes the trace into; it is
+/// copied to stdout after the run (the plant is another process, its stdout is not ours), and
+/// the summary then goes to stderr so stdout holds the CSV alone.
+fn stdout_trace(a: &RunArgs) -> anyhow::Result<Option<tempfile::NamedTempFile>> {
+    if a.trace.as_deref() != Some(Path::new("-")) {
+        return Ok(None);
+    }
+    let f = tempfile::Builder::new()
+        .prefix("backdrive-trace-")
+        .suffix(".csv")
+        .tempfile()
+        .context("cannot create a temporary file for --trace -")?;
+    Ok(Some(f))
 }
 
 /// Where the config came from, for error messages: the file, and the overrides if any.
