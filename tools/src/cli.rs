@@ -157,6 +157,16 @@ pub enum Cmd {
     },
     /// Print the man page (roff), e.g. `backdrive man > backdrive.1`.
     Man,
+    /// Install the binaries, plug-ins and example configs into a prefix (bin/,
+    /// lib/backdrive/plugins/, share/backdrive/configs/) that runs from any directory.
+    Install {
+        /// Where to install, e.g. ~/.local or /usr/local.
+        #[arg(long)]
+        prefix: PathBuf,
+        /// Take the example configs from here (default: the repository of this build).
+        #[arg(long)]
+        configs: Option<PathBuf>,
+    },
     /// Identify the backlash: reverse the motor's velocity repeatedly through the real loop
     /// and read the width 2ε off the two encoders at each reversal (the paper's Fig. 6).
     BacklashId(BacklashIdArgs),

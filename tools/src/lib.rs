@@ -108,6 +108,7 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
         Cmd::Freqresp(a) => cmd::freqresp::run(a),
         Cmd::BacklashId(a) => cmd::backlash_id::run(&a),
         Cmd::Design(a) => cmd::design::run(a),
+        Cmd::Install { prefix, configs } => cmd::install::run(&prefix, configs.as_deref()),
         Cmd::BenchHog => cmd::bench::hog(),
         Cmd::Completions { shell } => {
             clap_complete::generate(

@@ -104,7 +104,8 @@ impl Experiment {
 }
 
 /// Directories searched for plug-ins: the config's, then `$BACKDRIVE_PLUGIN_PATH`
-/// (colon-separated), then the directory of the running executable.
+/// (colon-separated), then the directory of the running executable (a build tree), then
+/// `<exe dir>/../lib/backdrive/plugins` (an install made by `backdrive install --prefix`).
 pub fn plugin_search_dirs(exp: &Experiment, config_dir: Option<&Path>) -> Vec<PathBuf> {
     let mut dirs: Vec<PathBuf> = exp
         .plugin_dirs
@@ -121,6 +122,9 @@ pub fn plugin_search_dirs(exp: &Experiment, config_dir: Option<&Path>) -> Vec<Pa
         && let Some(dir) = exe.parent()
     {
         dirs.push(dir.to_path_buf());
+        if let Some(prefix) = dir.parent() {
+            dirs.push(prefix.join("lib/backdrive/plugins"));
+        }
     }
     dirs
 }

@@ -8,5 +8,6 @@ pub mod design;
 pub mod export;
 pub mod freqresp;
 pub mod info;
+pub mod install;
 pub mod replay;
 pub mod run;
