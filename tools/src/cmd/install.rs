@@ -24,40 +24,20 @@ pub fn run(prefix: &Path, configs: Option<&Path>) -> anyhow::Result<i32> {
         Some(c) => c.to_path_buf(),
         None => find_configs(&from)?,
     };
-    let mut n_bin = 0;
-    let mut n_plugins = 0;
-    for entry in
-        std::fs::read_dir(&from).with_context(|| format!("cannot read {}", from.display()))?
-    {
-        let path = entry?.path();
-        let name = path
-            .file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned();
-        if is_binary(&path, &name) {
-            copy(&path, &bin.join(&name))?;
-            n_bin += 1;
-        } else if is_plugin(&name) {
-            copy(&path, &plugins.join(&name))?;
-            n_plugins += 1;
-        }
+    if bin.canonicalize().ok() == from.canonicalize().ok() {
+        bail!(
+            "{} is where this backdrive runs from: it is installed there already",
+            bin.display()
+        );
     }
+    let n_bin = copy_matching(&from, &bin, is_binary)?;
+    let mut n_plugins = copy_matching(&from, &plugins, is_plugin)?;
     // An installed backdrive keeps its plug-ins beside, not next to, itself.
-    let installed = from.join("../lib/backdrive/plugins");
-    if installed.is_dir() && installed.canonicalize().ok() != plugins.canonicalize().ok() {
-        for entry in std::fs::read_dir(&installed)? {
-            let path = entry?.path();
-            let name = path
-                .file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned();
-            if is_plugin(&name) {
-                copy(&path, &plugins.join(&name))?;
-                n_plugins += 1;
-            }
-        }
+    if let Some(installed) = from.parent().map(|p| p.join("lib/backdrive/plugins"))
+        && installed.is_dir()
+        && installed.canonicalize().ok() != plugins.canonicalize().ok()
+    {
+        n_plugins += copy_matching(&installed, &plugins, is_plugin)?;
     }
     if !bin.join("backdrive-plant-sim").is_file() || !bin.join("backdrive-scheduler").is_file() {
         bail!(
@@ -98,6 +78,26 @@ fn find_configs(exe_dir: &Path) -> anyhow::Result<PathBuf> {
         })
 }
 
+/// Copies the files of `from` that `keep` accepts into `to`; their count.
+fn copy_matching(from: &Path, to: &Path, keep: fn(&Path, &str) -> bool) -> anyhow::Result<usize> {
+    let mut n = 0;
+    for entry in
+        std::fs::read_dir(from).with_context(|| format!("cannot read {}", from.display()))?
+    {
+        let path = entry?.path();
+        let name = path
+            .file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned();
+        if keep(&path, &name) {
+            copy(&path, &to.join(&name))?;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
 /// A `backdrive*` executable (not cargo's `.d` dependency files).
 fn is_binary(path: &Path, name: &str) -> bool {
     use std::os::unix::fs::PermissionsExt;
@@ -109,7 +109,7 @@ fn is_binary(path: &Path, name: &str) -> bool {
 }
 
 /// A controller plug-in; the test fixtures (`libtest_*`) stay out of an install.
-fn is_plugin(name: &str) -> bool {
+fn is_plugin(_path: &Path, name: &str) -> bool {
     name.starts_with("lib") && name.ends_with(".so") && !name.starts_with("libtest_")
 }
 
