@@ -101,3 +101,36 @@ fn completions_and_man_page_are_generated() {
     assert!(man.stdout.contains(".TH backdrive 1"), "{}", man.stdout);
     assert!(man.stdout.contains("SUBCOMMANDS") || man.stdout.contains("backdrive\\-run"));
 }
+
+#[test]
+fn quiet_verbose_and_rust_log_set_what_goes_to_stderr() {
+    let cfg = config("paper/proposed.ron");
+    let run = |pre: &[&str], env: Option<&str>| {
+        let inst = instance("log");
+        let mut args: Vec<&str> = pre.to_vec();
+        args.extend(["run", cfg.to_str().unwrap(), "--instance", &inst]);
+        let mut c = backdrive(&args);
+        c.env_remove("RUST_LOG");
+        if let Some(v) = env {
+            c.env("RUST_LOG", v);
+        }
+        let out = Reaped::spawn(c).wait(TIMEOUT);
+        assert!(out.status.success(), "{pre:?}: {}", out.stderr);
+        assert!(
+            out.stdout.contains("backlash       max |Δθ|"),
+            "the result is always printed"
+        );
+        out.stderr
+    };
+    let plain = run(&[], None);
+    assert!(plain.starts_with("backdrive: running "), "{plain}");
+    let quiet = run(&["-q"], None);
+    assert!(!quiet.contains("running"), "{quiet}");
+    let verbose = run(&["-v"], None);
+    assert!(
+        verbose.contains(" INFO ") && verbose.contains("backdrive: running"),
+        "{verbose}"
+    );
+    let by_env = run(&[], Some("warn"));
+    assert!(!by_env.contains("running"), "{by_env}");
+}

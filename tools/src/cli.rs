@@ -8,6 +8,13 @@ use std::path::PathBuf;
 #[derive(Debug, Parser)]
 #[command(name = "backdrive", version, about)]
 pub struct Cli {
+    /// More output: -v adds the child processes' stderr (each line under its process's
+    /// name) with levels and times, -vv everything. `RUST_LOG` overrides both.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// Only warnings and errors (and the result).
+    #[arg(short, long, global = true, conflicts_with = "verbose")]
+    pub quiet: bool,
     /// What to do.
     #[command(subcommand)]
     pub command: Cmd,

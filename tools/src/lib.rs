@@ -22,6 +22,7 @@ pub mod exit;
 pub mod experiment;
 pub mod ident;
 pub mod launch;
+pub mod logging;
 pub mod paper;
 pub mod recording;
 pub mod summary;
@@ -40,6 +41,7 @@ pub fn main(cli: Cli) -> i32 {
     // Piping into `head` must end the program quietly, not with a print panic.
     // SAFETY: restoring the default disposition of SIGPIPE before any thread is started.
     unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    logging::init(cli.verbose, cli.quiet);
     // A run's Ctrl-C/SIGTERM handling from the first instant, so a signal during start-up
     // stops it cleanly (exit 130) instead of killing it with its children half started.
     if matches!(

@@ -32,7 +32,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         &plugin_search_dirs(&exp, a.config.parent()),
         &origin(&a.config, &overrides),
     )?;
-    eprintln!(
+    tracing::info!(
         "backdrive: running {} as instance `{instance}` ({} s, {:?}); control it with `backdrive status --instance {instance}`",
         a.config.display(),
         exp.duration_s,
@@ -94,7 +94,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     if let Some(rec) = &r.recording
         && let Some(p) = &rec.problem
     {
-        eprintln!("warning: recording {}: {p}", rec.file.display());
+        tracing::warn!("warning: recording {}: {p}", rec.file.display());
         return Ok(3);
     }
     Ok(if r.scheduler.interrupted || r.driver_interrupted() {

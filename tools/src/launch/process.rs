@@ -50,8 +50,12 @@ impl Proc {
         let sink = Arc::clone(&stderr);
         let reader = std::thread::spawn(move || {
             for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                // Every child line is a log event under the child's name: shown with -v (or
+                // always when the caller asked to forward them), kept for the report either way.
                 if forward {
-                    eprintln!("[{name}] {line}");
+                    tracing::info!(process = name, "[{name}] {line}");
+                } else {
+                    tracing::debug!(process = name, "[{name}] {line}");
                 }
                 let mut s = sink.lock().unwrap_or_else(|e| e.into_inner());
                 s.push_str(&line);
