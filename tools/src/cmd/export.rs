@@ -25,7 +25,7 @@ pub fn export(path: &Path, csv: &Path) -> anyhow::Result<i32> {
             "warning: {} is truncated; exported what was complete ({e})",
             path.display()
         );
-        return Ok(3);
+        return Ok(crate::exit::RECORDING_INCOMPLETE);
     }
     Ok(0)
 }

@@ -2,6 +2,7 @@
 //! `--out` the paper's metrics and figures of that one run.
 
 use crate::cli::RunArgs;
+use crate::exit;
 use crate::experiment::{load_experiment, preflight};
 use crate::launch::{Driver, LaunchOptions, RunResult, launch, stop_flag};
 use crate::paper::analysis::{Metrics, Trace};
@@ -11,12 +12,8 @@ use anyhow::Context;
 use backdrive_core::config::{Experiment, Override, plugin_search_dirs};
 use std::path::{Path, PathBuf};
 
-/// Exit code of a run that completed but ended with no controller active (a fault retired it
-/// and no fallback took over, so the bench was at zero torque at the end).
-pub const EXIT_FAULTED: i32 = crate::exit::FAULTED;
-
 /// Runs `backdrive run`; returns the exit code (3: recording problem, 130: interrupted,
-/// [`EXIT_FAULTED`]: ended faulted).
+/// [`exit::FAULTED`]: ended faulted).
 pub fn run(a: RunArgs) -> anyhow::Result<i32> {
     if a.json && a.trace.as_deref() == Some(Path::new("-")) {
         anyhow::bail!("--trace - and --json both write to stdout: give --trace a file name");
@@ -95,18 +92,18 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         && let Some(p) = &rec.problem
     {
         tracing::warn!("warning: recording {}: {p}", rec.file.display());
-        return Ok(3);
+        return Ok(exit::RECORDING_INCOMPLETE);
     }
     Ok(if r.scheduler.interrupted || r.driver_interrupted() {
-        130
+        exit::INTERRUPTED
     } else if r.scheduler.final_faulted {
         eprintln!(
             "backdrive: the run ended faulted ({}); see the incidents",
             r.scheduler.final_controller
         );
-        EXIT_FAULTED
+        exit::FAULTED
     } else {
-        0
+        exit::OK
     })
 }
 

@@ -3,7 +3,7 @@
 //! as crosses and the stability limit's as rings.
 
 use super::locus::LocusPoint;
-use crate::paper::plots::write_svg_png;
+use crate::paper::plots::{canvas, write_svg_png};
 use anyhow::anyhow;
 use nalgebra::Complex;
 use plotters::coord::Shift;
@@ -48,8 +48,7 @@ where
     DB::ErrorType: 'static,
 {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plotting failed: {e:?}");
-    root.fill(&WHITE).map_err(e)?;
-    let root = root.titled(title, ("sans-serif", 22)).map_err(e)?;
+    let root = canvas(root, title, 22)?;
     let areas = root.split_evenly((1, panels.len()));
     for (area, p) in areas.iter().zip(panels) {
         let ((x0, x1), (y0, y1)) = window(p);

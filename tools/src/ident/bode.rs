@@ -4,7 +4,7 @@
 //! of [`crate::paper::plots`].
 
 use super::freqresp::FreqResp;
-use crate::paper::plots::{PALETTE, draw_legend, write_svg_png};
+use crate::paper::plots::{PALETTE, canvas, draw_legend, write_svg_png};
 use anyhow::anyhow;
 use nalgebra::Complex;
 use plotters::coord::Shift;
@@ -89,8 +89,7 @@ where
     DB::ErrorType: 'static,
 {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plotting failed: {e:?}");
-    root.fill(&WHITE).map_err(e)?;
-    let root = root.titled(title, ("sans-serif", 22)).map_err(e)?;
+    let root = canvas(root, title, 22)?;
     let f = panels[0].points.iter().map(|&(x, _)| x);
     let (f0, f1) = f.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
     let (f0, f1) = (f0 / 1.1, f1 * 1.1);

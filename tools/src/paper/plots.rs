@@ -152,8 +152,7 @@ where
     DB::ErrorType: 'static,
 {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plotting failed: {e:?}");
-    root.fill(&WHITE).map_err(e)?;
-    let root = root.titled(title, ("sans-serif", 24)).map_err(e)?;
+    let root = canvas(root, title, 24)?;
     let areas = root.split_evenly((panels.len(), 1));
     for (area, p) in areas.iter().zip(panels) {
         let ((x0, x1), (y0, y1)) = bounds(p);
@@ -199,6 +198,21 @@ where
 pub fn figure(stem: &Path, title: &str, x_label: &str, panels: &[Panel]) -> anyhow::Result<()> {
     let size = (1100 + LEGEND_W, 360 * panels.len() as u32 + 40);
     write_svg_png(stem, size, |area| draw(area, title, x_label, panels))
+}
+
+/// A figure's white canvas under its title (in `title_px`-pixel type); what remains below the
+/// title is returned for the panels.
+pub fn canvas<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    title_px: u32,
+) -> anyhow::Result<DrawingArea<DB, Shift>>
+where
+    DB::ErrorType: 'static,
+{
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plotting failed: {e:?}");
+    root.fill(&WHITE).map_err(e)?;
+    root.titled(title, ("sans-serif", title_px)).map_err(e)
 }
 
 /// Draws the legend of `chart` at `pos` in the figures' style (for charts other than the
