@@ -34,6 +34,9 @@ pub enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Watch a running bench in the terminal: controller and parameters, loop rate,
+    /// lateness, misses, faults, Δθ against ±ε, ω_L and the events (q, Esc or Ctrl-C quits).
+    Monitor(crate::cmd::monitor::MonitorArgs),
     /// List loaded and available controller plug-ins of a running bench.
     List {
         /// Instance of the running bench.

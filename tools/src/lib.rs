@@ -8,7 +8,7 @@
 //! processes, [`recording`] writes, reads and replays MCAP recordings, [`paper`] holds the
 //! paper's metrics and figures, [`ident`] identifies a bench through the real loop
 //! (`freqresp`, `backlash-id`) and [`design`] does the gain design of Section III (linear loop
-//! models, limits, margins, root loci). This crate may depend on `backdrive-core` (runtime,
+//! models, limits, margins, root loci); [`monitor`] is the terminal view of a running bench. This crate may depend on `backdrive-core` (runtime,
 //! config, transport), `backdrive-plant-sim` (trace format, experiment reading) and nalgebra
 //! (the fits' and the design's linear algebra); nothing depends on it.
 
@@ -23,6 +23,7 @@ pub mod experiment;
 pub mod ident;
 pub mod launch;
 pub mod logging;
+pub mod monitor;
 pub mod paper;
 pub mod recording;
 pub mod summary;
@@ -80,6 +81,7 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
         } => recording::replay_driver(&config, &recording, &instance, &commands_out).map(|_| 0),
         Cmd::Status { instance, json } => control_cmd(&instance, Request::Status, json),
         Cmd::List { instance, json } => control_cmd(&instance, Request::List, json),
+        Cmd::Monitor(a) => cmd::monitor::run(a),
         Cmd::Switch {
             plugin,
             params,

@@ -148,6 +148,10 @@ pub struct Status {
     pub active: ActiveStatus,
     /// The configured fallback, if any is left.
     pub fallback: Option<FallbackStatus>,
+    /// The driver's sections of the bench's resolved config (`plant`, `disturbance`…), unread
+    /// by core: what a tool shows about the plant (`monitor` draws ±`plant.backlash_eps`).
+    #[serde(default)]
+    pub driver: crate::config::DriverSections,
 }
 
 /// A controller the scheduler holds, in [`Listing`].
@@ -365,7 +369,9 @@ mod tests {
                 params: json!({"k_p": 1.0}),
                 state: ControllerState::Configured,
             }),
+            driver: [("plant".into(), json!({"backlash_eps": 0.006}))].into(),
         })));
+        assert_eq!(v["driver"]["plant"]["backlash_eps"], 0.006);
         assert_eq!(v["active"]["state"], "faulted (zero torque)");
         assert_eq!(v["fallback"]["state"], "configured");
         assert_eq!(v["first_fault"][0], 4);

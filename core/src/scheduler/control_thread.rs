@@ -181,6 +181,7 @@ impl ControlThread {
             refused: self.report.refused,
             active: self.setup.plan.active_status(),
             fallback: self.setup.plan.fallback_status(),
+            driver: self.setup.exp.driver.clone(),
         }))
     }
 

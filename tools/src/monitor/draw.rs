@@ -1,0 +1,282 @@
+//! Drawing the monitor: one frame from a [`MonitorState`], nothing else (no I/O, no state of
+//! its own), so any backend — the terminal or ratatui's `TestBackend` — shows the same.
+
+use super::plot::{decimate, span_labels, symmetric_limit};
+use super::state::MonitorState;
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph};
+
+/// Draws the whole monitor into `frame`.
+pub fn draw(frame: &mut Frame, s: &MonitorState) {
+    let [header, top, plots, events, footer] = Layout::vertical([
+        Constraint::Length(1),
+        Constraint::Length(10),
+        Constraint::Min(12),
+        Constraint::Length(7),
+        Constraint::Length(1),
+    ])
+    .areas(frame.area());
+    frame.render_widget(Paragraph::new(header_line(s)), header);
+    let [ctrl, stats] =
+        Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(top);
+    frame.render_widget(controller_panel(s), ctrl);
+    frame.render_widget(loop_panel(s), stats);
+    let [dtheta, omega] =
+        Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(plots);
+    draw_dtheta(frame, s, dtheta);
+    draw_omega(frame, s, omega);
+    frame.render_widget(events_panel(s, events), events);
+    frame.render_widget(Paragraph::new(footer_line(s)), footer);
+}
+
+fn header_line(s: &MonitorState) -> Line<'static> {
+    let mut spans = vec![
+        Span::styled(
+            "backdrive monitor",
+            Style::new().add_modifier(Modifier::BOLD),
+        ),
+        Span::raw(format!("  instance {}", s.instance)),
+    ];
+    if let Some(st) = &s.status {
+        spans.push(Span::raw(format!(
+            "  {} {} Hz  cycle {}  t {:.3} s",
+            st.mode, st.rate_hz, st.cycle, s.t_last
+        )));
+    }
+    let (word, color) = match s.ended {
+        Some(_) => ("  ENDED", Color::Red),
+        None => ("  running", Color::Green),
+    };
+    spans.push(Span::styled(word, Style::new().fg(color)));
+    Line::from(spans)
+}
+
+fn footer_line(s: &MonitorState) -> Line<'static> {
+    let mut spans = vec![Span::raw("q / Esc / Ctrl-C: quit")];
+    if let Some(why) = &s.ended {
+        spans.push(Span::styled(
+            format!("   bench ended: {why}"),
+            Style::new().fg(Color::Red).add_modifier(Modifier::BOLD),
+        ));
+    }
+    Line::from(spans)
+}
+
+/// `key = value` lines of a JSON object (a non-object as one line).
+fn param_lines(params: &serde_json::Value) -> Vec<Line<'static>> {
+    match params.as_object() {
+        Some(m) if m.is_empty() => vec![Line::raw("  (no parameters)")],
+        Some(m) => m
+            .iter()
+            .map(|(k, v)| Line::raw(format!("  {k} = {v}")))
+            .collect(),
+        None => vec![Line::raw(format!("  {params}"))],
+    }
+}
+
+fn controller_panel(s: &MonitorState) -> Paragraph<'static> {
+    let block = Block::bordered().title(" controller ");
+    let Some(st) = &s.status else {
+        return Paragraph::new("waiting for the bench's status…").block(block);
+    };
+    let a = &st.active;
+    let state = serde_json::to_value(a.state).unwrap_or_default();
+    let mut lines = vec![Line::from(vec![
+        Span::styled(a.plugin.clone(), Style::new().add_modifier(Modifier::BOLD)),
+        Span::raw(format!(
+            " ({}) since cycle {}",
+            state.as_str().unwrap_or(""),
+            a.since_cycle
+        )),
+    ])];
+    lines.extend(param_lines(&a.params));
+    if let Some(f) = &st.fallback {
+        lines.push(Line::raw(format!("fallback {} {}", f.plugin, f.params)));
+    }
+    if let Some(l) = &s.listing {
+        let names: Vec<&str> = l
+            .available
+            .iter()
+            .filter(|p| !p.fixture)
+            .map(|p| p.name.as_str())
+            .collect();
+        lines.push(Line::raw(format!("available: {}", names.join(", "))));
+    }
+    Paragraph::new(lines).block(block)
+}
+
+fn loop_panel(s: &MonitorState) -> Paragraph<'static> {
+    let block = Block::bordered().title(format!(" loop (last {} cycles) ", s.stats_cycles()));
+    let Some(st) = &s.status else {
+        return Paragraph::new("").block(block);
+    };
+    let rate = s
+        .loop_rate_hz()
+        .map_or("–".to_string(), |r| format!("{r:.1}"));
+    let (late, comp) = (s.lateness_us(), s.compute_us());
+    let fault = st
+        .first_fault
+        .as_ref()
+        .map_or(String::new(), |(k, m)| format!(", first at cycle {k}: {m}"));
+    let eps = s
+        .eps
+        .map_or("unknown".to_string(), |e| format!("{:.3} mrad", e * 1e3));
+    let lines = vec![
+        Line::raw(format!(
+            "rate      {} Hz nominal, {rate} Hz measured",
+            st.rate_hz
+        )),
+        Line::raw(format!(
+            "lateness  p50 {:.1}  p99 {:.1}  max {:.1} µs",
+            late.p50, late.p99, late.max
+        )),
+        Line::raw(format!(
+            "compute   p50 {:.1}  p99 {:.1}  max {:.1} µs (worst ever {:.1})",
+            comp.p50, comp.p99, comp.max, st.max_compute_us
+        )),
+        Line::raw(format!(
+            "misses    {} total, {} in window",
+            st.missed_deadlines,
+            s.window_misses()
+        )),
+        Line::raw(format!("faults    {}{fault}", st.faults)),
+        Line::raw(format!(
+            "changes   {} swaps, {} sets, {} refused",
+            st.swaps, st.param_changes, st.refused
+        )),
+        Line::raw(format!(
+            "plant     ε {eps}, max |Δθ| {:.3} mrad in window",
+            s.max_abs_dtheta() * 1e3
+        )),
+        Line::raw(format!(
+            "monitor   {} samples, {} not received",
+            s.samples, s.samples_missed
+        )),
+    ];
+    Paragraph::new(lines).block(block)
+}
+
+/// The plot's x axis: the last window of plant time.
+fn time_axis(s: &MonitorState) -> Axis<'static> {
+    let hi = s.t_last.max(s.window_s);
+    let lo = hi - s.window_s;
+    Axis::default()
+        .bounds([lo, hi])
+        .labels(span_labels(lo, hi, 3, 2, " s"))
+}
+
+fn draw_dtheta(frame: &mut Frame, s: &MonitorState, area: Rect) {
+    let width = area.width as usize * 2;
+    let pts: Vec<(f64, f64)> = s.dtheta().map(|&(t, v)| (t, v * 1e3)).collect();
+    let pts = decimate(&pts, width);
+    let max = s.max_abs_dtheta() * 1e3;
+    // With ε known the bounds are a multiple of 2ε, so the labels at ±L/2 read ±ε.
+    let (lim, title, eps_lines) = match s.eps {
+        Some(e) if e > 0.0 => {
+            let e = e * 1e3;
+            let lim = 2.0 * e * (max / (2.0 * e)).ceil().max(1.0);
+            let (x0, x1) = (s.t_last - s.window_s, s.t_last.max(s.window_s));
+            let t = format!(" Δθ [mrad] against ±ε = ±{e:.3} mrad ");
+            (lim, t, Some([[(x0, e), (x1, e)], [(x0, -e), (x1, -e)]]))
+        }
+        _ => (
+            symmetric_limit(max),
+            " Δθ [mrad] (ε unknown: the bench did not report plant.backlash_eps) ".to_string(),
+            None,
+        ),
+    };
+    let source = if s.dtheta_from_truth {
+        "Δθ (true)"
+    } else {
+        "Δθ (encoders)"
+    };
+    let mut sets = vec![
+        Dataset::default()
+            .name(source)
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(Color::Cyan))
+            .data(&pts),
+    ];
+    if let Some(lines) = &eps_lines {
+        for (name, line) in ["+ε", "−ε"].into_iter().zip(lines) {
+            sets.push(
+                Dataset::default()
+                    .name(name)
+                    .marker(Marker::Braille)
+                    .graph_type(GraphType::Line)
+                    .style(Style::new().fg(Color::Red))
+                    .data(line),
+            );
+        }
+    }
+    let chart = Chart::new(sets)
+        .block(Block::bordered().title(title))
+        .x_axis(time_axis(s))
+        .y_axis(
+            Axis::default()
+                .bounds([-lim, lim])
+                .labels(span_labels(-lim, lim, 5, 3, "")),
+        );
+    frame.render_widget(chart, area);
+}
+
+fn draw_omega(frame: &mut Frame, s: &MonitorState, area: Rect) {
+    let width = area.width as usize * 2;
+    let omega: Vec<(f64, f64)> = s.omega_l().copied().collect();
+    let model: Vec<(f64, f64)> = s.omega_model().copied().collect();
+    let (omega, model) = (decimate(&omega, width), decimate(&model, width));
+    let max = omega
+        .iter()
+        .chain(&model)
+        .fold(0.0f64, |m, p| m.max(p.1.abs()));
+    let lim = symmetric_limit(max);
+    let title = if omega.is_empty() {
+        " ω_L [rad/s] (no ground truth: not a simulator, or none yet) "
+    } else {
+        " ω_L [rad/s] (true) and the model 1/(J_L s + D_L) "
+    };
+    let sets = vec![
+        Dataset::default()
+            .name("ω_L")
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(Color::Yellow))
+            .data(&omega),
+        Dataset::default()
+            .name("model")
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(Color::Magenta))
+            .data(&model),
+    ];
+    let chart = Chart::new(sets)
+        .block(Block::bordered().title(title))
+        .x_axis(time_axis(s))
+        .y_axis(
+            Axis::default()
+                .bounds([-lim, lim])
+                .labels(span_labels(-lim, lim, 3, 3, "")),
+        );
+    frame.render_widget(chart, area);
+}
+
+fn events_panel(s: &MonitorState, area: Rect) -> Paragraph<'static> {
+    let rows = area.height.saturating_sub(2) as usize;
+    let mut lines: Vec<Line> = s
+        .events()
+        .rev()
+        .take(rows)
+        .map(|e| {
+            let at = e.cycle.map_or(String::new(), |c| format!("cycle {c}  "));
+            Line::raw(format!("#{} {at}{}", e.seq, e.text))
+        })
+        .collect();
+    lines.reverse();
+    let title = format!(" events ({} since the monitor started) ", s.events_seen);
+    Paragraph::new(lines).block(Block::bordered().title(title))
+}
