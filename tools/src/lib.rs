@@ -7,10 +7,11 @@
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
 //! processes, [`recording`] writes, reads and replays MCAP recordings, [`paper`] holds the
 //! paper's metrics and figures, [`ident`] identifies a bench through the real loop
-//! (`freqresp`, `backlash-id`) and [`design`] does the gain design of Section III (linear loop
-//! models, limits, margins, root loci); [`monitor`] is the terminal view of a running bench. This crate may depend on `backdrive-core` (runtime,
-//! config, transport), `backdrive-plant-sim` (trace format, experiment reading) and nalgebra
-//! (the fits' and the design's linear algebra); nothing depends on it.
+//! (`freqresp`, `backlash-id`), [`design`] does the gain design of Section III (linear loop
+//! models, limits, margins, root loci) and [`monitor`] is the terminal view of a running bench.
+//! This crate may depend on `backdrive-core` (runtime, config, transport),
+//! `backdrive-plant-sim` (trace format, experiment reading), nalgebra (the fits' and the
+//! design's linear algebra) and ratatui (the monitor); nothing depends on it.
 
 #![warn(missing_docs)]
 

@@ -240,19 +240,20 @@ fn draw_omega(frame: &mut Frame, s: &MonitorState, area: Rect) {
     } else {
         " ω_L [rad/s] (true) and the model 1/(J_L s + D_L) "
     };
+    // ω_L drawn last: where it equals the model (the proposed method's point) it shows.
     let sets = vec![
-        Dataset::default()
-            .name("ω_L")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Yellow))
-            .data(&omega),
         Dataset::default()
             .name("model")
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
             .style(Style::new().fg(Color::Magenta))
             .data(&model),
+        Dataset::default()
+            .name("ω_L")
+            .marker(Marker::Braille)
+            .graph_type(GraphType::Line)
+            .style(Style::new().fg(Color::Yellow))
+            .data(&omega),
     ];
     let chart = Chart::new(sets)
         .block(Block::bordered().title(title))

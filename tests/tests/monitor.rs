@@ -1,0 +1,174 @@
+//! `backdrive monitor` against real benches: its plain lines and its text snapshot show what
+//! the bench says (controller, a parameter after a `set`, the set's event, ε of the bench's
+//! own config), it notices the end of a run, and without a terminal or a bench it says what
+//! to do.
+
+use backdrive_e2e::*;
+use serde_json::json;
+use std::io::BufRead;
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+/// The lines `r` writes to stdout, as they come.
+fn follow(r: &mut Reaped) -> Receiver<String> {
+    let out = r.0.as_mut().unwrap().stdout.take().unwrap();
+    let (tx, rx) = channel();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(l).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// The first line from `rx` that satisfies `want` (panics with the lines seen after a
+/// generous timeout).
+fn wait_for(rx: &Receiver<String>, what: &str, want: impl Fn(&str) -> bool) -> String {
+    let t = Instant::now();
+    let mut seen = Vec::new();
+    while let Some(left) = Duration::from_secs(120).checked_sub(t.elapsed()) {
+        match rx.recv_timeout(left) {
+            Ok(l) if want(&l) => return l,
+            Ok(l) => seen.push(l),
+            Err(_) => break,
+        }
+    }
+    panic!("no line with {what}; seen:\n{}", seen.join("\n"));
+}
+
+/// Sends SIGTERM to `r` and waits for its exit status.
+fn terminate(mut r: Reaped) -> std::process::ExitStatus {
+    r.signal(libc::SIGTERM);
+    let mut child = r.0.take().unwrap();
+    let t = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if t.elapsed() > TIMEOUT {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("monitor did not stop on SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn the_monitor_shows_a_real_time_bench_and_a_set_on_it() {
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &realtime_1khz(&["--duration", "600", "--set", "plant.backlash_eps=0.0045"]),
+    );
+    let inst = bench.instance.clone();
+    let mut mon = Reaped::spawn(backdrive(&[
+        "monitor",
+        "--instance",
+        &inst,
+        "--plain",
+        "--refresh-ms",
+        "50",
+    ]));
+    let lines = follow(&mut mon);
+    let first = wait_for(&lines, "a status line", |l| l.starts_with("cycle "));
+    for want in ["Realtime 1000 Hz", "pd_torsional", "ε 4.500 mrad"] {
+        assert!(first.contains(want), "no `{want}` in {first}");
+    }
+    // The monitor is subscribed once it prints; this set's event must reach it.
+    let done = bench.change(set(json!({"k_p": 41.5})));
+    let event = wait_for(&lines, "an event", |l| l.starts_with("event "));
+    let expected = format!("event #1 cycle {}: set pd_torsional", done.active_cycle);
+    assert!(event.starts_with(&expected), "{event} vs {expected}");
+    wait_for(&lines, "k_p 41.5 in a status line", |l| {
+        l.starts_with("cycle ") && l.contains(r#""k_p":41.5"#)
+    });
+
+    let snap = Reaped::spawn(backdrive(&[
+        "monitor",
+        "--instance",
+        &inst,
+        "--snapshot",
+        "130x44",
+        "--window-s",
+        "0.5",
+    ]))
+    .wait(TIMEOUT);
+    assert!(snap.status.success(), "{}", snap.stderr);
+    let status = bench.status();
+    assert_eq!(status.active.params["k_p"], 41.5);
+    let nominal = format!("{} Hz nominal", status.rate_hz);
+    for want in [
+        "pd_torsional (active)",
+        "k_p = 41.5",
+        "±ε = ±4.500 mrad",
+        nominal.as_str(),
+        "running",
+    ] {
+        assert!(
+            snap.stdout.contains(want),
+            "no `{want}` in\n{}",
+            snap.stdout
+        );
+    }
+
+    assert!(
+        terminate(mon).success(),
+        "the monitor quits cleanly on SIGTERM"
+    );
+    let v = bench.stop();
+    let s = &v["result"]["scheduler"];
+    // Two monitors came and went: a few allocations when peers connect and disconnect, none
+    // per cycle (that would be thousands).
+    let allocs = s["rt_allocations"].as_u64().unwrap();
+    assert!(allocs <= 64, "{allocs}: {s}");
+    assert_eq!(s["param_changes"], 1, "{s}");
+}
+
+#[test]
+fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
+    let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "8"]));
+    let out = Reaped::spawn(backdrive(&[
+        "monitor",
+        "--instance",
+        &bench.instance,
+        "--plain",
+        "--exit-on-end",
+    ]))
+    .wait(TIMEOUT);
+    assert!(out.status.success(), "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout.lines().any(|l| l.starts_with("cycle ")),
+        "{}",
+        out.stdout
+    );
+    let last = out.stdout.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("bench ended: the run finished (last sample, cycle"),
+        "{}",
+        out.stdout
+    );
+    let run = bench.child.take().unwrap().wait(TIMEOUT);
+    assert!(run.status.success(), "{}", run.stderr);
+}
+
+#[test]
+fn without_a_terminal_or_without_a_bench_it_says_what_to_do() {
+    let out = Reaped::spawn(backdrive(&["monitor", "--instance", &instance("tty")])).wait(TIMEOUT);
+    assert_eq!(out.status.code(), Some(1), "{}", out.stderr);
+    assert!(
+        out.stderr.contains("not a terminal") && out.stderr.contains("--plain"),
+        "{}",
+        out.stderr
+    );
+    let inst = instance("none");
+    let out = Reaped::spawn(backdrive(&["monitor", "--instance", &inst, "--plain"])).wait(TIMEOUT);
+    assert_eq!(out.status.code(), Some(1), "{}", out.stderr);
+    assert!(
+        out.stderr
+            .contains(&format!("no bench is running as instance `{inst}`")),
+        "{}",
+        out.stderr
+    );
+}
