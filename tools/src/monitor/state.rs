@@ -105,7 +105,7 @@ impl MonitorState {
         }
         self.last_sensor_cycle = Some(s.cycle);
         self.t_last = self.t_last.max(s.time);
-        if !self.dtheta_from_truth && s.joint_count > 0 && s.cycle % self.stride == 0 {
+        if !self.dtheta_from_truth && s.joint_count > 0 && s.cycle.is_multiple_of(self.stride) {
             let j = &s.joints[0];
             self.dtheta.push((s.time, j.motor_angle - j.load_angle));
         }
@@ -125,7 +125,7 @@ impl MonitorState {
             self.dtheta_from_truth = true;
         }
         self.t_last = self.t_last.max(g.time);
-        if g.cycle % self.stride != 0 {
+        if !g.cycle.is_multiple_of(self.stride) {
             return;
         }
         let j = &g.joints[0];
