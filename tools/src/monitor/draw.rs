@@ -194,35 +194,13 @@ fn draw_dtheta(frame: &mut Frame, s: &MonitorState, area: Rect) {
     } else {
         "Δθ (encoders)"
     };
-    let mut sets = vec![
-        Dataset::default()
-            .name(source)
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Cyan))
-            .data(&pts),
-    ];
+    let mut sets = vec![series(source, Color::Cyan, &pts)];
     if let Some(lines) = &eps_lines {
         for (name, line) in ["+ε", "−ε"].into_iter().zip(lines) {
-            sets.push(
-                Dataset::default()
-                    .name(name)
-                    .marker(Marker::Braille)
-                    .graph_type(GraphType::Line)
-                    .style(Style::new().fg(Color::Red))
-                    .data(line),
-            );
+            sets.push(series(name, Color::Red, line));
         }
     }
-    let chart = Chart::new(sets)
-        .block(Block::bordered().title(title))
-        .x_axis(time_axis(s))
-        .y_axis(
-            Axis::default()
-                .bounds([-lim, lim])
-                .labels(span_labels(-lim, lim, 5, 3, "")),
-        );
-    frame.render_widget(chart, area);
+    frame.render_widget(chart(sets, title, s, lim, 5), area);
 }
 
 fn draw_omega(frame: &mut Frame, s: &MonitorState, area: Rect) {
@@ -242,28 +220,38 @@ fn draw_omega(frame: &mut Frame, s: &MonitorState, area: Rect) {
     };
     // ω_L drawn last: where it equals the model (the proposed method's point) it shows.
     let sets = vec![
-        Dataset::default()
-            .name("model")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Magenta))
-            .data(&model),
-        Dataset::default()
-            .name("ω_L")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Yellow))
-            .data(&omega),
+        series("model", Color::Magenta, &model),
+        series("ω_L", Color::Yellow, &omega),
     ];
-    let chart = Chart::new(sets)
+    frame.render_widget(chart(sets, title.to_string(), s, lim, 3), area);
+}
+
+/// A line through `data`, named in the legend.
+fn series<'a>(name: &'static str, color: Color, data: &'a [(f64, f64)]) -> Dataset<'a> {
+    Dataset::default()
+        .name(name)
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(Style::new().fg(color))
+        .data(data)
+}
+
+/// A chart over the time window with y bounds ±`lim` and `labels` labels on them.
+fn chart<'a>(
+    sets: Vec<Dataset<'a>>,
+    title: String,
+    s: &MonitorState,
+    lim: f64,
+    labels: usize,
+) -> Chart<'a> {
+    Chart::new(sets)
         .block(Block::bordered().title(title))
         .x_axis(time_axis(s))
         .y_axis(
             Axis::default()
                 .bounds([-lim, lim])
-                .labels(span_labels(-lim, lim, 3, 3, "")),
-        );
-    frame.render_widget(chart, area);
+                .labels(span_labels(-lim, lim, labels, 3, "")),
+        )
 }
 
 fn events_panel(s: &MonitorState, area: Rect) -> Paragraph<'static> {

@@ -216,21 +216,17 @@ impl MonitorState {
 
     /// Lateness against the ideal grid over the kept cycles [µs] (zero in lockstep).
     pub fn lateness_us(&self) -> Dist {
-        let mut v: Vec<f64> = self
-            .stats
-            .iter()
-            .map(|s| s.lateness_ns as f64 / 1e3)
-            .collect();
-        Dist::from_values(&mut v)
+        self.dist_us(|s| s.lateness_ns)
     }
 
     /// Compute time (sample to command) over the kept cycles [µs].
     pub fn compute_us(&self) -> Dist {
-        let mut v: Vec<f64> = self
-            .stats
-            .iter()
-            .map(|s| s.compute_ns as f64 / 1e3)
-            .collect();
+        self.dist_us(|s| s.compute_ns)
+    }
+
+    /// The distribution of one nanosecond field of the kept cycles, in µs.
+    fn dist_us(&self, field: impl Fn(&LoopStats) -> u64) -> Dist {
+        let mut v: Vec<f64> = self.stats.iter().map(|s| field(s) as f64 / 1e3).collect();
         Dist::from_values(&mut v)
     }
 
