@@ -8,7 +8,7 @@ use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph};
+use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph, Wrap};
 
 /// Draws the whole monitor into `frame`.
 pub fn draw(frame: &mut Frame, s: &MonitorState) {
@@ -106,7 +106,9 @@ fn controller_panel(s: &MonitorState) -> Paragraph<'static> {
             .collect();
         lines.push(Line::raw(format!("available: {}", names.join(", "))));
     }
-    Paragraph::new(lines).block(block)
+    Paragraph::new(lines)
+        .wrap(Wrap { trim: false })
+        .block(block)
 }
 
 fn loop_panel(s: &MonitorState) -> Paragraph<'static> {
@@ -135,7 +137,7 @@ fn loop_panel(s: &MonitorState) -> Paragraph<'static> {
             late.p50, late.p99, late.max
         )),
         Line::raw(format!(
-            "compute   p50 {:.1}  p99 {:.1}  max {:.1} µs (worst ever {:.1})",
+            "compute   p50 {:.1}  p99 {:.1}  max {:.1} (ever {:.1}) µs",
             comp.p50, comp.p99, comp.max, st.max_compute_us
         )),
         Line::raw(format!(

@@ -91,6 +91,15 @@ fn fed() -> MonitorState {
             .decode()
             .map_err(|e| e.to_string()),
     );
+    let fault = Event::Fault {
+        error: "panic in controller 'x': boom".into(),
+        fallback: true,
+    };
+    s.on_event(
+        ControlEvent::of(600, &fault)
+            .decode()
+            .map_err(|e| e.to_string()),
+    );
     s
 }
 
@@ -163,6 +172,7 @@ fn a_frame_shows_controller_parameters_misses_events_and_eps_bounds() {
         "p50 500.0  p99 990.0  max 1000.0 µs",
         "1000.0 Hz measured",
         "#1 cycle 500  set pd_torsional",
+        "#2 cycle 600  fault: panic in controller 'x': boom (fallback took over)",
         "±ε = ±6.000 mrad",
         // Δθ's bounds are ±2ε, so its labels read ±ε halfway.
         "12.000",
