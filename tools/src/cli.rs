@@ -72,6 +72,9 @@ pub enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Serve a running bench to Foxglove (WebSocket, `foxglove.sdk.v1`): its channels at a
+    /// chosen rate, the active controller's parameters, and a `switch` service.
+    Live(crate::cmd::live::LiveArgs),
     /// Describe a recording: channels, counts, duration, cycle range, gaps, embedded config.
     Info {
         /// The MCAP file.
@@ -235,6 +238,9 @@ pub struct RunArgs {
     /// echoed into the next sample, no physics: the middleware's own cost; no plant metrics).
     #[arg(long, value_parser = ["sim", "passthrough"], default_value = "sim")]
     pub driver: String,
+    /// Serve the bench to Foxglove while it runs (`backdrive live` alongside) on this address.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// Arguments of `backdrive backlash-id`.

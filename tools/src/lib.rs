@@ -22,6 +22,7 @@ pub mod exit;
 pub mod experiment;
 pub mod ident;
 pub mod launch;
+pub mod live;
 pub mod logging;
 pub mod paper;
 pub mod recording;
@@ -64,6 +65,7 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
         Cmd::Run(a) => cmd::run::run(a),
         Cmd::Info { file, json, verify } => cmd::info::info(&file, json, verify),
         Cmd::Export { file, csv } => cmd::export::export(&file, &csv),
+        Cmd::Live(a) => cmd::live::run(a),
         Cmd::Replay {
             file,
             controller,

@@ -9,5 +9,6 @@ pub mod export;
 pub mod freqresp;
 pub mod info;
 pub mod install;
+pub mod live;
 pub mod replay;
 pub mod run;

@@ -50,6 +50,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<i32> {
         plugin_dirs: plugin_search_dirs(&exp, a.config.parent()),
         forward_stderr: false,
         record,
+        live: a.live,
         driver: match a.driver.as_str() {
             "passthrough" => Driver::PassThrough,
             _ => Driver::PlantSim,

@@ -5,6 +5,7 @@
 //! If either fails, the other is stopped (SIGTERM, then SIGKILL after a grace period) and the
 //! failing child's own message is returned. Every child is reaped before [`launch`] returns, whatever happens.
 
+mod live;
 mod monitor;
 mod process;
 mod restart;
@@ -22,7 +23,6 @@ pub use results::{RecordingResult, RunResult};
 use results::{read_driver_incidents, read_results};
 pub use run_dir::PREFIX as RUN_DIR_PREFIX;
 pub use schedulers::SchedulerPart;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -43,6 +43,8 @@ pub struct LaunchOptions {
     pub record: Option<PathBuf>,
     /// What drives the bench.
     pub driver: Driver,
+    /// Serve the bench to Foxglove on this address (`backdrive live` alongside).
+    pub live: Option<std::net::SocketAddr>,
 }
 
 /// The driver process of a run.
@@ -147,6 +149,8 @@ pub fn launch(
         )?),
         None => None,
     };
+    // Subscribed before the bench starts, like the recorder; stopped and reaped on return.
+    let _live = opts.live.map(|a| live::start(exp, &cfg, instance, a, opts.forward_stderr, stop)).transpose()?;
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
@@ -391,25 +395,8 @@ fn start_recorder(
     let mut c = peer_command("backdrive-recorder", cfg, instance)?;
     c.arg("--out").arg(file).stdout(Stdio::piped());
     let mut p = Proc::spawn_with("recorder", &mut c, forward_stderr)?;
-    let out = p.child.stdout.take().expect("stdout is piped");
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(out).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let deadline = Instant::now() + Duration::from_secs_f64(exp.startup_timeout_s);
-    let line = loop {
-        match rx.recv_timeout(Duration::from_millis(20)) {
-            Ok(l) => break Some(l),
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
-            Err(_) => break None,
-        }
-        if stop.load(Ordering::Relaxed) {
-            p.stop(Duration::from_secs(3));
-            return Err(Interrupted("the recorder was starting").into());
-        }
-    };
+    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
+    let line = p.first_line(timeout, stop, "the recorder was starting")?;
     match line {
         Some(l) if l.trim() == "ready" => Ok(p),
         _ => {

@@ -4,6 +4,7 @@
 use anyhow::Context;
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -128,6 +129,36 @@ impl Proc {
         stat.rsplit_once(')')
             .and_then(|(_, rest)| rest.split_whitespace().next())
             .is_some_and(|st| st == "T" || st == "t")
+    }
+
+    /// The first line the child prints on its (piped) stdout, waiting up to `timeout`
+    /// (`None`: none came); stops the child and returns [`super::Interrupted`]`(what)` if
+    /// `stop` is raised meanwhile.
+    pub(super) fn first_line(
+        &mut self,
+        timeout: Duration,
+        stop: &AtomicBool,
+        what: &'static str,
+    ) -> anyhow::Result<Option<String>> {
+        let out = self.child.stdout.take().expect("stdout is piped");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut line = String::new();
+            let _ = BufReader::new(out).read_line(&mut line);
+            let _ = tx.send(line);
+        });
+        let deadline = Instant::now() + timeout;
+        loop {
+            match rx.recv_timeout(Duration::from_millis(20)) {
+                Ok(l) => return Ok(Some(l)),
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
+                Err(_) => return Ok(None),
+            }
+            if stop.load(Ordering::Relaxed) {
+                self.stop(Duration::from_secs(3));
+                return Err(super::Interrupted(what).into());
+            }
+        }
     }
 
     pub(super) fn message(&mut self) -> String {

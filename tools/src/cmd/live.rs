@@ -1,0 +1,42 @@
+//! `backdrive live`: serve a running bench to Foxglove (see [`crate::live`]).
+
+use crate::exit;
+use crate::live::{DEFAULT_ADDR, DEFAULT_RATE_HZ, LiveOptions, serve};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// Arguments of `backdrive live`.
+#[derive(Debug, clap::Args)]
+pub struct LiveArgs {
+    /// Instance of the running bench (printed by `backdrive run`).
+    #[arg(long, env = "BACKDRIVE_INSTANCE")]
+    pub instance: String,
+    /// Address of the WebSocket server Foxglove connects to (port 0: any free port; the
+    /// address is printed as `live: ws://<addr>`).
+    #[arg(long, default_value = DEFAULT_ADDR)]
+    pub addr: SocketAddr,
+    /// Rate of the sensor, command, truth, loop-statistics and derived channels [Hz]
+    /// (events are sent every one).
+    #[arg(long, default_value_t = DEFAULT_RATE_HZ)]
+    pub rate: f64,
+    /// The bench's experiment file (RON or JSON), for the backlash ±ε lines of `/backdrive/live`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// Runs `backdrive live` until SIGINT/SIGTERM.
+pub fn run(a: LiveArgs) -> anyhow::Result<i32> {
+    let eps = match &a.config {
+        Some(c) => backdrive_plant_sim::load_experiment(c)?.driver["plant"]["backlash_eps"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        None => f64::NAN,
+    };
+    serve(&LiveOptions {
+        instance: a.instance,
+        addr: a.addr,
+        rate_hz: a.rate,
+        eps,
+    })?;
+    Ok(exit::OK)
+}

@@ -1,0 +1,46 @@
+//! `run --live`: the live view (`backdrive live`) started beside the bench, like the
+//! recorder, and stopped and reaped with it (dropping its [`Proc`] does both).
+
+use super::process::Proc;
+use super::sibling;
+use anyhow::bail;
+use backdrive_core::config::Experiment;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+/// Starts `backdrive live` for `instance` on `addr` with the run's experiment `cfg` (for ε)
+/// and waits until it subscribes and listens; logs the address Foxglove connects to.
+pub(super) fn start(
+    exp: &Experiment,
+    cfg: &Path,
+    instance: &str,
+    addr: SocketAddr,
+    forward_stderr: bool,
+    stop: &AtomicBool,
+) -> anyhow::Result<Proc> {
+    let mut c = Command::new(sibling("backdrive")?);
+    c.arg("live")
+        .arg("--instance")
+        .arg(instance)
+        .arg("--addr")
+        .arg(addr.to_string())
+        .arg("--config")
+        .arg(cfg)
+        .stdout(Stdio::piped());
+    let mut p = Proc::spawn_with("live", &mut c, forward_stderr)?;
+    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
+    let line = p.first_line(timeout, stop, "the live view was starting")?;
+    match line.as_deref().and_then(|l| l.trim().strip_prefix(crate::live::READY_PREFIX)) {
+        Some(url) => {
+            tracing::info!("backdrive: live view on {url} (Foxglove: Open connection → Foxglove WebSocket)");
+            Ok(p)
+        }
+        None => {
+            p.stop(Duration::from_secs(2));
+            bail!("the live view did not start: {}", p.message());
+        }
+    }
+}

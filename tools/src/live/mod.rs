@@ -1,0 +1,229 @@
+//! `backdrive live`: a running bench served to Foxglove over its WebSocket protocol, with
+//! Foxglove's own SDK (the `foxglove` crate) as the server.
+//!
+//! The live view is its own process, beside the bench like the recorder: it subscribes to the
+//! bench's services (`sensor`, `command`, `truth`, `loop_stats`, `events`), keeps the newest
+//! sample of each, and logs them to Foxglove channels ([`channels`]) at `--rate` (events
+//! every one). The active controller's parameters are Foxglove parameters and `switch` is a
+//! Foxglove service ([`params`]), both answered through the control protocol ([`control`]).
+//!
+//! Why it can never slow the loop:
+//! - It is a separate process; nothing in the scheduler or the driver waits for it. It
+//!   publishes nothing the bench reads (in particular not `recorder_progress`, the only
+//!   subscriber feedback a lockstep loop paces itself on).
+//! - Its subscribers use the bench's QoS: a 2048-deep buffer with safe overflow, so when it
+//!   falls behind (or is stopped, or killed) the publisher overwrites the oldest sample instead
+//!   of blocking; the loop's `send` costs the same with or without it.
+//! - What it adds to the loop is the publishing of `loop_stats` (scheduler) and `truth`
+//!   (driver), which are sent only while someone subscribes: one loan and send each per cycle,
+//!   measured by `backdrive live` users with `bench` (see the report of issue 12).
+//! - WebSocket encoding, compression and sending happen on the SDK's tokio threads of this
+//!   process; a slow client only fills that client's queue, whose oldest messages are dropped.
+//! - Parameter changes go through the scheduler's control thread, exactly like `backdrive set`.
+
+pub mod channels;
+pub mod control;
+pub mod params;
+
+use anyhow::Context;
+use backdrive_core::control::{ControlEvent, EventKind};
+use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
+use backdrive_core::transport::{Ipc, Names, node, subscriber, termination_flag};
+use channels::{Channels, LiveView};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ZeroCopySend;
+use std::fmt::Debug;
+use std::io::Write;
+use std::net::SocketAddr;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+/// Default address of the WebSocket server (Foxglove's default for a local connection).
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
+/// Default rate of the decimated channels [Hz].
+pub const DEFAULT_RATE_HZ: f64 = 50.0;
+/// The line the process prints on stdout once it serves, followed by `ws://<addr>`.
+pub const READY_PREFIX: &str = "live: ";
+
+/// What `backdrive live` serves.
+#[derive(Debug, Clone)]
+pub struct LiveOptions {
+    /// The bench instance.
+    pub instance: String,
+    /// Where to listen (port 0: any free port, printed on the ready line).
+    pub addr: SocketAddr,
+    /// Rate of the decimated channels [Hz].
+    pub rate_hz: f64,
+    /// The plant's backlash half-width ε [rad] for the ±ε lines (NaN: unknown).
+    pub eps: f64,
+}
+
+/// Cycles of command, ground truth and statistics kept to pair them by cycle.
+const RING: usize = 256;
+
+/// The newest samples of one service, and the last `RING` by cycle.
+struct Ring<T: Copy> {
+    slots: Vec<Option<(u64, T)>>,
+    newest: Option<(u64, T)>,
+    shown: Option<u64>,
+}
+
+impl<T: Copy> Ring<T> {
+    fn new() -> Self {
+        Self {
+            slots: vec![None; RING],
+            newest: None,
+            shown: None,
+        }
+    }
+    fn put(&mut self, cycle: u64, v: T) {
+        self.slots[cycle as usize % RING] = Some((cycle, v));
+        if self.newest.is_none_or(|(c, _)| cycle >= c) {
+            self.newest = Some((cycle, v));
+        }
+    }
+    fn at(&self, cycle: u64) -> Option<&T> {
+        match &self.slots[cycle as usize % RING] {
+            Some((c, v)) if *c == cycle => Some(v),
+            _ => None,
+        }
+    }
+    /// The newest sample if it was not shown yet (and marks it shown).
+    fn fresh(&mut self) -> Option<T> {
+        let (c, v) = self.newest?;
+        (self.shown != Some(c)).then(|| {
+            self.shown = Some(c);
+            v
+        })
+    }
+}
+
+/// The subscribed services and what arrived.
+struct Inputs {
+    sensor: Subscriber<Ipc, SensorSample, ()>,
+    command: Subscriber<Ipc, ActuatorCommand, ()>,
+    truth: Subscriber<Ipc, GroundTruth, ()>,
+    stats: Subscriber<Ipc, LoopStats, ()>,
+    events: Subscriber<Ipc, ControlEvent, ()>,
+    last: (Ring<SensorSample>, Ring<ActuatorCommand>, Ring<GroundTruth>, Ring<LoopStats>),
+    derived_shown: Option<u64>,
+}
+
+fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
+    sub: &Subscriber<Ipc, T, ()>,
+    ring: &mut Ring<T>,
+    cycle: fn(&T) -> u64,
+) {
+    while let Ok(Some(s)) = sub.receive() {
+        ring.put(cycle(&s), *s);
+    }
+}
+
+impl Inputs {
+    fn open(names: &Names, node: &iceoryx2::node::Node<Ipc>) -> anyhow::Result<Self> {
+        Ok(Self {
+            sensor: subscriber(node, &names.service("sensor"))?,
+            command: subscriber(node, &names.service("command"))?,
+            truth: subscriber(node, &names.service("truth"))?,
+            stats: subscriber(node, &names.service("loop_stats"))?,
+            events: subscriber(node, &names.service("events"))?,
+            last: (Ring::new(), Ring::new(), Ring::new(), Ring::new()),
+            derived_shown: None,
+        })
+    }
+
+    /// Takes in everything queued; logs every event; true if a change event arrived.
+    fn take(&mut self, ch: &mut Channels) -> bool {
+        drain(&self.sensor, &mut self.last.0, |s| s.cycle);
+        drain(&self.command, &mut self.last.1, |s| s.cycle);
+        drain(&self.truth, &mut self.last.2, |s| s.cycle);
+        drain(&self.stats, &mut self.last.3, |s| s.cycle);
+        let mut changed = false;
+        while let Ok(Some(e)) = self.events.receive() {
+            ch.event(&e);
+            changed |= matches!(
+                EventKind::try_from(e.kind),
+                Ok(EventKind::Switch | EventKind::Set)
+            );
+        }
+        changed
+    }
+
+    /// Logs the newest sample of every service (those not shown yet), and the derived view
+    /// of the newest cycle whose command (and statistics, when they flow) arrived.
+    fn show(&mut self, ch: &mut Channels, eps: f64) {
+        if let Some(v) = self.last.0.fresh() {
+            ch.pod(&ch.sensor.clone(), &v);
+        }
+        if let Some(v) = self.last.1.fresh() {
+            ch.pod(&ch.command.clone(), &v);
+        }
+        if let Some(v) = self.last.2.fresh() {
+            ch.pod(&ch.truth.clone(), &v);
+        }
+        if let Some(v) = self.last.3.fresh() {
+            ch.pod(&ch.stats.clone(), &v);
+        }
+        let Some((mut c, _)) = self.last.1.newest else {
+            return;
+        };
+        if let Some((s, _)) = self.last.3.newest {
+            c = c.min(s);
+        }
+        if self.derived_shown == Some(c) {
+            return;
+        }
+        if let Some(g) = self.last.2.at(c) {
+            ch.live(&LiveView::of(g, self.last.1.at(c), self.last.3.at(c), eps));
+            self.derived_shown = Some(c);
+        }
+    }
+}
+
+/// Serves instance `o.instance` until SIGINT/SIGTERM. Prints [`READY_PREFIX`]`ws://<addr>`
+/// on stdout once subscribed and listening.
+pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        o.rate_hz.is_finite() && o.rate_hz > 0.0,
+        "--rate {}: must be a positive number of Hz",
+        o.rate_hz
+    );
+    let names = Names::new(&o.instance);
+    let node = node(&format!("backdrive-live-{}", o.instance))?;
+    let mut inputs = Inputs::open(&names, &node)?;
+    let mut ch = Channels::new()?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    let server = foxglove::WebSocketServer::new()
+        .name(format!("backdrive {}", o.instance))
+        .bind(o.addr.ip().to_string(), o.addr.port())
+        .parameter_handler(std::sync::Arc::new(params::Queue::new(tx.clone())))
+        .services([params::switch_service(tx)])
+        .start_blocking()
+        .with_context(|| format!("cannot serve Foxglove's WebSocket protocol on {}", o.addr))?;
+    println!("{READY_PREFIX}ws://{}:{}", o.addr.ip(), server.port());
+    std::io::stdout().flush().ok();
+    let mut control = control::Control::new(&o.instance);
+    let period = Duration::from_secs_f64(1.0 / o.rate_hz);
+    let mut next = Instant::now();
+    let stop = termination_flag();
+    while !stop.load(Ordering::Relaxed) {
+        if inputs.take(&mut ch) {
+            control.invalidate();
+        }
+        if Instant::now() >= next {
+            inputs.show(&mut ch, o.eps);
+            next += period;
+            if next < Instant::now() {
+                next = Instant::now() + period;
+            }
+        }
+        while let Ok(job) = rx.try_recv() {
+            control.handle(job, &server);
+        }
+        control.refresh(&server);
+        // Well inside a 50 Hz tick, and the subscriber buffers hold seconds of a 1 kHz loop.
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    server.stop().wait_blocking();
+    Ok(())
+}
