@@ -33,9 +33,14 @@ pub(super) fn start(
     let mut p = Proc::spawn_with("live", &mut c, forward_stderr)?;
     let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
     let line = p.first_line(timeout, stop, "the live view was starting")?;
-    match line.as_deref().and_then(|l| l.trim().strip_prefix(crate::live::READY_PREFIX)) {
+    match line
+        .as_deref()
+        .and_then(|l| l.trim().strip_prefix(crate::live::READY_PREFIX))
+    {
         Some(url) => {
-            tracing::info!("backdrive: live view on {url} (Foxglove: Open connection → Foxglove WebSocket)");
+            tracing::info!(
+                "backdrive: live view on {url} (Foxglove: Open connection → Foxglove WebSocket)"
+            );
             Ok(p)
         }
         None => {

@@ -101,7 +101,9 @@ impl Control {
                         client.send_info(format!("set {}: done", names.join(", ")));
                     }
                     // The panel shows the values that are in effect, and the reason.
-                    Err(why) => client.send_error(format!("set {} refused: {why}", names.join(", "))),
+                    Err(why) => {
+                        client.send_error(format!("set {} refused: {why}", names.join(", ")))
+                    }
                 }
                 responder.respond(self.current(&names));
             }
@@ -113,8 +115,12 @@ impl Control {
                         self.publish(d.params, server);
                         responder.respond_ok(text);
                     }
-                    Ok(Answer::Refused(r)) => responder.respond_err(format!("refused: {}", r.error)),
-                    Ok(other) => responder.respond_err(format!("unexpected answer {}", other.to_json())),
+                    Ok(Answer::Refused(r)) => {
+                        responder.respond_err(format!("refused: {}", r.error))
+                    }
+                    Ok(other) => {
+                        responder.respond_err(format!("unexpected answer {}", other.to_json()))
+                    }
                     Err(e) => responder.respond_err(e),
                 }
             }

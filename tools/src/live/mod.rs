@@ -105,7 +105,12 @@ struct Inputs {
     truth: Subscriber<Ipc, GroundTruth, ()>,
     stats: Subscriber<Ipc, LoopStats, ()>,
     events: Subscriber<Ipc, ControlEvent, ()>,
-    last: (Ring<SensorSample>, Ring<ActuatorCommand>, Ring<GroundTruth>, Ring<LoopStats>),
+    last: (
+        Ring<SensorSample>,
+        Ring<ActuatorCommand>,
+        Ring<GroundTruth>,
+        Ring<LoopStats>,
+    ),
     derived_shown: Option<u64>,
 }
 

@@ -172,17 +172,16 @@ pub fn set_params(params: &Value, changes: &[Parameter]) -> Result<Value, String
         let rest: Vec<&str> = path.collect();
         let entry = match changed.get(top) {
             Some(v) => v.clone(),
-            None => params
-                .get(top)
-                .cloned()
-                .ok_or_else(|| format!("`{}`: the active controller has no such parameter", p.name))?,
+            None => params.get(top).cloned().ok_or_else(|| {
+                format!("`{}`: the active controller has no such parameter", p.name)
+            })?,
         };
         let mut entry = entry;
         let mut leaf = &mut entry;
         for k in &rest {
-            leaf = leaf
-                .get_mut(*k)
-                .ok_or_else(|| format!("`{}`: the active controller has no such parameter", p.name))?;
+            leaf = leaf.get_mut(*k).ok_or_else(|| {
+                format!("`{}`: the active controller has no such parameter", p.name)
+            })?;
         }
         *leaf = to_json(&p.name, p.value.as_ref())?;
         changed.insert(top.to_string(), entry);
@@ -201,7 +200,10 @@ mod tests {
 
     #[test]
     fn nested_parameters_appear_under_dotted_names() {
-        let names: Vec<String> = to_parameters(&params()).into_iter().map(|p| p.name).collect();
+        let names: Vec<String> = to_parameters(&params())
+            .into_iter()
+            .map(|p| p.name)
+            .collect();
         assert_eq!(names, ["k_p", "nominal.d_m", "nominal.j_m", "observer"]);
     }
 
@@ -224,7 +226,11 @@ mod tests {
     #[test]
     fn a_switch_request_needs_a_plugin_and_object_params() {
         assert!(switch_request(br#"{"plugin": "damper", "params": {"b": 0.01}}"#).is_ok());
-        assert!(switch_request(br#"{"params": {}}"#).unwrap_err().contains("plugin"));
+        assert!(
+            switch_request(br#"{"params": {}}"#)
+                .unwrap_err()
+                .contains("plugin")
+        );
         assert!(switch_request(br#"{"plugin": "x", "params": 3}"#).is_err());
     }
 }

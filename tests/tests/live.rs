@@ -1,0 +1,161 @@
+//! `run --live`: a real WebSocket client speaking Foxglove's protocol
+//! (tests/python/live_client.py, `websockets` in the venv of tests/src/venv.rs) subscribes to
+//! the live view of a real-time run, decodes its `cdr` messages, and finds in them the values
+//! of the run's trace, cycle by cycle; a parameter it sets through Foxglove's `setParameters`
+//! takes effect in the trace at the cycle of its event, a refused one comes back as an error
+//! status, and the `switch` service answers a refusal as the call's failure.
+
+use approx::assert_relative_eq;
+use backdrive_e2e::*;
+use serde_json::Value;
+use std::path::Path;
+
+/// A port nobody listens on now (bound once by us, then released).
+fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind 127.0.0.1:0");
+    l.local_addr().unwrap().port()
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no number `{key}` in {v}"))
+}
+
+/// Equal but for the last bit (serde_json parses the client's exact JSON floats to ±1 ulp).
+fn close(a: f64, b: f64) {
+    assert_relative_eq!(a, b, max_relative = 1e-12, epsilon = 1e-300);
+}
+
+fn cycle(v: &Value) -> usize {
+    v["cycle"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no cycle in {v}")) as usize
+}
+
+#[test]
+fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
+    let dir = scratch("live");
+    let csv = dir.join("trace.csv");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let inst = instance("live");
+    let cfg = config("examples/damper.ron");
+    // The venv first: installing it may take longer than the run.
+    venv::python();
+    // Damping 0 until the client sets it: the torque is exactly 0 before the change's cycle.
+    let run = Reaped::spawn(backdrive(&[
+        "run",
+        cfg.to_str().unwrap(),
+        "--json",
+        "--instance",
+        &inst,
+        "--mode",
+        "realtime",
+        "--set",
+        "rate_hz=1000",
+        "--set",
+        "controller.params.b=0.0",
+        "--duration",
+        "8",
+        "--trace",
+        csv.to_str().unwrap(),
+        "--live",
+        &addr,
+    ]));
+    let url = format!("ws://{addr}");
+    let args = [url.as_str(), "b", "0.01", "-1"].map(Path::new);
+    let client = venv::run_script("live_client.py", &args);
+    let out = run.wait(TIMEOUT);
+    assert!(out.status.success(), "run failed: {}", out.stderr);
+    assert!(client.status.success(), "client: {}", client.stderr);
+    let seen: Value = serde_json::from_str(client.stdout.trim())
+        .unwrap_or_else(|e| panic!("client output ({e}): {}", client.stdout));
+    assert!(
+        seen["closed"].is_null(),
+        "the run ended before the client was done: {seen}"
+    );
+    assert_eq!(seen["subprotocol"], "foxglove.sdk.v1");
+    for topic in ["/backdrive/truth", "/backdrive/live", "/backdrive/events"] {
+        let c = &seen["channels"][topic];
+        assert_eq!(
+            (&c["encoding"], &c["schemaEncoding"]),
+            (&"cdr".into(), &"ros2msg".into()),
+            "{topic}: {c}"
+        );
+    }
+    // The trace has one row per cycle from cycle 0.
+    let col = |name| column(&csv, name);
+    let (t, dtheta, omega_l, omega_model, torque) = (
+        col("t"),
+        col("dtheta"),
+        col("omega_l"),
+        col("omega_model"),
+        col("torque_ref"),
+    );
+
+    // Ground truth: every decoded value is the trace's at that cycle.
+    let truth = seen["truth"].as_array().unwrap();
+    assert!(truth.len() >= 25, "{} truth messages", truth.len());
+    for m in truth {
+        let k = cycle(m);
+        close(f(m, "time"), t[k]);
+        close(f(m, "theta_m") - f(m, "theta_l"), dtheta[k]);
+        close(f(m, "omega_l"), omega_l[k]);
+        close(f(m, "omega_model"), omega_model[k]);
+    }
+    // Decimated to --rate (50 Hz of a 1 kHz loop): never two neighbouring cycles.
+    for w in truth.windows(2) {
+        assert!(cycle(&w[1]) >= cycle(&w[0]) + 5, "{} then {}", w[0], w[1]);
+    }
+    // The derived view: Δθ with ±ε of the config, ω_L and the model's, the cycle's torque.
+    let live = seen["live"].as_array().unwrap();
+    assert!(live.len() >= 25, "{} live messages", live.len());
+    for m in live {
+        let k = cycle(m);
+        close(f(m, "dtheta"), dtheta[k]);
+        assert_eq!((f(m, "eps_upper"), f(m, "eps_lower")), (6.0e-3, -6.0e-3));
+        close(f(m, "omega_l"), omega_l[k]);
+        close(f(m, "omega_model"), omega_model[k]);
+        close(f(m, "torque_ref"), torque[k]);
+        assert!(f(m, "lateness_us") >= 0.0, "{m}");
+    }
+    for m in seen["command"].as_array().unwrap() {
+        close(f(m, "torque_ref"), torque[cycle(m)]);
+    }
+
+    // The parameters, the set through Foxglove and its effect in the trace.
+    let answers = &seen["answers"];
+    assert_eq!(answers["get"]["b"], 0.0, "{answers}");
+    assert_eq!(answers["set"]["b"], 0.01, "{answers}");
+    let events = seen["events"].as_array().unwrap();
+    let set = events
+        .iter()
+        .find(|e| e["kind"] == "set")
+        .expect("a set event");
+    assert_eq!(set["detail"]["params"]["b"], 0.01, "{set}");
+    let c = cycle(set);
+    assert!(
+        torque[..c].iter().all(|&x| x == 0.0),
+        "torque before cycle {c}"
+    );
+    let moved = torque[c..c + 100].iter().filter(|&&x| x != 0.0).count();
+    assert!(
+        moved > 90,
+        "only {moved} of 100 cycles from {c} have a torque"
+    );
+    // A refused set: the value in effect is echoed, the reason comes as an error status.
+    assert_eq!(answers["bad"]["b"], 0.01, "{answers}");
+    let errors: Vec<&Value> = seen["status"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["level"] == 2)
+        .collect();
+    assert_eq!(errors.len(), 1, "{seen}");
+    let msg = errors[0]["message"].as_str().unwrap();
+    assert!(msg.contains("refused") && msg.contains("`b`"), "{msg}");
+    // The switch service: a plug-in that does not exist is refused, naming it.
+    let failure = answers["switch"]["failure"].as_str().unwrap_or_default();
+    assert!(failure.contains("no_such_plugin"), "{answers}");
+    std::fs::remove_dir_all(dir).ok();
+}
