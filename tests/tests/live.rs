@@ -84,6 +84,12 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
         );
     }
     // The trace has one row per cycle from cycle 0.
+    let log = &seen["channels"]["/backdrive/log"];
+    assert_eq!(
+        (&log["encoding"], &log["schemaName"]),
+        (&"protobuf".into(), &"foxglove.Log".into()),
+        "{log}"
+    );
     let col = |name| column(&csv, name);
     let (t, dtheta, omega_l, omega_model, torque) = (
         col("t"),

@@ -12,9 +12,12 @@ use crate::recording::ros2::{self, EventMsg};
 use crate::recording::schema::{CDR_LE, Kind, Pod, bytes_of, schema_text};
 use backdrive_core::control::ControlEvent;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats};
-use foxglove::{ChannelBuilder, RawChannel, Schema};
+use foxglove::messages::{Log, Timestamp, log};
+use foxglove::{Channel, ChannelBuilder, RawChannel, Schema};
 use std::sync::Arc;
 
+/// Topic of the events as `foxglove.Log` lines, which Foxglove's Log panel lists.
+pub const LOG_TOPIC: &str = "/backdrive/log";
 /// Topic of the derived message.
 pub const LIVE_TOPIC: &str = "/backdrive/live";
 /// Schema name of the derived message.
@@ -108,6 +111,8 @@ pub struct Channels {
     pub events: Arc<RawChannel>,
     /// [`LIVE_TOPIC`].
     pub live: Arc<RawChannel>,
+    /// [`LOG_TOPIC`]: each event once more, as a log line.
+    pub log: Channel<Log>,
     buf: Vec<u8>,
 }
 
@@ -134,6 +139,7 @@ impl Channels {
             stats: recorded(Kind::LoopStats)?,
             events: recorded(Kind::Events)?,
             live: cdr_channel(LIVE_TOPIC, LIVE_SCHEMA, live_schema_text())?,
+            log: ChannelBuilder::new(LOG_TOPIC).build::<Log>(),
             buf: Vec::with_capacity(512),
         })
     }
@@ -149,18 +155,41 @@ impl Channels {
         ch.log(&self.buf);
     }
 
-    /// Logs a control event.
+    /// Logs a control event, on `/backdrive/events` and as a log line.
     pub fn event(&mut self, e: &ControlEvent) {
+        let m = EventMsg::of(e);
         self.buf.clear();
-        if ros2::encode(&EventMsg::of(e), &mut self.buf).is_ok() {
+        if ros2::encode(&m, &mut self.buf).is_ok() {
             self.events.log(&self.buf);
         }
+        self.log.log(&log_line(&m));
     }
 
     /// Logs a derived message.
     pub fn live(&mut self, v: &LiveView) {
         v.encode(&mut self.buf);
         self.live.log(&self.buf);
+    }
+}
+
+/// An event as a log line: refusals are warnings, faults errors.
+fn log_line(m: &EventMsg) -> Log {
+    let level = match m.kind.as_str() {
+        "refused" => log::Level::Warning,
+        "fault" => log::Level::Error,
+        _ => log::Level::Info,
+    };
+    Log {
+        timestamp: Some(Timestamp::now()),
+        level: level as i32,
+        message: format!("cycle {}: {} {}", m.cycle, m.kind, m.detail),
+        name: if m.plugin.is_empty() {
+            "backdrive".into()
+        } else {
+            m.plugin.clone()
+        },
+        file: String::new(),
+        line: 0,
     }
 }
 
@@ -190,5 +219,43 @@ mod tests {
         approx::assert_relative_eq!(f(2), 0.006, max_relative = 1e-12);
         assert_eq!((f(3), f(4)), (0.006, -0.006));
         assert!(f(7).is_nan(), "no command seen: torque_ref is NaN");
+    }
+
+    /// The panels the layout tree shows, recursively.
+    fn leaves(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::String(id) => out.push(id.clone()),
+            n => {
+                leaves(&n["first"], out);
+                leaves(&n["second"], out);
+            }
+        }
+    }
+
+    #[test]
+    fn the_layout_shows_every_panel_and_plots_only_fields_the_channels_have() {
+        let text = include_str!("../../../configs/foxglove/backdrive.layout.json");
+        let layout: serde_json::Value = serde_json::from_str(text).unwrap();
+        let panels = layout["configById"].as_object().unwrap();
+        let mut shown = Vec::new();
+        leaves(&layout["layout"], &mut shown);
+        shown.sort();
+        let mut configured: Vec<String> = panels.keys().cloned().collect();
+        configured.sort();
+        assert_eq!(shown, configured);
+        let mut plotted = 0;
+        for (id, cfg) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
+            for p in cfg["paths"].as_array().unwrap() {
+                let v = p["value"].as_str().unwrap();
+                let field = v
+                    .strip_prefix(&format!("{LIVE_TOPIC}."))
+                    .unwrap_or_else(|| panic!("{id}: {v}"));
+                assert!(LIVE_FIELDS.contains(&field), "{id}: no field {field}");
+                plotted += 1;
+            }
+        }
+        assert_eq!(plotted, 9);
+        assert_eq!(panels["Log!events"]["topicToRender"], LOG_TOPIC);
+        assert!(panels.keys().any(|k| k.starts_with("Parameters!")));
     }
 }
