@@ -7,6 +7,8 @@
 //! with naturally aligned fields, so their CDR body is their bytes after the 4-byte header
 //! (no encoder, no per-field code), Foxglove decodes `cdr` + `ros2msg` natively, and the
 //! topics, field names and message paths of a layout are then the same as in a recording.
+//! Events also go to `/backdrive/log` as `foxglove.Log` (the SDK's own schema), which is what
+//! Foxglove's Log panel lists.
 
 use crate::recording::ros2::{self, EventMsg};
 use crate::recording::schema::{CDR_LE, Kind, Pod, bytes_of, schema_text};
@@ -144,8 +146,16 @@ impl Channels {
         })
     }
 
-    /// Logs a fixed-layout payload on `ch`: its bytes after the CDR header.
-    pub fn pod<T: Pod>(&mut self, ch: &RawChannel, v: &T) {
+    /// Logs a fixed-layout payload on the channel of `kind` (sensor, command, truth or loop
+    /// statistics): its bytes after the CDR header.
+    pub fn pod<T: Pod>(&mut self, kind: Kind, v: &T) {
+        let ch = match kind {
+            Kind::Sensor => &self.sensor,
+            Kind::Command => &self.command,
+            Kind::Truth => &self.truth,
+            Kind::LoopStats => &self.stats,
+            Kind::Events | Kind::JointStates => return,
+        };
         if !ch.has_sinks() {
             return;
         }

@@ -8,7 +8,9 @@
 //! Foxglove service ([`params`]), both answered through the control protocol ([`control`]).
 //!
 //! Why it can never slow the loop:
-//! - It is a separate process; nothing in the scheduler or the driver waits for it. It
+//! - It is a separate process under `SCHED_IDLE` (every thread of it, the SDK's included): it
+//!   runs on CPU time the bench leaves idle. Nothing in the scheduler or the driver waits for
+//!   it. It
 //!   publishes nothing the bench reads (in particular not `recorder_progress`, the only
 //!   subscriber feedback a lockstep loop paces itself on).
 //! - Its subscribers use the bench's QoS: a 2048-deep buffer with safe overflow, so when it
@@ -25,6 +27,7 @@ pub mod channels;
 pub mod control;
 pub mod params;
 
+use crate::recording::Kind;
 use anyhow::Context;
 use backdrive_core::control::{ControlEvent, EventKind};
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
@@ -158,16 +161,16 @@ impl Inputs {
     /// of the newest cycle whose command (and statistics, when they flow) arrived.
     fn show(&mut self, ch: &mut Channels, eps: f64) {
         if let Some(v) = self.last.0.fresh() {
-            ch.pod(&ch.sensor.clone(), &v);
+            ch.pod(Kind::Sensor, &v);
         }
         if let Some(v) = self.last.1.fresh() {
-            ch.pod(&ch.command.clone(), &v);
+            ch.pod(Kind::Command, &v);
         }
         if let Some(v) = self.last.2.fresh() {
-            ch.pod(&ch.truth.clone(), &v);
+            ch.pod(Kind::Truth, &v);
         }
         if let Some(v) = self.last.3.fresh() {
-            ch.pod(&ch.stats.clone(), &v);
+            ch.pod(Kind::LoopStats, &v);
         }
         let Some((mut c, _)) = self.last.1.newest else {
             return;
@@ -185,6 +188,17 @@ impl Inputs {
     }
 }
 
+/// Puts this process (and the threads it starts later, which inherit it) under `SCHED_IDLE`:
+/// it then runs only on CPU time the bench leaves unused. Best effort: if refused, it runs at
+/// normal priority, below the bench's real-time threads anyway.
+fn lowest_priority() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_setscheduler on this process (pid 0) with a valid, initialised parameter.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
+        tracing::debug!("SCHED_IDLE refused: {}", std::io::Error::last_os_error());
+    }
+}
+
 /// Serves instance `o.instance` until SIGINT/SIGTERM. Prints [`READY_PREFIX`]`ws://<addr>`
 /// on stdout once subscribed and listening.
 pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
@@ -193,6 +207,7 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
         "--rate {}: must be a positive number of Hz",
         o.rate_hz
     );
+    lowest_priority();
     let names = Names::new(&o.instance);
     let node = node(&format!("backdrive-live-{}", o.instance))?;
     let mut inputs = Inputs::open(&names, &node)?;
@@ -209,6 +224,9 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
     std::io::stdout().flush().ok();
     let mut control = control::Control::new(&o.instance);
     let period = Duration::from_secs_f64(1.0 / o.rate_hz);
+    // Few wake-ups (they cost the bench's CPUs too): a quarter tick, at most 5 ms, which
+    // the 2048-deep subscriber buffers hold at 10 kHz (0.2 s) many times over.
+    let nap = (period / 4).min(Duration::from_millis(5));
     let mut next = Instant::now();
     let stop = termination_flag();
     while !stop.load(Ordering::Relaxed) {
@@ -226,8 +244,7 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
             control.handle(job, &server);
         }
         control.refresh(&server);
-        // Well inside a 50 Hz tick, and the subscriber buffers hold seconds of a 1 kHz loop.
-        std::thread::sleep(Duration::from_millis(1));
+        std::thread::sleep(nap);
     }
     server.stop().wait_blocking();
     Ok(())
