@@ -43,16 +43,8 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
     // The venv first: installing it may take longer than the run.
     venv::python();
     // Damping 0 until the client sets it: the torque is exactly 0 before the change's cycle.
-    let run = Reaped::spawn(backdrive(&[
-        "run",
-        cfg.to_str().unwrap(),
-        "--json",
-        "--instance",
-        &inst,
-        "--mode",
-        "realtime",
-        "--set",
-        "rate_hz=1000",
+    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
+    args.extend(realtime_1khz(&[
         "--set",
         "controller.params.b=0.0",
         "--duration",
@@ -62,6 +54,7 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
         "--live",
         &addr,
     ]));
+    let run = Reaped::spawn(backdrive(&args));
     let url = format!("ws://{addr}");
     let args = [url.as_str(), "b", "0.01", "-1"].map(Path::new);
     let client = venv::run_script("live_client.py", &args);

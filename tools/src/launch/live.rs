@@ -2,25 +2,27 @@
 //! recorder, and stopped and reaped with it (dropping its [`Proc`] does both).
 
 use super::process::Proc;
-use super::sibling;
+use super::{LaunchOptions, sibling};
 use anyhow::bail;
 use backdrive_core::config::Experiment;
-use std::net::SocketAddr;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-/// Starts `backdrive live` for `instance` on `addr` with the run's experiment `cfg` (for ε)
-/// and waits until it subscribes and listens; logs the address Foxglove connects to.
+/// With `opts.live`, starts `backdrive live` for `instance` on that address with the run's
+/// experiment `cfg` (for ε) and waits until it subscribes and listens (before the bench
+/// starts, like the recorder); logs the address Foxglove connects to.
 pub(super) fn start(
     exp: &Experiment,
     cfg: &Path,
     instance: &str,
-    addr: SocketAddr,
-    forward_stderr: bool,
+    opts: &LaunchOptions,
     stop: &AtomicBool,
-) -> anyhow::Result<Proc> {
+) -> anyhow::Result<Option<Proc>> {
+    let Some(addr) = opts.live else {
+        return Ok(None);
+    };
     let mut c = Command::new(sibling("backdrive")?);
     c.arg("live")
         .arg("--instance")
@@ -30,7 +32,7 @@ pub(super) fn start(
         .arg("--config")
         .arg(cfg)
         .stdout(Stdio::piped());
-    let mut p = Proc::spawn_with("live", &mut c, forward_stderr)?;
+    let mut p = Proc::spawn_with("live", &mut c, opts.forward_stderr)?;
     let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
     let line = p.first_line(timeout, stop, "the live view was starting")?;
     match line
@@ -41,7 +43,7 @@ pub(super) fn start(
             tracing::info!(
                 "backdrive: live view on {url} (Foxglove: Open connection → Foxglove WebSocket)"
             );
-            Ok(p)
+            Ok(Some(p))
         }
         None => {
             p.stop(Duration::from_secs(2));

@@ -149,11 +149,7 @@ pub fn launch(
         )?),
         None => None,
     };
-    // Subscribed before the bench starts, like the recorder; stopped and reaped on return.
-    let _live = opts
-        .live
-        .map(|a| live::start(exp, &cfg, instance, a, opts.forward_stderr, stop))
-        .transpose()?;
+    let _live = live::start(exp, &cfg, instance, opts, stop)?; // reaped on return
     let monitor = monitor::Monitor::start(instance);
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,

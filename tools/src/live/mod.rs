@@ -29,9 +29,9 @@ pub mod params;
 
 use crate::recording::Kind;
 use anyhow::Context;
-use backdrive_core::control::{ControlEvent, EventKind};
+use backdrive_core::control::EventKind;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
-use backdrive_core::transport::{Ipc, Names, node, subscriber, termination_flag};
+use backdrive_core::transport::{Ipc, Names, node, termination_flag};
 use channels::{Channels, LiveView};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
@@ -101,13 +101,9 @@ impl<T: Copy> Ring<T> {
     }
 }
 
-/// The subscribed services and what arrived.
+/// The subscribed services (the recorder's) and what arrived.
 struct Inputs {
-    sensor: Subscriber<Ipc, SensorSample, ()>,
-    command: Subscriber<Ipc, ActuatorCommand, ()>,
-    truth: Subscriber<Ipc, GroundTruth, ()>,
-    stats: Subscriber<Ipc, LoopStats, ()>,
-    events: Subscriber<Ipc, ControlEvent, ()>,
+    subs: crate::recording::writer::Inputs,
     last: (
         Ring<SensorSample>,
         Ring<ActuatorCommand>,
@@ -130,11 +126,7 @@ fn drain<T: Debug + ZeroCopySend + Copy + 'static>(
 impl Inputs {
     fn open(names: &Names, node: &iceoryx2::node::Node<Ipc>) -> anyhow::Result<Self> {
         Ok(Self {
-            sensor: subscriber(node, &names.service("sensor"))?,
-            command: subscriber(node, &names.service("command"))?,
-            truth: subscriber(node, &names.service("truth"))?,
-            stats: subscriber(node, &names.service("loop_stats"))?,
-            events: subscriber(node, &names.service("events"))?,
+            subs: crate::recording::writer::Inputs::open(node, names)?,
             last: (Ring::new(), Ring::new(), Ring::new(), Ring::new()),
             derived_shown: None,
         })
@@ -142,12 +134,13 @@ impl Inputs {
 
     /// Takes in everything queued; logs every event; true if a change event arrived.
     fn take(&mut self, ch: &mut Channels) -> bool {
-        drain(&self.sensor, &mut self.last.0, |s| s.cycle);
-        drain(&self.command, &mut self.last.1, |s| s.cycle);
-        drain(&self.truth, &mut self.last.2, |s| s.cycle);
-        drain(&self.stats, &mut self.last.3, |s| s.cycle);
+        let s = &self.subs;
+        drain(&s.sensor, &mut self.last.0, |s| s.cycle);
+        drain(&s.command, &mut self.last.1, |s| s.cycle);
+        drain(&s.truth, &mut self.last.2, |s| s.cycle);
+        drain(&s.stats, &mut self.last.3, |s| s.cycle);
         let mut changed = false;
-        while let Ok(Some(e)) = self.events.receive() {
+        while let Ok(Some(e)) = s.events.receive() {
             ch.event(&e);
             changed |= matches!(
                 EventKind::try_from(e.kind),

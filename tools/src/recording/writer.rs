@@ -11,6 +11,7 @@ use backdrive_core::sample::{
     ActuatorCommand, GroundTruth, LoopStats, RecorderProgress, SensorSample,
 };
 use backdrive_core::transport::{Ipc, Names, node, publisher, subscriber, termination_flag};
+use iceoryx2::node::Node;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ZeroCopySend;
 use std::fmt::Debug;
@@ -18,13 +19,27 @@ use std::io::Write;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-/// The recorded services of one instance.
-struct Inputs {
-    sensor: Subscriber<Ipc, SensorSample, ()>,
-    command: Subscriber<Ipc, ActuatorCommand, ()>,
-    truth: Subscriber<Ipc, GroundTruth, ()>,
-    stats: Subscriber<Ipc, LoopStats, ()>,
-    events: Subscriber<Ipc, ControlEvent, ()>,
+/// The recorded services of one instance (also what the live view shows).
+pub(crate) struct Inputs {
+    pub(crate) sensor: Subscriber<Ipc, SensorSample, ()>,
+    pub(crate) command: Subscriber<Ipc, ActuatorCommand, ()>,
+    pub(crate) truth: Subscriber<Ipc, GroundTruth, ()>,
+    pub(crate) stats: Subscriber<Ipc, LoopStats, ()>,
+    pub(crate) events: Subscriber<Ipc, ControlEvent, ()>,
+}
+
+impl Inputs {
+    /// Subscribes to every recorded service of `names` (the bench's QoS: deep buffers, safe
+    /// overflow, so a slow reader never blocks a publisher).
+    pub(crate) fn open(node: &Node<Ipc>, names: &Names) -> anyhow::Result<Self> {
+        Ok(Self {
+            sensor: subscriber(node, &names.service("sensor"))?,
+            command: subscriber(node, &names.service("command"))?,
+            truth: subscriber(node, &names.service("truth"))?,
+            stats: subscriber(node, &names.service("loop_stats"))?,
+            events: subscriber(node, &names.service("events"))?,
+        })
+    }
 }
 
 /// Hands every queued sample of `sub` to `f`; true if any arrived.
@@ -57,13 +72,7 @@ pub fn recorder_main(a: RecorderArgs) -> anyhow::Result<()> {
     let exp = backdrive_plant_sim::load_experiment(&a.config)?;
     let names = Names::new(&a.instance);
     let node = node(&format!("backdrive-recorder-{}", a.instance))?;
-    let inputs = Inputs {
-        sensor: subscriber(&node, &names.service("sensor"))?,
-        command: subscriber(&node, &names.service("command"))?,
-        truth: subscriber(&node, &names.service("truth"))?,
-        stats: subscriber(&node, &names.service("loop_stats"))?,
-        events: subscriber(&node, &names.service("events"))?,
-    };
+    let inputs = Inputs::open(&node, &names)?;
     let progress = publisher::<RecorderProgress>(&node, &names.service("recorder_progress"))?;
     let stop = termination_flag();
     let mut sink = Sink::create(&exp, &a.instance, &a.out)?;
