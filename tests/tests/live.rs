@@ -158,3 +158,65 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
     assert!(failure.contains("no_such_plugin"), "{answers}");
     std::fs::remove_dir_all(dir).ok();
 }
+
+/// `backdrive live` for an instance, started before its bench: the ready line it prints.
+fn start_live(inst: &str) -> (Reaped, String) {
+    let mut live = Reaped::spawn(backdrive(&[
+        "live",
+        "--instance",
+        inst,
+        "--addr",
+        "127.0.0.1:0",
+    ]));
+    // Byte by byte, so nothing after the line is read away from `Reaped::wait`.
+    let out = live.0.as_mut().unwrap().stdout.as_mut().unwrap();
+    let mut line = Vec::new();
+    let mut byte = [0u8];
+    while std::io::Read::read(out, &mut byte).unwrap_or(0) == 1 && byte[0] != b'\n' {
+        line.push(byte[0]);
+    }
+    (live, String::from_utf8_lossy(&line).into_owned())
+}
+
+#[test]
+fn a_stopped_live_view_neither_blocks_nor_changes_a_lockstep_run() {
+    let dir = scratch("live-stopped");
+    let (plain, watched) = (dir.join("plain.csv"), dir.join("watched.csv"));
+    let inst = instance("live-stopped");
+    let (live, line) = start_live(&inst);
+    let url = line.trim().strip_prefix("live: ws://127.0.0.1:");
+    let port: u16 = url.and_then(|p| p.parse().ok()).unwrap_or(0);
+    assert_ne!(port, 0, "ready line {line:?}");
+    // Subscribed and then frozen: 5000 cycles overflow its 2048-deep buffers.
+    live.signal(libc::SIGSTOP);
+    let cfg = config("paper/proposed.ron");
+    for (csv, instance) in [(&watched, inst.clone()), (&plain, instance("live-plain"))] {
+        let (cfg, csv) = (cfg.to_str().unwrap(), csv.to_str().unwrap());
+        let args = [
+            "run",
+            cfg,
+            "--json",
+            "--instance",
+            &instance,
+            "--trace",
+            csv,
+        ];
+        let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+        assert!(out.status.success(), "{instance}: {}", out.stderr);
+    }
+    assert_eq!(
+        std::fs::read(&watched).unwrap(),
+        std::fs::read(&plain).unwrap(),
+        "the trace with a (stopped) live view differs"
+    );
+    live.signal(libc::SIGCONT);
+    live.signal(libc::SIGTERM);
+    let out = live.wait(TIMEOUT);
+    assert!(
+        out.status.success(),
+        "live ended {}: {}",
+        out.status,
+        out.stderr
+    );
+    std::fs::remove_dir_all(dir).ok();
+}

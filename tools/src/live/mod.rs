@@ -17,8 +17,10 @@
 //!   falls behind (or is stopped, or killed) the publisher overwrites the oldest sample instead
 //!   of blocking; the loop's `send` costs the same with or without it.
 //! - What it adds to the loop is the publishing of `loop_stats` (scheduler) and `truth`
-//!   (driver), which are sent only while someone subscribes: one loan and send each per cycle,
-//!   measured by `backdrive live` users with `bench` (see the report of issue 12).
+//!   (driver), which are sent only while someone subscribes: one loan and send each per cycle
+//!   (≈ 0.25 µs, machine-facts); side by side on a loaded machine the scheduler's compute
+//!   median rose by 0.2–0.4 µs with a live view attached. tests/tests/live.rs checks that a
+//!   stopped (SIGSTOP) live view neither blocks a lockstep run nor changes its trace.
 //! - WebSocket encoding, compression and sending happen on the SDK's tokio threads of this
 //!   process; a slow client only fills that client's queue, whose oldest messages are dropped.
 //! - Parameter changes go through the scheduler's control thread, exactly like `backdrive set`.
