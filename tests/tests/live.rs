@@ -43,10 +43,13 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
     // The venv first: installing it may take longer than the run.
     venv::python();
     // Damping 0 until the client sets it: the torque is exactly 0 before the change's cycle.
+    // The load torque stays on, so the motor keeps turning whenever the change comes.
     let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
     args.extend(realtime_1khz(&[
         "--set",
         "controller.params.b=0.0",
+        "--set",
+        "disturbance.step.end_s=8.0",
         "--duration",
         "8",
         "--trace",
@@ -137,11 +140,11 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
         torque[..c].iter().all(|&x| x == 0.0),
         "torque before cycle {c}"
     );
-    let moved = torque[c..c + 100].iter().filter(|&&x| x != 0.0).count();
-    assert!(
-        moved > 90,
-        "only {moved} of 100 cycles from {c} have a torque"
-    );
+    // From then on T_M* = −b·ω_M (the damper's velocity estimate: compare the median).
+    let omega_m = col("omega_m");
+    let mut ratio: Vec<f64> = (c + 10..c + 210).map(|k| torque[k] / omega_m[k]).collect();
+    ratio.sort_by(f64::total_cmp);
+    assert_relative_eq!(ratio[100], -0.01, max_relative = 0.2);
     // A refused set: the value in effect is echoed, the reason comes as an error status.
     assert_eq!(answers["bad"]["b"], 0.01, "{answers}");
     let errors: Vec<&Value> = seen["status"]

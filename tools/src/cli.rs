@@ -238,7 +238,8 @@ pub struct RunArgs {
     /// echoed into the next sample, no physics: the middleware's own cost; no plant metrics).
     #[arg(long, value_parser = ["sim", "passthrough"], default_value = "sim")]
     pub driver: String,
-    /// Serve the bench to Foxglove while it runs (`backdrive live` alongside) on this address.
+    /// Serve the bench to Foxglove while it runs (`backdrive live` alongside) on this address
+    /// (default 127.0.0.1:8765); import configs/foxglove/backdrive.layout.json there.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
     pub live: Option<std::net::SocketAddr>,
 }

@@ -83,7 +83,12 @@ impl<T: Copy> Ring<T> {
     }
     fn put(&mut self, cycle: u64, v: T) {
         self.slots[cycle as usize % RING] = Some((cycle, v));
-        if self.newest.is_none_or(|(c, _)| cycle >= c) {
+        // A jump back by more than the ring is a restarted numbering (a new plant), not a
+        // late sample: follow it.
+        if self
+            .newest
+            .is_none_or(|(c, _)| cycle >= c || c - cycle > RING as u64)
+        {
             self.newest = Some((cycle, v));
         }
     }
