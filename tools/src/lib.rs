@@ -5,12 +5,14 @@
 //! [`experiment`] a config with the command line's overrides and its preflight check,
 //! [`summary`] the text summary of a run, [`control_cli`] the client side of
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
-//! processes, [`recording`] writes, reads and replays MCAP recordings, [`paper`] holds the
+//! processes, [`recording`] writes, reads and replays MCAP recordings, [`live`] serves a
+//! running bench to Foxglove (`backdrive live`, `run --live`), [`paper`] holds the
 //! paper's metrics and figures, [`ident`] identifies a bench through the real loop
 //! (`freqresp`, `backlash-id`) and [`design`] does the gain design of Section III (linear loop
 //! models, limits, margins, root loci). This crate may depend on `backdrive-core` (runtime,
 //! config, transport), `backdrive-plant-sim` (trace format, experiment reading) and nalgebra
-//! (the fits' and the design's linear algebra); nothing depends on it.
+//! (the fits' and the design's linear algebra) and `foxglove` (the live view's WebSocket
+//! server); nothing depends on it.
 
 #![warn(missing_docs)]
 
