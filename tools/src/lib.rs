@@ -5,13 +5,15 @@
 //! [`experiment`] a config with the command line's overrides and its preflight check,
 //! [`summary`] the text summary of a run, [`control_cli`] the client side of
 //! `status`/`list`/`switch`/`set`, [`launch`] starts and supervises a bench's
-//! processes, [`recording`] writes, reads and replays MCAP recordings, [`paper`] holds the
+//! processes, [`recording`] writes, reads and replays MCAP recordings, [`live`] serves a
+//! running bench to Foxglove (`backdrive live`, `run --live`), [`paper`] holds the
 //! paper's metrics and figures, [`ident`] identifies a bench through the real loop
 //! (`freqresp`, `backlash-id`), [`design`] does the gain design of Section III (linear loop
 //! models, limits, margins, root loci) and [`monitor`] is the terminal view of a running bench.
 //! This crate may depend on `backdrive-core` (runtime, config, transport),
 //! `backdrive-plant-sim` (trace format, experiment reading), nalgebra (the fits' and the
-//! design's linear algebra) and ratatui (the monitor); nothing depends on it.
+//! design's linear algebra), ratatui (the monitor) and `foxglove` (the live view's WebSocket
+//! server); nothing depends on it.
 
 #![warn(missing_docs)]
 
@@ -23,6 +25,7 @@ pub mod exit;
 pub mod experiment;
 pub mod ident;
 pub mod launch;
+pub mod live;
 pub mod logging;
 pub mod monitor;
 pub mod paper;
@@ -66,6 +69,7 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
         Cmd::Run(a) => cmd::run::run(a),
         Cmd::Info { file, json, verify } => cmd::info::info(&file, json, verify),
         Cmd::Export { file, csv } => cmd::export::export(&file, &csv),
+        Cmd::Live(a) => cmd::live::run(a),
         Cmd::Replay {
             file,
             controller,

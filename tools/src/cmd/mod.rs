@@ -9,6 +9,7 @@ pub mod export;
 pub mod freqresp;
 pub mod info;
 pub mod install;
+pub mod live;
 pub mod monitor;
 pub mod replay;
 pub mod run;
