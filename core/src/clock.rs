@@ -54,6 +54,8 @@ pub fn mark(label: &str) {
         .create(true)
         .open(path)
     {
-        let _ = writeln!(f, "{} {} {label}", now_ns(), std::process::id());
+        // One write per line: the processes of a run append to the same file.
+        let line = format!("{} {} {label}\n", now_ns(), std::process::id());
+        let _ = f.write_all(line.as_bytes());
     }
 }

@@ -117,8 +117,11 @@ pub fn run_driver<B: Backend>(
     node_name: &str,
 ) -> Result<DriverReport, DriverError> {
     let names = Names::new(instance);
+    crate::clock::mark("driver start");
     let node = node(node_name)?;
+    crate::clock::mark("driver node");
     let ports = DriverPorts::open(&node, &names, exp.wait)?;
+    crate::clock::mark("driver ports open");
     let mut run = Run {
         backend,
         ports: &ports,
@@ -134,6 +137,7 @@ pub fn run_driver<B: Backend>(
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
     };
+    crate::clock::mark("driver handshake");
     // The scheduler answered, so its listener exists: connect to it now, not on the loop.
     run.ports.sensor.connect();
     run.report.realtime = crate::realtime::apply_for(exp, crate::config::RtRole::Driver);
@@ -142,6 +146,7 @@ pub fn run_driver<B: Backend>(
         Mode::Lockstep => run.lockstep(first),
         Mode::Realtime => run.realtime(first),
     };
+    crate::clock::mark("driver loop over");
     let process = node_name;
     run.report.incidents = run
         .events

@@ -27,6 +27,11 @@ pub(super) enum Origin {
     Schedule,
 }
 
+/// Poll period of the control thread while it has work in flight.
+const POLL_BUSY: Duration = Duration::from_micros(100);
+/// Poll period of an idle control thread: a client's request waits at most this long.
+const POLL_IDLE: Duration = Duration::from_millis(1);
+
 /// A change handed to the real-time thread, waiting for its outcome.
 pub(super) struct PendingChange {
     pub(super) origin: Origin,
@@ -300,6 +305,19 @@ impl ControlThread {
         self.pending.insert(id, p);
     }
 
+    /// How long the thread sleeps between polls: short while changes are still to be fed or
+    /// a client waits for an answer, long otherwise. Every wake-up of this thread takes a CPU
+    /// from the loop or its driver for a moment (two cores, two busy processes), so an idle
+    /// control thread wakes rarely.
+    fn poll_period(&self) -> Duration {
+        let busy = !self.schedule.is_empty()
+            || self
+                .pending
+                .values()
+                .any(|p| matches!(p.origin, Origin::Client(..)));
+        if busy { POLL_BUSY } else { POLL_IDLE }
+    }
+
     /// Serves until the real-time loop has finished, then answers what never applied.
     pub(super) fn run(mut self) -> Result<ControlReport, SchedulerError> {
         let node = node(&format!("backdrive-control-{}", self.setup.instance))?;
@@ -328,7 +346,7 @@ impl ControlThread {
                 self.publish_progress(&progress);
                 break;
             }
-            std::thread::sleep(Duration::from_micros(100));
+            std::thread::sleep(self.poll_period());
         }
         for (_, p) in self.pending.drain() {
             if let Origin::Client(req, _) = p.origin {

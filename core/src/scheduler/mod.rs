@@ -133,19 +133,30 @@ pub fn run_scheduler_resumed(
     // is refused here and never touches the running bench.
     let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
     crate::clock::mark("scheduler claimed");
-    let mut cache = PluginCache::new(plugin_dirs);
-    let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
-    ctrl.start(&[], None)?;
-    let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
-    let (fallback, fallback_meta) = match &exp.fallback {
-        Some(f) => {
-            let (inst, file) = create(&mut cache, f, exp)?;
-            let meta = ActiveMeta::of(&inst, file, f.params.clone());
-            (Some(inst), Some(meta))
-        }
-        None => (None, None),
-    };
-    crate::clock::mark("controller created");
+    // The plug-in (file check, private copy, dlopen, create) loads on a helper thread while
+    // this thread, the loop's, opens its node and ports: both take milliseconds at start-up.
+    let (loaded, ports) = std::thread::scope(|s| {
+        let loading = std::thread::Builder::new()
+            .name("backdrive-load".into())
+            .spawn_scoped(s, || load(exp, plugin_dirs));
+        let ports = rt_loop::LoopPorts::open(exp, instance);
+        let loaded = match loading {
+            Ok(h) => h.join().unwrap_or_else(|_| Err(load_died(exp, "panicked"))),
+            // No thread to be had: load here instead.
+            Err(_) => load(exp, plugin_dirs),
+        };
+        (loaded, ports)
+    });
+    let Loaded {
+        cache,
+        ctrl,
+        file,
+        active,
+        fallback,
+        fallback_meta,
+    } = loaded?;
+    let ports = ports?;
+    crate::clock::mark("controller created, loop ports open");
     let handoff = Arc::new(Handoff::default());
     let live = Arc::new(LiveStatus::default());
     let control = ControlParts {
@@ -159,7 +170,16 @@ pub fn run_scheduler_resumed(
     let control = spawn_control(control, exp)?;
     crate::clock::mark("control thread ready");
     let controllers = (ctrl, fallback);
-    let summary = rt_loop::rt_loop(exp, instance, controllers, &handoff, &live, &file, resume);
+    let summary = rt_loop::rt_loop(
+        exp,
+        instance,
+        ports,
+        controllers,
+        &handoff,
+        &live,
+        &file,
+        resume,
+    );
     live.finished.store(true, Ordering::Release);
     let report = control
         .join()
@@ -168,6 +188,49 @@ pub fn run_scheduler_resumed(
     let mut summary = summary?;
     merge_report(&mut summary, report?);
     Ok(summary)
+}
+
+/// The controllers of a run, created at start-up, and the cache that loaded them.
+struct Loaded {
+    cache: PluginCache,
+    ctrl: crate::loader::ControllerInstance,
+    file: PathBuf,
+    active: ActiveMeta,
+    fallback: Option<crate::loader::ControllerInstance>,
+    fallback_meta: Option<ActiveMeta>,
+}
+
+/// Loads and creates the configured controller (started) and the fallback, if any.
+fn load(exp: &Experiment, plugin_dirs: &[PathBuf]) -> Result<Loaded, SchedulerError> {
+    let mut cache = PluginCache::new(plugin_dirs);
+    let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
+    ctrl.start(&[], None)?;
+    let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
+    let (fallback, fallback_meta) = match &exp.fallback {
+        Some(f) => {
+            let (inst, file) = create(&mut cache, f, exp)?;
+            let meta = ActiveMeta::of(&inst, file, f.params.clone());
+            (Some(inst), Some(meta))
+        }
+        None => (None, None),
+    };
+    Ok(Loaded {
+        cache,
+        ctrl,
+        file,
+        active,
+        fallback,
+        fallback_meta,
+    })
+}
+
+/// The error of a loading thread that died (`how`) instead of returning.
+fn load_died(exp: &Experiment, how: &str) -> SchedulerError {
+    SchedulerError::Plugin(PluginError::Call {
+        plugin: exp.controller.plugin.clone(),
+        op: "load",
+        message: format!("the loading thread {how}"),
+    })
 }
 
 /// Starts the control thread and waits until it prepared the schedule.

@@ -23,6 +23,7 @@ use crate::sample::{
 };
 use crate::stats::{Histogram, SchedulerSummary};
 use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, node};
+use iceoryx2::node::Node;
 use iceoryx2::sample::Sample;
 use std::path::Path;
 use std::sync::atomic::Ordering;
@@ -146,28 +147,61 @@ struct Loop<'a> {
     /// This scheduler replaces one that died: its first sample is mid-run.
     resumed: bool,
     summary: SchedulerSummary,
+    // Dropped after the ports above.
+    _node: Node<Ipc>,
 }
 
-/// Runs the loop of `instance` until the last cycle, a signal, or a lost driver; a `resume`d
-/// loop joins a running driver (see [`Resume`]).
+/// The loop's node and ports. Opened on the loop's own thread (iceoryx2 ports are not
+/// `Send`) while another thread loads the controller: the two take milliseconds each at
+/// start-up, and the run waits for both.
+pub(super) struct LoopPorts {
+    io: SchedulerPorts,
+    stats: Optional<LoopStats>,
+    pace: Pace,
+    node: Node<Ipc>,
+}
+
+impl LoopPorts {
+    /// Creates the scheduler's node and its loop ports for `instance`.
+    pub(super) fn open(exp: &Experiment, instance: &str) -> Result<Self, SchedulerError> {
+        let names = Names::new(instance);
+        let node = node(&format!("backdrive-scheduler-{instance}"))?;
+        Ok(Self {
+            io: SchedulerPorts::open(&node, &names, exp.wait)?,
+            stats: Optional::new(&node, &names.service("loop_stats"))?,
+            pace: Pace::open(&node, &names)?,
+            node,
+        })
+    }
+}
+
+/// Runs the loop of `instance` on `ports` until the last cycle, a signal, or a lost driver; a
+/// `resume`d loop joins a running driver (see [`Resume`]).
+#[allow(clippy::too_many_arguments)]
 pub(super) fn rt_loop(
     exp: &Experiment,
     instance: &str,
+    ports: LoopPorts,
     (ctrl, fallback): (ControllerInstance, Option<ControllerInstance>),
     handoff: &Handoff,
     live: &LiveStatus,
     file: &Path,
     resume: Option<Resume>,
 ) -> Result<SchedulerSummary, SchedulerError> {
-    let names = Names::new(instance);
-    let node = node(&format!("backdrive-scheduler-{instance}"))?;
+    let LoopPorts {
+        io,
+        stats,
+        pace,
+        node,
+    } = ports;
     let mut lp = Loop {
         exp,
         instance,
         live,
-        io: SchedulerPorts::open(&node, &names, exp.wait)?,
-        stats: Optional::new(&node, &names.service("loop_stats"))?,
-        pace: Pace::open(&node, &names)?,
+        io,
+        stats,
+        pace,
+        _node: node,
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
         watch: DriverWatch::new(exp),
         driver_ids: Vec::new(),

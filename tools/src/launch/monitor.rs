@@ -137,7 +137,9 @@ fn watch(instance: &str, s: &Shared) {
             ask_status(instance, &mut client, s);
         }
         // Slower than the sampling: the launcher's thread should cost the bench nothing.
-        std::thread::sleep(PROGRESS_PERIOD * 3);
+        // Parked, not slept: dropping the monitor unparks it, so the end of a run does not
+        // wait out a period.
+        std::thread::park_timeout(PROGRESS_PERIOD * 3);
     }
 }
 
@@ -166,6 +168,7 @@ impl Drop for Monitor {
     fn drop(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
+            t.thread().unpark();
             let _ = t.join();
         }
     }

@@ -151,7 +151,7 @@ pub fn run(quick: bool, out: &Path, scenario: Option<&Path>) -> anyhow::Result<(
     step("realtime (idle, then under a CPU hog)");
     let realtime = realtime::measure(&ctx)?;
     step("swap");
-    let swap = swap::measure(&ctx, &realtime.rt_on)?;
+    let swap = swap::measure(&ctx, &realtime.rt_on, &realtime.rt_off)?;
     machine.rt_used = match &realtime.rt_options_error {
         None => realtime.rt_used.clone(),
         Some(e) => serde_json::json!({ "not_asked_for": e }),

@@ -36,7 +36,7 @@ pub fn rt_on_overrides() -> Vec<String> {
 
 /// The "without" rows: nothing applied, as `RealtimeConfig::off()` (in real time the
 /// section's auto values would otherwise ask for SCHED_FIFO, `mlockall` and a 1 ns slack).
-fn rt_off_overrides() -> Vec<String> {
+pub fn rt_off_overrides() -> Vec<String> {
     [
         "realtime.scheduler.priority=0",
         "realtime.scheduler.lock_memory=false",
@@ -69,6 +69,9 @@ pub struct Row {
     pub bare_lateness_us: Dist,
     /// Bare loop's misses (woke more than a period late).
     pub bare_missed: u64,
+    /// `bare_missed` in % of its wake-ups: the machine's floor for `loop_missed_pct` (no loop
+    /// on this machine can be expected to miss less than a bare timer loop).
+    pub bare_missed_pct: f64,
     /// The bare loop's thread got SCHED_FIFO.
     pub bare_fifo: bool,
     /// Loop's lateness at the scheduler [µs].
@@ -77,6 +80,9 @@ pub struct Row {
     pub loop_missed: u64,
     /// `loop_missed` in % of the cycles.
     pub loop_missed_pct: f64,
+    /// `loop_missed_pct` over `bare_missed_pct` (both floored at 0.001 %): 1 when the loop
+    /// misses no more than the machine's floor.
+    pub ratio_missed_loop_to_bare: f64,
     /// Loop over bare loop, per lateness quantile.
     #[serde(flatten)]
     pub ratios: Ratios,
@@ -111,6 +117,8 @@ pub struct Figure {
     /// The overrides the "with RT options" rows add (empty when the config has no `realtime`
     /// section; see `rt_options_error`).
     pub rt_on: Vec<String>,
+    /// The overrides of the "without RT options" rows.
+    pub rt_off: Vec<String>,
     /// Why the RT options could not be asked for, if they could not.
     pub rt_options_error: Option<String>,
     /// One row per rate × load × options.
@@ -121,6 +129,12 @@ pub struct Figure {
     pub goal_idle_ratio_p99: Goal,
     /// 1 kHz under the hog with RT options: `loop_missed_pct <= 0.1`.
     pub goal_hog_missed_pct: Goal,
+    /// The bare loop's `bare_missed_pct` in the row `goal_hog_missed_pct` reads: the
+    /// machine's own floor under the same load and options.
+    pub hog_1k_bare_missed_pct: f64,
+    /// Whether that floor is at or below the goal's 0.1 %: when it is not, no loop can meet
+    /// the goal on this machine, and the goal is the machine's, not the loop's.
+    pub goal_hog_above_floor: bool,
     /// The proposed controller stays inside the backlash under the hog.
     pub goal_within_backlash: Goal,
     /// What the runs' processes reported about their RT options (scheduler and driver).
@@ -214,6 +228,8 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
                 let bare = Dist::from_summary(&h.summary(), 1.0);
                 let lp = Dist::from_summary(&r.scheduler.lateness, 1.0);
                 let cycles = r.scheduler.cycles.max(1);
+                let bare_missed_pct = 100.0 * bare_missed as f64 / (rate_hz * seconds).max(1.0);
+                let loop_missed_pct = 100.0 * r.scheduler.missed_deadlines as f64 / cycles as f64;
                 rows.push(Row {
                     rate_hz,
                     load,
@@ -222,10 +238,12 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
                     ratios: Ratios::of(&lp, &bare),
                     bare_lateness_us: bare,
                     bare_missed,
+                    bare_missed_pct,
                     bare_fifo,
                     loop_lateness_us: lp,
                     loop_missed: r.scheduler.missed_deadlines,
-                    loop_missed_pct: 100.0 * r.scheduler.missed_deadlines as f64 / cycles as f64,
+                    loop_missed_pct,
+                    ratio_missed_loop_to_bare: loop_missed_pct.max(1e-3) / bare_missed_pct.max(1e-3),
                 });
             }
         }
@@ -233,7 +251,7 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
             let proposed = proposed_under_hog(ctx, ctx.pick(2.0, 10.0), &rt_on)?;
             return Ok(finish(
                 seconds,
-                rt_on,
+                (rt_on, rt_off),
                 rt_options_error,
                 rows,
                 proposed,
@@ -270,7 +288,7 @@ fn proposed_under_hog(ctx: &Ctx, seconds: f64, rt: &[String]) -> anyhow::Result<
 
 fn finish(
     run_s: f64,
-    rt_on: Vec<String>,
+    (rt_on, rt_off): (Vec<String>, Vec<String>),
     rt_options_error: Option<String>,
     rows: Vec<Row>,
     proposed: Proposed,
@@ -281,22 +299,24 @@ fn finish(
         .filter(|r| r.load == "idle")
         .map(|r| r.ratios.ratio_p99)
         .fold(0.0, f64::max);
-    let hog_1k = rows
+    let hog_1k_row = rows
         .iter()
-        .filter(|r| r.load == "hog" && r.rate_hz == 1000.0 && r.rt_options)
-        .map(|r| r.loop_missed_pct)
-        .next()
-        .unwrap_or(f64::INFINITY);
+        .find(|r| r.load == "hog" && r.rate_hz == 1000.0 && r.rt_options);
+    let hog_1k = hog_1k_row.map_or(f64::INFINITY, |r| r.loop_missed_pct);
+    let hog_1k_floor = hog_1k_row.map_or(f64::NAN, |r| r.bare_missed_pct);
     Figure {
         run_s,
         driver: loop_driver().1,
         goal_idle_ratio_p99: Goal::at_most("worst idle ratio_p99", worst_idle, 1.1),
         goal_hog_missed_pct: Goal::at_most("1 kHz hog RT loop_missed_pct", hog_1k, 0.1),
+        hog_1k_bare_missed_pct: hog_1k_floor,
+        goal_hog_above_floor: hog_1k_floor <= 0.1,
         goal_within_backlash: Goal {
             goal: "proposed controller within the backlash under the hog (RT options)".into(),
             met: proposed.within_backlash && rt_options_error.is_none(),
         },
         rt_on,
+        rt_off,
         rt_options_error,
         rows,
         proposed_under_hog: proposed,

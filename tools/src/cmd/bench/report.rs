@@ -64,7 +64,7 @@ fn realtime(s: &mut String, b: &Bench) {
     let _ = writeln!(
         s,
         "## 2. realtime\n\nLateness at the scheduler (`{}` driver, `none`) vs a bare timer loop, {} s per run. \
-         RT options: {}.\n\n| rate | load | RT | bare lateness µs | bare missed | loop lateness µs | loop missed | ratio_p99 |\n|---|---|---|---|---|---|---|---|",
+         RT options: {}.\n\n| rate | load | RT | bare lateness µs | bare missed | loop lateness µs | loop missed | ratio_missed_loop_to_bare | ratio_p99 |\n|---|---|---|---|---|---|---|---|---|",
         f.driver,
         f.run_s,
         f.rt_options_error
@@ -74,15 +74,17 @@ fn realtime(s: &mut String, b: &Bench) {
     for r in &f.rows {
         let _ = writeln!(
             s,
-            "| {} Hz | {} | {} | {} | {} | {} | {} ({:.3} %) | {:.2} |",
+            "| {} Hz | {} | {} | {} | {} ({:.3} %) | {} | {} ({:.3} %) | {:.2} | {:.2} |",
             r.rate_hz,
             r.load,
             if r.rt_options { "yes" } else { "no" },
             r.bare_lateness_us.show(1),
             r.bare_missed,
+            r.bare_missed_pct,
             r.loop_lateness_us.show(1),
             r.loop_missed,
             r.loop_missed_pct,
+            r.ratio_missed_loop_to_bare,
             r.ratios.ratio_p99
         );
     }
@@ -90,7 +92,7 @@ fn realtime(s: &mut String, b: &Bench) {
     let _ = writeln!(
         s,
         "\nProposed controller on the plant, 1 kHz under the hog: {} missed of {} ({:.3} %), max |Δθ| {:.3} mrad vs ε {:.3} mrad ({}).\n\
-         Goals: {}; {}; {}.\n",
+         Goals: {}; {} (the bare loop's floor in that row: {:.3} %, {} the goal); {}.\n",
         p.missed,
         p.cycles,
         p.missed_pct,
@@ -103,6 +105,12 @@ fn realtime(s: &mut String, b: &Bench) {
         },
         f.goal_idle_ratio_p99,
         f.goal_hog_missed_pct,
+        f.hog_1k_bare_missed_pct,
+        if f.goal_hog_above_floor {
+            "within"
+        } else {
+            "above"
+        },
         f.goal_within_backlash
     );
 }
@@ -171,7 +179,7 @@ fn swap(s: &mut String, b: &Bench) {
         s,
         "## 6. swap\n\n{} swaps and {} sets requested at {} Hz real time ({} applied, {} sets, {} refused) over {} cycles: \
          {} missed deadlines; change-cycle compute {} µs vs ordinary {} µs, ratio_max {:.2}. \
-         Goals: {}; {}.\n",
+         Goals: {}; {}; {}.\n\n{}",
         f.swaps_requested,
         f.sets_requested,
         f.rate_hz,
@@ -184,8 +192,34 @@ fn swap(s: &mut String, b: &Bench) {
         f.compute_us.show(1),
         f.ratio_max,
         f.goal_missed,
-        f.goal_ratio
+        f.goal_missed_caused,
+        f.goal_ratio,
+        attribution_table(&[&f.attribution, &f.attribution_without_rt])
     );
+}
+
+/// Change windows against quiet windows, one row per run.
+fn attribution_table(runs: &[&super::swap::Attribution]) -> String {
+    let mut t = "| RT options | change windows: missed / cycles | quiet windows: missed / cycles | \
+                 per 1000 change / quiet | ratio_missed_change_to_quiet | missed_caused_by_changes |\n\
+                 |---|---|---|---|---|---|\n"
+        .to_string();
+    for a in runs {
+        let _ = writeln!(
+            t,
+            "| {} | {} / {} | {} / {} | {:.2} / {:.2} | {:.2} | {:.1} |",
+            if a.with_rt_options { "yes" } else { "no" },
+            a.change_window_missed,
+            a.change_window_cycles,
+            a.quiet_window_missed,
+            a.quiet_window_cycles,
+            a.missed_per_1000_change,
+            a.missed_per_1000_quiet,
+            a.ratio_missed_change_to_quiet,
+            a.missed_caused_by_changes
+        );
+    }
+    t
 }
 
 fn machine(s: &mut String, b: &Bench) {
