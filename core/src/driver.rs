@@ -42,8 +42,9 @@ pub const LOCKSTEP_SILENCE: Duration = Duration::from_millis(2500);
 
 /// Period of the handshake's republishing of sample 0: short, because the scheduler usually
 /// subscribes just after the driver's first publish and waits for the next one (it was 20 ms,
-/// a fifth of the paper scenario's whole run); a publish costs under a microsecond.
-pub const HANDSHAKE_REPUBLISH: Duration = Duration::from_millis(1);
+/// a fifth of the paper scenario's whole run, then 1 ms: half a millisecond on average from
+/// the scheduler's ports to its first cycle); a publish costs under a microsecond.
+pub const HANDSHAKE_REPUBLISH: Duration = Duration::from_micros(250);
 
 /// Incidents a run keeps (preallocated, so the loop never allocates; later ones are counted
 /// in [`DriverReport::incidents_dropped`]).

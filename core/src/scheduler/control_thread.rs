@@ -346,7 +346,8 @@ impl ControlThread {
                 self.publish_progress(&progress);
                 break;
             }
-            std::thread::sleep(self.poll_period());
+            // Parked, not slept: the loop thread unparks it when the run is over.
+            std::thread::park_timeout(self.poll_period());
         }
         for (_, p) in self.pending.drain() {
             if let Origin::Client(req, _) = p.origin {

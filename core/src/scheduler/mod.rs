@@ -181,6 +181,7 @@ pub fn run_scheduler_resumed(
         resume,
     );
     live.finished.store(true, Ordering::Release);
+    control.thread().unpark();
     let report = control
         .join()
         .unwrap_or_else(|_| Ok(ControlReport::default()));
