@@ -104,7 +104,7 @@ fn quick_bench_writes_every_figure() {
         dist(&r["loop_lateness_us"], "loop_lateness_us");
         has(
             r,
-            &["loop_missed", "bare_missed", "ratio_p99"],
+            &["loop_missed", "bare_missed", "bare_missed_pct", "ratio_p99"],
             "realtime row",
         );
     }
@@ -155,6 +155,11 @@ fn quick_bench_writes_every_figure() {
         &["missed_deadlines", "ratio_max", "goal_missed", "goal_ratio"],
         "swap",
     );
+    for a in [&sw["attribution"], &sw["attribution_without_rt"]] {
+        // Every swap's change window and quiet window counted some cycles.
+        assert!(a["change_window_cycles"].as_u64() > Some(0), "{a}");
+        assert!(a["quiet_window_cycles"].as_u64() > Some(0), "{a}");
+    }
     has(
         &b["machine"],
         &[

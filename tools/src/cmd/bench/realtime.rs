@@ -243,7 +243,8 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
                     loop_lateness_us: lp,
                     loop_missed: r.scheduler.missed_deadlines,
                     loop_missed_pct,
-                    ratio_missed_loop_to_bare: loop_missed_pct.max(1e-3) / bare_missed_pct.max(1e-3),
+                    ratio_missed_loop_to_bare: loop_missed_pct.max(1e-3)
+                        / bare_missed_pct.max(1e-3),
                 });
             }
         }

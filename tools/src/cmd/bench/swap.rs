@@ -111,8 +111,15 @@ pub struct Attribution {
 
 impl Attribution {
     fn finish(mut self) -> Self {
-        let per_1000 = |m: u64, c: u64| if c == 0 { 0.0 } else { m as f64 * 1e3 / c as f64 };
-        self.missed_per_1000_change = per_1000(self.change_window_missed, self.change_window_cycles);
+        let per_1000 = |m: u64, c: u64| {
+            if c == 0 {
+                0.0
+            } else {
+                m as f64 * 1e3 / c as f64
+            }
+        };
+        self.missed_per_1000_change =
+            per_1000(self.change_window_missed, self.change_window_cycles);
         self.missed_per_1000_quiet = per_1000(self.quiet_window_missed, self.quiet_window_cycles);
         let floor = |r: f64| r.max(1e-3);
         self.ratio_missed_change_to_quiet =
