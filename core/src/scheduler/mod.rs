@@ -141,20 +141,13 @@ pub fn run_scheduler_resumed(
             .spawn_scoped(s, || load(exp, plugin_dirs));
         let ports = rt_loop::LoopPorts::open(exp, instance);
         let loaded = match loading {
-            Ok(h) => h.join().unwrap_or_else(|_| Err(load_died(exp, "panicked"))),
+            Ok(h) => h.join().unwrap_or_else(|_| Err(load_panicked(exp))),
             // No thread to be had: load here instead.
             Err(_) => load(exp, plugin_dirs),
         };
         (loaded, ports)
     });
-    let Loaded {
-        cache,
-        ctrl,
-        file,
-        active,
-        fallback,
-        fallback_meta,
-    } = loaded?;
+    let loaded = loaded?;
     let ports = ports?;
     crate::clock::mark("controller created, loop ports open");
     let handoff = Arc::new(Handoff::default());
@@ -162,14 +155,14 @@ pub fn run_scheduler_resumed(
     let control = ControlParts {
         exp: exp.clone(),
         instance: instance.to_string(),
-        cache,
+        cache: loaded.cache,
         handoff: Arc::clone(&handoff),
         live: Arc::clone(&live),
-        plan: Plan::new(active, fallback_meta),
+        plan: Plan::new(loaded.active, loaded.fallback_meta),
     };
     let control = spawn_control(control, exp)?;
     crate::clock::mark("control thread ready");
-    let controllers = (ctrl, fallback);
+    let controllers = (loaded.ctrl, loaded.fallback);
     let summary = rt_loop::rt_loop(
         exp,
         instance,
@@ -177,7 +170,7 @@ pub fn run_scheduler_resumed(
         controllers,
         &handoff,
         &live,
-        &file,
+        &loaded.file,
         resume,
     );
     live.finished.store(true, Ordering::Release);
@@ -225,12 +218,12 @@ fn load(exp: &Experiment, plugin_dirs: &[PathBuf]) -> Result<Loaded, SchedulerEr
     })
 }
 
-/// The error of a loading thread that died (`how`) instead of returning.
-fn load_died(exp: &Experiment, how: &str) -> SchedulerError {
+/// The error of a loading thread that panicked instead of returning.
+fn load_panicked(exp: &Experiment) -> SchedulerError {
     SchedulerError::Plugin(PluginError::Call {
         plugin: exp.controller.plugin.clone(),
         op: "load",
-        message: format!("the loading thread {how}"),
+        message: "the thread loading the controller panicked".into(),
     })
 }
 
