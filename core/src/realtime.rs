@@ -111,6 +111,22 @@ impl RtReport {
     }
 }
 
+/// Nice value of the scheduler's control thread in real time. Without SCHED_FIFO (not asked
+/// for, or refused) the loop runs at normal priority, and the control thread's work — loading
+/// a plug-in, parsing parameters — competed with it for the two CPUs: change windows missed
+/// ≈ 3× as many deadlines as quiet ones (bench figure 6, `attribution_without_rt`). At nice 10
+/// the loop wins each CPU it wants; the control thread still gets the rest.
+pub const CONTROL_THREAD_NICE: i32 = 10;
+
+/// Lowers the calling thread (the control thread) to [`CONTROL_THREAD_NICE`] in real-time
+/// mode; lockstep leaves it alone (its loop waits on no clock). Best effort: the error, if any.
+pub fn lower_control_thread(exp: &Experiment) -> Result<(), String> {
+    if exp.mode != Mode::Realtime {
+        return Ok(());
+    }
+    os::set_thread_nice(CONTROL_THREAD_NICE)
+}
+
 /// Resolves `role`'s options for this run ([`Experiment::realtime_for`]), applies the spin
 /// rule (see the module doc) and [`apply`]s them to the calling thread.
 pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {

@@ -94,6 +94,17 @@ pub(super) fn set_timer_slack(ns: u64) -> Result<(), String> {
     Ok(())
 }
 
+/// Sets the calling thread's nice value (Linux: `setpriority` on a thread id is per thread).
+pub(super) fn set_thread_nice(nice: i32) -> Result<(), String> {
+    // SAFETY: gettid has no arguments and cannot fail.
+    let tid = unsafe { libc::gettid() };
+    // SAFETY: PRIO_PROCESS with a thread id changes only that thread's nice value.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) } != 0 {
+        return Err(last_error());
+    }
+    Ok(())
+}
+
 /// Switches the calling thread to SCHED_FIFO at `priority`, reset on fork so a process or
 /// thread started from it later does not inherit real-time priority.
 pub(super) fn set_fifo(priority: u8) -> Result<(), String> {

@@ -138,3 +138,23 @@ fn a_spinning_scheduler_reports_its_fifo_refused_and_runs_at_normal_priority() {
             .contains("normal priority; priority REFUSED: wait: Spin")
     );
 }
+
+/// The calling thread's nice value.
+fn thread_nice() -> i32 {
+    // SAFETY: gettid cannot fail; getpriority on a thread id reads that thread's nice value.
+    unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
+}
+
+#[test]
+fn the_control_thread_is_lowered_in_real_time_only() {
+    let rt = exp_with("Realtime", "Event", 1000.0);
+    let (r, nice) = on_thread(move || (lower_control_thread(&rt), thread_nice()));
+    assert_eq!(r, Ok(()));
+    assert_eq!(nice, CONTROL_THREAD_NICE);
+    let ls = exp_with("Lockstep", "Event", 1000.0);
+    let (before, after) = on_thread(move || {
+        let before = thread_nice();
+        (before, (lower_control_thread(&ls), thread_nice()))
+    });
+    assert_eq!(after, (Ok(()), before), "lockstep leaves the thread alone");
+}
