@@ -125,7 +125,6 @@ pub fn launch(
     }
     // First: a second bench on an instance in use is refused before it starts anything.
     let _claim = backdrive_core::transport::Claim::take(instance, Role::Bench)?;
-    backdrive_core::clock::mark("launcher claimed");
     let run_dir = run_dir::RunDir::create()?;
     let dir = run_dir.path();
     let cfg = write_experiment(dir, "experiment.json", exp)?;
@@ -150,12 +149,10 @@ pub fn launch(
         None => None,
     };
     let monitor = monitor::Monitor::start(instance);
-    backdrive_core::clock::mark("launcher spawning");
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
         Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
     ];
-    backdrive_core::clock::mark("launcher spawned");
     let mut respawn = |attempt: u32, what: supervise::Restart| match what {
         supervise::Restart::Driver { duration_s } => {
             respawn_driver(exp, instance, opts, (dir, &wake), attempt, duration_s)
@@ -175,10 +172,8 @@ pub fn launch(
         (driver_json.clone(), sched_json.clone()),
     );
     let (mut procs, sup) = bench.run(stop);
-    backdrive_core::clock::mark("launcher children done");
     wind_down(exp, &mut procs, &sup);
     drop(monitor);
-    backdrive_core::clock::mark("launcher wound down");
     // The bench is done (or failed): let the recorder drain and finalise its file.
     let recording = recorder.as_mut().map(|r| {
         finish_recording(
@@ -201,7 +196,6 @@ pub fn launch(
     let ((scheduler, scheduler_processes), plant, driver_report, incidents) =
         read_results(opts, &sup)?;
     let trace_rows_lost = join_plant_traces(exp, opts, dir, &sup.driver_summaries)?;
-    backdrive_core::clock::mark("launch done");
     Ok(RunResult {
         instance: instance.to_string(),
         driver: opts.driver.name(),

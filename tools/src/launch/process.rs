@@ -32,6 +32,7 @@ impl Proc {
         cmd: &mut Command,
         forward: bool,
     ) -> anyhow::Result<Self> {
+        backdrive_core::clock::mark(&format!("launcher spawns {name}"));
         cmd.stdin(Stdio::null()).stderr(Stdio::piped());
         // If the launcher dies (even by SIGKILL), its children get SIGTERM and shut down
         // cleanly instead of running on as orphans.
