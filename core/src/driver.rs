@@ -42,8 +42,9 @@ pub const LOCKSTEP_SILENCE: Duration = Duration::from_millis(2500);
 
 /// Period of the handshake's republishing of sample 0: short, because the scheduler usually
 /// subscribes just after the driver's first publish and waits for the next one (it was 20 ms,
-/// a fifth of the paper scenario's whole run); a publish costs under a microsecond.
-pub const HANDSHAKE_REPUBLISH: Duration = Duration::from_millis(1);
+/// a fifth of the paper scenario's whole run, then 1 ms: half a millisecond on average from
+/// the scheduler's ports to its first cycle); a publish costs under a microsecond.
+pub const HANDSHAKE_REPUBLISH: Duration = Duration::from_micros(250);
 
 /// Incidents a run keeps (preallocated, so the loop never allocates; later ones are counted
 /// in [`DriverReport::incidents_dropped`]).
@@ -117,8 +118,11 @@ pub fn run_driver<B: Backend>(
     node_name: &str,
 ) -> Result<DriverReport, DriverError> {
     let names = Names::new(instance);
+    crate::clock::mark("driver start");
     let node = node(node_name)?;
+    crate::clock::mark("driver node");
     let ports = DriverPorts::open(&node, &names, exp.wait)?;
+    crate::clock::mark("driver ports open");
     let mut run = Run {
         backend,
         ports: &ports,
@@ -134,6 +138,7 @@ pub fn run_driver<B: Backend>(
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
     };
+    crate::clock::mark("driver handshake");
     // The scheduler answered, so its listener exists: connect to it now, not on the loop.
     run.ports.sensor.connect();
     run.report.realtime = crate::realtime::apply_for(exp, crate::config::RtRole::Driver);
@@ -142,6 +147,7 @@ pub fn run_driver<B: Backend>(
         Mode::Lockstep => run.lockstep(first),
         Mode::Realtime => run.realtime(first),
     };
+    crate::clock::mark("driver loop over");
     let process = node_name;
     run.report.incidents = run
         .events

@@ -121,6 +121,7 @@ pub fn launch(
     stop: &AtomicBool,
 ) -> anyhow::Result<RunResult> {
     let started = Instant::now();
+    backdrive_core::clock::mark("launch");
     if stop.load(Ordering::Relaxed) {
         return Err(Interrupted("starting").into());
     }
