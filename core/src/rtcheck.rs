@@ -43,7 +43,15 @@ thread_local! {
     static ON_RT: Cell<bool> = const { Cell::new(false) };
     // This thread owns the pool (the only one that takes blocks from it).
     static OWNER: Cell<bool> = const { Cell::new(false) };
+    // Inside `trace`: its own allocations go straight to the system, uncounted.
+    static IN_TRACE: Cell<bool> = const { Cell::new(false) };
 }
+
+/// Environment variable: print a backtrace to stderr for each of the first N counted
+/// allocations (a debugging aid; read once in [`enter`], so when unset the real-time path
+/// pays one relaxed load per counted allocation, none per pooled one).
+pub const TRACE_ENV: &str = "BACKDRIVE_RT_ALLOC_TRACE";
+static TRACE_LEFT: AtomicU64 = AtomicU64::new(0);
 
 static INSTALLED: AtomicBool = AtomicBool::new(false);
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
@@ -121,11 +129,15 @@ pub struct CountingAlloc;
 // atomics and const thread-locals, neither of which allocates.
 unsafe impl GlobalAlloc for CountingAlloc {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if tracing() {
+            // SAFETY: same contract as the caller's.
+            return unsafe { System.alloc(layout) };
+        }
         let p = from_pool(layout);
         if !p.is_null() {
             return p;
         }
-        note();
+        note(layout);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -138,13 +150,17 @@ unsafe impl GlobalAlloc for CountingAlloc {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        if tracing() {
+            // SAFETY: same contract as the caller's.
+            return unsafe { System.alloc_zeroed(layout) };
+        }
         let p = from_pool(layout);
         if !p.is_null() {
             // SAFETY: a pool block of at least layout.size() bytes.
             unsafe { p.write_bytes(0, layout.size()) };
             return p;
         }
-        note();
+        note(layout);
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc_zeroed(layout) }
     }
@@ -161,17 +177,44 @@ unsafe impl GlobalAlloc for CountingAlloc {
                 return new;
             }
         }
-        note();
+        if !tracing() {
+            note(layout);
+        }
         // SAFETY: same contract as the caller's (not a pool block, so the system's).
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
 #[inline]
-fn note() {
+fn note(layout: Layout) {
     if ON_RT.try_with(Cell::get).unwrap_or(false) {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        let n = ALLOCS.fetch_add(1, Ordering::Relaxed) + 1;
+        if TRACE_LEFT.load(Ordering::Relaxed) > 0 {
+            trace(n, layout);
+        }
     }
+}
+
+#[inline]
+fn tracing() -> bool {
+    IN_TRACE.try_with(Cell::get).unwrap_or(true)
+}
+
+/// Prints where counted allocation `n` came from ([`TRACE_ENV`]). Runs inside the allocator:
+/// the guard sends the capture's and the printing's own allocations to the system uncounted.
+#[cold]
+fn trace(n: u64, layout: Layout) {
+    if IN_TRACE.try_with(|t| t.replace(true)).unwrap_or(true) {
+        return;
+    }
+    TRACE_LEFT.fetch_sub(1, Ordering::Relaxed);
+    let bt = std::backtrace::Backtrace::force_capture();
+    eprintln!(
+        "rt allocation #{n} ({} B, align {}) on the real-time thread:\n{bt}",
+        layout.size(),
+        layout.align()
+    );
+    IN_TRACE.with(|t| t.set(false));
 }
 
 /// Declares that [`CountingAlloc`] is this process's global allocator.
@@ -190,6 +233,9 @@ pub fn enter() {
             push(b.0.get() as *mut u8);
         }
         OWNER.with(|o| o.set(true));
+        // Read here, before the thread is marked: reading the environment allocates.
+        let n = std::env::var(TRACE_ENV).ok().and_then(|v| v.parse().ok());
+        TRACE_LEFT.store(n.unwrap_or(0), Ordering::Relaxed);
     }
     ON_RT.with(|f| f.set(true));
 }
@@ -213,6 +259,97 @@ pub fn pooled() -> Option<u64> {
     INSTALLED
         .load(Ordering::Relaxed)
         .then(|| POOLED.load(Ordering::Relaxed))
+}
+
+/// Runs one allocating job for the real-time thread on a helper thread, so the loop thread
+/// itself never allocates (the job's allocations are the helper's, uncounted). [`Self::run`]
+/// blocks the caller until the answer is back: meant for a rare call where the loop is
+/// waiting anyway (the lockstep scheduler's node listing while its driver is overdue).
+///
+/// The hand-off allocates nothing on the caller's side: a flag, `unpark`, and a mutex held
+/// for a move (uncontended; `futex` only when the helper holds it that instant). The answer's
+/// memory is freed by whoever drops it, which any thread may do.
+pub struct Offload<T: Send + 'static> {
+    shared: std::sync::Arc<Shared<T>>,
+    helper: Option<std::thread::JoinHandle<()>>,
+}
+
+struct Shared<T> {
+    /// A request is pending (set by the caller, cleared by the helper when it answers).
+    pending: AtomicBool,
+    stop: AtomicBool,
+    answer: std::sync::Mutex<Option<T>>,
+    caller: std::sync::Mutex<Option<std::thread::Thread>>,
+}
+
+impl<T: Send + 'static> Offload<T> {
+    /// Starts the helper thread `name` that runs `job` on each [`Self::run`].
+    pub fn spawn(
+        name: &str,
+        mut job: impl FnMut() -> T + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let shared = std::sync::Arc::new(Shared {
+            pending: AtomicBool::new(false),
+            stop: AtomicBool::new(false),
+            answer: std::sync::Mutex::new(None),
+            caller: std::sync::Mutex::new(None),
+        });
+        let s = shared.clone();
+        let helper = std::thread::Builder::new()
+            .name(name.to_string())
+            .spawn(move || {
+                while !s.stop.load(Ordering::Acquire) {
+                    if s.pending.load(Ordering::Acquire) {
+                        let t = job();
+                        *s.answer.lock().unwrap_or_else(|e| e.into_inner()) = Some(t);
+                        s.pending.store(false, Ordering::Release);
+                        if let Some(c) = s.caller.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+                            c.unpark();
+                        }
+                    }
+                    std::thread::park();
+                }
+            })?;
+        Ok(Self {
+            shared,
+            helper: Some(helper),
+        })
+    }
+
+    /// Runs the job on the helper thread and returns its answer (blocking until then).
+    pub fn run(&self) -> T {
+        let s = &self.shared;
+        {
+            let mut c = s.caller.lock().unwrap_or_else(|e| e.into_inner());
+            if c.is_none() {
+                // The first call only (`Thread` is reference-counted: later ones clone
+                // nothing). Not on the loop's steady state if made before it, as it should.
+                *c = Some(std::thread::current());
+            }
+        }
+        s.pending.store(true, Ordering::Release);
+        if let Some(h) = &self.helper {
+            h.thread().unpark();
+        }
+        loop {
+            if !s.pending.load(Ordering::Acquire)
+                && let Some(t) = s.answer.lock().unwrap_or_else(|e| e.into_inner()).take()
+            {
+                return t;
+            }
+            std::thread::park();
+        }
+    }
+}
+
+impl<T: Send + 'static> Drop for Offload<T> {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Release);
+        if let Some(h) = self.helper.take() {
+            h.thread().unpark();
+            let _ = h.join();
+        }
+    }
 }
 
 #[cfg(test)]
@@ -239,5 +376,22 @@ mod tests {
         }
         leave();
         assert!(from_pool(Layout::from_size_align(8, 8).unwrap()).is_null());
+    }
+
+    #[test]
+    fn offloaded_jobs_run_on_the_helper_thread_one_answer_per_call() {
+        let mut calls = 0u32;
+        let off = Offload::spawn("offload-test", move || {
+            calls += 1;
+            (std::thread::current().id(), calls, vec![calls; 3])
+        })
+        .unwrap();
+        let me = std::thread::current().id();
+        for want in 1..=3 {
+            let (on, n, v) = off.run();
+            assert_ne!(on, me, "the job ran on the caller's thread");
+            assert_eq!((n, v), (want, vec![want; 3]));
+        }
+        drop(off); // joins the helper
     }
 }

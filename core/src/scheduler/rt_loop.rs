@@ -22,7 +22,7 @@ use crate::sample::{
     SensorSample,
 };
 use crate::stats::{Histogram, SchedulerSummary};
-use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, node};
+use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, TransportError, node};
 use iceoryx2::sample::Sample;
 use std::path::Path;
 use std::sync::atomic::Ordering;
@@ -143,6 +143,8 @@ struct Loop<'a> {
     watch: DriverWatch,
     // Lockstep: the driver's iceoryx2 node ids, to tell its death from a replacement.
     driver_ids: Vec<u128>,
+    /// Lists the driver's nodes off the loop thread (it allocates): see `rtcheck::Offload`.
+    nodes: NodeLister,
     /// This scheduler replaces one that died: its first sample is mid-run.
     resumed: bool,
     summary: SchedulerSummary,
@@ -171,6 +173,7 @@ pub(super) fn rt_loop(
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
         watch: DriverWatch::new(exp),
         driver_ids: Vec::new(),
+        nodes: node_lister(instance)?,
         resumed: resume.is_some(),
         summary: SchedulerSummary {
             rate_hz: exp.rate_hz,
@@ -203,6 +206,19 @@ pub(super) fn rt_loop(
     // Controllers and a scheduled change that never came due are freed here, off the loop.
     drop(logic);
     Ok(summary)
+}
+
+type NodeLister = crate::rtcheck::Offload<Result<Vec<u128>, TransportError>>;
+
+/// The helper thread that lists `instance`'s driver nodes for the loop.
+fn node_lister(instance: &str) -> Result<NodeLister, TransportError> {
+    let inst = instance.to_string();
+    NodeLister::spawn("backdrive-nodes", move || crate::transport::driver_nodes(&inst)).map_err(
+        |e| TransportError::Service {
+            service: Names::new(instance).service(""),
+            message: format!("cannot start the node-listing thread: {e}"),
+        },
+    )
 }
 
 impl Loop<'_> {
@@ -261,7 +277,7 @@ impl Loop<'_> {
             }
             if exp.mode == Mode::Lockstep && (last_cycle.is_none() || restarted) {
                 // At the first sample (before the steady state) and after a restart only.
-                self.driver_ids = crate::transport::driver_nodes(self.instance)?;
+                self.driver_ids = self.nodes.run()?;
             }
             let k = s.cycle;
             self.timing.arrive(k, t_start, last_cycle.is_none());
@@ -378,7 +394,7 @@ impl Loop<'_> {
         Ok(match self.exp.mode {
             Mode::Realtime => true,
             Mode::Lockstep => {
-                let alive = crate::transport::driver_nodes(self.instance)?;
+                let alive = self.nodes.run()?;
                 if self.driver_ids.is_empty() {
                     alive.is_empty()
                 } else {
