@@ -21,6 +21,13 @@
 //! hold both to that, so any allocation added to the loop shows up. Plug-ins have their own
 //! allocator (their own copy of std) and are not counted.
 //!
+//! Work the loop needs but that allocates goes to an [`Offload`] helper thread. Measured: the
+//! lockstep scheduler lists iceoryx2's nodes (`Node::list`: ≈ 400 system and ≈ 10 000 small
+//! allocations per call) every 40 ms while its driver is overdue, to tell a dead driver from
+//! a slow one; done on the loop thread, a driver descheduled for 40 ms on a loaded machine
+//! put hundreds to tens of thousands into `rt_allocations`. Where an allocation comes from:
+//! run with [`TRACE_ENV`]`=N` (and `backdrive run -v` to see the scheduler's stderr).
+//!
 //! ```
 //! use backdrive_core::rtcheck;
 //! rtcheck::enter();
@@ -284,10 +291,7 @@ struct Shared<T> {
 
 impl<T: Send + 'static> Offload<T> {
     /// Starts the helper thread `name` that runs `job` on each [`Self::run`].
-    pub fn spawn(
-        name: &str,
-        mut job: impl FnMut() -> T + Send + 'static,
-    ) -> std::io::Result<Self> {
+    pub fn spawn(name: &str, mut job: impl FnMut() -> T + Send + 'static) -> std::io::Result<Self> {
         let shared = std::sync::Arc::new(Shared {
             pending: AtomicBool::new(false),
             stop: AtomicBool::new(false),
@@ -303,7 +307,8 @@ impl<T: Send + 'static> Offload<T> {
                         let t = job();
                         *s.answer.lock().unwrap_or_else(|e| e.into_inner()) = Some(t);
                         s.pending.store(false, Ordering::Release);
-                        if let Some(c) = s.caller.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+                        if let Some(c) = s.caller.lock().unwrap_or_else(|e| e.into_inner()).as_ref()
+                        {
                             c.unpark();
                         }
                     }

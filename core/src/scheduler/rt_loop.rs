@@ -213,12 +213,13 @@ type NodeLister = crate::rtcheck::Offload<Result<Vec<u128>, TransportError>>;
 /// The helper thread that lists `instance`'s driver nodes for the loop.
 fn node_lister(instance: &str) -> Result<NodeLister, TransportError> {
     let inst = instance.to_string();
-    NodeLister::spawn("backdrive-nodes", move || crate::transport::driver_nodes(&inst)).map_err(
-        |e| TransportError::Service {
-            service: Names::new(instance).service(""),
-            message: format!("cannot start the node-listing thread: {e}"),
-        },
-    )
+    NodeLister::spawn("backdrive-nodes", move || {
+        crate::transport::driver_nodes(&inst)
+    })
+    .map_err(|e| TransportError::Service {
+        service: Names::new(instance).service(""),
+        message: format!("cannot start the node-listing thread: {e}"),
+    })
 }
 
 impl Loop<'_> {
