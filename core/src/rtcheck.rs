@@ -324,25 +324,22 @@ impl<T: Send + 'static> Offload<T> {
     /// Runs the job on the helper thread and returns its answer (blocking until then).
     pub fn run(&self) -> T {
         let s = &self.shared;
-        {
-            let mut c = s.caller.lock().unwrap_or_else(|e| e.into_inner());
-            if c.is_none() {
-                // The first call only (`Thread` is reference-counted: later ones clone
-                // nothing). Not on the loop's steady state if made before it, as it should.
-                *c = Some(std::thread::current());
-            }
-        }
+        // A reference-counted handle: no allocation (except a thread's very first `current`).
+        *s.caller.lock().unwrap_or_else(|e| e.into_inner()) = Some(std::thread::current());
         s.pending.store(true, Ordering::Release);
-        if let Some(h) = &self.helper {
-            h.thread().unpark();
-        }
+        let Some(h) = &self.helper else {
+            unreachable!("the helper is only taken by drop")
+        };
+        h.thread().unpark();
         loop {
             if !s.pending.load(Ordering::Acquire)
                 && let Some(t) = s.answer.lock().unwrap_or_else(|e| e.into_inner()).take()
             {
                 return t;
             }
-            std::thread::park();
+            // A job that panicked ended the helper: fail as loudly as it would have here.
+            assert!(!h.is_finished(), "the offload helper thread died (its job panicked)");
+            std::thread::park_timeout(std::time::Duration::from_millis(10));
         }
     }
 }
@@ -398,5 +395,12 @@ mod tests {
             assert_eq!((n, v), (want, vec![want; 3]));
         }
         drop(off); // joins the helper
+    }
+
+    #[test]
+    #[should_panic(expected = "offload helper thread died")]
+    fn a_panicking_job_fails_the_caller_instead_of_hanging_it() {
+        let off = Offload::spawn("offload-panic", || -> u32 { panic!("job failed") }).unwrap();
+        off.run();
     }
 }
