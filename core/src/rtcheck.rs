@@ -338,7 +338,10 @@ impl<T: Send + 'static> Offload<T> {
                 return t;
             }
             // A job that panicked ended the helper: fail as loudly as it would have here.
-            assert!(!h.is_finished(), "the offload helper thread died (its job panicked)");
+            assert!(
+                !h.is_finished(),
+                "the offload helper thread died (its job panicked)"
+            );
             std::thread::park_timeout(std::time::Duration::from_millis(10));
         }
     }
