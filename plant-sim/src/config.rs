@@ -1,10 +1,12 @@
-//! The simulator's own sections of an experiment: `plant:` and `disturbance:`.
+//! The simulator's own sections of an experiment: `plant:` and `disturbance:` (one axis), or
+//! `axes:` (several, see [`crate::axes`]).
 //!
 //! Core keeps them as opaque driver sections. [`SimConfig::from_ron`] reads them typed from the
 //! same file text (so a typo names the file, `line:column` and the field), and
 //! [`SimConfig::store`] writes them back resolved, defaults filled in, so the experiment handed
 //! to child processes and recorded in MCAP carries the whole plant.
 
+use crate::axes::AxisConfig;
 use crate::table1;
 use backdrive_core::config::{
     ConfigError, Experiment, finite, non_negative, positive, ron_error, show,
@@ -136,15 +138,21 @@ impl DisturbanceConfig {
 /// The simulator's sections of an experiment, typed.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SimConfig {
-    /// Plant model.
+    /// Plant model (of axis 0).
     pub plant: PlantConfig,
-    /// External load torque.
+    /// External load torque (of axis 0).
     pub disturbance: DisturbanceConfig,
+    /// Axes 1, 2, … of a multi-axis bench (`axes:`); empty for one axis.
+    pub extra_axes: Vec<AxisConfig>,
 }
+
+/// Why `axes` and the one-axis sections cannot be given together.
+const BOTH_FORMS: &str =
+    "give either `plant`/`disturbance` (one axis) or `axes` (one entry per axis), not both";
 
 impl SimConfig {
     /// The top-level keys the simulator owns.
-    pub const SECTIONS: &'static [&'static str] = &["plant", "disturbance"];
+    pub const SECTIONS: &'static [&'static str] = &["plant", "disturbance", "axes"];
 
     /// Reads the sections from a whole experiment file's RON `text` and validates them. Any
     /// top-level key that is neither core's nor the simulator's is an error at its position.
@@ -171,20 +179,40 @@ impl SimConfig {
                 ),
             ));
         }
-        let sim = SimConfig {
-            plant: section(exp, "plant", origin)?,
-            disturbance: section(exp, "disturbance", origin)?,
+        let sim = match exp.driver.get("axes") {
+            None | Some(serde_json::Value::Null) => SimConfig {
+                plant: section(exp, "plant", origin)?,
+                disturbance: section(exp, "disturbance", origin)?,
+                extra_axes: Vec::new(),
+            },
+            Some(_)
+                if ["plant", "disturbance"]
+                    .iter()
+                    .any(|k| exp.driver.contains_key(*k)) =>
+            {
+                return Err(ConfigError::invalid(origin, "axes", BOTH_FORMS));
+            }
+            Some(_) => SimConfig::with_axes(section(exp, "axes", origin)?, origin)?,
         };
         sim.validate(origin)?;
         sim.check_resolution(exp, origin)?;
         Ok(sim)
     }
 
-    /// Writes the sections into `exp` in full, defaults included.
+    /// Writes the sections into `exp` in full, defaults included: one axis as `plant` and
+    /// `disturbance`, several as `axes`.
     pub fn store(&self, exp: &mut Experiment) -> Result<(), ConfigError> {
         let value = |v: Result<serde_json::Value, serde_json::Error>| {
             v.map_err(|e| ConfigError::Serialize(e.to_string()))
         };
+        if !self.extra_axes.is_empty() {
+            exp.driver.remove("plant");
+            exp.driver.remove("disturbance");
+            exp.driver
+                .insert("axes".into(), value(serde_json::to_value(self.axes()))?);
+            return Ok(());
+        }
+        exp.driver.remove("axes");
         exp.driver
             .insert("plant".into(), value(serde_json::to_value(&self.plant))?);
         exp.driver.insert(
@@ -194,8 +222,12 @@ impl SimConfig {
         Ok(())
     }
 
-    /// Checks ranges; errors name `file` and the dotted field.
+    /// Checks ranges of every axis; errors name `file` and the dotted field.
     pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        self.each_axis(|one| one.validate_axis(file))
+    }
+
+    fn validate_axis(&self, file: &str) -> Result<(), ConfigError> {
         let p = &self.plant;
         positive(file, "plant.j_m", p.j_m)?;
         non_negative(file, "plant.d_m", p.d_m)?;
@@ -299,10 +331,17 @@ impl<'de> Visitor<'de> for SimVisitor {
 
     fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<SimConfig, A::Error> {
         let mut sim = SimConfig::default();
+        let (mut one_axis, mut axes) = (false, None::<Vec<AxisConfig>>);
         while let Some(key) = m.next_key::<String>()? {
+            if (key == "axes" && one_axis)
+                || (axes.is_some() && ["plant", "disturbance"].contains(&key.as_str()))
+            {
+                return Err(de::Error::custom(format!("`{key}`: {BOTH_FORMS}")));
+            }
             match key.as_str() {
-                "plant" => sim.plant = m.next_value()?,
-                "disturbance" => sim.disturbance = m.next_value()?,
+                "plant" => (sim.plant, one_axis) = (m.next_value()?, true),
+                "disturbance" => (sim.disturbance, one_axis) = (m.next_value()?, true),
+                "axes" => axes = Some(m.next_value()?),
                 k if Experiment::FIELDS.contains(&k) => {
                     m.next_value::<IgnoredAny>()?;
                 }
@@ -315,7 +354,15 @@ impl<'de> Visitor<'de> for SimVisitor {
                 }
             }
         }
-        Ok(sim)
+        match axes {
+            Some(a) => SimConfig::with_axes(a, "").map_err(|e| match e {
+                ConfigError::Invalid { field, message, .. } => {
+                    de::Error::custom(format!("field `{field}`: {message}"))
+                }
+                other => de::Error::custom(other),
+            }),
+            None => Ok(sim),
+        }
     }
 }
 

@@ -1,13 +1,13 @@
 //! The plant simulator: a two-inertia motor bench with backlash as a backdrive driver, and the
 //! simulator's (and the paper's) content kept out of the middleware.
 //!
-//! * [`config`]: its own experiment sections, `plant:` and `disturbance:`, which core carries
-//!   unread; [`load_experiment`] and [`with_overrides`] read and check them beside core's part.
+//! * [`config`]: its own experiment sections, `plant:` and `disturbance:` (or `axes:` for
+//!   several independent axes, [`axes`]), which core carries unread; [`load_experiment`] and [`with_overrides`] read and check them beside core's part.
 //! * [`table1`]: the paper's Table I, once.
 //! * [`model`]: the physics, integrated exactly between dead-zone crossings (with the RK4
 //!   reference beside it); [`stability`]: the rule that rejects parameters whose motion the
 //!   substep cannot resolve (substep count, stiffest mode).
-//! * [`Sim`] ([`sim`]) wraps the model as a driver backend for the shared driver protocol, adds
+//! * [`Sim`] ([`sim`]) wraps the model, one per axis, as a driver backend for the shared driver protocol, adds
 //!   the sensors (encoder quantisation, force sensor), computes the summary as it goes and
 //!   streams trace rows to a writer thread ([`trace`]), so memory does not grow with the run
 //!   (the summary reports the process's peak RSS to show it).
@@ -18,6 +18,8 @@
 
 #![warn(missing_docs)]
 
+pub mod axes;
+mod axis;
 pub mod config;
 pub mod metrics;
 pub mod model;
@@ -27,12 +29,13 @@ pub mod summary;
 pub mod trace;
 pub use backdrive_sdk::table1;
 
+pub use axes::AxisConfig;
 pub use config::{
     DisturbanceConfig, ForceSensorConfig, PlantConfig, SimConfig, SineProfile, StepProfile,
 };
 pub use sim::Sim;
-pub use summary::{PlantSummary, summarize};
-pub use trace::{TRACE_COLUMNS, TraceRow, TraceWriter, write_trace};
+pub use summary::{AxisSummary, PlantSummary, summarize};
+pub use trace::{TRACE_COLUMNS, TraceRow, TraceWriter, trace_header, write_trace};
 
 use anyhow::Context;
 use backdrive_core::config::{ConfigError, Experiment, Mode, Override, is_json, read_text};
@@ -107,7 +110,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // Lockstep has no deadline and its trace must be complete: there the loop waits for a
         // writer that falls behind.
         let wait = exp.mode == Mode::Lockstep;
-        sim.stream_trace(TraceWriter::create(t, args.extended_trace, wait)?);
+        let joints = sim.axis_count();
+        sim.stream_trace(TraceWriter::create_axes(
+            t,
+            args.extended_trace,
+            joints,
+            wait,
+        )?);
     }
     let node = format!(
         "{}{}",

@@ -1,82 +1,45 @@
-//! [`Sim`]: the plant model as a driver [`Backend`], with the sensors (encoder quantisation,
-//! force sensor), the run's summary computed as it goes and trace rows streamed as they are
-//! finished, so neither grows with the run.
+//! [`Sim`]: the plant model as a driver [`Backend`], one independent [`Axis`] per joint, with
+//! the run's summary computed as it goes and trace rows streamed as they are finished, so
+//! neither grows with the run.
 //!
 //! Everything here runs on the driver loop, the real-time thread in real-time mode: no
 //! allocation after [`Sim::new`], no lock, no syscall (rows leave through
-//! [`TraceWriter::push`]).
+//! [`TraceWriter::push_frame`]).
 
-use crate::config::{ForceSensorConfig, SimConfig};
-use crate::metrics::{MetricsAcc, Point};
-use crate::model::{Plant, quantise};
-use crate::summary::{PlantSummary, from_metrics};
+use crate::axis::{Axis, finite, row_of};
+use crate::config::SimConfig;
+use crate::model::Plant;
+use crate::summary::{PlantSummary, from_axes};
 use crate::trace::{TraceError, TraceRow, TraceWriter};
 use backdrive_core::config::Experiment;
 use backdrive_core::driver::Backend;
 use backdrive_core::sample::{
-    ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, GroundTruth, JointSensor, JointTruth,
-    SensorSample,
+    ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, GroundTruth, MAX_JOINTS, SensorSample,
 };
-use std::collections::VecDeque;
-
-/// Small seeded Gaussian generator for the force-sensor noise (xorshift64* + Box–Muller), so
-/// runs are reproducible without a dependency.
-#[derive(Debug, Clone)]
-struct Noise {
-    s: u64,
-}
-
-impl Noise {
-    fn new(seed: u64) -> Self {
-        Self {
-            s: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
-        }
-    }
-    fn uniform(&mut self) -> f64 {
-        self.s ^= self.s >> 12;
-        self.s ^= self.s << 25;
-        self.s ^= self.s >> 27;
-        let v = self.s.wrapping_mul(0x2545_F491_4F6C_DD1D);
-        ((v >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        let (u1, u2) = (self.uniform(), self.uniform());
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
 
 /// The simulated bench as a driver backend.
 pub struct Sim {
-    plant: Plant,
-    encoder_bits: Option<u32>,
-    force: ForceSensorConfig,
-    force_delay: VecDeque<f64>,
-    noise: Noise,
-    eps: f64,
-    /// The row of the cycle sensed last, until its command arrives.
-    pending: Option<(u64, TraceRow)>,
+    axes: Vec<Axis>,
+    /// The rows (one per axis) of the cycle sensed last, until its command arrives.
+    pending: Option<(u64, [TraceRow; MAX_JOINTS])>,
     /// The next cycle that starts a row (each cycle is traced once, when first sensed).
     next_cycle: u64,
-    metrics: MetricsAcc,
     trace: Option<TraceWriter>,
     /// The first cycle whose state was NaN or infinite.
     non_finite_at: Option<u64>,
 }
 
 impl Sim {
-    /// A bench for experiment `exp` with sections `sim`.
+    /// A bench for experiment `exp` with sections `sim`: one axis per entry of `sim`.
     pub fn new(exp: &Experiment, sim: &SimConfig) -> Self {
-        let f = sim.plant.force_sensor.clone();
         Self {
-            plant: Plant::new(&sim.plant, &sim.disturbance, exp.period_s()),
-            encoder_bits: sim.plant.encoder_bits,
-            force_delay: VecDeque::with_capacity(f.delay_samples as usize + 1),
-            noise: Noise::new(f.seed),
-            force: f,
-            eps: sim.plant.backlash_eps,
+            axes: sim
+                .axes()
+                .iter()
+                .map(|a| Axis::new(a, exp.period_s()))
+                .collect(),
             pending: None,
             next_cycle: 0,
-            metrics: MetricsAcc::new(sim.plant.backlash_eps),
             trace: None,
             non_finite_at: None,
         }
@@ -87,9 +50,14 @@ impl Sim {
         self.trace = Some(w);
     }
 
-    /// The underlying plant.
+    /// Number of axes (the samples' `joint_count`).
+    pub fn axis_count(&self) -> usize {
+        self.axes.len()
+    }
+
+    /// The plant of axis 0.
     pub fn plant(&self) -> &Plant {
-        &self.plant
+        &self.axes[0].plant
     }
 
     /// The first cycle whose simulated state was NaN or infinite, if any.
@@ -97,39 +65,27 @@ impl Sim {
         self.non_finite_at
     }
 
-    fn force_reading(&mut self, d_l: f64) -> f64 {
-        let n = self.force.delay_samples as usize;
-        self.force_delay.push_back(d_l);
-        let delayed = if self.force_delay.len() > n {
-            self.force_delay.pop_front().unwrap_or(d_l)
-        } else {
-            0.0
-        };
-        if self.force.noise_std > 0.0 {
-            delayed + self.force.noise_std * self.noise.gauss()
-        } else {
-            delayed
+    /// A finished cycle (one row per axis): into the summary and the trace.
+    fn emit(&mut self, rows: &[TraceRow; MAX_JOINTS]) {
+        let n = self.axes.len();
+        for (a, r) in self.axes.iter_mut().zip(rows) {
+            a.account(r);
         }
-    }
-
-    /// A finished row: into the summary and the trace.
-    fn emit(&mut self, row: TraceRow) {
-        self.metrics.push(Point::from(&row));
         if let Some(w) = &mut self.trace {
-            w.push(row);
+            w.push_frame(&rows[..n]);
         }
     }
 
     /// Summary metrics over the rows finished so far.
     pub fn summary(&self) -> PlantSummary {
-        from_metrics(&self.metrics.finish(), self.eps, self.plant.substeps())
+        from_axes(&self.axes)
     }
 
     /// Ends the run: a row sensed but never answered is kept as it is (no command), then the
     /// trace is completed. Returns the summary of every row.
     pub fn finish(&mut self) -> (PlantSummary, Result<(), TraceError>) {
-        if let Some((_, row)) = self.pending.take() {
-            self.emit(row);
+        if let Some((_, rows)) = self.pending.take() {
+            self.emit(&rows);
         }
         let trace = self.trace.take().map_or(Ok(()), TraceWriter::finish);
         (self.summary(), trace)
@@ -138,100 +94,72 @@ impl Sim {
 
 impl Backend for Sim {
     fn sense(&mut self, cycle: u64, time: f64) -> (SensorSample, Option<GroundTruth>) {
-        let p = &self.plant;
-        let truth = JointTruth {
-            theta_m: p.theta_m(),
-            theta_l: p.theta_l(),
-            omega_m: p.omega_m(),
-            omega_l: p.omega_l(),
-            torque_motor: p.torque_motor(),
-            shaft_torque: p.shaft_torque(),
-            d_l: p.d_l(),
-            omega_model: p.omega_model(),
-        };
-        let force = self.force_reading(truth.d_l);
+        let n = self.axes.len();
         let mut s = SensorSample {
             cycle,
             time,
-            joint_count: 1,
+            joint_count: n as u32,
             ..Default::default()
-        };
-        s.joints[0] = JointSensor {
-            motor_angle: quantise(truth.theta_m, self.encoder_bits),
-            load_angle: quantise(truth.theta_l, self.encoder_bits),
-            motor_torque: truth.torque_motor,
-            force,
         };
         let mut g = GroundTruth {
             cycle,
             time,
-            joint_count: 1,
+            joint_count: n as u32,
             ..Default::default()
         };
-        g.joints[0] = truth;
-        let finite = [
-            truth.theta_m,
-            truth.theta_l,
-            truth.omega_m,
-            truth.omega_l,
-            truth.torque_motor,
-            truth.d_l,
-            truth.omega_model,
-        ]
-        .iter()
-        .all(|v| v.is_finite());
-        if !finite && self.non_finite_at.is_none() {
+        let mut all_finite = true;
+        for (j, a) in self.axes.iter_mut().enumerate() {
+            let truth = a.truth();
+            s.joints[j] = a.sense(&truth);
+            g.joints[j] = truth;
+            all_finite &= finite(&truth);
+        }
+        if !all_finite && self.non_finite_at.is_none() {
             self.non_finite_at = Some(cycle);
         }
         if cycle == self.next_cycle {
-            if let Some((_, row)) = self.pending.take() {
-                self.emit(row);
+            if let Some((_, rows)) = self.pending.take() {
+                self.emit(&rows);
             }
             self.next_cycle += 1;
-            self.pending = Some((
-                cycle,
-                TraceRow {
-                    t: time,
-                    theta_m: truth.theta_m,
-                    theta_l: truth.theta_l,
-                    omega_m: truth.omega_m,
-                    omega_l: truth.omega_l,
-                    dtheta: truth.theta_m - truth.theta_l,
-                    torque_ref: f64::NAN,
-                    torque_motor: truth.torque_motor,
-                    shaft_torque: truth.shaft_torque,
-                    d_l: truth.d_l,
-                    omega_model: truth.omega_model,
-                    d_hat: f64::NAN,
-                    omega_l_ref: f64::NAN,
-                },
-            ));
+            let mut rows = [TraceRow::default(); MAX_JOINTS];
+            for (r, truth) in rows.iter_mut().zip(&g.joints[..n]) {
+                *r = row_of(time, truth);
+            }
+            self.pending = Some((cycle, rows));
         }
         (s, Some(g))
     }
 
     fn actuate(&mut self, cycle: u64, cmd: &ActuatorCommand) {
-        self.plant.set_command(cmd.torque_ref[0]);
-        // The command answering the pending row finishes it.
-        if let Some((k, mut row)) = self.pending
+        for (j, a) in self.axes.iter_mut().enumerate() {
+            a.plant.set_command(cmd.torque_ref[j]);
+        }
+        // The command answering the pending rows finishes them.
+        if let Some((k, mut rows)) = self.pending
             && k == cycle
         {
             self.pending = None;
-            row.torque_ref = cmd.torque_ref[0];
-            row.d_hat = cmd.diag[0][DIAG_D_HAT];
-            row.omega_l_ref = cmd.diag[0][DIAG_OMEGA_L_REF];
-            self.emit(row);
+            for (j, row) in rows.iter_mut().take(self.axes.len()).enumerate() {
+                row.torque_ref = cmd.torque_ref[j];
+                row.d_hat = cmd.diag[j][DIAG_D_HAT];
+                row.omega_l_ref = cmd.diag[j][DIAG_OMEGA_L_REF];
+            }
+            self.emit(&rows);
         }
     }
 
     fn advance(&mut self, _dt: f64) {
-        self.plant.advance();
+        for a in &mut self.axes {
+            a.plant.advance();
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::ForceSensorConfig;
 
     fn sim_with(force: ForceSensorConfig) -> Sim {
         let text = r#"(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,

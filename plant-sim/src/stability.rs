@@ -76,9 +76,14 @@ pub fn stiffest_mode(sim: &SimConfig) -> Mode {
 }
 
 impl SimConfig {
-    /// Checks the rule of the module doc for `exp`'s control period; errors name `origin`, the
-    /// field and its value. Run after [`SimConfig::validate`] (finite, positive values).
+    /// Checks the rule of the module doc for `exp`'s control period on every axis; errors name
+    /// `origin`, the field and its value. Run after [`SimConfig::validate`] (finite, positive
+    /// values).
     pub fn check_resolution(&self, exp: &Experiment, origin: &str) -> Result<(), ConfigError> {
+        self.each_axis(|one| one.check_axis_resolution(exp, origin))
+    }
+
+    fn check_axis_resolution(&self, exp: &Experiment, origin: &str) -> Result<(), ConfigError> {
         let p = &self.plant;
         let period = exp.period_s();
         let n = substep_count(period, p.max_substep_s);

@@ -1,4 +1,5 @@
-//! What the simulator process reports at the end of a run.
+//! What the simulator process reports at the end of a run: the metrics of axis 0 at the top
+//! level (as with one axis), and with several axes every axis's in `axes`.
 
 use crate::TraceRow;
 use crate::metrics::{Metrics, Point};
@@ -39,6 +40,56 @@ pub struct PlantSummary {
     /// The driver's real-time options: requested, applied, refused with the reason.
     #[serde(default)]
     pub realtime: backdrive_core::realtime::RtReport,
+    /// With several axes, each axis's metrics in joint order (axis 0 repeats the top level);
+    /// empty (and not written) for one axis.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<AxisSummary>,
+}
+
+/// The metrics of one axis of a multi-axis run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AxisSummary {
+    /// Backlash half-width ε of this axis [rad].
+    pub backlash_eps: f64,
+    /// max |Δθ| [rad].
+    pub max_abs_dtheta: f64,
+    /// max |Δθ| < ε.
+    pub within_backlash: bool,
+    /// RMS of ω_L − ω_model [rad/s].
+    pub omega_l_rms_error: f64,
+    /// max |ω_L − ω_model| [rad/s].
+    pub omega_l_max_error: f64,
+    /// max |ω_model| [rad/s].
+    pub omega_model_peak: f64,
+    /// max |ω_L| [rad/s].
+    pub omega_l_peak: f64,
+}
+
+impl AxisSummary {
+    fn of(m: &Metrics, eps: f64) -> Self {
+        AxisSummary {
+            backlash_eps: eps,
+            max_abs_dtheta: m.max_abs_dtheta,
+            within_backlash: m.within_backlash,
+            omega_l_rms_error: m.omega_l_rms_error,
+            omega_l_max_error: m.omega_l_max_error,
+            omega_model_peak: m.omega_model_peak,
+            omega_l_peak: m.omega_l_peak,
+        }
+    }
+}
+
+/// The summary of the simulator's axes so far (axis 0 at the top level).
+pub(crate) fn from_axes(axes: &[crate::axis::Axis]) -> PlantSummary {
+    let first = &axes[0];
+    let mut s = from_metrics(&first.metrics.finish(), first.eps, first.plant.substeps());
+    if axes.len() > 1 {
+        s.axes = axes
+            .iter()
+            .map(|a| AxisSummary::of(&a.metrics.finish(), a.eps))
+            .collect();
+    }
+    s
 }
 
 impl From<&TraceRow> for Point {
@@ -78,6 +129,7 @@ pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
         interrupted: false,
         incidents: Vec::new(),
         realtime: Default::default(),
+        axes: Vec::new(),
     }
 }
 

@@ -7,6 +7,11 @@
 //! the queue is full, a lockstep run waits for the writer (lockstep has no deadline and its
 //! trace must be complete); a real-time run counts the row as lost rather than miss its
 //! period, and [`TraceWriter::finish`] reports the loss as an error.
+//!
+//! Several axes: one line per cycle, axis 0's columns as with one axis (unsuffixed), then each
+//! further axis j's columns but `t` with the suffix `_j` (`theta_m_1`, …, `omega_model_1`,
+//! [`d_hat_1`, `omega_l_ref_1`], `theta_m_2`, …), see [`trace_header`]. A one-axis trace keeps
+//! exactly its columns.
 
 use crossbeam_queue::ArrayQueue;
 use std::io::Write;
@@ -54,20 +59,41 @@ pub struct TraceRow {
     pub omega_l_ref: f64,
 }
 
-fn write_header(w: &mut impl Write, extended: bool) -> std::io::Result<()> {
-    write!(w, "{TRACE_COLUMNS}")?;
+/// The header line (without the newline) of a trace of `joints` axes: [`TRACE_COLUMNS`]
+/// (plus `d_hat,omega_l_ref` when `extended`), then each further axis j's columns but `t`
+/// suffixed `_j`.
+pub fn trace_header(extended: bool, joints: usize) -> String {
+    let mut axis0 = TRACE_COLUMNS.to_string();
     if extended {
-        write!(w, ",d_hat,omega_l_ref")?;
+        axis0.push_str(",d_hat,omega_l_ref");
     }
-    writeln!(w)
+    let mut h = axis0.clone();
+    for j in 1..joints {
+        for c in axis0.split(',').skip(1) {
+            h.push_str(&format!(",{c}_{j}"));
+        }
+    }
+    h
+}
+
+fn write_header(w: &mut impl Write, extended: bool, joints: usize) -> std::io::Result<()> {
+    writeln!(w, "{}", trace_header(extended, joints))
 }
 
 fn write_row(w: &mut impl Write, r: &TraceRow, extended: bool) -> std::io::Result<()> {
+    write_axis(w, r, extended, 0)?;
+    writeln!(w)
+}
+
+/// Axis `j`'s part of a line: with `t` for axis 0, after a comma without it for the others.
+fn write_axis(w: &mut impl Write, r: &TraceRow, extended: bool, j: usize) -> std::io::Result<()> {
+    if j == 0 {
+        write!(w, "{}", r.t)?;
+    }
     // `{:e}`-free shortest round-trip formatting keeps the CSV exact.
     write!(
         w,
-        "{},{},{},{},{},{},{},{},{},{},{}",
-        r.t,
+        ",{},{},{},{},{},{},{},{},{},{}",
         r.theta_m,
         r.theta_l,
         r.omega_m,
@@ -82,13 +108,13 @@ fn write_row(w: &mut impl Write, r: &TraceRow, extended: bool) -> std::io::Resul
     if extended {
         write!(w, ",{},{}", r.d_hat, r.omega_l_ref)?;
     }
-    writeln!(w)
+    Ok(())
 }
 
 /// Writes `rows` as CSV with [`TRACE_COLUMNS`] (plus `d_hat,omega_l_ref` when `extended`).
 pub fn write_trace(path: &Path, rows: &[TraceRow], extended: bool) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write_header(&mut w, extended)?;
+    write_header(&mut w, extended, 1)?;
     for r in rows {
         write_row(&mut w, r, extended)?;
     }
@@ -110,6 +136,7 @@ pub struct TraceWriter {
     thread: Option<JoinHandle<std::io::Result<()>>>,
     path: PathBuf,
     wait_when_full: bool,
+    joints: usize,
     lost: u64,
 }
 
@@ -138,12 +165,24 @@ impl TraceWriter {
     /// Creates `path`, writes the header and starts the writer thread. `wait_when_full`: block
     /// the loop when the queue is full (lockstep) instead of dropping the row (real time).
     pub fn create(path: &Path, extended: bool, wait_when_full: bool) -> Result<Self, TraceError> {
+        Self::create_axes(path, extended, 1, wait_when_full)
+    }
+
+    /// [`TraceWriter::create`] for a bench of `joints` axes: each cycle is one frame of
+    /// `joints` rows ([`TraceWriter::push_frame`]), written as one line.
+    pub fn create_axes(
+        path: &Path,
+        extended: bool,
+        joints: usize,
+        wait_when_full: bool,
+    ) -> Result<Self, TraceError> {
         let io = |source| TraceError::Io {
             path: path.to_path_buf(),
             source,
         };
+        let joints = joints.max(1);
         let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-        write_header(&mut w, extended).map_err(io)?;
+        write_header(&mut w, extended, joints).map_err(io)?;
         let shared = Arc::new(Shared {
             queue: ArrayQueue::new(QUEUE_ROWS),
             done: AtomicBool::new(false),
@@ -153,7 +192,7 @@ impl TraceWriter {
         let thread = std::thread::Builder::new()
             .name("trace-writer".into())
             .spawn(move || {
-                let r = drain(&s, &mut w, extended).and_then(|()| w.flush());
+                let r = drain(&s, &mut w, extended, joints).and_then(|()| w.flush());
                 if r.is_err() {
                     s.failed.store(true, Ordering::Release);
                 }
@@ -165,8 +204,23 @@ impl TraceWriter {
             thread: Some(thread),
             path: path.to_path_buf(),
             wait_when_full,
+            joints,
             lost: 0,
         })
+    }
+
+    /// Queues one cycle's rows, one per axis (as many as the writer was created for). A
+    /// real-time run queues all or none of them (a lost cycle never shifts the columns).
+    pub fn push_frame(&mut self, rows: &[TraceRow]) {
+        let q = &self.shared.queue;
+        if !self.wait_when_full && q.capacity() - q.len() < rows.len() {
+            // Only this thread pushes, so the room seen here can only grow.
+            self.lost += rows.len() as u64;
+            return;
+        }
+        for r in rows.iter().take(self.joints) {
+            self.push(*r);
+        }
     }
 
     /// Queues one finished row. Real-time safe: a lock-free push; only a lockstep run whose
@@ -222,13 +276,19 @@ impl Drop for TraceWriter {
 }
 
 /// The writer thread: writes rows as they come until the loop is done and the queue empty.
-fn drain(s: &Shared, w: &mut impl Write, extended: bool) -> std::io::Result<()> {
+fn drain(s: &Shared, w: &mut impl Write, extended: bool, joints: usize) -> std::io::Result<()> {
+    // The axis the next row belongs to: rows arrive frame by frame, axis 0 first.
+    let mut j = 0;
     loop {
         // Read `done` before popping: once it is set, every row is already queued.
         let done = s.done.load(Ordering::Acquire);
         let mut wrote = false;
         while let Some(r) = s.queue.pop() {
-            write_row(w, &r, extended)?;
+            write_axis(w, &r, extended, j)?;
+            j = (j + 1) % joints;
+            if j == 0 {
+                writeln!(w)?;
+            }
             wrote = true;
         }
         if done {
@@ -267,6 +327,45 @@ mod tests {
         }
         w.finish().unwrap();
         assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    }
+
+    /// Three axes: one line per cycle, axis 0 unsuffixed, the others suffixed, each axis's
+    /// values where its header says; a one-axis header is exactly the one-axis columns.
+    #[test]
+    fn frames_of_several_axes_are_one_line_with_suffixed_columns() {
+        assert_eq!(trace_header(false, 1), TRACE_COLUMNS);
+        let h = trace_header(true, 3);
+        let cols: Vec<&str> = h.split(',').collect();
+        assert_eq!(cols.len(), 1 + 3 * 12);
+        assert_eq!(&cols[..2], ["t", "theta_m"]);
+        assert_eq!(cols[13], "theta_m_1");
+        assert_eq!(cols[36], "omega_l_ref_2");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f.csv");
+        let mut w = TraceWriter::create_axes(&path, true, 3, true).unwrap();
+        let frames = 2 * QUEUE_ROWS as u64 / 3 + 5;
+        for k in 0..frames {
+            let rows: Vec<TraceRow> = (0..3).map(|j| row(k * 10 + j)).collect();
+            w.push_frame(&rows);
+        }
+        w.finish().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some(h.as_str()));
+        let at = |name: &str| cols.iter().position(|c| *c == name).unwrap();
+        let mut n = 0;
+        for (k, line) in lines.enumerate() {
+            let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+            assert_eq!(v.len(), cols.len());
+            assert_eq!(v[at("t")], row(k as u64 * 10).t);
+            for (j, suffix) in ["", "_1", "_2"].into_iter().enumerate() {
+                let r = row(k as u64 * 10 + j as u64);
+                assert_eq!(v[at(&format!("theta_m{suffix}"))], r.theta_m);
+                assert_eq!(v[at(&format!("d_hat{suffix}"))], r.d_hat);
+            }
+            n += 1;
+        }
+        assert_eq!(n, frames);
     }
 
     #[test]
