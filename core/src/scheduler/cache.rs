@@ -2,9 +2,12 @@
 //! loaded from its own private image ([`Plugin::load`]), and controllers are created from their
 //! config.
 
+use super::SchedulerError;
 use crate::abi::CreateInfo;
 use crate::config::{ControllerConfig, Experiment};
 use crate::loader::{ControllerInstance, Plugin, PluginError, resolve};
+use crate::sample::{MAX_JOINTS, SensorSample};
+use crate::transport::{Names, node, subscriber, termination_flag};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -19,6 +22,8 @@ pub struct PluginCache {
     dirs: Vec<PathBuf>,
     // Loaded files by (path, size, mtime): an unchanged file is not loaded again.
     loaded: HashMap<PathBuf, (FileStamp, std::sync::Weak<Plugin>)>,
+    /// Joints of the bench, for every controller created through this cache.
+    joint_count: u32,
 }
 
 impl PluginCache {
@@ -27,7 +32,19 @@ impl PluginCache {
         Self {
             dirs: dirs.to_vec(),
             loaded: HashMap::new(),
+            joint_count: 1,
         }
+    }
+
+    /// Controllers created from now on drive `joints` joints (clamped to 1..=`MAX_JOINTS`;
+    /// 1 until set).
+    pub fn set_joint_count(&mut self, joints: u32) {
+        self.joint_count = joints.clamp(1, MAX_JOINTS as u32);
+    }
+
+    /// The joint count controllers are created with.
+    pub fn joint_count(&self) -> u32 {
+        self.joint_count
     }
 
     /// The search directories.
@@ -57,12 +74,43 @@ impl PluginCache {
     }
 }
 
-/// What a controller is created with.
-pub fn create_info(exp: &Experiment) -> CreateInfo {
+/// What a controller of a bench of `joint_count` joints is created with.
+pub fn create_info(exp: &Experiment, joint_count: u32) -> CreateInfo {
     CreateInfo {
         period_s: exp.period_s(),
-        joint_count: 1,
+        joint_count,
         reserved: 0,
+    }
+}
+
+/// The joint count of the driver of `instance`, from its next sample (the handshake's sample 0,
+/// which the driver republishes until it is answered, or a running driver's next one), read
+/// before any controller is created so that each is created for the bench's joints. Off the
+/// real-time path. A signal first gives 1 (the loop then stops on the same signal); no driver
+/// within the start-up timeout is [`SchedulerError::NoDriver`], as in the loop.
+pub fn driver_joint_count(exp: &Experiment, instance: &str) -> Result<u32, SchedulerError> {
+    let names = Names::new(instance);
+    let service = names.service("sensor");
+    let node = node(&format!("backdrive-scheduler-{instance}"))?;
+    let sub = subscriber::<SensorSample>(&node, &service)?;
+    let stop = termination_flag();
+    let start = std::time::Instant::now();
+    let timeout = std::time::Duration::from_secs_f64(exp.startup_timeout_s);
+    loop {
+        if let Ok(Some(s)) = sub.receive() {
+            return Ok(s.joint_count);
+        }
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Ok(1);
+        }
+        if start.elapsed() > timeout {
+            return Err(SchedulerError::NoDriver {
+                service,
+                instance: instance.to_string(),
+                timeout_s: exp.startup_timeout_s,
+            });
+        }
+        std::thread::sleep(std::time::Duration::from_micros(200));
     }
 }
 
@@ -82,6 +130,7 @@ pub fn create(
     exp: &Experiment,
 ) -> Result<(ControllerInstance, PathBuf), PluginError> {
     let (plugin, path) = cache.load(&cc.plugin)?;
-    let ctrl = plugin.create(&create_info(exp), &cc.params.to_string())?;
+    let info = create_info(exp, cache.joint_count);
+    let ctrl = plugin.create(&info, &cc.params.to_string())?;
     Ok((ctrl, path))
 }

@@ -134,6 +134,12 @@ pub fn run_scheduler_resumed(
     let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
     crate::clock::mark("scheduler claimed");
     let mut cache = PluginCache::new(plugin_dirs);
+    // Every controller is created for the driver's joints (its samples' `joint_count`); a
+    // missing plug-in or bad parameters are still reported before waiting for the driver.
+    // (`_loaded` keeps the image the cache hands to `create` below.)
+    let (_loaded, _) = cache.load(&exp.controller.plugin)?;
+    _loaded.parse_params(&exp.controller.params.to_string())?;
+    cache.set_joint_count(cache::driver_joint_count(exp, instance)?);
     let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
     ctrl.start(&[], None)?;
     let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());

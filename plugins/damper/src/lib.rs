@@ -3,23 +3,25 @@
 //!
 //! Copy this crate, rename it, add it to the workspace members, `cargo build --release
 //! --workspace`, and run it with `--set controller.plugin=<name>`. Parameters: `(b: 0.005)`
-//! [Nms/rad]. The crate depends on `backdrive-sdk` and `serde` only.
+//! [Nms/rad], one number for every joint or a list of one per joint. The crate depends on
+//! `backdrive-sdk` and `serde` only.
 
 use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate, require_non_negative};
 use backdrive_sdk::blocks::BackwardDiff;
+use backdrive_sdk::per_joint::PerJoint;
 use backdrive_sdk::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 
 /// Parameters, parsed and validated off the real-time thread.
 #[derive(Debug, Clone, Copy, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// Damping [Nms/rad].
-    pub b: f64,
+    /// Damping [Nms/rad], per joint.
+    pub b: PerJoint,
 }
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_non_negative("b", self.b)
+        self.b.each("b", require_non_negative)
     }
 }
 
@@ -34,6 +36,7 @@ impl Controller for Damper {
     type Params = Params;
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        p.b.check_len("b", info.joint_count)?;
         Ok(Self {
             p,
             vel: [BackwardDiff::new(info.period_s); MAX_JOINTS],
@@ -61,7 +64,8 @@ impl Controller for Damper {
         out: &mut ActuatorCommand,
     ) -> Result<(), String> {
         for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
-            out.torque_ref[j] = -self.p.b * self.vel[j].step(input.joints[j].motor_angle, ctx);
+            out.torque_ref[j] =
+                -self.p.b.get(j) * self.vel[j].step(input.joints[j].motor_angle, ctx);
         }
         Ok(())
     }

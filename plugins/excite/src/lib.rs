@@ -18,6 +18,8 @@
 //! number, so skipped samples do not shift it. Parameters (all optional):
 //! `(amplitude: 0.3, f_min_hz: 2.0, f_max_hz: 300.0, period_s: 0.5, lines: 100,
 //! realisations: 3, settle_periods: 1, periods: 2, seed: 1, k_p: 2.0, k_d: 0.1)`.
+//! Every joint gets the same excitation r and its own holding loop around where it started;
+//! `k_p` and `k_d` are each one number for every joint or a list of one per joint.
 //! The crate depends on `backdrive-sdk` and `serde` only.
 
 pub mod multisine;
@@ -26,7 +28,8 @@ use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::BackwardDiff;
-use backdrive_sdk::sample::{ActuatorCommand, DIAG_AUX0, DIAG_AUX1, SensorSample};
+use backdrive_sdk::per_joint::PerJoint;
+use backdrive_sdk::sample::{ActuatorCommand, DIAG_AUX0, DIAG_AUX1, MAX_JOINTS, SensorSample};
 
 /// The diagnostic slot holding the excitation r(k) [Nm].
 pub const DIAG_EXCITATION: usize = DIAG_AUX0;
@@ -58,10 +61,10 @@ pub struct Params {
     pub periods: usize,
     /// Seed of the phases.
     pub seed: u64,
-    /// Stabilising position gain [Nm/rad].
-    pub k_p: f64,
-    /// Stabilising damping [Nms/rad].
-    pub k_d: f64,
+    /// Stabilising position gain [Nm/rad], per joint.
+    pub k_p: PerJoint,
+    /// Stabilising damping [Nms/rad], per joint.
+    pub k_d: PerJoint,
 }
 
 impl Default for Params {
@@ -76,8 +79,8 @@ impl Default for Params {
             settle_periods: 1,
             periods: 2,
             seed: 1,
-            k_p: 2.0,
-            k_d: 0.1,
+            k_p: PerJoint::all(2.0),
+            k_d: PerJoint::all(0.1),
         }
     }
 }
@@ -106,8 +109,8 @@ impl Validate for Params {
         require_positive("amplitude", self.amplitude)?;
         require_positive("f_min_hz", self.f_min_hz)?;
         require_positive("period_s", self.period_s)?;
-        require_non_negative("k_p", self.k_p)?;
-        require_non_negative("k_d", self.k_d)?;
+        self.k_p.each("k_p", require_non_negative)?;
+        self.k_d.each("k_d", require_non_negative)?;
         if !(self.f_max_hz.is_finite() && self.f_max_hz > self.f_min_hz) {
             return Err(format!(
                 "`f_max_hz` = {} must be finite and above `f_min_hz` = {}",
@@ -133,8 +136,8 @@ pub struct Excite {
     p: Params,
     n: usize,
     tables: Vec<Vec<f64>>,
-    vel: BackwardDiff,
-    origin: Option<f64>,
+    vel: [BackwardDiff; MAX_JOINTS],
+    origin: [Option<f64>; MAX_JOINTS],
 }
 
 impl Excite {
@@ -159,6 +162,8 @@ impl Controller for Excite {
     type Params = Params;
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        p.k_p.check_len("k_p", info.joint_count)?;
+        p.k_d.check_len("k_d", info.joint_count)?;
         let n = p.samples_per_period(info.period_s)?;
         let bins = multisine::line_bins(p.f_min_hz, p.f_max_hz, p.period_s, p.lines, n);
         if bins.is_empty() {
@@ -176,8 +181,8 @@ impl Controller for Excite {
             p,
             n,
             tables,
-            vel: BackwardDiff::new(info.period_s),
-            origin: None,
+            vel: [BackwardDiff::new(info.period_s); MAX_JOINTS],
+            origin: [None; MAX_JOINTS],
         })
     }
 
@@ -188,8 +193,10 @@ impl Controller for Excite {
     ) -> Result<(), String> {
         // Hold the bench where it is when the excitation takes over.
         if let Some(last) = history.last() {
-            self.vel.prime(last.joints[0].motor_angle);
-            self.origin = Some(last.joints[0].motor_angle);
+            for j in 0..(last.joint_count as usize).min(MAX_JOINTS) {
+                self.vel[j].prime(last.joints[j].motor_angle);
+                self.origin[j] = Some(last.joints[j].motor_angle);
+            }
         }
         Ok(())
     }
@@ -200,14 +207,18 @@ impl Controller for Excite {
         input: &SensorSample,
         out: &mut ActuatorCommand,
     ) -> Result<(), String> {
-        let theta = input.joints[0].motor_angle;
-        let origin = *self.origin.get_or_insert(theta);
-        let omega = self.vel.step(theta, ctx);
         let (r, segment) = self.excitation(input.cycle);
-        out.torque_ref[0] = r - self.p.k_p * (theta - origin) - self.p.k_d * omega;
-        out.diag[0][DIAG_EXCITATION] = r;
         let i = (input.cycle % self.n as u64) as f64;
-        out.diag[0][DIAG_SEGMENT] = segment.map_or(f64::NAN, |s| s as f64 + i / self.n as f64);
+        let position = segment.map_or(f64::NAN, |s| s as f64 + i / self.n as f64);
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+            let theta = input.joints[j].motor_angle;
+            let origin = *self.origin[j].get_or_insert(theta);
+            let omega = self.vel[j].step(theta, ctx);
+            out.torque_ref[j] =
+                r - self.p.k_p.get(j) * (theta - origin) - self.p.k_d.get(j) * omega;
+            out.diag[j][DIAG_EXCITATION] = r;
+            out.diag[j][DIAG_SEGMENT] = position;
+        }
         Ok(())
     }
 

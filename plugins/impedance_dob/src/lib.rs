@@ -8,12 +8,14 @@
 //! Parameters: `(k_p: 3.0, observer: "two_inertia" | "rigid", q_cutoff_hz: 30.0,
 //! j_model: 0.870e-3, d_model: 1.71e-3, nominal: (j_m: .., d_m: .., j_l: .., d_l: ..))`;
 //! `j_model`, `d_model` and `nominal` default to Table I (nominal may differ from the plant to
-//! study modelling error).
+//! study modelling error). `k_p`, `q_cutoff_hz`, `j_model` and `d_model` are each one number
+//! for every joint or a list of one per joint; `observer` and `nominal` apply to every joint.
 
 use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::{DisturbanceObserver, ImpedanceLaw, NominalPlant, ObserverModel};
+use backdrive_sdk::per_joint::{PerJoint, table1_d_l_all, table1_j_l_all};
 use backdrive_sdk::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
@@ -23,17 +25,17 @@ use backdrive_sdk::sample::{
 #[serde(deny_unknown_fields)]
 pub struct Params {
     /// Velocity P gain K_p [Nms/rad].
-    pub k_p: f64,
+    pub k_p: PerJoint,
     /// Observer model.
     pub observer: ObserverModel,
     /// Cutoff of Q [Hz].
-    pub q_cutoff_hz: f64,
+    pub q_cutoff_hz: PerJoint,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "backdrive_sdk::blocks::table1_j_l")]
-    pub j_model: f64,
+    #[serde(default = "table1_j_l_all")]
+    pub j_model: PerJoint,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "backdrive_sdk::blocks::table1_d_l")]
-    pub d_model: f64,
+    #[serde(default = "table1_d_l_all")]
+    pub d_model: PerJoint,
     /// Nominal plant of the observer.
     #[serde(default)]
     pub nominal: NominalPlant,
@@ -41,11 +43,26 @@ pub struct Params {
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_non_negative("k_p", self.k_p)?;
-        require_positive("q_cutoff_hz", self.q_cutoff_hz)?;
-        require_positive("j_model", self.j_model)?;
-        require_non_negative("d_model", self.d_model)?;
+        self.k_p.each("k_p", require_non_negative)?;
+        self.q_cutoff_hz.each("q_cutoff_hz", require_positive)?;
+        self.j_model.each("j_model", require_positive)?;
+        self.d_model.each("d_model", require_non_negative)?;
         self.nominal.validate("nominal")
+    }
+}
+
+impl Params {
+    /// Lists must give one value per joint of a bench of `joints`.
+    fn check_joints(&self, joints: u32) -> Result<(), String> {
+        self.k_p.check_len("k_p", joints)?;
+        self.q_cutoff_hz.check_len("q_cutoff_hz", joints)?;
+        self.j_model.check_len("j_model", joints)?;
+        self.d_model.check_len("d_model", joints)
+    }
+
+    /// Joint j's impedance law at period `t`.
+    fn law(&self, j: usize, t: f64) -> ImpedanceLaw {
+        ImpedanceLaw::new(self.k_p.get(j), self.j_model.get(j), self.d_model.get(j), t)
     }
 }
 
@@ -62,9 +79,10 @@ impl ImpedanceDob {
         Self {
             p,
             period,
-            dob: [DisturbanceObserver::new(p.observer, p.nominal, p.q_cutoff_hz, period);
-                MAX_JOINTS],
-            law: [ImpedanceLaw::new(p.k_p, p.j_model, p.d_model, period); MAX_JOINTS],
+            dob: std::array::from_fn(|j| {
+                DisturbanceObserver::new(p.observer, p.nominal, p.q_cutoff_hz.get(j), period)
+            }),
+            law: std::array::from_fn(|j| p.law(j, period)),
         }
     }
 }
@@ -74,6 +92,7 @@ impl Controller for ImpedanceDob {
     type Params = Params;
 
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
+        params.check_joints(info.joint_count)?;
         Ok(Self::with(params, info.period_s))
     }
 
@@ -124,9 +143,9 @@ impl Controller for ImpedanceDob {
     fn swap_params(&mut self, params: &mut Params) {
         std::mem::swap(&mut self.p, params);
         let (p, t) = (self.p, self.period);
-        for (dob, law) in self.dob.iter_mut().zip(&mut self.law) {
-            dob.retune(p.observer, p.nominal, p.q_cutoff_hz, t);
-            law.retune(p.k_p, p.j_model, p.d_model, t);
+        for (j, (dob, law)) in self.dob.iter_mut().zip(&mut self.law).enumerate() {
+            dob.retune(p.observer, p.nominal, p.q_cutoff_hz.get(j), t);
+            law.retune(p.k_p.get(j), p.j_model.get(j), p.d_model.get(j), t);
         }
     }
 }

@@ -5,11 +5,13 @@
 //! (same [`ImpedanceLaw`]). The measured d_L and ω_L* go to the diagnostic slots.
 //!
 //! Parameters: `(k_p: 3.0, j_model: 0.870e-3, d_model: 1.71e-3)`; the model defaults to Table I.
+//! Each is one number for every joint or a list of one per joint.
 
 use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::ImpedanceLaw;
+use backdrive_sdk::per_joint::{PerJoint, table1_d_l_all, table1_j_l_all};
 use backdrive_sdk::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
@@ -19,20 +21,27 @@ use backdrive_sdk::sample::{
 #[serde(deny_unknown_fields)]
 pub struct Params {
     /// Velocity P gain K_p [Nms/rad].
-    pub k_p: f64,
+    pub k_p: PerJoint,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "backdrive_sdk::blocks::table1_j_l")]
-    pub j_model: f64,
+    #[serde(default = "table1_j_l_all")]
+    pub j_model: PerJoint,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "backdrive_sdk::blocks::table1_d_l")]
-    pub d_model: f64,
+    #[serde(default = "table1_d_l_all")]
+    pub d_model: PerJoint,
 }
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_non_negative("k_p", self.k_p)?;
-        require_positive("j_model", self.j_model)?;
-        require_non_negative("d_model", self.d_model)
+        self.k_p.each("k_p", require_non_negative)?;
+        self.j_model.each("j_model", require_positive)?;
+        self.d_model.each("d_model", require_non_negative)
+    }
+}
+
+impl Params {
+    /// Joint j's impedance law at period `t`.
+    fn law(&self, j: usize, t: f64) -> ImpedanceLaw {
+        ImpedanceLaw::new(self.k_p.get(j), self.j_model.get(j), self.d_model.get(j), t)
     }
 }
 
@@ -48,7 +57,7 @@ impl ImpedanceForce {
         Self {
             p,
             period,
-            law: [ImpedanceLaw::new(p.k_p, p.j_model, p.d_model, period); MAX_JOINTS],
+            law: std::array::from_fn(|j| p.law(j, period)),
         }
     }
 }
@@ -58,6 +67,10 @@ impl Controller for ImpedanceForce {
     type Params = Params;
 
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
+        let n = info.joint_count;
+        params.k_p.check_len("k_p", n)?;
+        params.j_model.check_len("j_model", n)?;
+        params.d_model.check_len("d_model", n)?;
         Ok(Self::with(params, info.period_s))
     }
 
@@ -96,8 +109,8 @@ impl Controller for ImpedanceForce {
     fn swap_params(&mut self, params: &mut Params) {
         std::mem::swap(&mut self.p, params);
         let (p, t) = (self.p, self.period);
-        for law in &mut self.law {
-            law.retune(p.k_p, p.j_model, p.d_model, t);
+        for (j, law) in self.law.iter_mut().enumerate() {
+            law.retune(p.k_p.get(j), p.j_model.get(j), p.d_model.get(j), t);
         }
     }
 }

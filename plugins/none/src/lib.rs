@@ -1,7 +1,7 @@
 //! `none`: no control. The motor gets zero torque; the bench shows the bare plant.
 
 use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate};
-use backdrive_sdk::sample::{ActuatorCommand, SensorSample};
+use backdrive_sdk::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 
 /// Takes no parameters (an empty struct `()`).
 #[derive(Debug, serde::Deserialize)]
@@ -29,7 +29,7 @@ impl Controller for NoControl {
         input: &SensorSample,
         out: &mut ActuatorCommand,
     ) -> Result<(), String> {
-        for j in 0..input.joint_count as usize {
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
             out.torque_ref[j] = 0.0;
         }
         Ok(())

@@ -7,30 +7,43 @@
 //!
 //! Parameters (RON in the experiment, all required):
 //! `(k_p: 31.2, k_d: 0.243, derivative_cutoff_hz: 1000.0)` — K' [Nm/rad], K_d [Nms/rad], cutoff [Hz].
+//! Each is one number for every joint or a list of one per joint ([`PerJoint`]).
 
 use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::{BackwardDiff, LowPass};
+use backdrive_sdk::per_joint::PerJoint;
 use backdrive_sdk::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 
-/// Gains of the torsional PD.
+/// Gains of the torsional PD, per joint.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
     /// K' [Nm/rad].
-    pub k_p: f64,
+    pub k_p: PerJoint,
     /// K_d [Nms/rad].
-    pub k_d: f64,
+    pub k_d: PerJoint,
     /// Cutoff of the derivative low-pass [Hz].
-    pub derivative_cutoff_hz: f64,
+    pub derivative_cutoff_hz: PerJoint,
 }
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_non_negative("k_p", self.k_p)?;
-        require_non_negative("k_d", self.k_d)?;
-        require_positive("derivative_cutoff_hz", self.derivative_cutoff_hz)
+        self.k_p.each("k_p", require_non_negative)?;
+        self.k_d.each("k_d", require_non_negative)?;
+        self.derivative_cutoff_hz
+            .each("derivative_cutoff_hz", require_positive)
+    }
+}
+
+impl Params {
+    /// Lists must give one value per joint of a bench of `joints`.
+    fn check_joints(&self, joints: u32) -> Result<(), String> {
+        self.k_p.check_len("k_p", joints)?;
+        self.k_d.check_len("k_d", joints)?;
+        self.derivative_cutoff_hz
+            .check_len("derivative_cutoff_hz", joints)
     }
 }
 
@@ -48,7 +61,7 @@ impl PdTorsional {
             p,
             period,
             diff: [BackwardDiff::new(period); MAX_JOINTS],
-            lpf: [LowPass::new(p.derivative_cutoff_hz, period); MAX_JOINTS],
+            lpf: std::array::from_fn(|j| LowPass::new(p.derivative_cutoff_hz.get(j), period)),
         }
     }
 }
@@ -58,6 +71,7 @@ impl Controller for PdTorsional {
     type Params = Params;
 
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
+        params.check_joints(info.joint_count)?;
         Ok(Self::with(params, info.period_s))
     }
 
@@ -97,7 +111,7 @@ impl Controller for PdTorsional {
             let dtheta = js.motor_angle - js.load_angle;
             // d/dt Δθ = ω_M − ω_L from the backward difference of the encoder angles.
             let rate = self.lpf[j].step(self.diff[j].step(dtheta, ctx), ctx);
-            out.torque_ref[j] = -self.p.k_p * dtheta - self.p.k_d * rate;
+            out.torque_ref[j] = -self.p.k_p.get(j) * dtheta - self.p.k_d.get(j) * rate;
         }
         Ok(())
     }
@@ -108,8 +122,8 @@ impl Controller for PdTorsional {
 
     fn swap_params(&mut self, params: &mut Params) {
         std::mem::swap(&mut self.p, params);
-        for f in &mut self.lpf {
-            f.retune(self.p.derivative_cutoff_hz, self.period);
+        for (j, f) in self.lpf.iter_mut().enumerate() {
+            f.retune(self.p.derivative_cutoff_hz.get(j), self.period);
         }
     }
 }
@@ -186,12 +200,12 @@ mod tests {
         }
         let filtered = c.lpf[0].output();
         let mut p = Params {
-            k_p: 40.0,
-            k_d: 0.243,
-            derivative_cutoff_hz: 1000.0,
+            k_p: 40.0.into(),
+            k_d: 0.243.into(),
+            derivative_cutoff_hz: 1000.0.into(),
         };
         c.swap_params(&mut p);
-        assert_eq!(p.k_p, 31.2, "old parameters handed back");
+        assert_eq!(p.k_p.get(0), 31.2, "old parameters handed back");
         assert_eq!(c.lpf[0].output(), filtered);
         let s = sample(0.0, rate * 20.0 * t);
         let mut out = ActuatorCommand::answering(&s);
@@ -231,6 +245,50 @@ mod tests {
         c.process(&StepContext::nominal(t), &first, &mut out)
             .unwrap();
         assert_relative_eq!(out.torque_ref[0], -31.2 * 0.004, epsilon = 1e-12);
+    }
+
+    /// Gains given as lists: each joint runs its own gains, the same arithmetic as a one-joint
+    /// controller with that joint's scalars; a list of the wrong length is refused by name.
+    #[test]
+    fn per_joint_gains_act_on_their_own_joint() {
+        let info = |n| CreateInfo {
+            period_s: 1e-4,
+            joint_count: n,
+            reserved: 0,
+        };
+        let json =
+            r#"{"k_p": [31.2, 20.0], "k_d": 0.243, "derivative_cutoff_hz": [1000.0, 300.0]}"#;
+        let p = PdTorsional::parse_params(json).unwrap();
+        let e = PdTorsional::new(p, &info(3)).err().unwrap();
+        assert!(e.contains("`k_p`") && e.contains("3 joints"), "{e}");
+        let mut two = PdTorsional::new(p, &info(2)).unwrap();
+        let one = |k_p: f64, hz: f64| {
+            let json = format!(r#"{{"k_p": {k_p}, "k_d": 0.243, "derivative_cutoff_hz": {hz}}}"#);
+            PdTorsional::new(PdTorsional::parse_params(&json).unwrap(), &info(1)).unwrap()
+        };
+        let mut singles = [one(31.2, 1000.0), one(20.0, 300.0)];
+        for k in 0..30 {
+            let mut s = SensorSample {
+                joint_count: 2,
+                ..Default::default()
+            };
+            for j in 0..2 {
+                s.joints[j].load_angle = (j as f64 + 1.0) * 0.3 * k as f64 * 1e-4;
+            }
+            let mut out = ActuatorCommand::answering(&s);
+            two.process(&nominal(), &s, &mut out).unwrap();
+            for (j, c) in singles.iter_mut().enumerate() {
+                let alone = sample(0.0, s.joints[j].load_angle);
+                let mut o = ActuatorCommand::answering(&alone);
+                c.process(&nominal(), &alone, &mut o).unwrap();
+                assert_eq!(out.torque_ref[j], o.torque_ref[0], "joint {j} cycle {k}");
+            }
+        }
+        let e =
+            PdTorsional::parse_params(r#"{"k_p": [1, -1], "k_d": 0.1, "derivative_cutoff_hz": 1}"#)
+                .err()
+                .unwrap();
+        assert!(e.contains("k_p[1]"), "{e}");
     }
 
     #[test]

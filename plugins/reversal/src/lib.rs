@@ -15,7 +15,9 @@
 //!
 //! Parameters (RON in the experiment, all required):
 //! `(speed: 0.2, half_period_s: 0.25, reversals: 8, k_p: 0.3, k_i: 3.0)` — ω* [rad/s],
-//! half period [s], number of reversals, K_p [Nms/rad], K_i [Nm/rad].
+//! half period [s], number of reversals, K_p [Nms/rad], K_i [Nm/rad]. Every joint follows the
+//! same reference; `k_p` and `k_i` are each one number for every joint or a list of one per
+//! joint.
 //! Diagnostics: `DIAG_AUX0` = ω* [rad/s], `DIAG_AUX1` = the measured ω_M [rad/s].
 //! The crate depends on `backdrive-sdk` and `serde` only.
 
@@ -23,6 +25,7 @@ use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::BackwardDiff;
+use backdrive_sdk::per_joint::PerJoint;
 use backdrive_sdk::sample::{ActuatorCommand, DIAG_AUX0, DIAG_AUX1, MAX_JOINTS, SensorSample};
 
 /// Parameters of the reversing velocity loop.
@@ -35,18 +38,18 @@ pub struct Params {
     pub half_period_s: f64,
     /// Number of direction changes.
     pub reversals: u32,
-    /// Proportional gain K_p [Nms/rad].
-    pub k_p: f64,
-    /// Integral gain K_i [Nm/rad].
-    pub k_i: f64,
+    /// Proportional gain K_p [Nms/rad], per joint.
+    pub k_p: PerJoint,
+    /// Integral gain K_i [Nm/rad], per joint.
+    pub k_i: PerJoint,
 }
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
         require_positive("speed", self.speed)?;
         require_positive("half_period_s", self.half_period_s)?;
-        require_positive("k_p", self.k_p)?;
-        require_non_negative("k_i", self.k_i)?;
+        self.k_p.each("k_p", require_positive)?;
+        self.k_i.each("k_i", require_non_negative)?;
         if self.reversals == 0 {
             return Err("`reversals` must be at least 1, got 0".into());
         }
@@ -94,6 +97,8 @@ impl Controller for Reversal {
     type Params = Params;
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        p.k_p.check_len("k_p", info.joint_count)?;
+        p.k_i.check_len("k_i", info.joint_count)?;
         Ok(Self {
             p,
             vel: [BackwardDiff::new(info.period_s); MAX_JOINTS],
@@ -130,8 +135,8 @@ impl Controller for Reversal {
         for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
             let omega = self.vel[j].step(input.joints[j].motor_angle, ctx);
             let error = reference - omega;
-            self.integral[j] += self.p.k_i * error * ctx.interval_s;
-            out.torque_ref[j] = self.p.k_p * error + self.integral[j];
+            self.integral[j] += self.p.k_i.get(j) * error * ctx.interval_s;
+            out.torque_ref[j] = self.p.k_p.get(j) * error + self.integral[j];
             out.diag[j][DIAG_AUX0] = reference;
             out.diag[j][DIAG_AUX1] = omega;
         }

@@ -7,6 +7,7 @@
 //! - [`blocks`]: the discrete-time building blocks controllers share (filters, differentiator,
 //!   model impedance, disturbance observer, impedance law).
 //! - [`table1`]: the plant constants of Table I of the paper, written once.
+//! - [`per_joint`]: a parameter given once for all joints or once per joint.
 //!
 //! Dependencies: `serde` and `serde_json` only, plus `iceoryx2` behind the `iceoryx2` feature
 //! (the runtime turns it on so the samples derive `ZeroCopySend`). A plug-in depends on this
@@ -16,5 +17,6 @@
 
 pub mod abi;
 pub mod blocks;
+pub mod per_joint;
 pub mod sample;
 pub mod table1;
