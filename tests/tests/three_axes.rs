@@ -1,0 +1,131 @@
+//! The multi-axis bench: every axis of configs/examples/three_axes.ron, run in lockstep, gives
+//! bit for bit the trace columns of a one-axis lockstep run with that axis's plant and load
+//! (the axes are independent, and the controller runs each joint with its own state), and the
+//! run's per-axis summary equals each one-axis run's.
+
+use backdrive_e2e::*;
+use backdrive_plant_sim::{AxisConfig, SimConfig, TRACE_COLUMNS, load_experiment};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// A lockstep `backdrive run` of `cfg` with its trace at `trace`; the summary JSON.
+fn run(cfg: &Path, trace: &Path) -> serde_json::Value {
+    let inst = instance("axes");
+    let args = [
+        "run",
+        cfg.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--json",
+        "--instance",
+        &inst,
+        "--trace",
+        trace.to_str().unwrap(),
+    ];
+    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+    assert!(
+        out.status.success(),
+        "backdrive run {} failed: {}\n{}",
+        cfg.display(),
+        out.status,
+        out.stderr
+    );
+    serde_json::from_str(out.stdout.trim())
+        .unwrap_or_else(|e| panic!("bad JSON ({e}): {}", out.stdout))
+}
+
+/// The trace's columns as text, by name (text, so the comparison is bit for bit).
+fn columns(csv: &Path) -> HashMap<String, Vec<String>> {
+    let text = std::fs::read_to_string(csv).unwrap();
+    let mut lines = text.lines();
+    let names: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    let mut cols: Vec<Vec<String>> = vec![Vec::new(); names.len()];
+    for l in lines {
+        let fields: Vec<&str> = l.split(',').collect();
+        assert_eq!(fields.len(), names.len(), "{}: {l}", csv.display());
+        for (c, f) in cols.iter_mut().zip(fields) {
+            c.push(f.to_string());
+        }
+    }
+    names.into_iter().zip(cols).collect()
+}
+
+#[test]
+fn every_axis_of_three_matches_its_one_axis_run_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let three_cfg = config("examples/three_axes.ron");
+    let exp = load_experiment(&three_cfg).unwrap();
+    let axes: Vec<AxisConfig> = SimConfig::from_experiment(&exp, "three_axes.ron")
+        .unwrap()
+        .axes();
+    assert_eq!(axes.len(), 3);
+    // The axes differ in backlash and load, so a mix-up of joints cannot pass.
+    let eps: Vec<f64> = axes.iter().map(|a| a.plant.backlash_eps).collect();
+    assert!(
+        eps[0] != eps[1] && eps[1] != eps[2] && eps[0] != eps[2],
+        "{eps:?}"
+    );
+    assert_ne!(axes[0].disturbance, axes[1].disturbance);
+    assert_ne!(axes[1].disturbance, axes[2].disturbance);
+
+    let three_trace = dir.path().join("three.csv");
+    let three = run(&three_cfg, &three_trace);
+    let three_cols = columns(&three_trace);
+    assert_eq!(
+        three_cols.len(),
+        1 + 3 * (TRACE_COLUMNS.split(',').count() - 1)
+    );
+    let per_axis = three["result"]["plant"]["axes"].as_array().unwrap().clone();
+    assert_eq!(per_axis.len(), 3);
+
+    for (i, axis) in axes.into_iter().enumerate() {
+        let mut one = exp.clone();
+        SimConfig::with_axes(vec![axis], "test")
+            .unwrap()
+            .store(&mut one)
+            .unwrap();
+        let cfg = dir.path().join(format!("axis{i}.ron"));
+        std::fs::write(&cfg, one.to_ron().unwrap()).unwrap();
+        let trace = dir.path().join(format!("axis{i}.csv"));
+        let single = run(&cfg, &trace);
+        let single_cols = columns(&trace);
+        assert_eq!(single_cols.len(), TRACE_COLUMNS.split(',').count());
+        for name in TRACE_COLUMNS.split(',') {
+            let in_three = match (name, i) {
+                ("t", _) | (_, 0) => name.to_string(),
+                _ => format!("{name}_{i}"),
+            };
+            let (a, b) = (&three_cols[&in_three], &single_cols[name]);
+            assert_eq!(a.len(), b.len(), "axis {i} `{name}`: rows");
+            if let Some(k) = (0..a.len()).find(|&k| a[k] != b[k]) {
+                panic!(
+                    "axis {i} `{in_three}` differs from the one-axis run's `{name}` at row {k}: \
+                     {} vs {}",
+                    a[k], b[k]
+                );
+            }
+        }
+        // The three-axis summary's entry for this axis is the one-axis run's summary.
+        let plant = &single["result"]["plant"];
+        for key in [
+            "backlash_eps",
+            "max_abs_dtheta",
+            "omega_l_rms_error",
+            "omega_l_peak",
+        ] {
+            assert_eq!(per_axis[i][key], plant[key], "axis {i} `{key}`");
+        }
+        assert!(
+            plant.get("axes").is_none(),
+            "a one-axis summary lists no axes"
+        );
+    }
+    // The load moved each axis, so the columns compared are not all zero.
+    for suffix in ["", "_1", "_2"] {
+        let col = &three_cols[&format!("theta_l{suffix}")];
+        assert!(
+            col.iter().any(|v| v.parse::<f64>().unwrap() != 0.0),
+            "theta_l{suffix}"
+        );
+    }
+}
