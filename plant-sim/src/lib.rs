@@ -35,7 +35,9 @@ pub use config::{
 };
 pub use sim::Sim;
 pub use summary::{AxisSummary, PlantSummary, summarize};
-pub use trace::{TRACE_COLUMNS, TraceRow, TraceWriter, trace_header, write_trace};
+pub use trace::{
+    TRACE_COLUMNS, TraceRow, TraceWriter, trace_header, write_trace, write_trace_axes,
+};
 
 use anyhow::Context;
 use backdrive_core::config::{ConfigError, Experiment, Mode, Override, is_json, read_text};

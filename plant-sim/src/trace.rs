@@ -80,11 +80,6 @@ fn write_header(w: &mut impl Write, extended: bool, joints: usize) -> std::io::R
     writeln!(w, "{}", trace_header(extended, joints))
 }
 
-fn write_row(w: &mut impl Write, r: &TraceRow, extended: bool) -> std::io::Result<()> {
-    write_axis(w, r, extended, 0)?;
-    writeln!(w)
-}
-
 /// Axis `j`'s part of a line: with `t` for axis 0, after a comma without it for the others.
 fn write_axis(w: &mut impl Write, r: &TraceRow, extended: bool, j: usize) -> std::io::Result<()> {
     if j == 0 {
@@ -113,10 +108,25 @@ fn write_axis(w: &mut impl Write, r: &TraceRow, extended: bool, j: usize) -> std
 
 /// Writes `rows` as CSV with [`TRACE_COLUMNS`] (plus `d_hat,omega_l_ref` when `extended`).
 pub fn write_trace(path: &Path, rows: &[TraceRow], extended: bool) -> std::io::Result<()> {
+    write_trace_axes(path, rows, 1, extended)
+}
+
+/// Writes the rows of a bench of `joints` axes, `joints` consecutive rows per cycle (axis 0
+/// first), as CSV with the columns of [`trace_header`].
+pub fn write_trace_axes(
+    path: &Path,
+    rows: &[TraceRow],
+    joints: usize,
+    extended: bool,
+) -> std::io::Result<()> {
+    let joints = joints.max(1);
     let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
-    write_header(&mut w, extended, 1)?;
-    for r in rows {
-        write_row(&mut w, r, extended)?;
+    write_header(&mut w, extended, joints)?;
+    for frame in rows.chunks(joints) {
+        for (j, r) in frame.iter().enumerate() {
+            write_axis(&mut w, r, extended, j)?;
+        }
+        writeln!(w)?;
     }
     w.flush()
 }

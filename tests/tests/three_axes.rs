@@ -129,3 +129,36 @@ fn every_axis_of_three_matches_its_one_axis_run_bit_for_bit() {
         );
     }
 }
+
+/// The three-axis recording exports to the run's own extended trace, byte for byte: every
+/// axis's columns (observer columns included) come back from the recorded messages.
+#[test]
+fn a_three_axis_recording_exports_to_the_runs_trace() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let cfg = config("examples/three_axes.ron");
+    let inst = instance("axes-rec");
+    let args = [
+        "run",
+        cfg.to_str().unwrap(),
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.05",
+        "--instance",
+        &inst,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let run = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+    assert!(run.status.success(), "{}", run.stderr);
+    let csv = dir.path().join("exported.csv");
+    let ex = export(&out.join("three_axes.mcap"), &csv);
+    assert!(ex.status.success(), "{}", ex.stderr);
+    let exported = std::fs::read_to_string(&csv).unwrap();
+    let traced = std::fs::read_to_string(out.join("three_axes.csv")).unwrap();
+    let header = exported.lines().next().unwrap();
+    assert_eq!(header, backdrive_plant_sim::trace_header(true, 3));
+    assert_eq!(exported.lines().count(), 1 + 500);
+    assert_eq!(exported, traced);
+}

@@ -5,7 +5,7 @@ use backdrive_core::config::{Experiment, Mode, Override};
 use backdrive_core::incident::Incident;
 use backdrive_core::realtime::RtReport;
 use backdrive_core::stats::SchedulerSummary;
-use backdrive_plant_sim::PlantSummary;
+use backdrive_plant_sim::{AxisSummary, PlantSummary};
 use std::io::Write;
 use std::path::Path;
 
@@ -194,10 +194,30 @@ fn print_incidents(w: &mut dyn Write, incidents: &[Incident]) {
 }
 
 /// How the plant moved: backlash and load-side velocity against the model.
+/// The plant's metrics: one axis as two lines, several as two lines per axis.
 fn print_plant(w: &mut dyn Write, p: &PlantSummary) {
+    if !p.axes.is_empty() {
+        for (i, a) in p.axes.iter().enumerate() {
+            print_axis(w, &format!("axis {i} Δθ"), &format!("axis {i} ω_L"), a);
+        }
+        return;
+    }
+    let one = AxisSummary {
+        backlash_eps: p.backlash_eps,
+        max_abs_dtheta: p.max_abs_dtheta,
+        within_backlash: p.within_backlash,
+        omega_l_rms_error: p.omega_l_rms_error,
+        omega_l_max_error: p.omega_l_max_error,
+        omega_model_peak: p.omega_model_peak,
+        omega_l_peak: p.omega_l_peak,
+    };
+    print_axis(w, "backlash", "ω_L vs model", &one);
+}
+
+fn print_axis(w: &mut dyn Write, backlash: &str, omega: &str, p: &AxisSummary) {
     out!(
         w,
-        "  backlash       max |Δθ| {:.3} mrad vs ε {:.3} mrad: {}",
+        "  {backlash:<15}max |Δθ| {:.3} mrad vs ε {:.3} mrad: {}",
         p.max_abs_dtheta * 1e3,
         p.backlash_eps * 1e3,
         if p.within_backlash {
@@ -213,7 +233,7 @@ fn print_plant(w: &mut dyn Write, p: &PlantSummary) {
     };
     out!(
         w,
-        "  ω_L vs model   RMS error {:.3e} rad/s, max {:.3e} rad/s ({:.2} % of the model's peak {:.3} rad/s)",
+        "  {omega:<15}RMS error {:.3e} rad/s, max {:.3e} rad/s ({:.2} % of the model's peak {:.3} rad/s)",
         p.omega_l_rms_error,
         p.omega_l_max_error,
         rel,

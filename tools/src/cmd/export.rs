@@ -1,6 +1,7 @@
 //! `backdrive export`: a recording as the per-cycle trace CSV of `run --trace`, always with
 //! the observer columns `d_hat,omega_l_ref` (`NaN` where the controller has none), as
-//! `run --out` writes it: the columns do not depend on the data.
+//! `run --out` writes it: the columns do not depend on the data. A multi-axis recording gives
+//! the multi-axis trace (axis j's columns suffixed `_j`, axis 0's unsuffixed).
 
 use crate::recording::{Recording, trace_rows};
 use anyhow::{Context, bail};
@@ -16,10 +17,10 @@ pub fn export(path: &Path, csv: &Path) -> anyhow::Result<i32> {
             path.display()
         );
     }
-    let rows = trace_rows(&r)?;
-    backdrive_plant_sim::write_trace(csv, &rows, true)
+    let (joints, rows) = trace_rows(&r)?;
+    backdrive_plant_sim::write_trace_axes(csv, &rows, joints, true)
         .with_context(|| format!("cannot write {}", csv.display()))?;
-    eprintln!("wrote {} rows to {}", rows.len(), csv.display());
+    eprintln!("wrote {} rows to {}", rows.len() / joints, csv.display());
     if let Some(e) = &r.error {
         eprintln!(
             "warning: {} is truncated; exported what was complete ({e})",

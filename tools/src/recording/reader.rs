@@ -5,7 +5,7 @@ use super::ros2::{self, EventMsg};
 use super::schema::{CDR_LE, Kind, Pod, from_bytes};
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
-use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
+use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS, SensorSample};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -253,8 +253,10 @@ pub fn gaps(cycles: impl Iterator<Item = u64>) -> (Option<(u64, u64)>, u64) {
     (range, missing)
 }
 
-/// Joins truth and commands by cycle into trace rows.
-pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::TraceRow>> {
+/// Joins truth and commands by cycle into trace rows: the bench's joint count (of the first
+/// ground-truth message) and, per cycle, one row per joint (joint 0 first), as
+/// [`backdrive_plant_sim::write_trace_axes`] takes them.
+pub fn trace_rows(r: &Recording) -> anyhow::Result<(usize, Vec<backdrive_plant_sim::TraceRow>)> {
     if r.truth.is_empty() {
         bail!(
             "the recording has no ground truth (it is not from the plant simulator), so there is no trace to export"
@@ -264,10 +266,13 @@ pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::Trac
     for c in &r.command {
         cmd.insert(c.cycle, c);
     }
-    Ok(r.truth
+    let joints = r.truth[0].joint_count.clamp(1, MAX_JOINTS as u32) as usize;
+    let rows = r
+        .truth
         .iter()
-        .map(|g| {
-            let j = &g.joints[0];
+        .flat_map(|g| (0..joints).map(move |j| (g, j)))
+        .map(|(g, i)| {
+            let j = &g.joints[i];
             let c = cmd.get(&g.cycle);
             backdrive_plant_sim::TraceRow {
                 t: g.time,
@@ -276,18 +281,19 @@ pub fn trace_rows(r: &Recording) -> anyhow::Result<Vec<backdrive_plant_sim::Trac
                 omega_m: j.omega_m,
                 omega_l: j.omega_l,
                 dtheta: j.theta_m - j.theta_l,
-                torque_ref: c.map_or(f64::NAN, |c| c.torque_ref[0]),
+                torque_ref: c.map_or(f64::NAN, |c| c.torque_ref[i]),
                 torque_motor: j.torque_motor,
                 shaft_torque: j.shaft_torque,
                 d_l: j.d_l,
                 omega_model: j.omega_model,
-                d_hat: c.map_or(f64::NAN, |c| c.diag[0][backdrive_core::sample::DIAG_D_HAT]),
+                d_hat: c.map_or(f64::NAN, |c| c.diag[i][backdrive_core::sample::DIAG_D_HAT]),
                 omega_l_ref: c.map_or(f64::NAN, |c| {
-                    c.diag[0][backdrive_core::sample::DIAG_OMEGA_L_REF]
+                    c.diag[i][backdrive_core::sample::DIAG_OMEGA_L_REF]
                 }),
             }
         })
-        .collect())
+        .collect();
+    Ok((joints, rows))
 }
 
 #[cfg(test)]

@@ -89,7 +89,8 @@ pub struct Header {
 pub struct JointState {
     /// Stamp and frame.
     pub header: Header,
-    /// Joint names, `motor` and `load` per drive.
+    /// Joint names: `motor` and `load` for one drive; `motor_0`, `load_0`, `motor_1`, … for
+    /// several.
     pub name: Vec<String>,
     /// Angles [rad].
     pub position: Vec<f64>,
@@ -114,7 +115,12 @@ impl JointState {
             effort: Vec::with_capacity(2 * n),
         };
         for (i, j) in g.joints[..n].iter().enumerate() {
-            let suffix = if i == 0 { String::new() } else { i.to_string() };
+            // One drive keeps the plain names; several are numbered from 0.
+            let suffix = if n == 1 {
+                String::new()
+            } else {
+                format!("_{i}")
+            };
             s.name.push(format!("motor{suffix}"));
             s.name.push(format!("load{suffix}"));
             s.position.extend([j.theta_m, j.theta_l]);
@@ -226,6 +232,16 @@ mod tests {
         let mut b = Vec::new();
         encode(&s, &mut b).unwrap();
         assert_eq!(decode::<JointState>(&b).unwrap(), s);
+        g.joint_count = 3;
+        g.joints[2].theta_l = 0.75;
+        let s = JointState::of_truth(&g, 0);
+        assert_eq!(
+            s.name,
+            [
+                "motor_0", "load_0", "motor_1", "load_1", "motor_2", "load_2"
+            ]
+        );
+        assert_eq!(s.position, [0.5, 0.0, 0.0, 0.0, 0.0, 0.75]);
     }
 
     #[test]
