@@ -162,3 +162,24 @@ fn a_three_axis_recording_exports_to_the_runs_trace() {
     assert_eq!(exported.lines().count(), 1 + 500);
     assert_eq!(exported, traced);
 }
+
+/// A running three-axis bench: `status` reports its joints, a controller switched in is
+/// created for them (per-joint gains accepted, a list of the wrong length refused by name),
+/// and the loop keeps running.
+#[test]
+fn a_running_three_axis_bench_creates_controllers_for_its_joints() {
+    let bench = Bench::start("examples/three_axes.ron", &["--duration", "600"]);
+    assert_eq!(bench.status().joints, 3);
+    let e = bench.refusal(switch("damper", serde_json::json!({"b": [0.001, 0.002]})));
+    assert!(e.contains("`b`") && e.contains("3 joints"), "{e}");
+    assert_eq!(bench.status().active.plugin, "pd_torsional");
+    let done = bench.change(switch(
+        "damper",
+        serde_json::json!({"b": [0.001, 0.002, 0.003]}),
+    ));
+    assert_eq!(done.plugin, "damper");
+    let st = bench.status();
+    assert_eq!((st.active.plugin.as_str(), st.joints), ("damper", 3));
+    let v = bench.stop();
+    assert_eq!(v["result"]["plant"]["axes"].as_array().unwrap().len(), 3);
+}

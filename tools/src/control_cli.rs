@@ -84,8 +84,8 @@ fn print_status(s: &Status) {
         println!("fallback      {} {}", f.plugin, f.params);
     }
     println!(
-        "loop          {} Hz {}, cycle {}, {} missed deadlines",
-        s.rate_hz, s.mode, s.cycle, s.missed_deadlines
+        "loop          {} Hz {}, {} joint(s), cycle {}, {} missed deadlines",
+        s.rate_hz, s.mode, s.joints, s.cycle, s.missed_deadlines
     );
     println!(
         "compute max   {:.1} µs ordinary cycles, {:.1} µs change cycles",

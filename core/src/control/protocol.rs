@@ -124,6 +124,9 @@ pub struct Status {
     pub rate_hz: f64,
     /// "Lockstep" or "Realtime".
     pub mode: String,
+    /// Joints of the bench (the driver's `joint_count`, every controller's `CreateInfo`).
+    #[serde(default)]
+    pub joints: u32,
     /// Cycle index of the last sample.
     pub cycle: u64,
     /// Cycles completed.
@@ -343,6 +346,7 @@ mod tests {
             instance: "demo".into(),
             rate_hz: 1000.0,
             mode: "Lockstep".into(),
+            joints: 3,
             cycle: 9,
             cycles: 10,
             missed_deadlines: 1,

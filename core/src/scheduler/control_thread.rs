@@ -169,6 +169,7 @@ impl ControlThread {
             instance: self.setup.instance.clone(),
             rate_hz: self.setup.exp.rate_hz,
             mode: format!("{:?}", self.setup.exp.mode),
+            joints: self.setup.cache.joint_count(),
             cycle: l.cycle.load(Ordering::Relaxed),
             cycles: l.cycles.load(Ordering::Relaxed),
             missed_deadlines: l.missed.load(Ordering::Relaxed),
