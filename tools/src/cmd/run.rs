@@ -176,9 +176,18 @@ fn write_paper_output(
         config: config.to_path_buf(),
         exp: exp.clone(),
     };
-    let m = Metrics::of(tr.points(), backdrive_plant_sim::backlash_eps(exp));
-    write_metrics(out, &[(method.clone(), m)])?;
-    Ok(write_figures(out, &[method], &[tr])?
+    // A multi-axis run: a metrics row and a curve per axis.
+    let (methods, traces) = crate::paper::axes::per_axis(&method, &tr)?;
+    let rows: Vec<_> = methods
+        .iter()
+        .zip(&traces)
+        .map(|(m, t)| {
+            let eps = backdrive_plant_sim::backlash_eps(&m.exp);
+            (m.clone(), Metrics::of(t.points(), eps))
+        })
+        .collect();
+    write_metrics(out, &rows)?;
+    Ok(write_figures(out, &methods, &traces)?
         .into_iter()
         .map(|f| out.join(format!("{f}.png")))
         .collect())

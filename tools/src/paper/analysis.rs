@@ -81,6 +81,38 @@ impl Trace {
 }
 
 impl Trace {
+    /// The axis a column belongs to in a multi-axis trace (`theta_m_2` → 2; `t` and axis 0's
+    /// unsuffixed columns → 0), and its name without the suffix.
+    fn axis_of(name: &str) -> (usize, &str) {
+        name.rsplit_once('_')
+            .and_then(|(base, j)| Some((j.parse().ok()?, base)))
+            .unwrap_or((0, name))
+    }
+
+    /// Number of axes: 1 plus the largest column suffix (see `plant-sim`'s `trace_header`).
+    pub fn axis_count(&self) -> usize {
+        1 + self
+            .names
+            .iter()
+            .map(|n| Self::axis_of(n).0)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Axis `j`'s columns as a one-axis trace (`t` and its columns, unsuffixed).
+    pub fn axis(&self, j: usize) -> Trace {
+        let (names, cols) = self
+            .names
+            .iter()
+            .zip(&self.cols)
+            .filter_map(|(n, c)| {
+                let (axis, base) = Self::axis_of(n);
+                (n == "t" || axis == j).then(|| (base.to_string(), c.clone()))
+            })
+            .unzip();
+        Trace { names, cols }
+    }
+
     /// The rows as the metrics read them (NaN for a column the trace lacks).
     pub fn points(&self) -> impl Iterator<Item = Point> + '_ {
         let col = |n: &str| self.col(n);

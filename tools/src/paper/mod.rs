@@ -2,6 +2,7 @@
 //! (Fig. 12, 14, 15, 16), shared by `backdrive run --out` and `backdrive compare`.
 
 pub mod analysis;
+pub mod axes;
 pub mod figures;
 pub mod metrics;
 pub mod plots;
