@@ -10,28 +10,9 @@ use std::path::Path;
 
 /// A lockstep `backdrive run` of `cfg` with its trace at `trace`; the summary JSON.
 fn run(cfg: &Path, trace: &Path) -> serde_json::Value {
-    let inst = instance("axes");
-    let args = [
-        "run",
-        cfg.to_str().unwrap(),
-        "--mode",
-        "lockstep",
-        "--json",
-        "--instance",
-        &inst,
-        "--trace",
-        trace.to_str().unwrap(),
-    ];
-    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
-    assert!(
-        out.status.success(),
-        "backdrive run {} failed: {}\n{}",
-        cfg.display(),
-        out.status,
-        out.stderr
-    );
-    serde_json::from_str(out.stdout.trim())
-        .unwrap_or_else(|e| panic!("bad JSON ({e}): {}", out.stdout))
+    // `config` of an absolute path is that path.
+    let args = ["--mode", "lockstep", "--trace", trace.to_str().unwrap()];
+    run_json(cfg.to_str().unwrap(), &args)
 }
 
 /// The trace's columns as text, by name (text, so the comparison is bit for bit).
@@ -136,22 +117,10 @@ fn every_axis_of_three_matches_its_one_axis_run_bit_for_bit() {
 fn a_three_axis_recording_exports_to_the_runs_trace() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let cfg = config("examples/three_axes.ron");
-    let inst = instance("axes-rec");
-    let args = [
-        "run",
-        cfg.to_str().unwrap(),
-        "--mode",
-        "lockstep",
-        "--duration",
-        "0.05",
-        "--instance",
-        &inst,
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    let run = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
-    assert!(run.status.success(), "{}", run.stderr);
+    let args = ["--mode", "lockstep", "--duration", "0.05", "--out"];
+    let mut args = args.to_vec();
+    args.push(out.to_str().unwrap());
+    run_json("examples/three_axes.ron", &args);
     let csv = dir.path().join("exported.csv");
     let ex = export(&out.join("three_axes.mcap"), &csv);
     assert!(ex.status.success(), "{}", ex.stderr);
