@@ -14,6 +14,7 @@ fn status(params: serde_json::Value, missed: u64) -> Status {
         instance: "demo".into(),
         rate_hz: RATE,
         mode: "Realtime".into(),
+        joints: 1,
         cycle: 999,
         cycles: 1000,
         missed_deadlines: missed,
