@@ -197,6 +197,12 @@ struct Loaded {
 /// Loads and creates the configured controller (started) and the fallback, if any.
 fn load(exp: &Experiment, plugin_dirs: &[PathBuf]) -> Result<Loaded, SchedulerError> {
     let mut cache = PluginCache::new(plugin_dirs);
+    // Every controller is created for the driver's joints (its samples' `joint_count`); a
+    // missing plug-in or bad parameters are still reported before waiting for the driver.
+    // (`_loaded` keeps the image the cache hands to `create` below.)
+    let (_loaded, _) = cache.load(&exp.controller.plugin)?;
+    _loaded.parse_params(&exp.controller.params.to_string())?;
+    cache.set_joint_count(cache::driver_joint_count(exp, instance)?);
     let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
     ctrl.start(&[], None)?;
     let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
