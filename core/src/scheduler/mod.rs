@@ -138,12 +138,12 @@ pub fn run_scheduler_resumed(
     let (loaded, ports) = std::thread::scope(|s| {
         let loading = std::thread::Builder::new()
             .name("backdrive-load".into())
-            .spawn_scoped(s, || load(exp, plugin_dirs));
+            .spawn_scoped(s, || load(exp, instance, plugin_dirs));
         let ports = rt_loop::LoopPorts::open(exp, instance);
         let loaded = match loading {
             Ok(h) => h.join().unwrap_or_else(|_| Err(load_panicked(exp))),
             // No thread to be had: load here instead.
-            Err(_) => load(exp, plugin_dirs),
+            Err(_) => load(exp, instance, plugin_dirs),
         };
         (loaded, ports)
     });
@@ -194,8 +194,13 @@ struct Loaded {
     fallback_meta: Option<ActiveMeta>,
 }
 
-/// Loads and creates the configured controller (started) and the fallback, if any.
-fn load(exp: &Experiment, plugin_dirs: &[PathBuf]) -> Result<Loaded, SchedulerError> {
+/// Loads and creates the configured controller (started) and the fallback, if any, for the
+/// joints of `instance`'s driver.
+fn load(
+    exp: &Experiment,
+    instance: &str,
+    plugin_dirs: &[PathBuf],
+) -> Result<Loaded, SchedulerError> {
     let mut cache = PluginCache::new(plugin_dirs);
     // Every controller is created for the driver's joints (its samples' `joint_count`); a
     // missing plug-in or bad parameters are still reported before waiting for the driver.
