@@ -35,6 +35,14 @@ pub enum ConfigError {
         /// What is wrong.
         message: String,
     },
+    /// The controller graph is wrong (names the tasks and signals).
+    #[error("{file}: graph: {source}")]
+    Graph {
+        /// File.
+        file: String,
+        /// What is wrong.
+        source: super::GraphError,
+    },
     /// A `--set` override could not be applied.
     #[error("override `{spec}`: {message}")]
     Override {

@@ -23,6 +23,8 @@
 
 mod error;
 mod finite_value;
+pub mod graph;
+mod graph_bind;
 mod inject;
 mod load;
 mod overrides;
@@ -34,6 +36,8 @@ mod validate;
 mod watchdog;
 
 pub use error::ConfigError;
+pub use graph::{GraphConfig, GraphError, GraphPlan, TaskConfig, TorqueSource};
+pub use graph_bind::{SINK_SLOT, TaskPorts, TaskSlots};
 pub use inject::InjectConfig;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};
 pub use overrides::{Override, merge_params};
@@ -50,5 +54,7 @@ pub use schema::{
 pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
 pub use watchdog::{DEFAULT_COMMAND_PERIODS, WatchdogConfig};
 
+#[cfg(test)]
+mod graph_tests;
 #[cfg(test)]
 mod tests;

@@ -116,8 +116,11 @@ pub struct Experiment {
     pub startup_timeout_s: f64,
     /// The driver's sections, unread by core.
     pub driver: DriverSections,
-    /// Active controller.
+    /// Active controller. With a `graph` it is derived from it (the torque task's plug-in,
+    /// for tools that name "the" controller) and not written back.
     pub controller: ControllerConfig,
+    /// A controller graph instead of the single `controller` (see [`super::graph`]).
+    pub graph: Option<super::GraphConfig>,
     /// Controller that takes over in the cycle the active one faults (default: zero torque);
     /// it stays armed for later faults until the retire rule retires it.
     pub fallback: Option<ControllerConfig>,
@@ -188,6 +191,7 @@ impl Experiment {
         "wait",
         "startup_timeout_s",
         "controller",
+        "graph",
         "fallback",
         "blend_cycles",
         "faults",
@@ -216,6 +220,14 @@ impl Experiment {
             .unwrap_or_else(|| format!("bd{}", std::process::id()))
     }
 
+    /// The controller graph: the configured one, or the single `controller` as a one-task
+    /// graph (task [`super::graph::SINGLE_TASK`]).
+    pub fn tasks(&self) -> super::GraphConfig {
+        self.graph
+            .clone()
+            .unwrap_or_else(|| super::GraphConfig::single(&self.controller))
+    }
+
     /// The controller's parameters as the JSON text plug-ins receive.
     pub fn controller_params_json(&self) -> String {
         self.controller.params.to_string()
@@ -229,6 +241,11 @@ impl Experiment {
             }
         };
         fix(&mut self.controller.params);
+        if let Some(g) = &mut self.graph {
+            for t in &mut g.tasks {
+                fix(&mut t.params);
+            }
+        }
         if let Some(f) = &mut self.fallback {
             fix(&mut f.params);
         }

@@ -23,7 +23,10 @@ impl Serialize for Experiment {
         for (k, v) in &self.driver {
             st.serialize_field(intern(k), &AsStruct(v))?;
         }
-        st.serialize_field("controller", &self.controller)?;
+        match &self.graph {
+            Some(g) => st.serialize_field("graph", g)?,
+            None => st.serialize_field("controller", &self.controller)?,
+        }
         st.serialize_field("fallback", &self.fallback)?;
         st.serialize_field("blend_cycles", &self.blend_cycles)?;
         st.serialize_field("faults", &self.faults)?;
@@ -104,6 +107,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
                 plugin: String::new(),
                 params: super::schema::empty_params(),
             },
+            graph: None,
             fallback: None,
             blend_cycles: DEFAULT_BLEND_CYCLES,
             faults: Default::default(),
@@ -127,6 +131,7 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
                 "wait" => e.wait = m.next_value()?,
                 "startup_timeout_s" => e.startup_timeout_s = m.next_value()?,
                 "controller" => e.controller = m.next_value()?,
+                "graph" => e.graph = Some(m.next_value()?),
                 "fallback" => e.fallback = m.next_value()?,
                 "blend_cycles" => e.blend_cycles = m.next_value()?,
                 "faults" => e.faults = m.next_value()?,
@@ -143,10 +148,26 @@ impl<'de> Visitor<'de> for ExperimentVisitor {
             }
             seen.push(key);
         }
-        for required in ["rate_hz", "mode", "duration_s", "controller"] {
+        for required in ["rate_hz", "mode", "duration_s"] {
             if !seen.iter().any(|k| k == required) {
                 return Err(de::Error::missing_field(required));
             }
+        }
+        let has = |k: &str| seen.iter().any(|s| s == k);
+        match (has("controller"), &e.graph) {
+            (false, None) => return Err(de::Error::missing_field("controller")),
+            (true, Some(_)) => {
+                return Err(de::Error::custom(
+                    "give either `controller` or `graph`, not both",
+                ));
+            }
+            (false, Some(g)) => {
+                let t = g.task_index(&g.torque).unwrap_or(0);
+                if let Some(t) = g.tasks.get(t) {
+                    e.controller = t.controller();
+                }
+            }
+            (true, None) => {}
         }
         Ok(e)
     }

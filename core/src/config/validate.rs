@@ -122,6 +122,12 @@ impl Experiment {
     }
 
     fn validate_controllers(&self, file: &str) -> Result<(), ConfigError> {
+        if let Some(g) = &self.graph {
+            g.plan().map_err(|source| ConfigError::Graph {
+                file: file.to_string(),
+                source,
+            })?;
+        }
         if self.controller.plugin.is_empty() {
             return Err(ConfigError::invalid(
                 file,

@@ -39,8 +39,10 @@ pub use instance::{ControllerInstance, StepFault};
 
 use crate::abi::{
     ABI_VERSION, BUILD_PANIC_ABORT, CreateInfo, ENTRY_SYMBOL, EntryFn, LayoutFingerprint,
-    PluginVTable, STATUS_OK, VTableHeader, VersionPrefix, controller_id, cstr_field,
+    PluginVTable, STATUS_OK, VTABLE_SIZE_2_0, VTableHeader, VersionPrefix, controller_id,
+    cstr_field,
 };
+use backdrive_sdk::signals::{Port, PortTable};
 use image::Image;
 use msg::MsgBuf;
 use std::ffi::c_void;
@@ -82,6 +84,7 @@ pub struct Plugin {
     name: String,
     version: String,
     minor: u32,
+    ports: PluginPorts,
     path: PathBuf,
     // Dropped after the fields above: the vtable points into it.
     _lib: libloading::Library,
@@ -155,11 +158,18 @@ impl Plugin {
         // and we read nothing past it.
         let vt = unsafe { &*table };
         check_build(path, &vt.header, &vt.layout)?;
+        let ports = if prefix.vtable_size as usize >= std::mem::size_of::<PluginVTable>() {
+            // SAFETY: the table is large enough to hold the 2.1 `ports` entry point.
+            unsafe { read_ports(vt) }
+        } else {
+            PluginPorts::default()
+        };
         Ok(Arc::new(Plugin {
             vtable: table,
             name: cstr_field(&vt.name),
             version: cstr_field(&vt.plugin_version),
             minor: vt.header.minor,
+            ports,
             path: path.to_path_buf(),
             _lib: lib,
             _image: image,
@@ -169,6 +179,11 @@ impl Plugin {
     /// The minor ABI version the plug-in was built for (may be newer than the host's).
     pub fn abi_minor(&self) -> u32 {
         self.minor
+    }
+
+    /// The signal ports it declares (none for a plug-in of ABI 2.0).
+    pub fn ports(&self) -> &PluginPorts {
+        &self.ports
     }
 
     /// The controller's name as the plug-in reports it.
@@ -235,7 +250,8 @@ fn check_table(path: &Path, prefix: VersionPrefix) -> Result<(), PluginError> {
             expected: ABI_VERSION,
         });
     }
-    let expected = std::mem::size_of::<PluginVTable>() as u32;
+    // A 2.0 table (without `ports`) is the smallest this host accepts.
+    let expected = VTABLE_SIZE_2_0 as u32;
     if prefix.vtable_size < expected {
         return Err(PluginError::TableSize {
             path: path.to_path_buf(),
@@ -244,6 +260,36 @@ fn check_table(path: &Path, prefix: VersionPrefix) -> Result<(), PluginError> {
         });
     }
     Ok(())
+}
+
+/// The signal ports a plug-in declares, copied out of its static arrays at load.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PluginPorts {
+    /// Inputs, in the order of the step context's `inputs`.
+    pub inputs: Vec<Port>,
+    /// Outputs, in the order of the step context's `outputs`.
+    pub outputs: Vec<Port>,
+}
+
+/// Calls the table's `ports` entry point and copies what it reports.
+///
+/// # Safety
+/// `vt` is a checked table at least as large as the host's [`PluginVTable`].
+unsafe fn read_ports(vt: &PluginVTable) -> PluginPorts {
+    let mut t = PortTable::EMPTY;
+    // SAFETY: the entry point exists (caller); it writes a PortTable and catches its panics.
+    unsafe { (vt.ports)(&mut t) };
+    let copy = |p: *const Port, n: usize| -> Vec<Port> {
+        if p.is_null() || n == 0 || n > 64 {
+            return Vec::new();
+        }
+        // SAFETY: the plug-in reports static arrays of `n` ports.
+        unsafe { std::slice::from_raw_parts(p, n) }.to_vec()
+    };
+    PluginPorts {
+        inputs: copy(t.inputs, t.input_count),
+        outputs: copy(t.outputs, t.output_count),
+    }
 }
 
 /// How the plug-in was built: its panic strategy and the layout of every shared type.

@@ -6,6 +6,7 @@
 //!   the safe [`abi::Controller`] trait, the `extern "C"` shims and [`export_controller!`]).
 //! - [`blocks`]: the discrete-time building blocks controllers share (filters, differentiator,
 //!   model impedance, disturbance observer, impedance law).
+//! - [`signals`]: named signals between chained controllers (declared ports, the step's view).
 //! - [`table1`]: the plant constants of Table I of the paper, written once.
 //!
 //! Dependencies: `serde` and `serde_json` only, plus `iceoryx2` behind the `iceoryx2` feature
@@ -17,4 +18,5 @@
 pub mod abi;
 pub mod blocks;
 pub mod sample;
+pub mod signals;
 pub mod table1;

@@ -3,6 +3,7 @@
 
 use super::types::{CreateInfo, StepContext};
 use crate::sample::{ActuatorCommand, SensorSample};
+use crate::signals::{Port, SignalIo};
 
 /// Number of recent samples a controller gets at a bumpless start.
 pub const HISTORY: usize = 4;
@@ -26,6 +27,11 @@ pub trait Controller: Sized + Send + 'static {
     /// The controller's parameters, deserialised from the experiment's JSON (use
     /// `#[serde(deny_unknown_fields)]` so a typo is an error).
     type Params: serde::de::DeserializeOwned + Validate + Send + 'static;
+    /// Input signals it reads in a controller graph, in the order of [`SignalIo::inputs`].
+    /// Every one must be connected; none by default.
+    const INPUTS: &'static [Port] = &[];
+    /// Output signals it writes, in the order of [`SignalIo::outputs`]; none by default.
+    const OUTPUTS: &'static [Port] = &[];
 
     /// Parses and validates `params_json`; off the real-time thread. The default is
     /// [`parse_params`] followed by [`Validate::validate`].
@@ -58,6 +64,19 @@ pub trait Controller: Sized + Send + 'static {
         input: &SensorSample,
         out: &mut ActuatorCommand,
     ) -> Result<(), String>;
+
+    /// [`Controller::process`] with the task's signals: what the host calls every step. The
+    /// default ignores the signals; a controller with ports implements this (and `process`
+    /// as its behaviour with no graph around it, e.g. an error). Real-time path.
+    fn process_io(
+        &mut self,
+        ctx: &StepContext,
+        _io: SignalIo<'_>,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        self.process(ctx, input, out)
+    }
 
     /// The parameters the controller runs with, for the default [`Controller::swap_params`].
     fn params_mut(&mut self) -> &mut Self::Params;

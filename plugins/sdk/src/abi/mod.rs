@@ -58,7 +58,7 @@ pub use layout::{LayoutFingerprint, TypeLayout};
 pub use shims::vtable_for;
 pub use types::{
     ABI_MINOR, ABI_VERSION, BUILD_PANIC_ABORT, CreateInfo, ErrorBuf, PluginVTable, StepContext,
-    VTableHeader, VersionPrefix, cstr_field,
+    VTABLE_SIZE_2_0, VTableHeader, VersionPrefix, cstr_field,
 };
 
 /// Name of the symbol every plug-in exports (`extern "C" fn() -> *const PluginVTable`).

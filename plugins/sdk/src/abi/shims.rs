@@ -13,6 +13,7 @@ use super::types::{
 };
 use super::{STATUS_ERROR, STATUS_OK, STATUS_PANIC};
 use crate::sample::{ActuatorCommand, SensorSample};
+use crate::signals::{PortTable, Signal, SignalIo};
 use std::ffi::c_void;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
@@ -115,7 +116,10 @@ unsafe extern "C" fn step_shim<C: Controller>(
     let ctrl = &mut inst.ctrl;
     // SAFETY: the host passes a valid context, input and output, not aliased, for the call.
     let (x, i, o) = unsafe { (&*ctx, &*input, &mut *out) };
-    match catch_unwind(AssertUnwindSafe(|| ctrl.process(x, i, o))) {
+    // SAFETY: the host points the signal slots at arrays of as many values as it says (or
+    // passes null and 0), valid and not aliased for the call.
+    let io = unsafe { signal_io(x) };
+    match catch_unwind(AssertUnwindSafe(|| ctrl.process_io(x, io, i, o))) {
         Ok(Ok(())) => STATUS_OK,
         Ok(Err(e)) => {
             inst.last_error = e;
@@ -126,6 +130,37 @@ unsafe extern "C" fn step_shim<C: Controller>(
             STATUS_PANIC
         }
     }
+}
+
+/// The safe view of the context's signal slots.
+///
+/// # Safety
+/// `inputs`/`outputs` are null or valid for `input_count`/`output_count` [`Signal`]s, not
+/// aliased, for the lifetime of the view.
+unsafe fn signal_io<'a>(x: &StepContext) -> SignalIo<'a> {
+    let inputs: &[Signal] = if x.inputs.is_null() || x.input_count == 0 {
+        &[]
+    } else {
+        // SAFETY: per the contract above.
+        unsafe { std::slice::from_raw_parts(x.inputs.cast(), x.input_count) }
+    };
+    let outputs: &mut [Signal] = if x.outputs.is_null() || x.output_count == 0 {
+        &mut []
+    } else {
+        // SAFETY: per the contract above.
+        unsafe { std::slice::from_raw_parts_mut(x.outputs.cast(), x.output_count) }
+    };
+    SignalIo::new(inputs, outputs)
+}
+
+unsafe extern "C" fn ports_shim<C: Controller>(out: *mut PortTable) {
+    // Only reads two consts: cannot panic, but the contract says every entry point catches.
+    let _ = catch_unwind(|| {
+        if !out.is_null() {
+            // SAFETY: the host passes a valid PortTable to write into.
+            unsafe { *out = PortTable::of(C::INPUTS, C::OUTPUTS) };
+        }
+    });
 }
 
 unsafe extern "C" fn parse_params_shim<C: Controller>(
@@ -246,6 +281,7 @@ pub const fn vtable_for<C: Controller>(plugin_version: &str, panic_abort: bool) 
         last_error: last_error_shim::<C>,
         stop: stop_shim::<C>,
         destroy: destroy_shim::<C>,
+        ports: ports_shim::<C>,
     }
 }
 

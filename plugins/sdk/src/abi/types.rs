@@ -4,6 +4,9 @@
 
 use super::layout::LayoutFingerprint;
 use crate::sample::{ActuatorCommand, SensorSample};
+use crate::signals::PortTable;
+#[cfg(doc)]
+use crate::signals::Signal;
 use std::ffi::c_void;
 
 /// Major version of [`PluginVTable`] and the call contract; the host refuses any other.
@@ -13,7 +16,13 @@ pub const ABI_VERSION: u32 = 2;
 /// Minor version: raised when entry points are appended to the end of [`PluginVTable`]. The
 /// host accepts any minor whose table is at least as large as the one it knows and reads only
 /// the part it knows.
-pub const ABI_MINOR: u32 = 0;
+///
+/// Minor 1 appended [`PluginVTable::ports`] (the plug-in's declared signal ports); a 2.0
+/// table ends just before it ([`VTABLE_SIZE_2_0`]) and loads with no ports.
+pub const ABI_MINOR: u32 = 1;
+
+/// Size of a version 2.0 table: everything before [`PluginVTable::ports`].
+pub const VTABLE_SIZE_2_0: usize = std::mem::offset_of!(PluginVTable, ports);
 
 /// [`VTableHeader::build_flags`] bit: the plug-in was compiled with `panic = "abort"`, so
 /// its panics cannot be caught and would take the host down; the host refuses it.
@@ -38,8 +47,10 @@ pub struct CreateInfo {
 /// their precomputed nominal coefficients, so lockstep results do not depend on this context.
 ///
 /// Room to grow compatibly: `size` comes first so fields appended by a later minor version
-/// can be detected, and the signal slots are reserved for named inputs and outputs of chained
-/// controllers (null and 0 in this version; a plug-in must not touch them).
+/// can be detected. The signal slots carry a task's named inputs and outputs in a controller
+/// graph (ABI 2.1): arrays of [`Signal`] in the order of the plug-in's declared ports, owned
+/// by the host; null and 0 for a controller without ports. Read them through
+/// [`crate::signals::SignalIo`] (the SDK's shim builds it).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepContext {
@@ -53,13 +64,13 @@ pub struct StepContext {
     pub period_s: f64,
     /// Time since the previous sample this controller saw [s]: `(skipped + 1) × period_s`.
     pub interval_s: f64,
-    /// Reserved for named input signals of chained controllers; null.
+    /// Input signal values (`*const Signal`), one per declared input port; null when none.
     pub inputs: *const c_void,
-    /// Number of entries behind `inputs`; 0.
+    /// Number of entries behind `inputs`.
     pub input_count: usize,
-    /// Reserved for named output signals of chained controllers; null.
+    /// Output signal values (`*mut Signal`), one per declared output port; null when none.
     pub outputs: *mut c_void,
-    /// Number of entries behind `outputs`; 0.
+    /// Number of entries behind `outputs`.
     pub output_count: usize,
 }
 
@@ -213,6 +224,9 @@ pub struct PluginVTable {
     pub stop: unsafe extern "C" fn(obj: *mut c_void, err: *mut ErrorBuf) -> i32,
     /// Frees the instance.
     pub destroy: unsafe extern "C" fn(obj: *mut c_void),
+    /// ABI 2.1: writes the plug-in's declared signal ports (static arrays) into `out`. The
+    /// host reads it only when the table is large enough to hold it.
+    pub ports: unsafe extern "C" fn(out: *mut PortTable),
 }
 
 /// Reads a NUL-padded byte field as text.
