@@ -9,7 +9,7 @@
 
 #![warn(missing_docs)]
 
-pub use backdrive_sdk::{abi, blocks, sample};
+pub use backdrive_sdk::{abi, blocks, sample, signals};
 pub mod clock;
 pub mod config;
 pub mod control;

@@ -33,6 +33,8 @@ use std::collections::BTreeMap;
 pub const HOST_SIGNALS: &[(&str, &str)] = &[("last_torque", "N*m")];
 /// Most signals a graph may have (host signals included).
 pub const MAX_SIGNALS: usize = 32;
+/// Signal slots a graph keeps: every signal, plus the sink of unconnected outputs.
+pub const MAX_SIGNALS_SLOTS: usize = MAX_SIGNALS + 1;
 /// Most tasks a graph may have.
 pub const MAX_TASKS: usize = 16;
 /// Name of the task a single `controller:` becomes.
@@ -121,7 +123,9 @@ pub enum GraphError {
     #[error("two tasks are named `{0}`")]
     DuplicateTask(String),
     /// An input reads a signal nothing drives.
-    #[error("task `{task}` input `{port}` reads signal `{signal}`, which no task outputs and the host does not provide")]
+    #[error(
+        "task `{task}` input `{port}` reads signal `{signal}`, which no task outputs and the host does not provide"
+    )]
     UnknownSignal {
         /// Task.
         task: String,
@@ -177,7 +181,9 @@ pub enum GraphError {
         port: String,
     },
     /// An input reads a signal of another unit or kind than the one driving it.
-    #[error("signal `{signal}`: {driver} writes {found} but task `{task}` input `{port}` reads {expected}")]
+    #[error(
+        "signal `{signal}`: {driver} writes {found} but task `{task}` input `{port}` reads {expected}"
+    )]
     Mismatch {
         /// The signal.
         signal: String,
@@ -301,7 +307,11 @@ impl GraphConfig {
                 task: t.name.clone(),
                 message,
             };
-            if t.name.is_empty() || !t.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+            if t.name.is_empty()
+                || !t
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_')
             {
                 return Err(bad("the name must be 1 or more of [A-Za-z0-9_]".into()));
             }
@@ -366,7 +376,9 @@ impl GraphConfig {
         }
         // Dependencies point backwards along the data flow: print it forwards.
         path.reverse();
-        path.into_iter().map(|t| self.tasks[t].name.clone()).collect()
+        path.into_iter()
+            .map(|t| self.tasks[t].name.clone())
+            .collect()
     }
 
     fn torque_source(&self, signals: &[String]) -> Result<TorqueSource, GraphError> {

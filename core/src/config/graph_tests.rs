@@ -51,7 +51,9 @@ fn a_single_controller_is_a_one_task_graph() {
 fn graph_and_controller_together_or_neither_are_refused() {
     let both = r#"(rate_hz: 1000.0, mode: Lockstep, duration_s: 0.1,
         controller: (plugin: "none"), graph: (tasks: [(name: "a", plugin: "none")], torque: "a"))"#;
-    let e = Experiment::from_ron_str(both, "b.ron").unwrap_err().to_string();
+    let e = Experiment::from_ron_str(both, "b.ron")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("either `controller` or `graph`"), "{e}");
 }
 
@@ -66,7 +68,8 @@ fn json_round_trip_keeps_the_graph() {
 
 #[test]
 fn unknown_signal_names_task_port_and_signal() {
-    let e = err(r#"(tasks: [(name: "law", plugin: "x", inputs: {"d_hat": "dhat"})], torque: "law")"#);
+    let e =
+        err(r#"(tasks: [(name: "law", plugin: "x", inputs: {"d_hat": "dhat"})], torque: "law")"#);
     assert!(
         e.contains("g.ron: graph: task `law` input `d_hat` reads signal `dhat`"),
         "{e}"
@@ -82,8 +85,12 @@ fn doubly_driven_signal_names_both_tasks() {
         e.contains("signal `s` is driven twice: by task `a` and by task `b`"),
         "{e}"
     );
-    let e = err(r#"(tasks: [(name: "a", plugin: "x", outputs: {"y": "last_torque"})], torque: "a")"#);
-    assert!(e.contains("`last_torque` is driven twice: by the host and by task `a`"), "{e}");
+    let e =
+        err(r#"(tasks: [(name: "a", plugin: "x", outputs: {"y": "last_torque"})], torque: "a")"#);
+    assert!(
+        e.contains("`last_torque` is driven twice: by the host and by task `a`"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -98,7 +105,9 @@ fn cycles_name_the_tasks_in_order() {
         assert!(e.contains(t), "{e}");
     }
     assert!(!e.contains("`d`"), "{e}");
-    let own = err(r#"(tasks: [(name: "a", plugin: "x", inputs: {"i": "s"}, outputs: {"o": "s"})], torque: "a")"#);
+    let own = err(
+        r#"(tasks: [(name: "a", plugin: "x", inputs: {"i": "s"}, outputs: {"o": "s"})], torque: "a")"#,
+    );
     assert!(own.contains("cycle through tasks `a` → `a`"), "{own}");
 }
 
@@ -118,7 +127,10 @@ fn torque_writer_must_be_exactly_one() {
 #[test]
 fn task_fields_are_checked() {
     let e = err(r#"(tasks: [(name: "a", plugin: "x", every: 10, phase: 10)], torque: "a")"#);
-    assert!(e.contains("task `a`: every must be >= 1 and phase below it"), "{e}");
+    assert!(
+        e.contains("task `a`: every must be >= 1 and phase below it"),
+        "{e}"
+    );
     let e = err(r#"(tasks: [(name: "a", plugin: "x"), (name: "a", plugin: "y")], torque: "a")"#);
     assert!(e.contains("two tasks are named `a`"), "{e}");
     let e = err(r#"(tasks: [], torque: "a")"#);

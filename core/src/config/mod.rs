@@ -36,7 +36,7 @@ mod validate;
 mod watchdog;
 
 pub use error::ConfigError;
-pub use graph::{GraphConfig, GraphError, GraphPlan, TaskConfig, TorqueSource};
+pub use graph::{GraphConfig, GraphError, GraphPlan, MAX_SIGNALS_SLOTS, TaskConfig, TorqueSource};
 pub use graph_bind::{SINK_SLOT, TaskPorts, TaskSlots};
 pub use inject::InjectConfig;
 pub use load::{is_json, plugin_search_dirs, read_text, ron_error};

@@ -4,6 +4,7 @@ use super::msg::MsgBuf;
 use super::{Plugin, PluginError, PreparedParams};
 use crate::abi::{ErrorBuf, STATUS_OK, STATUS_PANIC, StepContext};
 use crate::sample::{ActuatorCommand, SensorSample};
+use backdrive_sdk::signals::Signal;
 use std::ffi::c_void;
 use std::sync::Arc;
 
@@ -27,6 +28,9 @@ pub struct ControllerInstance {
     pub(super) period_s: f64,
     /// Cycle of the last sample this controller saw; `None` before its first.
     pub(super) last_cycle: Option<u64>,
+    /// It runs on every `every`-th base cycle (a slow task of a graph); its period is
+    /// `period_s` (already `every` base periods).
+    pub(super) every: u64,
     // Preallocated so calls on the real-time thread need not allocate for a message.
     pub(super) msg: MsgBuf,
     // Declared after obj and dropped after Drop::drop destroyed it: keeps the library mapped.
@@ -54,12 +58,47 @@ impl ControllerInstance {
         input: &SensorSample,
         out: &mut ActuatorCommand,
     ) -> Result<(), StepFault> {
-        let ctx = StepContext::between(self.last_cycle, input.cycle, self.period_s);
+        self.step_io(input, out, &[], &mut [])
+    }
+
+    /// One step of a graph task: `inputs` and `outputs` are its signal values in the order of
+    /// its declared ports (host-owned arrays the context points at for the call). Real-time
+    /// safe like [`Self::step`].
+    #[inline]
+    pub fn step_io(
+        &mut self,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+        inputs: &[Signal],
+        outputs: &mut [Signal],
+    ) -> Result<(), StepFault> {
+        // A task running every n-th cycle counts its own runs: cycle / n.
+        let n = self.every;
+        let mut ctx = StepContext::between(
+            self.last_cycle.map(|c| c / n),
+            input.cycle / n,
+            self.period_s,
+        );
+        if !inputs.is_empty() {
+            ctx.inputs = inputs.as_ptr().cast();
+            ctx.input_count = inputs.len();
+        }
+        if !outputs.is_empty() {
+            ctx.outputs = outputs.as_mut_ptr().cast();
+            ctx.output_count = outputs.len();
+        }
         self.last_cycle = Some(input.cycle);
-        // SAFETY: obj is live and exclusively ours; ctx/input/out are valid for the call.
+        // SAFETY: obj is live and exclusively ours; ctx/input/out and the signal arrays are
+        // valid and not aliased for the call.
         let st = unsafe { (self.plugin.vt().step)(self.obj, &ctx, input, out) };
         out.controller_id = self.id;
         fault(st)
+    }
+
+    /// Makes this a task that runs every `every`-th base cycle (created with `every` base
+    /// periods as its period), so its context counts its own runs.
+    pub fn set_every(&mut self, every: u64) {
+        self.every = every.max(1);
     }
 
     /// Bumpless start on the real-time thread: no allocation; on failure the message is kept

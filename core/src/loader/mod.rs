@@ -235,6 +235,7 @@ impl Plugin {
             id: controller_id(&self.name),
             period_s: info.period_s,
             last_cycle: None,
+            every: 1,
             msg: MsgBuf::new(),
             plugin: Arc::clone(self),
         })

@@ -2,8 +2,11 @@
 //! loaded from its own private image ([`Plugin::load`]), and controllers are created from their
 //! config.
 
+use super::SchedulerError;
+use super::graph::{Graph, Task};
+use super::handoff::RtController;
 use crate::abi::CreateInfo;
-use crate::config::{ControllerConfig, Experiment};
+use crate::config::{ControllerConfig, Experiment, GraphConfig, TaskConfig, TaskPorts};
 use crate::loader::{ControllerInstance, Plugin, PluginError, resolve};
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -64,6 +67,63 @@ pub fn create_info(exp: &Experiment) -> CreateInfo {
         joint_count: 1,
         reserved: 0,
     }
+}
+
+/// What a graph task is created with: the base period times its `every`.
+fn task_info(exp: &Experiment, every: u32) -> CreateInfo {
+    let mut info = create_info(exp);
+    info.period_s = exp.period_s() * every.max(1) as f64;
+    info
+}
+
+/// A graph task's controller, created from its config (for the graph, or to swap it in).
+pub fn create_task(
+    cache: &mut PluginCache,
+    task: &TaskConfig,
+    exp: &Experiment,
+) -> Result<(ControllerInstance, PathBuf), PluginError> {
+    let (plugin, path) = cache.load(&task.plugin)?;
+    let mut ctrl = plugin.create(&task_info(exp, task.every), &task.params.to_string())?;
+    ctrl.set_every(task.every.into());
+    Ok((ctrl, path))
+}
+
+/// Loads every task's plug-in, creates the controllers and binds their declared ports to the
+/// graph's slots (off the real-time path). Returns the graph and each task's file.
+pub fn create_graph(
+    cache: &mut PluginCache,
+    graph: &GraphConfig,
+    exp: &Experiment,
+) -> Result<(RtController, Vec<PathBuf>), SchedulerError> {
+    let plan = graph.plan().map_err(SchedulerError::Graph)?;
+    let mut made = Vec::with_capacity(graph.tasks.len());
+    for t in &graph.tasks {
+        made.push(create_task(cache, t, exp)?);
+    }
+    let ports: Vec<TaskPorts<'_>> = made
+        .iter()
+        .map(|(c, _)| {
+            let p = c.plugin();
+            TaskPorts {
+                plugin: p.name(),
+                inputs: &p.ports().inputs,
+                outputs: &p.ports().outputs,
+            }
+        })
+        .collect();
+    let slots = plan.bind(graph, &ports).map_err(SchedulerError::Graph)?;
+    drop(ports);
+    let mut files = Vec::with_capacity(made.len());
+    let tasks = made
+        .into_iter()
+        .zip(slots)
+        .zip(&graph.tasks)
+        .map(|(((ctrl, file), s), t)| {
+            files.push(file);
+            Task::new(ctrl, s, t.every, t.phase)
+        })
+        .collect();
+    Ok((Graph::new(tasks, &plan.order, plan.torque), files))
 }
 
 /// Loads the configured plug-in and creates the controller (off the real-time path).

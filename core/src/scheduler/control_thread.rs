@@ -3,6 +3,7 @@
 
 use super::SchedulerError;
 use super::cache::{PluginCache, create};
+use super::graph::{Graph, GraphChange};
 use super::handoff::{Handoff, LiveStatus, RtChange};
 use super::plan::{ActiveMeta, Plan};
 use crate::config::{Change, ControllerConfig, Experiment};
@@ -115,6 +116,7 @@ impl ControlThread {
                 Change::Switch(cc) => {
                     let (inst, file) =
                         create(&mut self.setup.cache, cc, &self.setup.exp).map_err(err)?;
+                    let inst = Graph::single(inst);
                     let meta = ActiveMeta {
                         since: sc.cycle,
                         ..ActiveMeta::of(&inst, file, cc.params.clone())
@@ -132,6 +134,7 @@ impl ControlThread {
                         })
                     })?;
                     let params = plugin.parse_params(&merged.to_string()).map_err(err)?;
+                    let params = GraphChange::Params { task: 0, params };
                     planned.params = merged.clone();
                     (RtChange::Params { id, params }, (None, Some(merged)))
                 }
@@ -254,6 +257,7 @@ impl ControlThread {
             Err(e) => return self.refuse(req, e.to_string()),
         };
         let id = self.id();
+        let inst = Graph::single(inst);
         let meta = ActiveMeta::of(&inst, file, cc.params);
         if let Err(busy) = self.setup.handoff.offer(RtChange::Switch { id, inst }) {
             return self.refuse(req, busy);
@@ -278,6 +282,7 @@ impl ControlThread {
             Err(e) => return self.refuse(req, e.to_string()),
         };
         let id = self.id();
+        let params = GraphChange::Params { task: 0, params };
         if let Err(busy) = self.setup.handoff.offer(RtChange::Params { id, params }) {
             return self.refuse(req, busy);
         }

@@ -216,11 +216,15 @@ impl<'h, C: Step> CycleLogic<'h, C> {
 
     /// Swaps `params` into the active controller; a panic there is a fault of this cycle.
     fn swap_params(&mut self, id: u64, mut params: C::Params, k: u64) -> Option<FaultReason> {
+        let history = &self.history[HISTORY - self.hist_len..];
         let r = match self.active.as_mut() {
-            Some(a) => a.ctrl.swap_params(&mut params).map_err(|f| match f {
-                StepFault::Error => RtRefusal::WrongPlugin,
-                StepFault::Panic => RtRefusal::Panicked,
-            }),
+            Some(a) => a
+                .ctrl
+                .swap_params_at(&mut params, history, &self.last_cmd)
+                .map_err(|f| match f {
+                    StepFault::Error => RtRefusal::WrongPlugin,
+                    StepFault::Panic => RtRefusal::Panicked,
+                }),
             None => Err(RtRefusal::NoActive),
         };
         let retired = Retired::Params(params);

@@ -11,6 +11,7 @@
 use super::fault::FaultReason;
 use crate::loader::{ControllerInstance, PreparedParams, StepFault};
 use crate::sample::{ActuatorCommand, SensorSample};
+use crate::signals::Signal;
 use std::sync::atomic::{AtomicBool, AtomicU64};
 
 /// What the real-time thread does with a controller. Every method is real-time safe: no
@@ -29,6 +30,30 @@ pub trait Step: Send {
     /// Swaps `params` in (they then hold the old ones). [`StepFault::Error`]: they belong to
     /// another plug-in; [`StepFault::Panic`]: the controller panicked taking them.
     fn swap_params(&mut self, params: &mut Self::Params) -> Result<(), StepFault>;
+    /// One step of a graph task with its signal values (declared port order); the default
+    /// ignores them.
+    #[inline]
+    fn step_io(
+        &mut self,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+        _inputs: &[Signal],
+        _outputs: &mut [Signal],
+    ) -> Result<(), StepFault> {
+        self.step(input, out)
+    }
+    /// [`Step::swap_params`] with the recent samples and the last command at hand, for a
+    /// change that starts something bumplessly (a graph swapping one task). The default
+    /// ignores them.
+    #[inline]
+    fn swap_params_at(
+        &mut self,
+        params: &mut Self::Params,
+        _history: &[SensorSample],
+        _last_command: &ActuatorCommand,
+    ) -> Result<(), StepFault> {
+        self.swap_params(params)
+    }
 }
 
 impl Step for ControllerInstance {
@@ -49,10 +74,24 @@ impl Step for ControllerInstance {
     fn swap_params(&mut self, params: &mut PreparedParams) -> Result<(), StepFault> {
         ControllerInstance::swap_params(self, params)
     }
+    #[inline]
+    fn step_io(
+        &mut self,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+        inputs: &[Signal],
+        outputs: &mut [Signal],
+    ) -> Result<(), StepFault> {
+        ControllerInstance::step_io(self, input, out, inputs, outputs)
+    }
 }
 
+/// What the scheduler runs: a controller graph of plug-in instances (a plain `controller:`
+/// is a graph of one task).
+pub type RtController = super::graph::Graph<ControllerInstance>;
+
 /// A change handed to the real-time thread, ready to apply.
-pub enum RtChange<C: Step = ControllerInstance> {
+pub enum RtChange<C: Step = RtController> {
     /// Swap in a created (not yet started) controller.
     Switch {
         /// Request id.
@@ -70,7 +109,7 @@ pub enum RtChange<C: Step = ControllerInstance> {
 }
 
 /// Something the real-time thread gives back, to be freed off it.
-pub enum Retired<C: Step = ControllerInstance> {
+pub enum Retired<C: Step = RtController> {
     /// Nothing.
     Nothing,
     /// A controller taken out of service.
@@ -95,7 +134,7 @@ pub enum RtRefusal {
 }
 
 /// Outcome of an [`RtChange`] or a fault, reported by the real-time thread.
-pub enum RtDone<C: Step = ControllerInstance> {
+pub enum RtDone<C: Step = RtController> {
     /// Applied from the start of `cycle`.
     Applied {
         /// Request id.
@@ -148,7 +187,7 @@ pub const CHANGE_QUEUE: usize = 64;
 pub const DONE_QUEUE: usize = 1024;
 
 /// Lock-free queues between the control thread and the real-time thread.
-pub struct Handoff<C: Step = ControllerInstance> {
+pub struct Handoff<C: Step = RtController> {
     /// Changes to apply at the next cycle boundary.
     pub immediate: crossbeam_queue::ArrayQueue<RtChange<C>>,
     /// Changes to apply at a given cycle, in cycle order.

@@ -32,6 +32,7 @@ pub mod cache;
 mod control_thread;
 pub mod cycle;
 pub mod fault;
+pub mod graph;
 pub mod handoff;
 mod liveness;
 mod outcomes;
@@ -41,17 +42,22 @@ mod rt_loop;
 
 #[cfg(test)]
 mod cycle_tests;
+#[cfg(test)]
+mod graph_tests;
 
 pub use cache::{PluginCache, load_controller};
 pub use cycle::{CycleLogic, CycleOutcome};
 pub use fault::{FaultPolicy, FaultReason};
-pub use handoff::{FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step};
+pub use graph::{Graph, GraphChange, Task};
+pub use handoff::{
+    FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtController, RtDone, RtRefusal, Step,
+};
 
 use crate::config::Experiment;
 use crate::loader::PluginError;
 use crate::stats::SchedulerSummary;
 use crate::transport::TransportError;
-use cache::create;
+use cache::{create, create_graph};
 use control_thread::{ControlParts, ControlReport, ControlThread};
 use plan::{ActiveMeta, Plan};
 use std::path::PathBuf;
@@ -64,6 +70,9 @@ pub enum SchedulerError {
     /// Finding, loading or creating the controller failed.
     #[error(transparent)]
     Plugin(#[from] PluginError),
+    /// The controller graph does not fit its plug-ins' ports (names tasks and signals).
+    #[error("graph: {0}")]
+    Graph(crate::config::GraphError),
     /// Transport problem (names the service).
     #[error(transparent)]
     Transport(#[from] TransportError),
@@ -134,14 +143,17 @@ pub fn run_scheduler_resumed(
     let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
     crate::clock::mark("scheduler claimed");
     let mut cache = PluginCache::new(plugin_dirs);
-    let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
-    ctrl.start(&[], None)?;
+    let graph = exp.tasks();
+    let (mut ctrl, files) = create_graph(&mut cache, &graph, exp)?;
+    start_graph(&mut ctrl, &graph)?;
+    let file = files[graph.task_index(&graph.torque).unwrap_or(0)].clone();
     let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
     let (fallback, fallback_meta) = match &exp.fallback {
         Some(f) => {
             let (inst, file) = create(&mut cache, f, exp)?;
-            let meta = ActiveMeta::of(&inst, file, f.params.clone());
-            (Some(inst), Some(meta))
+            let g = Graph::single(inst);
+            let meta = ActiveMeta::of(&g, file, f.params.clone());
+            (Some(g), Some(meta))
         }
         None => (None, None),
     };
@@ -168,6 +180,28 @@ pub fn run_scheduler_resumed(
     let mut summary = summary?;
     merge_report(&mut summary, report?);
     Ok(summary)
+}
+
+/// The first start of every task of the configured graph, from rest (errors name the task).
+fn start_graph(
+    ctrl: &mut RtController,
+    graph: &crate::config::GraphConfig,
+) -> Result<(), PluginError> {
+    for (t, cfg) in ctrl.tasks_mut().iter_mut().zip(&graph.tasks) {
+        t.ctrl.start(&[], None).map_err(|e| match e {
+            PluginError::Call {
+                plugin,
+                op,
+                message,
+            } => PluginError::Call {
+                plugin: format!("{plugin} (task `{}`)", cfg.name),
+                op,
+                message,
+            },
+            other => other,
+        })?;
+    }
+    Ok(())
 }
 
 /// Starts the control thread and waits until it prepared the schedule.

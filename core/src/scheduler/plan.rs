@@ -6,9 +6,10 @@
 //! what was queued after it.
 
 use super::handoff::FaultOutcome;
+use super::handoff::RtController;
 use crate::config::merge_params;
 use crate::control::{ActiveStatus, ControllerState, FallbackStatus, LoadedPlugin};
-use crate::loader::{ControllerInstance, Plugin};
+use crate::loader::Plugin;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -29,7 +30,7 @@ pub struct ActiveMeta {
 
 impl ActiveMeta {
     /// Describes `inst`, created from `file` with `params`.
-    pub fn of(inst: &ControllerInstance, file: PathBuf, params: serde_json::Value) -> Self {
+    pub fn of(inst: &RtController, file: PathBuf, params: serde_json::Value) -> Self {
         Self {
             plugin: Some(Arc::clone(inst.plugin())),
             name: inst.plugin().name().to_string(),

@@ -11,12 +11,12 @@
 use super::Resume;
 use super::SchedulerError;
 use super::cycle::{CycleLogic, CycleOutcome};
+use super::handoff::RtController;
 use super::handoff::{Handoff, LiveStatus};
 use super::liveness::DriverWatch;
 use super::pace::Pace;
 use crate::clock;
 use crate::config::{Experiment, Mode, RtRole};
-use crate::loader::ControllerInstance;
 use crate::sample::{
     ActuatorCommand, COMMAND_LAST, LoopStats, SENSOR_LAST, STATS_CHANGE, STATS_FAULT, STATS_MISSED,
     SensorSample,
@@ -153,7 +153,7 @@ struct Loop<'a> {
 pub(super) fn rt_loop(
     exp: &Experiment,
     instance: &str,
-    (ctrl, fallback): (ControllerInstance, Option<ControllerInstance>),
+    (ctrl, fallback): (RtController, Option<RtController>),
     handoff: &Handoff,
     live: &LiveStatus,
     file: &Path,
@@ -207,10 +207,7 @@ pub(super) fn rt_loop(
 
 impl Loop<'_> {
     /// The loop itself. Real-time path: no allocation, no locks, no logging.
-    fn run(
-        &mut self,
-        logic: &mut CycleLogic<'_, ControllerInstance>,
-    ) -> Result<(), SchedulerError> {
+    fn run(&mut self, logic: &mut CycleLogic<'_, RtController>) -> Result<(), SchedulerError> {
         let (exp, live) = (self.exp, self.live);
         let n = exp.cycles();
         let mut last_cycle: Option<u64> = None;

@@ -84,7 +84,13 @@ impl Port {
 
 impl std::fmt::Debug for Port {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} [{}, {}]", self.name_str(), self.unit_str(), self.kind_str())
+        write!(
+            f,
+            "{} [{}, {}]",
+            self.name_str(),
+            self.unit_str(),
+            self.kind_str()
+        )
     }
 }
 
