@@ -146,6 +146,27 @@ impl DisturbanceObserver {
         self.q.output()
     }
 
+    /// Bumpless start of joint `j` from the recent samples (oldest first; nothing to do when
+    /// empty) and the last command: [`Self::prime`] from the last two samples' angles, the
+    /// last torque and the last command's d̂_L diagnostic (0 when it has none).
+    pub fn start(
+        &mut self,
+        history: &[crate::sample::SensorSample],
+        last_command: Option<&crate::sample::ActuatorCommand>,
+        j: usize,
+    ) {
+        let Some(last) = history.last() else { return };
+        let prev = (history.len() >= 2).then(|| &history[history.len() - 2]);
+        let angles =
+            |s: &crate::sample::SensorSample| (s.joints[j].motor_angle, s.joints[j].load_angle);
+        let torque = last_command.map_or(0.0, |c| c.torque_ref[j]);
+        let d_hat = last_command
+            .map(|c| c.diag[j][crate::sample::DIAG_D_HAT])
+            .filter(|v| v.is_finite())
+            .unwrap_or(0.0);
+        self.prime(prev.map(angles), angles(last), torque, d_hat);
+    }
+
     /// Primes the differentiators from the last two samples' angles `(θ_M, θ_L)` (`prev` may
     /// be `None` at the start of a run) and the last command, so a start in the middle of a run
     /// has no derivative spike; the estimate starts at `d_hat`.

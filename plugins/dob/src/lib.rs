@@ -1,0 +1,118 @@
+//! `dob`: the disturbance observer of the paper's conventional method 1 as a graph task —
+//! the first half of `impedance_dob` split in two (the law is `impedance_law`).
+//!
+//! Input `torque` [N*m]: the torque command of the previous cycle (connect the host signal
+//! `last_torque`); output `d_hat` [N*m]: d̂_L ([`DisturbanceObserver`], the same block
+//! `impedance_dob` uses, stepped the same way, so the split is bit-identical). d̂_L also goes
+//! to the command's `d_hat` diagnostic slot.
+//!
+//! Parameters: `(observer: "two_inertia" | "rigid", q_cutoff_hz: 30.0, nominal: (..))`;
+//! `observer` defaults to two-inertia, `nominal` to Table I.
+
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate, require_positive};
+use backdrive_sdk::blocks::{DisturbanceObserver, NominalPlant, ObserverModel};
+use backdrive_sdk::sample::{ActuatorCommand, DIAG_D_HAT, MAX_JOINTS, SensorSample};
+use backdrive_sdk::signals::{Port, SignalIo};
+
+/// Parameters of the observer task.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Observer model.
+    #[serde(default = "two_inertia")]
+    pub observer: ObserverModel,
+    /// Cutoff of Q [Hz].
+    pub q_cutoff_hz: f64,
+    /// Nominal plant.
+    #[serde(default)]
+    pub nominal: NominalPlant,
+}
+
+fn two_inertia() -> ObserverModel {
+    ObserverModel::TwoInertia
+}
+
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_positive("q_cutoff_hz", self.q_cutoff_hz)?;
+        self.nominal.validate("nominal")
+    }
+}
+
+/// One observer per joint.
+pub struct Dob {
+    p: Params,
+    period: f64,
+    dob: [DisturbanceObserver; MAX_JOINTS],
+}
+
+impl Controller for Dob {
+    const NAME: &'static str = "dob";
+    type Params = Params;
+    const INPUTS: &'static [Port] = &[Port::per_joint("torque", "N*m")];
+    const OUTPUTS: &'static [Port] = &[Port::per_joint("d_hat", "N*m")];
+
+    fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        let d = DisturbanceObserver::new(p.observer, p.nominal, p.q_cutoff_hz, info.period_s);
+        Ok(Self {
+            p,
+            period: info.period_s,
+            dob: [d; MAX_JOINTS],
+        })
+    }
+
+    fn start(
+        &mut self,
+        history: &[SensorSample],
+        last_command: Option<&ActuatorCommand>,
+    ) -> Result<(), String> {
+        let joints = history.last().map_or(0, |s| s.joint_count as usize);
+        for (j, d) in self.dob.iter_mut().enumerate().take(joints) {
+            d.start(history, last_command, j);
+        }
+        Ok(())
+    }
+
+    fn process(
+        &mut self,
+        _ctx: &StepContext,
+        _input: &SensorSample,
+        _out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        Err("dob runs as a graph task: connect its input `torque` (to `last_torque`)".into())
+    }
+
+    fn process_io(
+        &mut self,
+        ctx: &StepContext,
+        io: SignalIo<'_>,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        let (Some(torque), Some(d_hat)) = (io.inputs.first(), io.outputs.first_mut()) else {
+            return self.process(ctx, input, out);
+        };
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+            let js = &input.joints[j];
+            // The torque that went out last cycle, as `impedance_dob` records it after its step.
+            self.dob[j].applied(torque[j]);
+            d_hat[j] = self.dob[j].step(js.motor_angle, js.load_angle, ctx);
+            out.diag[j][DIAG_D_HAT] = d_hat[j];
+        }
+        Ok(())
+    }
+
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
+    }
+
+    fn swap_params(&mut self, params: &mut Params) {
+        std::mem::swap(&mut self.p, params);
+        let (p, t) = (self.p, self.period);
+        for d in &mut self.dob {
+            d.retune(p.observer, p.nominal, p.q_cutoff_hz, t);
+        }
+    }
+}
+
+backdrive_sdk::export_controller!(Dob);

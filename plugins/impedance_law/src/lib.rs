@@ -1,0 +1,117 @@
+//! `impedance_law`: the velocity-based impedance law of the paper's conventional method 1 as
+//! a graph task — the second half of `impedance_dob` split in two (the observer is `dob`).
+//!
+//! Input `d_hat` [N*m]: the external torque estimate; outputs: the command torque
+//! T_M* = K_p (ω_L* − ω_M) and `omega_l_ref` [rad/s], ω_L* = d̂_L / (J_model s + D_model)
+//! ([`ImpedanceLaw`], the block `impedance_dob` uses). ω_L* also goes to the command's
+//! `omega_l_ref` diagnostic slot. As the outer loop of a cascade it runs slower and its
+//! `omega_l_ref` feeds a motor velocity loop.
+//!
+//! Parameters: `(k_p: 3.0, j_model: 0.870e-3, d_model: 1.71e-3)`; the model defaults to
+//! Table I's load.
+
+use backdrive_sdk::abi::{
+    Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
+};
+use backdrive_sdk::blocks::ImpedanceLaw;
+use backdrive_sdk::sample::{ActuatorCommand, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample};
+use backdrive_sdk::signals::{Port, SignalIo};
+
+/// Parameters of the law.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Velocity P gain K_p [Nms/rad].
+    pub k_p: f64,
+    /// Model impedance inertia [kg m²].
+    #[serde(default = "backdrive_sdk::blocks::table1_j_l")]
+    pub j_model: f64,
+    /// Model impedance viscosity [Nms/rad].
+    #[serde(default = "backdrive_sdk::blocks::table1_d_l")]
+    pub d_model: f64,
+}
+
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_non_negative("k_p", self.k_p)?;
+        require_positive("j_model", self.j_model)?;
+        require_non_negative("d_model", self.d_model)
+    }
+}
+
+/// One law per joint.
+pub struct Law {
+    p: Params,
+    period: f64,
+    law: [ImpedanceLaw; MAX_JOINTS],
+}
+
+impl Controller for Law {
+    const NAME: &'static str = "impedance_law";
+    type Params = Params;
+    const INPUTS: &'static [Port] = &[Port::per_joint("d_hat", "N*m")];
+    const OUTPUTS: &'static [Port] = &[Port::per_joint("omega_l_ref", "rad/s")];
+
+    fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        let law = ImpedanceLaw::new(p.k_p, p.j_model, p.d_model, info.period_s);
+        Ok(Self {
+            p,
+            period: info.period_s,
+            law: [law; MAX_JOINTS],
+        })
+    }
+
+    fn start(
+        &mut self,
+        history: &[SensorSample],
+        last_command: Option<&ActuatorCommand>,
+    ) -> Result<(), String> {
+        let joints = history.last().map_or(0, |s| s.joint_count as usize);
+        for (j, l) in self.law.iter_mut().enumerate().take(joints) {
+            l.start(history, last_command, j, self.period);
+        }
+        Ok(())
+    }
+
+    fn process(
+        &mut self,
+        _ctx: &StepContext,
+        _input: &SensorSample,
+        _out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        Err("impedance_law runs as a graph task: connect its input `d_hat`".into())
+    }
+
+    fn process_io(
+        &mut self,
+        ctx: &StepContext,
+        io: SignalIo<'_>,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        let (Some(d_hat), Some(w_out)) = (io.inputs.first(), io.outputs.first_mut()) else {
+            return self.process(ctx, input, out);
+        };
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+            let (torque, w_ref) = self.law[j].step(d_hat[j], input.joints[j].motor_angle, ctx);
+            out.torque_ref[j] = torque;
+            out.diag[j][DIAG_OMEGA_L_REF] = w_ref;
+            w_out[j] = w_ref;
+        }
+        Ok(())
+    }
+
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
+    }
+
+    fn swap_params(&mut self, params: &mut Params) {
+        std::mem::swap(&mut self.p, params);
+        let (p, t) = (self.p, self.period);
+        for l in &mut self.law {
+            l.retune(p.k_p, p.j_model, p.d_model, t);
+        }
+    }
+}
+
+backdrive_sdk::export_controller!(Law);

@@ -1,0 +1,91 @@
+//! `velocity_loop`: motor-side velocity P control as a graph task, the fast inner loop of a
+//! cascade: T_M* = K_p (ω* − ω_M), ω_M by backward difference of the motor encoder.
+//!
+//! Input `omega_ref` [rad/s] (e.g. the ω_L* of a slower `impedance_law`, held between its
+//! runs); output: the command torque, and ω* in the command's `omega_l_ref` diagnostic slot.
+//!
+//! Parameters: `(k_p: 3.0)`.
+
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate, require_non_negative};
+use backdrive_sdk::blocks::BackwardDiff;
+use backdrive_sdk::sample::{ActuatorCommand, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample};
+use backdrive_sdk::signals::{Port, SignalIo};
+
+/// Parameters of the velocity loop.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Params {
+    /// Velocity P gain K_p [Nms/rad].
+    pub k_p: f64,
+}
+
+impl Validate for Params {
+    fn validate(&self) -> Result<(), String> {
+        require_non_negative("k_p", self.k_p)
+    }
+}
+
+/// One differentiator per joint.
+pub struct VelocityLoop {
+    p: Params,
+    vel: [BackwardDiff; MAX_JOINTS],
+}
+
+impl Controller for VelocityLoop {
+    const NAME: &'static str = "velocity_loop";
+    type Params = Params;
+    const INPUTS: &'static [Port] = &[Port::per_joint("omega_ref", "rad/s")];
+
+    fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        Ok(Self {
+            p,
+            vel: [BackwardDiff::new(info.period_s); MAX_JOINTS],
+        })
+    }
+
+    fn start(
+        &mut self,
+        history: &[SensorSample],
+        _last_command: Option<&ActuatorCommand>,
+    ) -> Result<(), String> {
+        if let Some(last) = history.last() {
+            for (j, v) in self.vel.iter_mut().enumerate() {
+                v.prime(last.joints[j].motor_angle);
+            }
+        }
+        Ok(())
+    }
+
+    fn process(
+        &mut self,
+        _ctx: &StepContext,
+        _input: &SensorSample,
+        _out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        Err("velocity_loop runs as a graph task: connect its input `omega_ref`".into())
+    }
+
+    fn process_io(
+        &mut self,
+        ctx: &StepContext,
+        io: SignalIo<'_>,
+        input: &SensorSample,
+        out: &mut ActuatorCommand,
+    ) -> Result<(), String> {
+        let Some(w_ref) = io.inputs.first() else {
+            return self.process(ctx, input, out);
+        };
+        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+            let w_m = self.vel[j].step(input.joints[j].motor_angle, ctx);
+            out.torque_ref[j] = self.p.k_p * (w_ref[j] - w_m);
+            out.diag[j][DIAG_OMEGA_L_REF] = w_ref[j];
+        }
+        Ok(())
+    }
+
+    fn params_mut(&mut self) -> &mut Params {
+        &mut self.p
+    }
+}
+
+backdrive_sdk::export_controller!(VelocityLoop);
