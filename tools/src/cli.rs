@@ -53,6 +53,9 @@ pub enum Cmd {
         /// Take plug-in and parameters from this experiment file's `controller` section.
         #[arg(long)]
         config: Option<PathBuf>,
+        /// The task of the controller graph to swap (default: the single task).
+        #[arg(long)]
+        task: Option<String>,
         /// Instance of the running bench.
         #[arg(long, env = "BACKDRIVE_INSTANCE")]
         instance: String,
@@ -65,6 +68,9 @@ pub enum Cmd {
         /// Assignments, e.g. k_p=40 k_d=0.3
         #[arg(required = true)]
         assignments: Vec<String>,
+        /// The task of the controller graph to change (default: the single task).
+        #[arg(long)]
+        task: Option<String>,
         /// Instance of the running bench.
         #[arg(long, env = "BACKDRIVE_INSTANCE")]
         instance: String,

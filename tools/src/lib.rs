@@ -84,14 +84,17 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
             plugin,
             params,
             config,
+            task,
             instance,
             json,
-        } => switch_request(plugin, params, config).and_then(|r| control_cmd(&instance, r, json)),
+        } => switch_request(plugin, params, config)
+            .and_then(|r| control_cmd(&instance, r.for_task(task), json)),
         Cmd::Set {
             assignments,
+            task,
             instance,
             json,
-        } => set_request(&assignments).and_then(|r| control_cmd(&instance, r, json)),
+        } => set_request(&assignments).and_then(|r| control_cmd(&instance, r.for_task(task), json)),
         Cmd::Compare {
             configs,
             out,

@@ -30,6 +30,38 @@ pub enum Request {
         /// Changed parameters (a JSON object).
         params: serde_json::Value,
     },
+    /// Swap one task of the controller graph (the others keep their state).
+    SwitchTask {
+        /// Task name.
+        task: String,
+        /// Plug-in name or path.
+        plugin: String,
+        /// Its parameters (a JSON object).
+        #[serde(default = "empty")]
+        params: serde_json::Value,
+    },
+    /// Change parameters of one task of the controller graph.
+    SetTask {
+        /// Task name.
+        task: String,
+        /// Changed parameters (a JSON object).
+        params: serde_json::Value,
+    },
+}
+
+impl Request {
+    /// The same switch or set addressed to task `task` (`None`: unchanged, the single task).
+    pub fn for_task(self, task: Option<String>) -> Self {
+        match (self, task) {
+            (Self::Switch { plugin, params }, Some(task)) => Self::SwitchTask {
+                task,
+                plugin,
+                params,
+            },
+            (Self::Set { params }, Some(task)) => Self::SetTask { task, params },
+            (other, _) => other,
+        }
+    }
 }
 
 fn empty() -> serde_json::Value {

@@ -35,6 +35,8 @@ pub(super) struct PendingChange {
     pub(super) switch_to: Option<ActiveMeta>,
     /// The full parameters a set brings in.
     pub(super) set: Option<serde_json::Value>,
+    /// A change of one task of a graph (switch or set `--task`).
+    pub(super) task: Option<super::tasks::TaskUpdate>,
 }
 
 /// The process name in the scheduler's incidents.
@@ -67,6 +69,8 @@ pub(super) struct ControlParts {
     pub(super) handoff: Arc<Handoff>,
     pub(super) live: Arc<LiveStatus>,
     pub(super) plan: Plan,
+    /// The tasks of a graph of several (none for a single controller).
+    pub(super) tasks: Option<super::tasks::TaskBook>,
 }
 
 /// State of the control thread.
@@ -80,12 +84,16 @@ pub(super) struct ControlThread {
     pub(super) params_panic: Option<u64>,
     /// Refusals made here, to publish on `events` (the publisher lives in `run`).
     refused_out: Vec<(u64, String)>,
+    /// The tasks of a graph of several, while that graph runs.
+    pub(super) tasks: Option<super::tasks::TaskBook>,
 }
 
 impl ControlThread {
     /// A control thread from its parts, with nothing pending.
-    pub(super) fn new(setup: ControlParts) -> Self {
+    pub(super) fn new(mut setup: ControlParts) -> Self {
+        let tasks = setup.tasks.take();
         Self {
+            tasks,
             setup,
             pending: HashMap::new(),
             schedule: VecDeque::new(),
@@ -99,6 +107,11 @@ impl ControlThread {
     fn id(&mut self) -> u64 {
         self.next_id += 1;
         self.next_id
+    }
+
+    /// A new change id.
+    pub(super) fn next_change_id(&mut self) -> u64 {
+        self.id()
     }
 
     /// Prepares every scheduled change up front, tracking which plug-in will be active.
@@ -145,6 +158,7 @@ impl ControlThread {
                     origin: Origin::Schedule,
                     switch_to: pending.0,
                     set: pending.1,
+                    task: None,
                 },
             );
             self.schedule.push_back((sc.cycle, change));
@@ -237,12 +251,36 @@ impl ControlThread {
         match body {
             Request::Status => respond(req, &self.status()),
             Request::List => respond(req, &self.list()),
-            Request::Switch { plugin, params } => self.switch(req, now, plugin, params),
-            Request::Set { params } => self.set(req, now, &params),
+            Request::Switch { plugin, params } => match &self.tasks {
+                Some(book) => {
+                    let why = book.name_one();
+                    self.refuse(req, why)
+                }
+                None => self.switch(req, now, plugin, params),
+            },
+            Request::Set { params } => match &self.tasks {
+                Some(book) => {
+                    let why = book.name_one();
+                    self.refuse(req, why)
+                }
+                None => self.set(req, now, &params),
+            },
+            Request::SwitchTask {
+                task,
+                plugin,
+                params,
+            } => self.switch_task(req, now, &task, plugin, params),
+            Request::SetTask { task, params } => self.set_task(req, now, &task, &params),
         }
     }
 
-    fn switch(&mut self, req: ActiveRequest, now: u64, plugin: String, params: serde_json::Value) {
+    pub(super) fn switch(
+        &mut self,
+        req: ActiveRequest,
+        now: u64,
+        plugin: String,
+        params: serde_json::Value,
+    ) {
         let params = if params.is_null() {
             serde_json::json!({})
         } else {
@@ -266,7 +304,7 @@ impl ControlThread {
         self.pend(id, Origin::Client(req, now), Some(meta), None);
     }
 
-    fn set(&mut self, req: ActiveRequest, now: u64, changes: &serde_json::Value) {
+    pub(super) fn set(&mut self, req: ActiveRequest, now: u64, changes: &serde_json::Value) {
         let merged = match self.setup.plan.merged_set(changes) {
             Ok(m) => m,
             Err(e) => return self.refuse(req, e),
@@ -301,6 +339,7 @@ impl ControlThread {
             origin,
             switch_to,
             set,
+            task: None,
         };
         self.pending.insert(id, p);
     }

@@ -39,6 +39,7 @@ mod outcomes;
 mod pace;
 mod plan;
 mod rt_loop;
+mod tasks;
 
 #[cfg(test)]
 mod cycle_tests;
@@ -167,6 +168,7 @@ pub fn run_scheduler_resumed(
         handoff: Arc::clone(&handoff),
         live: Arc::clone(&live),
         plan: Plan::new(active, fallback_meta),
+        tasks: tasks::TaskBook::of(&graph, &ctrl),
     };
     let control = spawn_control(control, exp)?;
     crate::clock::mark("control thread ready");

@@ -56,6 +56,9 @@ impl ControlThread {
                 }
                 drop(retired);
                 self.setup.plan.refused();
+                if let Some(book) = &mut self.tasks {
+                    book.refused();
+                }
                 self.report.refused += 1;
                 self.report.incidents.push(Incident::new(
                     cycle,
@@ -97,7 +100,25 @@ impl ControlThread {
     }
 
     fn applied(&mut self, p: PendingChange, cycle: u64, events: &Events) {
-        let done = if let Some(meta) = p.switch_to {
+        let done = if let Some(u) = p.task {
+            // One task of a graph: a swap if its plug-in changed, else a parameter change.
+            let swapped = u.swap;
+            let (plugin, params) = (u.plugin.name().to_string(), u.cfg.params.clone());
+            if swapped {
+                self.report.swaps += 1;
+            } else {
+                self.report.param_changes += 1;
+            }
+            if let Some(book) = &mut self.tasks {
+                book.applied(u);
+            }
+            let op = if swapped {
+                ChangeOp::Switch
+            } else {
+                ChangeOp::Set
+            };
+            (op, plugin, params)
+        } else if let Some(meta) = p.switch_to {
             self.report.swaps += 1;
             let (plugin, params) = (meta.name.clone(), meta.params.clone());
             self.setup.plan.switched(meta, cycle);
@@ -202,5 +223,9 @@ impl ControlThread {
             },
         );
         self.setup.plan.faulted(outcome, fallback_armed, cycle);
+        if outcome != FaultOutcome::Kept {
+            // The graph is gone (the fallback or zero torque took over): no task to address.
+            self.tasks = None;
+        }
     }
 }
