@@ -103,3 +103,37 @@ fn connections_that_do_not_fit_the_declared_ports_are_refused_naming_tasks() {
         "{e}"
     );
 }
+
+#[test]
+fn the_cascade_holds_the_slow_outer_loops_reference_between_its_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let trace = out_trace("examples/cascade.ron", dir.path());
+    // ω_L* comes from the 1 kHz outer loop (every 10th base cycle, phase 0) and is held by the
+    // 10 kHz velocity loop in between; d̂_L comes from the 10 kHz observer.
+    let w = column(&trace, "omega_l_ref");
+    let d = column(&trace, "d_hat");
+    let (mut held, mut moved_on_phase, mut d_moved_off_phase) = (0, 0, 0);
+    for k in 1..w.len() {
+        if k % 10 != 0 {
+            assert_eq!(
+                w[k],
+                w[k - 1],
+                "ω_L* changed at cycle {k}, off the outer loop's phase"
+            );
+            held += 1;
+            if d[k] != d[k - 1] {
+                d_moved_off_phase += 1;
+            }
+        } else if w[k] != w[k - 1] {
+            moved_on_phase += 1;
+        }
+    }
+    assert!(
+        held > 4000 && moved_on_phase > 400,
+        "{held} held, {moved_on_phase} moved"
+    );
+    assert!(
+        d_moved_off_phase > 3000,
+        "the observer runs every cycle: {d_moved_off_phase}"
+    );
+}
