@@ -10,6 +10,7 @@
 //! files. Numbers are printed, never asserted: a benchmark is not a test.
 
 pub mod dist;
+pub mod graph;
 pub mod hog;
 pub mod machine;
 pub mod plant;
@@ -121,6 +122,8 @@ pub struct Bench {
     pub swap: swap::Figure,
     /// Figure 7.
     pub machine: machine::Machine,
+    /// Figure 8.
+    pub graph: graph::Figure,
     /// Wall time of the whole bench [s].
     pub bench_wall_s: f64,
 }
@@ -142,6 +145,8 @@ pub fn run(quick: bool, out: &Path, scenario: Option<&Path>) -> anyhow::Result<(
     let mut machine = machine::probe();
     step("plugin_overhead_ns");
     let plugin_overhead_ns = plugin::measure(&ctx)?;
+    step("graph");
+    let graph_fig = graph::measure(&ctx)?;
     step("plant_ns_per_period");
     let plant_ns_per_period = plant::measure(&ctx)?;
     step("loop_vs_transport");
@@ -168,6 +173,7 @@ pub fn run(quick: bool, out: &Path, scenario: Option<&Path>) -> anyhow::Result<(
         scenario: scenario_fig,
         swap,
         machine,
+        graph: graph_fig,
         bench_wall_s: t.elapsed().as_secs_f64(),
     };
     let md = report::markdown(&bench);

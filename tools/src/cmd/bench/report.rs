@@ -32,6 +32,7 @@ pub fn markdown(b: &Bench) -> String {
     scenario(&mut s, b);
     swap(&mut s, b);
     machine(&mut s, b);
+    super::graph::markdown(&mut s, &b.graph);
     s
 }
 
