@@ -41,7 +41,7 @@ pub enum ConfigError {
         /// File.
         file: String,
         /// What is wrong.
-        source: super::GraphError,
+        source: Box<super::GraphError>,
     },
     /// A `--set` override could not be applied.
     #[error("override `{spec}`: {message}")]

@@ -181,22 +181,12 @@ pub enum GraphError {
         port: String,
     },
     /// An input reads a signal of another unit or kind than the one driving it.
-    #[error(
-        "signal `{signal}`: {driver} writes {found} but task `{task}` input `{port}` reads {expected}"
-    )]
+    #[error("signal `{signal}`: {detail}")]
     Mismatch {
         /// The signal.
         signal: String,
-        /// Who drives it (`task `x`` or `the host`).
-        driver: String,
-        /// What the driver writes (unit, kind).
-        found: String,
-        /// Task reading it.
-        task: String,
-        /// Its port.
-        port: String,
-        /// What it expects.
-        expected: String,
+        /// Who writes what, and which task's port reads what.
+        detail: String,
     },
 }
 
@@ -362,10 +352,7 @@ impl GraphConfig {
             return Vec::new();
         };
         let mut path = vec![at];
-        loop {
-            let Some(&next) = deps[at].iter().find(|&&d| !done[d]) else {
-                break;
-            };
+        while let Some(&next) = deps[at].iter().find(|&&d| !done[d]) {
             if let Some(p) = path.iter().position(|&t| t == next) {
                 path.drain(..p);
                 path.push(next);

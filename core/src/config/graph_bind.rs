@@ -113,16 +113,19 @@ impl GraphPlan {
                 let slot = self.slot(sig);
                 let driven = types[slot].expect("every signal has a driver");
                 if driven.unit_str() != d.unit_str() || driven.kind != d.kind {
+                    let driver = match self.drivers[slot] {
+                        Driver::Host(_) => "the host".to_string(),
+                        Driver::Task(w) => format!("task `{}`", graph.tasks[w].name),
+                    };
                     return Err(GraphError::Mismatch {
                         signal: sig.clone(),
-                        driver: match self.drivers[slot] {
-                            Driver::Host(_) => "the host".into(),
-                            Driver::Task(w) => format!("task `{}`", graph.tasks[w].name),
-                        },
-                        found: describe(&driven),
-                        task: t.name.clone(),
-                        port: d.name_str(),
-                        expected: describe(d),
+                        detail: format!(
+                            "{driver} writes {} but task `{}` input `{}` reads {}",
+                            describe(&driven),
+                            t.name,
+                            d.name_str(),
+                            describe(d)
+                        ),
                     });
                 }
                 slots[i].inputs[k] = slot as u8;

@@ -125,7 +125,7 @@ impl Experiment {
         if let Some(g) = &self.graph {
             g.plan().map_err(|source| ConfigError::Graph {
                 file: file.to_string(),
-                source,
+                source: Box::new(source),
             })?;
         }
         if self.controller.plugin.is_empty() {

@@ -75,10 +75,11 @@ impl Controller for VelocityLoop {
         let Some(w_ref) = io.inputs.first() else {
             return self.process(ctx, input, out);
         };
-        for j in 0..(input.joint_count as usize).min(MAX_JOINTS) {
+        let joints = (input.joint_count as usize).min(MAX_JOINTS);
+        for (j, &w) in w_ref.iter().enumerate().take(joints) {
             let w_m = self.vel[j].step(input.joints[j].motor_angle, ctx);
-            out.torque_ref[j] = self.p.k_p * (w_ref[j] - w_m);
-            out.diag[j][DIAG_OMEGA_L_REF] = w_ref[j];
+            out.torque_ref[j] = self.p.k_p * (w - w_m);
+            out.diag[j][DIAG_OMEGA_L_REF] = w;
         }
         Ok(())
     }
