@@ -3,6 +3,7 @@
 
 use super::SchedulerError;
 use super::cache::{PluginCache, create};
+use super::graph::{Graph, GraphChange};
 use super::handoff::{Handoff, LiveStatus, RtChange};
 use super::plan::{ActiveMeta, Plan};
 use crate::config::{Change, ControllerConfig, Experiment};
@@ -39,6 +40,8 @@ pub(super) struct PendingChange {
     pub(super) switch_to: Option<ActiveMeta>,
     /// The full parameters a set brings in.
     pub(super) set: Option<serde_json::Value>,
+    /// A change of one task of a graph (switch or set `--task`).
+    pub(super) task: Option<super::tasks::TaskUpdate>,
 }
 
 /// The process name in the scheduler's incidents.
@@ -71,6 +74,8 @@ pub(super) struct ControlParts {
     pub(super) handoff: Arc<Handoff>,
     pub(super) live: Arc<LiveStatus>,
     pub(super) plan: Plan,
+    /// The tasks of a graph of several (none for a single controller).
+    pub(super) tasks: Option<super::tasks::TaskBook>,
 }
 
 /// State of the control thread.
@@ -84,12 +89,16 @@ pub(super) struct ControlThread {
     pub(super) params_panic: Option<u64>,
     /// Refusals made here, to publish on `events` (the publisher lives in `run`).
     refused_out: Vec<(u64, String)>,
+    /// The tasks of a graph of several, while that graph runs.
+    pub(super) tasks: Option<super::tasks::TaskBook>,
 }
 
 impl ControlThread {
     /// A control thread from its parts, with nothing pending.
-    pub(super) fn new(setup: ControlParts) -> Self {
+    pub(super) fn new(mut setup: ControlParts) -> Self {
+        let tasks = setup.tasks.take();
         Self {
+            tasks,
             setup,
             pending: HashMap::new(),
             schedule: VecDeque::new(),
@@ -103,6 +112,11 @@ impl ControlThread {
     fn id(&mut self) -> u64 {
         self.next_id += 1;
         self.next_id
+    }
+
+    /// A new change id.
+    pub(super) fn next_change_id(&mut self) -> u64 {
+        self.id()
     }
 
     /// Prepares every scheduled change up front, tracking which plug-in will be active.
@@ -120,6 +134,7 @@ impl ControlThread {
                 Change::Switch(cc) => {
                     let (inst, file) =
                         create(&mut self.setup.cache, cc, &self.setup.exp).map_err(err)?;
+                    let inst = Graph::single(inst);
                     let meta = ActiveMeta {
                         since: sc.cycle,
                         ..ActiveMeta::of(&inst, file, cc.params.clone())
@@ -137,6 +152,7 @@ impl ControlThread {
                         })
                     })?;
                     let params = plugin.parse_params(&merged.to_string()).map_err(err)?;
+                    let params = GraphChange::Params { task: 0, params };
                     planned.params = merged.clone();
                     (RtChange::Params { id, params }, (None, Some(merged)))
                 }
@@ -147,6 +163,7 @@ impl ControlThread {
                     origin: Origin::Schedule,
                     switch_to: pending.0,
                     set: pending.1,
+                    task: None,
                 },
             );
             self.schedule.push_back((sc.cycle, change));
@@ -241,12 +258,36 @@ impl ControlThread {
         match body {
             Request::Status => respond(req, &self.status()),
             Request::List => respond(req, &self.list()),
-            Request::Switch { plugin, params } => self.switch(req, now, plugin, params),
-            Request::Set { params } => self.set(req, now, &params),
+            Request::Switch { plugin, params } => match &self.tasks {
+                Some(book) => {
+                    let why = book.name_one();
+                    self.refuse(req, why)
+                }
+                None => self.switch(req, now, plugin, params),
+            },
+            Request::Set { params } => match &self.tasks {
+                Some(book) => {
+                    let why = book.name_one();
+                    self.refuse(req, why)
+                }
+                None => self.set(req, now, &params),
+            },
+            Request::SwitchTask {
+                task,
+                plugin,
+                params,
+            } => self.switch_task(req, now, &task, plugin, params),
+            Request::SetTask { task, params } => self.set_task(req, now, &task, &params),
         }
     }
 
-    fn switch(&mut self, req: ActiveRequest, now: u64, plugin: String, params: serde_json::Value) {
+    pub(super) fn switch(
+        &mut self,
+        req: ActiveRequest,
+        now: u64,
+        plugin: String,
+        params: serde_json::Value,
+    ) {
         let params = if params.is_null() {
             serde_json::json!({})
         } else {
@@ -261,6 +302,7 @@ impl ControlThread {
             Err(e) => return self.refuse(req, e.to_string()),
         };
         let id = self.id();
+        let inst = Graph::single(inst);
         let meta = ActiveMeta::of(&inst, file, cc.params);
         if let Err(busy) = self.setup.handoff.offer(RtChange::Switch { id, inst }) {
             return self.refuse(req, busy);
@@ -269,7 +311,7 @@ impl ControlThread {
         self.pend(id, Origin::Client(req, now), Some(meta), None);
     }
 
-    fn set(&mut self, req: ActiveRequest, now: u64, changes: &serde_json::Value) {
+    pub(super) fn set(&mut self, req: ActiveRequest, now: u64, changes: &serde_json::Value) {
         let merged = match self.setup.plan.merged_set(changes) {
             Ok(m) => m,
             Err(e) => return self.refuse(req, e),
@@ -285,6 +327,7 @@ impl ControlThread {
             Err(e) => return self.refuse(req, e.to_string()),
         };
         let id = self.id();
+        let params = GraphChange::Params { task: 0, params };
         if let Err(busy) = self.setup.handoff.offer(RtChange::Params { id, params }) {
             return self.refuse(req, busy);
         }
@@ -303,6 +346,7 @@ impl ControlThread {
             origin,
             switch_to,
             set,
+            task: None,
         };
         self.pending.insert(id, p);
     }

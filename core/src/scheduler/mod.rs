@@ -32,26 +32,33 @@ pub mod cache;
 mod control_thread;
 pub mod cycle;
 pub mod fault;
+pub mod graph;
 pub mod handoff;
 mod liveness;
 mod outcomes;
 mod pace;
 mod plan;
 mod rt_loop;
+mod tasks;
 
 #[cfg(test)]
 mod cycle_tests;
+#[cfg(test)]
+mod graph_tests;
 
 pub use cache::{PluginCache, load_controller};
 pub use cycle::{CycleLogic, CycleOutcome};
 pub use fault::{FaultPolicy, FaultReason};
-pub use handoff::{FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtDone, RtRefusal, Step};
+pub use graph::{Graph, GraphChange, Task};
+pub use handoff::{
+    FaultOutcome, Handoff, LiveStatus, Retired, RtChange, RtController, RtDone, RtRefusal, Step,
+};
 
 use crate::config::Experiment;
 use crate::loader::PluginError;
 use crate::stats::SchedulerSummary;
 use crate::transport::TransportError;
-use cache::create;
+use cache::{create, create_graph};
 use control_thread::{ControlParts, ControlReport, ControlThread};
 use plan::{ActiveMeta, Plan};
 use std::path::PathBuf;
@@ -64,6 +71,9 @@ pub enum SchedulerError {
     /// Finding, loading or creating the controller failed.
     #[error(transparent)]
     Plugin(#[from] PluginError),
+    /// The controller graph does not fit its plug-ins' ports (names tasks and signals).
+    #[error("graph: {0}")]
+    Graph(crate::config::GraphError),
     /// Transport problem (names the service).
     #[error(transparent)]
     Transport(#[from] TransportError),
@@ -159,6 +169,7 @@ pub fn run_scheduler_resumed(
         handoff: Arc::clone(&handoff),
         live: Arc::clone(&live),
         plan: Plan::new(loaded.active, loaded.fallback_meta),
+        tasks: loaded.tasks,
     };
     let control = spawn_control(control, exp)?;
     crate::clock::mark("control thread ready");
@@ -187,14 +198,15 @@ pub fn run_scheduler_resumed(
 /// The controllers of a run, created at start-up, and the cache that loaded them.
 struct Loaded {
     cache: PluginCache,
-    ctrl: crate::loader::ControllerInstance,
+    ctrl: RtController,
     file: PathBuf,
     active: ActiveMeta,
-    fallback: Option<crate::loader::ControllerInstance>,
+    fallback: Option<RtController>,
     fallback_meta: Option<ActiveMeta>,
+    tasks: Option<tasks::TaskBook>,
 }
 
-/// Loads and creates the configured controller (started) and the fallback, if any, for the
+/// Loads and creates the configured graph (started) and the fallback, if any, for the
 /// joints of `instance`'s driver.
 fn load(
     exp: &Experiment,
@@ -202,23 +214,28 @@ fn load(
     plugin_dirs: &[PathBuf],
 ) -> Result<Loaded, SchedulerError> {
     let mut cache = PluginCache::new(plugin_dirs);
+    let graph = exp.tasks();
     // Every controller is created for the driver's joints (its samples' `joint_count`); a
     // missing plug-in or bad parameters are still reported before waiting for the driver.
-    // (`_loaded` keeps the image the cache hands to `create` below.)
-    let (_loaded, _) = cache.load(&exp.controller.plugin)?;
-    _loaded.parse_params(&exp.controller.params.to_string())?;
+    for t in &graph.tasks {
+        let (image, _) = cache.load(&t.plugin)?;
+        image.parse_params(&t.params.to_string())?;
+    }
     cache.set_joint_count(cache::driver_joint_count(exp, instance)?);
-    let (mut ctrl, file) = create(&mut cache, &exp.controller, exp)?;
-    ctrl.start(&[], None)?;
+    let (mut ctrl, files) = create_graph(&mut cache, &graph, exp)?;
+    start_graph(&mut ctrl, &graph)?;
+    let file = files[graph.task_index(&graph.torque).unwrap_or(0)].clone();
     let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
     let (fallback, fallback_meta) = match &exp.fallback {
         Some(f) => {
             let (inst, file) = create(&mut cache, f, exp)?;
-            let meta = ActiveMeta::of(&inst, file, f.params.clone());
-            (Some(inst), Some(meta))
+            let g = Graph::single(inst);
+            let meta = ActiveMeta::of(&g, file, f.params.clone());
+            (Some(g), Some(meta))
         }
         None => (None, None),
     };
+    let tasks = tasks::TaskBook::of(&graph, &ctrl);
     Ok(Loaded {
         cache,
         ctrl,
@@ -226,6 +243,7 @@ fn load(
         active,
         fallback,
         fallback_meta,
+        tasks,
     })
 }
 
@@ -236,6 +254,28 @@ fn load_panicked(exp: &Experiment) -> SchedulerError {
         op: "load",
         message: "the thread loading the controller panicked".into(),
     })
+}
+
+/// The first start of every task of the configured graph, from rest (errors name the task).
+fn start_graph(
+    ctrl: &mut RtController,
+    graph: &crate::config::GraphConfig,
+) -> Result<(), PluginError> {
+    for (t, cfg) in ctrl.tasks_mut().iter_mut().zip(&graph.tasks) {
+        t.ctrl.start(&[], None).map_err(|e| match e {
+            PluginError::Call {
+                plugin,
+                op,
+                message,
+            } => PluginError::Call {
+                plugin: format!("{plugin} (task `{}`)", cfg.name),
+                op,
+                message,
+            },
+            other => other,
+        })?;
+    }
+    Ok(())
 }
 
 /// Starts the control thread and waits until it prepared the schedule.

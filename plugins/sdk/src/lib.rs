@@ -6,6 +6,7 @@
 //!   the safe [`abi::Controller`] trait, the `extern "C"` shims and [`export_controller!`]).
 //! - [`blocks`]: the discrete-time building blocks controllers share (filters, differentiator,
 //!   model impedance, disturbance observer, impedance law).
+//! - [`signals`]: named signals between chained controllers (declared ports, the step's view).
 //! - [`table1`]: the plant constants of Table I of the paper, written once.
 //! - [`per_joint`]: a parameter given once for all joints or once per joint.
 //!
@@ -19,4 +20,5 @@ pub mod abi;
 pub mod blocks;
 pub mod per_joint;
 pub mod sample;
+pub mod signals;
 pub mod table1;
