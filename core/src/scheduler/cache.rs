@@ -131,7 +131,10 @@ pub fn create_task(
 ) -> Result<(ControllerInstance, PathBuf), PluginError> {
     let joints = cache.joint_count();
     let (plugin, path) = cache.load(&task.plugin)?;
-    let mut ctrl = plugin.create(&task_info(exp, joints, task.every), &task.params.to_string())?;
+    let mut ctrl = plugin.create(
+        &task_info(exp, joints, task.every),
+        &task.params.to_string(),
+    )?;
     ctrl.set_every(task.every.into());
     Ok((ctrl, path))
 }
