@@ -87,9 +87,16 @@ impl Control {
     pub fn handle(&mut self, job: Job, server: &WebSocketServerHandle) {
         match job {
             Job::Get(names, responder) => {
-                if self.params.is_none() {
+                // A client may ask before the bench's scheduler answers (`run --live` starts
+                // the live view first): wait for it a while rather than answer "no
+                // parameters".
+                let until = Instant::now() + ANSWER_TIMEOUT;
+                while self.params.is_none() && Instant::now() < until {
                     self.last_try = None;
                     self.refresh(server);
+                    if self.params.is_none() {
+                        std::thread::sleep(Duration::from_millis(50));
+                    }
                 }
                 responder.respond(self.current(&names));
             }
