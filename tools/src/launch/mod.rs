@@ -139,17 +139,9 @@ pub fn launch(
     wake.share_with(&mut sched_cmd);
     wake.share_with(&mut driver_cmd);
     // The recorder starts first and says "ready" once subscribed, so it sees cycle 0.
-    let mut recorder = match &opts.record {
-        Some(file) => Some(start_recorder(
-            exp,
-            &cfg,
-            instance,
-            file,
-            opts.forward_stderr,
-            stop,
-        )?),
-        None => None,
-    };
+    let mut recorder = (opts.record.as_ref())
+        .map(|file| start_recorder(exp, &cfg, instance, file, opts.forward_stderr, stop))
+        .transpose()?;
     let _live = live::start(exp, &cfg, instance, opts, stop)?; // reaped on return
     let monitor = monitor::Monitor::start(instance);
     let procs = [
