@@ -103,6 +103,17 @@ fn y_range(y0: f64, y1: f64) -> (f64, f64) {
     (y0 - pad, y1 + pad)
 }
 
+/// The power of ten `k` a panel spanning [y0, y1] is drawn in, and 10^k: 0 and 1 unless the
+/// span is below 1e-3 (then the largest magnitude's decade).
+fn panel_unit(y0: f64, y1: f64) -> (i32, f64) {
+    let scale = y0.abs().max(y1.abs());
+    if y1 - y0 >= 1e-3 || scale == 0.0 || !scale.is_finite() {
+        return (0, 1.0);
+    }
+    let k = scale.log10().floor() as i32;
+    (k, 10f64.powi(k))
+}
+
 /// Draws the legend of `series` in the panel's right margin (outside the plot, so it never
 /// covers data): a swatch per series, dashed for a dashed series, and its name.
 fn legend<DB: DrawingBackend>(
@@ -156,18 +167,25 @@ where
     let areas = root.split_evenly((panels.len(), 1));
     for (area, p) in areas.iter().zip(panels) {
         let ((x0, x1), (y0, y1)) = bounds(p);
+        // A rounding-level panel (the proposed controller's ω_L error is ~1e-18 rad/s) is
+        // drawn in units of 10^k: plotters' ticks need a span well above f64's epsilon.
+        let (k, unit) = panel_unit(y0, y1);
+        let y_label = match k {
+            0 => p.y_label.clone(),
+            _ => format!("{} ×1e{k}", p.y_label),
+        };
         let mut chart = ChartBuilder::on(area)
             .caption(&p.title, ("sans-serif", 18))
             .margin(12)
             .margin_right(LEGEND_W)
             .x_label_area_size(42)
             .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)
+            .build_cartesian_2d(x0..x1, y0 / unit..y1 / unit)
             .map_err(e)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
-            .y_desc(&p.y_label)
+            .y_desc(&y_label)
             .label_style(("sans-serif", 14))
             .axis_desc_style(("sans-serif", 16))
             .light_line_style(RGBColor(235, 235, 235))
@@ -178,7 +196,7 @@ where
             let pts = s
                 .points
                 .iter()
-                .copied()
+                .map(|&(x, y)| (x, y / unit))
                 .filter(|(x, y)| x.is_finite() && y.is_finite());
             if s.dashed {
                 chart
@@ -288,6 +306,10 @@ mod tests {
 
     #[test]
     fn a_constant_panel_gets_a_readable_range() {
+        assert_eq!(panel_unit(-1.0, 3.0), (0, 1.0));
+        let (k, unit) = panel_unit(-1.1e-19, 1.9e-18);
+        assert_eq!(k, -18);
+        assert!((unit - 1e-18).abs() < 1e-30);
         assert_eq!(y_range(0.0, 0.0), (-1.0, 1.0));
         let (a, b) = y_range(2.0, 2.0);
         assert!((a - 1.8).abs() < 1e-12 && (b - 2.2).abs() < 1e-12);
