@@ -90,6 +90,7 @@ class Client:
                      "answers": {}, "subprotocol": ws.subprotocol}
         self.chans, self.subs, self.services, self.sent = {}, {}, {}, set()
         self.set_event = None  # truth messages seen when the set's event arrived
+        self.get_retry_at = 0.0  # when an unanswered getParameters may be sent again
 
     async def send(self, msg):
         await self.ws.send(json.dumps(msg))
@@ -134,6 +135,13 @@ class Client:
             for s in msg["services"]:
                 self.services[s["name"]] = s["id"]
         elif op == "parameterValues":
+            if msg.get("id") == "get" and not msg["parameters"]:
+                # Asked before the bench's scheduler answered (the live view starts first):
+                # ask again, as Foxglove's Parameters panel does.
+                self.sent.discard("get")
+                self.get_retry_at = time.monotonic() + 0.25
+                seen["get_retries"] = seen.get("get_retries", 0) + 1
+                return
             seen["answers"][msg.get("id")] = {p["name"]: p.get("value") for p in msg["parameters"]}
         elif op == "serviceCallFailure":
             seen["answers"]["switch"] = {"failure": msg["message"]}
@@ -146,7 +154,8 @@ class Client:
         """The next request once its turn has come; true when everything was seen."""
         seen, sent, answers = self.seen, self.sent, self.seen["answers"]
         n = len(seen["truth"])
-        if "get" not in sent and "parameters" in seen.get("capabilities", []):
+        if ("get" not in sent and "parameters" in seen.get("capabilities", [])
+                and time.monotonic() >= self.get_retry_at):
             sent.add("get")
             await self.send({"op": "getParameters", "parameterNames": [], "id": "get"})
         if "set" not in sent and n >= BEFORE and "get" in answers:

@@ -98,6 +98,13 @@ impl Control {
                         std::thread::sleep(Duration::from_millis(50));
                     }
                 }
+                if self.params.is_none() {
+                    tracing::warn!(
+                        "getParameters: no status from bench `{}` within {ANSWER_TIMEOUT:?}; \
+                         answered with no parameters",
+                        self.instance
+                    );
+                }
                 responder.respond(self.current(&names));
             }
             Job::Set(changes, client, responder) => {
