@@ -10,8 +10,9 @@ use iceoryx2::prelude::*;
 use std::fmt::Debug;
 use std::time::Duration;
 
-/// How long one status request may take before it counts as failed.
-pub const STATUS_TIMEOUT: Duration = Duration::from_millis(500);
+/// How long one status request may take before it counts as failed (generous: the control
+/// thread runs at nice 10 in real time and a loaded 2-core machine delays its answers).
+pub const STATUS_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// The monitor's connection to one bench.
 pub struct Source {
