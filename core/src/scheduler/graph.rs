@@ -88,7 +88,11 @@ pub struct Graph<C> {
 impl<C: Step> Graph<C> {
     /// A graph of `tasks` (config order) run in `order`, its torque from `torque`.
     pub fn new(tasks: Vec<Task<C>>, order: &[usize], torque: TorqueSource) -> Self {
-        assert!(!tasks.is_empty() && order.len() == tasks.len() && tasks.len() <= 16);
+        assert!(
+            !tasks.is_empty()
+                && order.len() == tasks.len()
+                && tasks.len() <= crate::config::graph::MAX_TASKS
+        );
         let mut o = [0u8; crate::config::graph::MAX_TASKS];
         for (d, &s) in o.iter_mut().zip(order) {
             *d = s as u8;
