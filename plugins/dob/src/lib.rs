@@ -7,10 +7,13 @@
 //! to the command's `d_hat` diagnostic slot.
 //!
 //! Parameters: `(observer: "two_inertia" | "rigid", q_cutoff_hz: 30.0, nominal: (..))`;
-//! `observer` defaults to two-inertia, `nominal` to Table I.
+//! `observer` defaults to two-inertia, `nominal` to Table I. `q_cutoff_hz` is one number for
+//! every joint or a list of one per joint (a list of the wrong length is refused at creation,
+//! naming it); `observer` and `nominal` apply to every joint.
 
 use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate, require_positive};
 use backdrive_sdk::blocks::{DisturbanceObserver, NominalPlant, ObserverModel};
+use backdrive_sdk::per_joint::PerJoint;
 use backdrive_sdk::sample::{ActuatorCommand, DIAG_D_HAT, MAX_JOINTS, SensorSample};
 use backdrive_sdk::signals::{Port, SignalIo};
 
@@ -21,8 +24,8 @@ pub struct Params {
     /// Observer model.
     #[serde(default = "two_inertia")]
     pub observer: ObserverModel,
-    /// Cutoff of Q [Hz].
-    pub q_cutoff_hz: f64,
+    /// Cutoff of Q [Hz], per joint.
+    pub q_cutoff_hz: PerJoint,
     /// Nominal plant.
     #[serde(default)]
     pub nominal: NominalPlant,
@@ -34,7 +37,7 @@ fn two_inertia() -> ObserverModel {
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_positive("q_cutoff_hz", self.q_cutoff_hz)?;
+        self.q_cutoff_hz.each("q_cutoff_hz", require_positive)?;
         self.nominal.validate("nominal")
     }
 }
@@ -53,11 +56,14 @@ impl Controller for Dob {
     const OUTPUTS: &'static [Port] = &[Port::per_joint("d_hat", "N*m")];
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
-        let d = DisturbanceObserver::new(p.observer, p.nominal, p.q_cutoff_hz, info.period_s);
+        p.q_cutoff_hz.check_len("q_cutoff_hz", info.joint_count)?;
+        let t = info.period_s;
         Ok(Self {
             p,
-            period: info.period_s,
-            dob: [d; MAX_JOINTS],
+            period: t,
+            dob: std::array::from_fn(|j| {
+                DisturbanceObserver::new(p.observer, p.nominal, p.q_cutoff_hz.get(j), t)
+            }),
         })
     }
 
@@ -109,8 +115,8 @@ impl Controller for Dob {
     fn swap_params(&mut self, params: &mut Params) {
         std::mem::swap(&mut self.p, params);
         let (p, t) = (self.p, self.period);
-        for d in &mut self.dob {
-            d.retune(p.observer, p.nominal, p.q_cutoff_hz, t);
+        for (j, d) in self.dob.iter_mut().enumerate() {
+            d.retune(p.observer, p.nominal, p.q_cutoff_hz.get(j), t);
         }
     }
 }

@@ -8,12 +8,14 @@
 //! `omega_l_ref` feeds a motor velocity loop.
 //!
 //! Parameters: `(k_p: 3.0, j_model: 0.870e-3, d_model: 1.71e-3)`; the model defaults to
-//! Table I's load.
+//! Table I's load. Each is one number for every joint or a list of one per joint (a list of
+//! the wrong length is refused at creation, naming it).
 
 use backdrive_sdk::abi::{
     Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
 };
 use backdrive_sdk::blocks::ImpedanceLaw;
+use backdrive_sdk::per_joint::{PerJoint, table1_d_l_all, table1_j_l_all};
 use backdrive_sdk::sample::{ActuatorCommand, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample};
 use backdrive_sdk::signals::{Port, SignalIo};
 
@@ -22,20 +24,34 @@ use backdrive_sdk::signals::{Port, SignalIo};
 #[serde(deny_unknown_fields)]
 pub struct Params {
     /// Velocity P gain K_p [Nms/rad].
-    pub k_p: f64,
+    pub k_p: PerJoint,
     /// Model impedance inertia [kg m²].
-    #[serde(default = "backdrive_sdk::blocks::table1_j_l")]
-    pub j_model: f64,
+    #[serde(default = "table1_j_l_all")]
+    pub j_model: PerJoint,
     /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "backdrive_sdk::blocks::table1_d_l")]
-    pub d_model: f64,
+    #[serde(default = "table1_d_l_all")]
+    pub d_model: PerJoint,
 }
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_non_negative("k_p", self.k_p)?;
-        require_positive("j_model", self.j_model)?;
-        require_non_negative("d_model", self.d_model)
+        self.k_p.each("k_p", require_non_negative)?;
+        self.j_model.each("j_model", require_positive)?;
+        self.d_model.each("d_model", require_non_negative)
+    }
+}
+
+impl Params {
+    /// Lists must give one value per joint of a bench of `joints`.
+    fn check_joints(&self, joints: u32) -> Result<(), String> {
+        self.k_p.check_len("k_p", joints)?;
+        self.j_model.check_len("j_model", joints)?;
+        self.d_model.check_len("d_model", joints)
+    }
+
+    /// Joint j's law at period `t`.
+    fn law(&self, j: usize, t: f64) -> ImpedanceLaw {
+        ImpedanceLaw::new(self.k_p.get(j), self.j_model.get(j), self.d_model.get(j), t)
     }
 }
 
@@ -53,11 +69,11 @@ impl Controller for Law {
     const OUTPUTS: &'static [Port] = &[Port::per_joint("omega_l_ref", "rad/s")];
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
-        let law = ImpedanceLaw::new(p.k_p, p.j_model, p.d_model, info.period_s);
+        p.check_joints(info.joint_count)?;
         Ok(Self {
             p,
             period: info.period_s,
-            law: [law; MAX_JOINTS],
+            law: std::array::from_fn(|j| p.law(j, info.period_s)),
         })
     }
 
@@ -108,8 +124,8 @@ impl Controller for Law {
     fn swap_params(&mut self, params: &mut Params) {
         std::mem::swap(&mut self.p, params);
         let (p, t) = (self.p, self.period);
-        for l in &mut self.law {
-            l.retune(p.k_p, p.j_model, p.d_model, t);
+        for (j, l) in self.law.iter_mut().enumerate() {
+            l.retune(p.k_p.get(j), p.j_model.get(j), p.d_model.get(j), t);
         }
     }
 }

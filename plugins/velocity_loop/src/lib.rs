@@ -4,10 +4,12 @@
 //! Input `omega_ref` [rad/s] (e.g. the ω_L* of a slower `impedance_law`, held between its
 //! runs); output: the command torque, and ω* in the command's `omega_l_ref` diagnostic slot.
 //!
-//! Parameters: `(k_p: 3.0)`.
+//! Parameters: `(k_p: 3.0)`: one number for every joint or a list of one per joint (a list
+//! of the wrong length is refused at creation, naming it).
 
 use backdrive_sdk::abi::{Controller, CreateInfo, StepContext, Validate, require_non_negative};
 use backdrive_sdk::blocks::BackwardDiff;
+use backdrive_sdk::per_joint::PerJoint;
 use backdrive_sdk::sample::{ActuatorCommand, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample};
 use backdrive_sdk::signals::{Port, SignalIo};
 
@@ -15,13 +17,13 @@ use backdrive_sdk::signals::{Port, SignalIo};
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Params {
-    /// Velocity P gain K_p [Nms/rad].
-    pub k_p: f64,
+    /// Velocity P gain K_p [Nms/rad], per joint.
+    pub k_p: PerJoint,
 }
 
 impl Validate for Params {
     fn validate(&self) -> Result<(), String> {
-        require_non_negative("k_p", self.k_p)
+        self.k_p.each("k_p", require_non_negative)
     }
 }
 
@@ -37,6 +39,7 @@ impl Controller for VelocityLoop {
     const INPUTS: &'static [Port] = &[Port::per_joint("omega_ref", "rad/s")];
 
     fn new(p: Params, info: &CreateInfo) -> Result<Self, String> {
+        p.k_p.check_len("k_p", info.joint_count)?;
         Ok(Self {
             p,
             vel: [BackwardDiff::new(info.period_s); MAX_JOINTS],
@@ -78,7 +81,7 @@ impl Controller for VelocityLoop {
         let joints = (input.joint_count as usize).min(MAX_JOINTS);
         for (j, &w) in w_ref.iter().enumerate().take(joints) {
             let w_m = self.vel[j].step(input.joints[j].motor_angle, ctx);
-            out.torque_ref[j] = self.p.k_p * (w - w_m);
+            out.torque_ref[j] = self.p.k_p.get(j) * (w - w_m);
             out.diag[j][DIAG_OMEGA_L_REF] = w;
         }
         Ok(())
