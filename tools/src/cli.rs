@@ -25,7 +25,8 @@ pub struct Cli {
 pub enum Cmd {
     /// Run one experiment: start the plant simulator and the scheduler, print a summary.
     Run(RunArgs),
-    /// Show a running bench: active controller, loop rate, cycles, lateness, faults.
+    /// Show a running bench: active controller (and every task of a controller graph: plug-in,
+    /// parameters, rate, signals), loop rate, cycles, lateness, faults.
     Status {
         /// Instance of the running bench (printed by `backdrive run`).
         #[arg(long, env = "BACKDRIVE_INSTANCE")]
@@ -37,7 +38,8 @@ pub enum Cmd {
     /// Watch a running bench in the terminal: controller and parameters, loop rate,
     /// lateness, misses, faults, Δθ against ±ε, ω_L and the events (q, Esc or Ctrl-C quits).
     Monitor(crate::cmd::monitor::MonitorArgs),
-    /// List loaded and available controller plug-ins of a running bench.
+    /// List loaded (every task of a controller graph, named) and available controller plug-ins
+    /// of a running bench.
     List {
         /// Instance of the running bench.
         #[arg(long, env = "BACKDRIVE_INSTANCE")]

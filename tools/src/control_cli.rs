@@ -2,7 +2,9 @@
 //! arguments, and printing the scheduler's typed answers.
 
 use crate::exit;
-use backdrive_core::control::{Answer, ChangeDone, ControlClient, Listing, Request, Status};
+use backdrive_core::control::{
+    Answer, ChangeDone, ControlClient, Listing, Request, Status, TaskStatus,
+};
 use std::path::PathBuf;
 
 /// A switch request from a plug-in name and/or a config file, and RON parameters.
@@ -80,6 +82,12 @@ fn print_status(s: &Status) {
         a.since_cycle,
         state.as_str().unwrap_or("")
     );
+    // A one-task graph is the active controller above; a graph of several lists its tasks.
+    if s.tasks.len() > 1 {
+        for t in &s.tasks {
+            println!("task          {}", task_line(t));
+        }
+    }
     if let Some(f) = &s.fallback {
         println!("fallback      {} {}", f.plugin, f.params);
     }
@@ -102,11 +110,42 @@ fn print_status(s: &Status) {
     println!("faults        {} {}", s.faults, first);
 }
 
+/// One task of a graph: name, plug-in, parameters, rate and its signals (`port=signal`).
+fn task_line(t: &TaskStatus) -> String {
+    let signals = |m: &std::collections::BTreeMap<String, String>| {
+        let v: Vec<String> = m.iter().map(|(p, s)| format!("{p}={s}")).collect();
+        if v.is_empty() {
+            "-".to_string()
+        } else {
+            v.join(" ")
+        }
+    };
+    let state = serde_json::to_value(t.state).unwrap_or_default();
+    format!(
+        "{} ({}{}): {} {}, every {} phase {}, in {}, out {}",
+        t.name,
+        state.as_str().unwrap_or(""),
+        if t.torque { ", torque" } else { "" },
+        t.plugin,
+        t.params,
+        t.every,
+        t.phase,
+        signals(&t.inputs),
+        signals(&t.outputs)
+    )
+}
+
 fn print_listing(l: &Listing) {
+    // Tasks are named only when a graph has several.
+    let graph = l.loaded.iter().filter(|p| p.task.is_some()).count() > 1;
     for p in &l.loaded {
         let state = serde_json::to_value(p.state).unwrap_or_default();
+        let task = match (&p.task, graph) {
+            (Some(t), true) => format!("  task `{t}`"),
+            _ => String::new(),
+        };
         println!(
-            "loaded     {:<18} {}  {}",
+            "loaded     {:<18} {}  {}{task}",
             p.plugin,
             state.as_str().unwrap_or(""),
             p.file.display()

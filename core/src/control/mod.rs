@@ -32,6 +32,7 @@ pub use protocol::{
     ActiveStatus, Answer, AvailablePlugin, ChangeDone, ChangeOp, ControllerState, FIXTURE_PREFIX,
     FallbackStatus, Listing, LoadedPlugin, Refusal, Request, Status,
 };
+pub use protocol::TaskStatus;
 pub use wire::{
     ActiveRequest, CONTROL_MSG_BYTES, ControlClient, ControlError, ControlMsg, ControlServer,
     control_service, respond,

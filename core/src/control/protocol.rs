@@ -147,6 +147,35 @@ pub struct FallbackStatus {
     pub state: ControllerState,
 }
 
+/// One task of the controller graph in [`Status`] (a plain `controller:` is the one task
+/// `controller`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskStatus {
+    /// Task name (what `switch`/`set --task` address).
+    pub name: String,
+    /// Controller name of its plug-in.
+    pub plugin: String,
+    /// Its plug-in file.
+    pub file: PathBuf,
+    /// Its current parameters.
+    pub params: serde_json::Value,
+    /// Runs on the base cycles `k` with `k mod every == phase`.
+    pub every: u32,
+    /// See `every`.
+    pub phase: u32,
+    /// Input port → signal name.
+    #[serde(default)]
+    pub inputs: std::collections::BTreeMap<String, String>,
+    /// Output port → signal name.
+    #[serde(default)]
+    pub outputs: std::collections::BTreeMap<String, String>,
+    /// Whether its command carries the graph's torque.
+    #[serde(default)]
+    pub torque: bool,
+    /// Active, or faulted (zero torque: the fault retired the whole graph).
+    pub state: ControllerState,
+}
+
 /// Answer to [`Request::Status`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Status {
@@ -183,6 +212,10 @@ pub struct Status {
     pub active: ActiveStatus,
     /// The configured fallback, if any is left.
     pub fallback: Option<FallbackStatus>,
+    /// Every task of the running controller graph, in config order (one for a plain
+    /// `controller:`; absent from a scheduler that predates graphs).
+    #[serde(default)]
+    pub tasks: Vec<TaskStatus>,
     /// The driver's sections of the bench's resolved config (`plant`, `disturbance`…), unread
     /// by core: what a tool shows about the plant (`monitor` draws ±`plant.backlash_eps`).
     #[serde(default)]
@@ -198,6 +231,9 @@ pub struct LoadedPlugin {
     pub file: PathBuf,
     /// Active, faulted or fallback.
     pub state: ControllerState,
+    /// The graph task it runs (none for the fallback).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
 }
 
 /// A plug-in file found in a search directory, in [`Listing`].
@@ -308,143 +344,5 @@ impl Answer {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use serde_json::json;
-
-    fn round_trip(a: Answer) -> serde_json::Value {
-        let text = a.to_json();
-        assert_eq!(Answer::from_json(&text).unwrap(), a, "{text}");
-        serde_json::from_str(&text).unwrap()
-    }
-
-    #[test]
-    fn requests_round_trip_in_the_wire_form_of_the_untyped_protocol() {
-        let cases = [
-            (Request::Status, json!({"op": "status"})),
-            (Request::List, json!({"op": "list"})),
-            (
-                Request::Switch {
-                    plugin: "pd".into(),
-                    params: json!({"k_p": 1.5}),
-                },
-                json!({"op": "switch", "plugin": "pd", "params": {"k_p": 1.5}}),
-            ),
-            (
-                Request::Set {
-                    params: json!({"k_d": 0.25}),
-                },
-                json!({"op": "set", "params": {"k_d": 0.25}}),
-            ),
-        ];
-        for (req, wire) in cases {
-            assert_eq!(serde_json::to_value(&req).unwrap(), wire);
-            assert_eq!(serde_json::from_value::<Request>(wire).unwrap(), req);
-        }
-        // A switch without params means empty params.
-        let r: Request = serde_json::from_str(r#"{"op":"switch","plugin":"x"}"#).unwrap();
-        assert_eq!(
-            r,
-            Request::Switch {
-                plugin: "x".into(),
-                params: json!({})
-            }
-        );
-    }
-
-    #[test]
-    fn change_answers_round_trip_and_keep_the_old_keys() {
-        let v = round_trip(Answer::Done(ChangeDone {
-            op: ChangeOp::Set,
-            plugin: "pd".into(),
-            params: json!({"k_p": 2.0}),
-            active_cycle: 17,
-            requested_cycle: Some(15),
-        }));
-        assert_eq!(v["ok"], true);
-        assert_eq!(v["op"], "set");
-        assert_eq!(v["active_cycle"], 17);
-        assert_eq!(v["requested_cycle"], 15);
-        assert_eq!(v["params"]["k_p"], 2.0);
-        let v = round_trip(Answer::Refused(Refusal {
-            error: "k_p must be positive".into(),
-            cycle: Some(3),
-        }));
-        assert_eq!(v["ok"], false);
-        assert_eq!(v["error"], "k_p must be positive");
-        let v = round_trip(Answer::refused("busy"));
-        assert!(v.get("cycle").is_none(), "{v}");
-    }
-
-    #[test]
-    fn status_and_listing_round_trip() {
-        let v = round_trip(Answer::Status(Box::new(Status {
-            instance: "demo".into(),
-            rate_hz: 1000.0,
-            mode: "Lockstep".into(),
-            joints: 3,
-            cycle: 9,
-            cycles: 10,
-            missed_deadlines: 1,
-            faults: 2,
-            first_fault: Some((4, "panic in controller 'x': boom".into())),
-            max_compute_us: 1.5,
-            max_change_compute_us: 7.25,
-            swaps: 3,
-            param_changes: 4,
-            refused: 5,
-            active: ActiveStatus {
-                plugin: "none (zero torque after fault)".into(),
-                file: PathBuf::new(),
-                params: json!({}),
-                since_cycle: 4,
-                state: ControllerState::Faulted,
-            },
-            fallback: Some(FallbackStatus {
-                plugin: "pd".into(),
-                params: json!({"k_p": 1.0}),
-                state: ControllerState::Configured,
-            }),
-            driver: [("plant".into(), json!({"backlash_eps": 0.006}))].into(),
-        })));
-        assert_eq!(v["driver"]["plant"]["backlash_eps"], 0.006);
-        assert_eq!(v["active"]["state"], "faulted (zero torque)");
-        assert_eq!(v["fallback"]["state"], "configured");
-        assert_eq!(v["first_fault"][0], 4);
-        let v = round_trip(Answer::List(Listing {
-            loaded: vec![LoadedPlugin {
-                plugin: "pd".into(),
-                file: "/p/libpd.so".into(),
-                state: ControllerState::Fallback,
-            }],
-            available: vec![
-                AvailablePlugin {
-                    name: "pd".into(),
-                    file: "/p/libpd.so".into(),
-                    controller: Some("pd".into()),
-                    version: Some("0.1.0".into()),
-                    abi: "ok".into(),
-                    fixture: false,
-                },
-                AvailablePlugin {
-                    name: "bad".into(),
-                    file: "/p/libbad.so".into(),
-                    controller: None,
-                    version: None,
-                    abi: "ABI version 999".into(),
-                    fixture: false,
-                },
-            ],
-            dirs: vec!["/p".into()],
-        }));
-        assert_eq!(v["loaded"][0]["state"], "configured (fallback)");
-        assert!(v["available"][1].get("controller").is_none());
-    }
-
-    #[test]
-    fn an_answer_of_the_wrong_shape_is_an_error() {
-        assert!(Answer::from_json(r#"{"ok": true, "answer": "done"}"#).is_err());
-        assert!(Answer::from_json(r#"{"ok": true, "answer": "nonsense"}"#).is_err());
-        assert!(Answer::from_json("not json").is_err());
-    }
-}
+#[path = "protocol_tests.rs"]
+mod tests;

@@ -204,6 +204,7 @@ impl ControlThread {
             refused: self.report.refused,
             active: self.setup.plan.active_status(),
             fallback: self.setup.plan.fallback_status(),
+            tasks: self.task_statuses(),
             driver: self.setup.exp.driver.clone(),
         }))
     }
@@ -211,7 +212,7 @@ impl ControlThread {
     fn list(&self) -> Answer {
         let dirs = self.setup.cache.dirs();
         Answer::List(Listing {
-            loaded: self.setup.plan.loaded(),
+            loaded: self.loaded(),
             available: dirs.iter().flat_map(|d| available_in(d)).collect(),
             dirs: dirs.to_vec(),
         })

@@ -165,12 +165,14 @@ impl Plan {
             plugin: self.active.name.clone(),
             file: self.active.file.clone(),
             state: ControllerState::Active,
+            task: None,
         }];
         if let Some(f) = &self.fallback {
             loaded.push(LoadedPlugin {
                 plugin: f.name.clone(),
                 file: f.file.clone(),
                 state: ControllerState::Fallback,
+                task: None,
             });
         }
         loaded

@@ -14,10 +14,10 @@ use std::sync::Arc;
 
 /// What a graph of several tasks runs, as the control thread knows it.
 pub(super) struct TaskBook {
-    graph: GraphConfig,
+    pub(super) graph: GraphConfig,
     plan: GraphPlan,
     /// Per task: active plug-in, and what will run once every queued change applied.
-    active: Vec<(Arc<Plugin>, TaskConfig)>,
+    pub(super) active: Vec<(Arc<Plugin>, TaskConfig)>,
     queued: Vec<(Arc<Plugin>, TaskConfig)>,
     slots: Vec<TaskSlots>,
 }

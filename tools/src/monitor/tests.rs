@@ -33,6 +33,7 @@ fn status(params: serde_json::Value, missed: u64) -> Status {
             state: ControllerState::Active,
         },
         fallback: None,
+        tasks: Vec::new(),
         driver: [("plant".into(), json!({"backlash_eps": EPS, "k": 1000.0}))].into(),
     }
 }
