@@ -31,6 +31,29 @@ fn columns(csv: &Path) -> HashMap<String, Vec<String>> {
     names.into_iter().zip(cols).collect()
 }
 
+/// Axis `i`'s columns of a several-axis trace equal the one-axis trace's, bit for bit.
+fn assert_axis_is(
+    three_cols: &HashMap<String, Vec<String>>,
+    i: usize,
+    single_cols: &HashMap<String, Vec<String>>,
+) {
+    for name in TRACE_COLUMNS.split(',') {
+        let in_three = match (name, i) {
+            ("t", _) | (_, 0) => name.to_string(),
+            _ => format!("{name}_{i}"),
+        };
+        let (a, b) = (&three_cols[&in_three], &single_cols[name]);
+        assert_eq!(a.len(), b.len(), "axis {i} `{name}`: rows");
+        if let Some(k) = (0..a.len()).find(|&k| a[k] != b[k]) {
+            panic!(
+                "axis {i} `{in_three}` differs from the one-axis run's `{name}` at row {k}: \
+                 {} vs {}",
+                a[k], b[k]
+            );
+        }
+    }
+}
+
 #[test]
 fn every_axis_of_three_matches_its_one_axis_run_bit_for_bit() {
     let dir = tempfile::tempdir().unwrap();
@@ -71,21 +94,7 @@ fn every_axis_of_three_matches_its_one_axis_run_bit_for_bit() {
         let single = run(&cfg, &trace);
         let single_cols = columns(&trace);
         assert_eq!(single_cols.len(), TRACE_COLUMNS.split(',').count());
-        for name in TRACE_COLUMNS.split(',') {
-            let in_three = match (name, i) {
-                ("t", _) | (_, 0) => name.to_string(),
-                _ => format!("{name}_{i}"),
-            };
-            let (a, b) = (&three_cols[&in_three], &single_cols[name]);
-            assert_eq!(a.len(), b.len(), "axis {i} `{name}`: rows");
-            if let Some(k) = (0..a.len()).find(|&k| a[k] != b[k]) {
-                panic!(
-                    "axis {i} `{in_three}` differs from the one-axis run's `{name}` at row {k}: \
-                     {} vs {}",
-                    a[k], b[k]
-                );
-            }
-        }
+        assert_axis_is(&three_cols, i, &single_cols);
         // The three-axis summary's entry for this axis is the one-axis run's summary.
         let plant = &single["result"]["plant"];
         for key in [

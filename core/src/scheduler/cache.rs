@@ -117,7 +117,7 @@ pub fn driver_joint_count(exp: &Experiment, instance: &str) -> Result<u32, Sched
 }
 
 /// What a graph task is created with: the bench's joints, the base period times its `every`.
-fn task_info(exp: &Experiment, joint_count: u32, every: u32) -> CreateInfo {
+pub(super) fn task_info(exp: &Experiment, joint_count: u32, every: u32) -> CreateInfo {
     let mut info = create_info(exp, joint_count);
     info.period_s = exp.period_s() * every.max(1) as f64;
     info

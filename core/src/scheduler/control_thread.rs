@@ -6,6 +6,7 @@ use super::cache::{PluginCache, create};
 use super::graph::{Graph, GraphChange};
 use super::handoff::{Handoff, LiveStatus, RtChange};
 use super::plan::{ActiveMeta, Plan};
+use super::set_check::check_set;
 use crate::config::{Change, ControllerConfig, Experiment};
 use crate::control::{
     ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Event, Listing, Request,
@@ -152,6 +153,8 @@ impl ControlThread {
                         })
                     })?;
                     let params = plugin.parse_params(&merged.to_string()).map_err(err)?;
+                    let exp = &self.setup.exp;
+                    check_set(&self.setup.cache, exp, &plugin, &merged, 1).map_err(err)?;
                     let params = GraphChange::Params { task: 0, params };
                     planned.params = merged.clone();
                     (RtChange::Params { id, params }, (None, Some(merged)))
@@ -327,6 +330,11 @@ impl ControlThread {
             Ok(p) => p,
             Err(e) => return self.refuse(req, e.to_string()),
         };
+        let every = self.task_statuses()[0].every;
+        let exp = &self.setup.exp;
+        if let Err(e) = check_set(&self.setup.cache, exp, &plugin, &merged, every) {
+            return self.refuse(req, e.to_string());
+        }
         let id = self.id();
         let params = GraphChange::Params { task: 0, params };
         if let Err(busy) = self.setup.handoff.offer(RtChange::Params { id, params }) {

@@ -39,6 +39,7 @@ mod outcomes;
 mod pace;
 mod plan;
 mod rt_loop;
+mod set_check;
 mod task_status;
 mod tasks;
 

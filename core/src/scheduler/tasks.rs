@@ -7,6 +7,7 @@ use super::cache::create_task;
 use super::control_thread::{ControlThread, Origin, PendingChange};
 use super::graph::GraphChange;
 use super::handoff::{RtChange, RtController};
+use super::set_check::check_set;
 use crate::config::{GraphConfig, GraphPlan, TaskConfig, TaskPorts, TaskSlots, merge_params};
 use crate::control::ActiveRequest;
 use crate::loader::Plugin;
@@ -197,6 +198,10 @@ impl ControlThread {
             Ok(p) => p,
             Err(e) => return self.refuse(req, e.to_string()),
         };
+        let exp = &self.setup.exp;
+        if let Err(e) = check_set(&self.setup.cache, exp, plugin, &cfg.params, cfg.every) {
+            return self.refuse(req, e.to_string());
+        }
         let plugin = Arc::clone(plugin);
         let change = GraphChange::Params { task: t, params };
         let u = TaskUpdate {

@@ -122,3 +122,57 @@ impl Controller for Dob {
 }
 
 backdrive_sdk::export_controller!(Dob);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn create(params: &str, joints: u32) -> Result<Dob, String> {
+        let info = CreateInfo {
+            period_s: 1e-4,
+            joint_count: joints,
+            reserved: 0,
+        };
+        Dob::new(Dob::parse_params(params)?, &info)
+    }
+
+    /// d̂ of two joints given the same torque history, after `steps` cycles.
+    fn d_hat_after(c: &mut Dob, steps: u64) -> [f64; 2] {
+        let mut d = [[0.0; MAX_JOINTS]];
+        for k in 0..steps {
+            let s = SensorSample {
+                cycle: k,
+                joint_count: 2,
+                ..Default::default()
+            };
+            let mut out = ActuatorCommand::answering(&s);
+            let torque = [[0.01; MAX_JOINTS]];
+            let io = SignalIo::new(&torque, &mut d);
+            c.process_io(&StepContext::nominal(1e-4), io, &s, &mut out)
+                .unwrap();
+        }
+        [d[0][0], d[0][1]]
+    }
+
+    #[test]
+    fn each_joint_has_its_own_cutoff() {
+        let mut both = create(r#"{"q_cutoff_hz": [30.0, 30.0]}"#, 2).unwrap();
+        let same = d_hat_after(&mut both, 50);
+        assert_eq!(same[0], same[1]);
+        assert!(same[0] != 0.0, "{same:?}");
+        let mut apart = create(r#"{"q_cutoff_hz": [30.0, 5.0]}"#, 2).unwrap();
+        let apart = d_hat_after(&mut apart, 50);
+        assert_eq!(apart[0], same[0], "joint 0 keeps its 30 Hz");
+        assert!(apart[1].abs() < apart[0].abs(), "a slower Q: {apart:?}");
+    }
+
+    #[test]
+    fn a_list_of_the_wrong_length_is_refused_at_creation_by_name() {
+        let e = create(r#"{"q_cutoff_hz": [30.0, 20.0]}"#, 3).err().unwrap();
+        assert!(
+            e.contains("`q_cutoff_hz`") && e.contains("2 values") && e.contains("3 joints"),
+            "{e}"
+        );
+        assert!(create(r#"{"q_cutoff_hz": 30.0}"#, 3).is_ok());
+    }
+}

@@ -131,3 +131,49 @@ impl Controller for Law {
 }
 
 backdrive_sdk::export_controller!(Law);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn create(params: &str, joints: u32) -> Result<Law, String> {
+        let info = CreateInfo {
+            period_s: 1e-4,
+            joint_count: joints,
+            reserved: 0,
+        };
+        Law::new(Law::parse_params(params)?, &info)
+    }
+
+    #[test]
+    fn each_joint_runs_with_its_own_gains() {
+        // Joints 0 and 1 differ only in k_p, so at rest their torques differ by its ratio.
+        let mut c = create(r#"{"k_p": [1.0, 3.0], "j_model": [1e-3, 1e-3]}"#, 2).unwrap();
+        let s = SensorSample {
+            joint_count: 2,
+            ..Default::default()
+        };
+        let mut out = ActuatorCommand::answering(&s);
+        let d_hat = [[0.02; MAX_JOINTS]];
+        let mut w = [[0.0; MAX_JOINTS]];
+        let io = SignalIo::new(&d_hat, &mut w);
+        c.process_io(&StepContext::nominal(1e-4), io, &s, &mut out)
+            .unwrap();
+        assert!(out.torque_ref[0] != 0.0, "{:?}", out.torque_ref);
+        assert_eq!(w[0][0], w[0][1], "same model, same ω_L*");
+        assert_eq!(out.torque_ref[1], 3.0 * out.torque_ref[0]);
+    }
+
+    #[test]
+    fn a_list_of_the_wrong_length_is_refused_at_creation_by_name() {
+        for (params, name) in [
+            (r#"{"k_p": [1.0, 2.0]}"#, "`k_p`"),
+            (r#"{"k_p": 1.0, "j_model": [1e-3, 1e-3, 1e-3, 1e-3]}"#, "`j_model`"),
+            (r#"{"k_p": 1.0, "d_model": [0.0, 0.0]}"#, "`d_model`"),
+        ] {
+            let e = create(params, 3).err().unwrap();
+            assert!(e.contains(name) && e.contains("3 joints"), "{params}: {e}");
+        }
+        assert!(create(r#"{"k_p": [1.0, 2.0, 3.0]}"#, 3).is_ok());
+    }
+}

@@ -93,3 +93,46 @@ impl Controller for VelocityLoop {
 }
 
 backdrive_sdk::export_controller!(VelocityLoop);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn info(joints: u32) -> CreateInfo {
+        CreateInfo {
+            period_s: 1e-4,
+            joint_count: joints,
+            reserved: 0,
+        }
+    }
+
+    fn create(params: &str, joints: u32) -> Result<VelocityLoop, String> {
+        VelocityLoop::new(VelocityLoop::parse_params(params)?, &info(joints))
+    }
+
+    #[test]
+    fn each_joint_runs_with_its_own_gain() {
+        let mut c = create(r#"{"k_p": [1.0, 2.0, 4.0]}"#, 3).unwrap();
+        // At rest (ω_M = 0), so each torque is k_p[j] × ω*.
+        let s = SensorSample {
+            joint_count: 3,
+            ..Default::default()
+        };
+        let mut out = ActuatorCommand::answering(&s);
+        let w_ref = [[0.5; MAX_JOINTS]];
+        let io = SignalIo::new(&w_ref, &mut []);
+        c.process_io(&StepContext::nominal(1e-4), io, &s, &mut out)
+            .unwrap();
+        assert_eq!(out.torque_ref[..3], [0.5, 1.0, 2.0]);
+    }
+
+    #[test]
+    fn a_list_of_the_wrong_length_is_refused_at_creation_by_name() {
+        let e = create(r#"{"k_p": [1.0, 2.0]}"#, 3).err().unwrap();
+        assert!(
+            e.contains("`k_p`") && e.contains("2 values") && e.contains("3 joints"),
+            "{e}"
+        );
+        assert!(create(r#"{"k_p": 2.0}"#, 3).is_ok());
+    }
+}
