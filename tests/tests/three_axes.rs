@@ -161,3 +161,145 @@ fn a_running_three_axis_bench_creates_controllers_for_its_joints() {
     let v = bench.stop();
     assert_eq!(v["result"]["plant"]["axes"].as_array().unwrap().len(), 3);
 }
+
+/// The chained conventional method 1 on three axes with per-joint gains
+/// (configs/examples/three_axes_chained.ron): every axis equals, bit for bit, a one-axis run
+/// of the single `impedance_dob` (configs/paper/conv1.ron) with that axis's plant, load and
+/// the scalar gains of its entry in each list.
+#[test]
+fn every_axis_of_the_chained_graph_matches_a_one_axis_conv1_run_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let three_cfg = config("examples/three_axes_chained.ron");
+    let exp = load_experiment(&three_cfg).unwrap();
+    let axes = SimConfig::from_experiment(&exp, "three_axes_chained.ron")
+        .unwrap()
+        .axes();
+    assert_eq!(axes.len(), 3);
+    let graph = exp.graph.clone().unwrap();
+    let gains = |task: usize, key: &str| -> Vec<f64> {
+        let v = graph.tasks[task].params[key].as_array().unwrap();
+        v.iter().map(|x| x.as_f64().unwrap()).collect()
+    };
+    let (q, k_p) = (gains(0, "q_cutoff_hz"), gains(1, "k_p"));
+    assert!(q[0] != q[1] && k_p[0] != k_p[1] && k_p[1] != k_p[2], "{q:?} {k_p:?}");
+
+    let three_trace = dir.path().join("three.csv");
+    run(&three_cfg, &three_trace);
+    let three_cols = columns(&three_trace);
+    let conv1 = load_experiment(&config("paper/conv1.ron")).unwrap();
+    for (i, axis) in axes.into_iter().enumerate() {
+        let mut one = conv1.clone();
+        one.duration_s = exp.duration_s;
+        SimConfig::with_axes(vec![axis], "test")
+            .unwrap()
+            .store(&mut one)
+            .unwrap();
+        one.controller.params["q_cutoff_hz"] = q[i].into();
+        one.controller.params["k_p"] = k_p[i].into();
+        let cfg = dir.path().join(format!("conv1_axis{i}.ron"));
+        std::fs::write(&cfg, one.to_ron().unwrap()).unwrap();
+        let trace = dir.path().join(format!("conv1_axis{i}.csv"));
+        run(&cfg, &trace);
+        assert_axis_is(&three_cols, i, &columns(&trace));
+    }
+}
+
+/// A graph plug-in's per-joint list of the wrong length is refused when the run starts,
+/// naming the parameter, the values given and the joints.
+#[test]
+fn a_chained_run_with_a_list_of_the_wrong_length_does_not_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut exp = load_experiment(&config("examples/three_axes_chained.ron")).unwrap();
+    let graph = exp.graph.as_mut().unwrap();
+    graph.tasks[0].params["q_cutoff_hz"] = serde_json::json!([30.0, 20.0]);
+    let cfg = dir.path().join("bad.ron");
+    std::fs::write(&cfg, exp.to_ron().unwrap()).unwrap();
+    let inst = instance("badlen");
+    let out = Reaped::spawn(backdrive(&[
+        "run",
+        cfg.to_str().unwrap(),
+        "--instance",
+        &inst,
+    ]))
+    .wait(TIMEOUT);
+    assert!(!out.status.success());
+    assert!(
+        out.stderr.contains("`q_cutoff_hz` lists 2 values but the bench has 3 joints"),
+        "{}",
+        out.stderr
+    );
+}
+
+/// A `set` (of the whole controller or of one task) with a per-joint list of the wrong
+/// length on a running three-axis bench is refused before it reaches the loop: the error
+/// names the parameter, the values given and the joints, it is a refused incident and a
+/// recorded event, and the controller keeps its parameters. A list of the right length
+/// applies.
+#[test]
+fn a_set_with_a_list_of_the_wrong_length_is_refused_on_a_running_bench() {
+    use backdrive_core::control::Request;
+    use serde_json::json;
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("r.mcap");
+    let bench = Bench::start(
+        "examples/three_axes_chained.ron",
+        &["--duration", "600", "--record", rec.to_str().unwrap()],
+    );
+    let set_task = |task: &str, params| Request::SetTask {
+        task: task.into(),
+        params,
+    };
+    let e = bench.refusal(set_task("law", json!({"k_p": [3.0, 2.5]})));
+    assert!(
+        e.contains("`k_p` lists 2 values but the bench has 3 joints"),
+        "{e}"
+    );
+    let e = bench.refusal(set_task("observer", json!({"q_cutoff_hz": [1.0, 2.0, 3.0, 4.0]})));
+    assert!(
+        e.contains("`q_cutoff_hz` lists 4 values but the bench has 3 joints"),
+        "{e}"
+    );
+    let e = bench.refusal(Request::SwitchTask {
+        task: "law".into(),
+        plugin: "impedance_law".into(),
+        params: json!({"k_p": 3.0, "d_model": [0.0, 0.0]}),
+    });
+    assert!(e.contains("`d_model` lists 2 values"), "{e}");
+    let st = bench.status();
+    assert_eq!(st.refused, 3);
+    assert_eq!(st.tasks[1].params["k_p"], json!([3.0, 2.5, 3.5]), "unchanged");
+    let done = bench.change(set_task("law", json!({"k_p": [2.0, 2.5, 3.0]})));
+    assert_eq!(done.params["k_p"], json!([2.0, 2.5, 3.0]));
+    assert_eq!(bench.status().tasks[1].params["k_p"], json!([2.0, 2.5, 3.0]));
+    let v = bench.stop();
+    let refused: Vec<&str> = v["incidents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|i| i["kind"] == "refused")
+        .map(|i| i["detail"].as_str().unwrap())
+        .collect();
+    assert_eq!(refused.len(), 3, "{v}");
+    assert!(refused[0].contains("`k_p` lists 2 values"), "{refused:?}");
+    assert_eq!(v["result"]["scheduler"]["refused_changes"], 3);
+    let out = Reaped::spawn(backdrive(&["info", rec.to_str().unwrap(), "--json"])).wait(TIMEOUT);
+    assert!(out.status.success(), "{}", out.stderr);
+    let info: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    assert_eq!(info["events"], 4, "3 refusals and the set: {info}");
+}
+
+/// The same on a running three-axis bench of one controller: a whole-controller `set`.
+#[test]
+fn a_whole_controller_set_with_a_list_of_the_wrong_length_is_refused() {
+    let bench = Bench::start("examples/three_axes.ron", &["--duration", "600"]);
+    let e = bench.refusal(set(serde_json::json!({"k_d": [0.2, 0.2]})));
+    assert!(
+        e.contains("`k_d` lists 2 values but the bench has 3 joints"),
+        "{e}"
+    );
+    assert_eq!(bench.status().active.params["k_d"], 0.243, "unchanged");
+    let done = bench.change(set(serde_json::json!({"k_d": [0.2, 0.25, 0.3]})));
+    assert_eq!(done.params["k_d"], serde_json::json!([0.2, 0.25, 0.3]));
+    let v = bench.stop();
+    assert_eq!(v["result"]["scheduler"]["refused_changes"], 1);
+}
