@@ -49,7 +49,13 @@ fn status_and_list_show_every_task_of_a_running_cascade() {
     });
     let st = bench.status();
     let outer = task(&st.tasks, "outer");
-    assert_eq!((outer.params["k_p"].as_f64(), outer.params["j_model"].as_f64()), (Some(2.0), Some(0.870e-3)));
+    assert_eq!(
+        (
+            outer.params["k_p"].as_f64(),
+            outer.params["j_model"].as_f64()
+        ),
+        (Some(2.0), Some(0.870e-3))
+    );
     assert_eq!(task(&st.tasks, "velocity").params["k_p"], 3.0);
 
     let text = cli("status", &bench.instance, &[]);
@@ -62,19 +68,32 @@ fn status_and_list_show_every_task_of_a_running_cascade() {
             && lines[1].contains("in d_hat=d_hat_l, out omega_l_ref=omega_l_ref"),
         "{text}"
     );
-    assert!(lines[2].contains("velocity (active, torque): velocity_loop"), "{text}");
+    assert!(
+        lines[2].contains("velocity (active, torque): velocity_loop"),
+        "{text}"
+    );
     let json: serde_json::Value =
         serde_json::from_str(cli("status", &bench.instance, &["--json"]).trim()).unwrap();
     assert_eq!(json["tasks"][1]["params"]["k_p"], 2.0);
     assert_eq!(json["tasks"][2]["inputs"]["omega_ref"], "omega_l_ref");
-    for key in ["active", "joints", "cycle", "missed_deadlines", "faults", "driver"] {
+    for key in [
+        "active",
+        "joints",
+        "cycle",
+        "missed_deadlines",
+        "faults",
+        "driver",
+    ] {
         assert!(json.get(key).is_some(), "`{key}` kept: {json}");
     }
 
     let text = cli("list", &bench.instance, &[]);
     let loaded: Vec<&str> = text.lines().filter(|l| l.starts_with("loaded")).collect();
     assert_eq!(loaded.len(), 3, "{text}");
-    assert!(loaded[0].contains("dob") && loaded[0].ends_with("task `observer`"), "{text}");
+    assert!(
+        loaded[0].contains("dob") && loaded[0].ends_with("task `observer`"),
+        "{text}"
+    );
     assert!(loaded[2].contains("velocity_loop") && loaded[2].ends_with("task `velocity`"));
     let json: serde_json::Value =
         serde_json::from_str(cli("list", &bench.instance, &["--json"]).trim()).unwrap();
@@ -89,7 +108,10 @@ fn a_single_controller_is_one_task_and_prints_as_before() {
     let st = bench.status();
     assert_eq!(st.tasks.len(), 1, "{:?}", st.tasks);
     let t = &st.tasks[0];
-    assert_eq!((t.name.as_str(), t.plugin.as_str()), ("controller", "pd_torsional"));
+    assert_eq!(
+        (t.name.as_str(), t.plugin.as_str()),
+        ("controller", "pd_torsional")
+    );
     assert_eq!((t.every, t.phase, t.torque), (1, 0, true));
     assert!(t.inputs.is_empty() && t.outputs.is_empty());
     assert_eq!(t.params, st.active.params);

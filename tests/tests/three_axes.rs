@@ -181,7 +181,10 @@ fn every_axis_of_the_chained_graph_matches_a_one_axis_conv1_run_bit_for_bit() {
         v.iter().map(|x| x.as_f64().unwrap()).collect()
     };
     let (q, k_p) = (gains(0, "q_cutoff_hz"), gains(1, "k_p"));
-    assert!(q[0] != q[1] && k_p[0] != k_p[1] && k_p[1] != k_p[2], "{q:?} {k_p:?}");
+    assert!(
+        q[0] != q[1] && k_p[0] != k_p[1] && k_p[1] != k_p[2],
+        "{q:?} {k_p:?}"
+    );
 
     let three_trace = dir.path().join("three.csv");
     run(&three_cfg, &three_trace);
@@ -224,7 +227,8 @@ fn a_chained_run_with_a_list_of_the_wrong_length_does_not_start() {
     .wait(TIMEOUT);
     assert!(!out.status.success());
     assert!(
-        out.stderr.contains("`q_cutoff_hz` lists 2 values but the bench has 3 joints"),
+        out.stderr
+            .contains("`q_cutoff_hz` lists 2 values but the bench has 3 joints"),
         "{}",
         out.stderr
     );
@@ -254,7 +258,10 @@ fn a_set_with_a_list_of_the_wrong_length_is_refused_on_a_running_bench() {
         e.contains("`k_p` lists 2 values but the bench has 3 joints"),
         "{e}"
     );
-    let e = bench.refusal(set_task("observer", json!({"q_cutoff_hz": [1.0, 2.0, 3.0, 4.0]})));
+    let e = bench.refusal(set_task(
+        "observer",
+        json!({"q_cutoff_hz": [1.0, 2.0, 3.0, 4.0]}),
+    ));
     assert!(
         e.contains("`q_cutoff_hz` lists 4 values but the bench has 3 joints"),
         "{e}"
@@ -267,10 +274,17 @@ fn a_set_with_a_list_of_the_wrong_length_is_refused_on_a_running_bench() {
     assert!(e.contains("`d_model` lists 2 values"), "{e}");
     let st = bench.status();
     assert_eq!(st.refused, 3);
-    assert_eq!(st.tasks[1].params["k_p"], json!([3.0, 2.5, 3.5]), "unchanged");
+    assert_eq!(
+        st.tasks[1].params["k_p"],
+        json!([3.0, 2.5, 3.5]),
+        "unchanged"
+    );
     let done = bench.change(set_task("law", json!({"k_p": [2.0, 2.5, 3.0]})));
     assert_eq!(done.params["k_p"], json!([2.0, 2.5, 3.0]));
-    assert_eq!(bench.status().tasks[1].params["k_p"], json!([2.0, 2.5, 3.0]));
+    assert_eq!(
+        bench.status().tasks[1].params["k_p"],
+        json!([2.0, 2.5, 3.0])
+    );
     let v = bench.stop();
     let refused: Vec<&str> = v["incidents"]
         .as_array()

@@ -28,11 +28,11 @@ mod wire;
 pub use event::{
     ControlEvent, EVENT_DETAIL_BYTES, Event, EventError, EventKind, EventRecord, UnknownEventKind,
 };
+pub use protocol::TaskStatus;
 pub use protocol::{
     ActiveStatus, Answer, AvailablePlugin, ChangeDone, ChangeOp, ControllerState, FIXTURE_PREFIX,
     FallbackStatus, Listing, LoadedPlugin, Refusal, Request, Status,
 };
-pub use protocol::TaskStatus;
 pub use wire::{
     ActiveRequest, CONTROL_MSG_BYTES, ControlClient, ControlError, ControlMsg, ControlServer,
     control_service, respond,

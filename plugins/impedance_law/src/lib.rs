@@ -168,7 +168,10 @@ mod tests {
     fn a_list_of_the_wrong_length_is_refused_at_creation_by_name() {
         for (params, name) in [
             (r#"{"k_p": [1.0, 2.0]}"#, "`k_p`"),
-            (r#"{"k_p": 1.0, "j_model": [1e-3, 1e-3, 1e-3, 1e-3]}"#, "`j_model`"),
+            (
+                r#"{"k_p": 1.0, "j_model": [1e-3, 1e-3, 1e-3, 1e-3]}"#,
+                "`j_model`",
+            ),
             (r#"{"k_p": 1.0, "d_model": [0.0, 0.0]}"#, "`d_model`"),
         ] {
             let e = create(params, 3).err().unwrap();
