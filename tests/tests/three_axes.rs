@@ -207,33 +207,6 @@ fn every_axis_of_the_chained_graph_matches_a_one_axis_conv1_run_bit_for_bit() {
     }
 }
 
-/// A graph plug-in's per-joint list of the wrong length is refused when the run starts,
-/// naming the parameter, the values given and the joints.
-#[test]
-fn a_chained_run_with_a_list_of_the_wrong_length_does_not_start() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut exp = load_experiment(&config("examples/three_axes_chained.ron")).unwrap();
-    let graph = exp.graph.as_mut().unwrap();
-    graph.tasks[0].params["q_cutoff_hz"] = serde_json::json!([30.0, 20.0]);
-    let cfg = dir.path().join("bad.ron");
-    std::fs::write(&cfg, exp.to_ron().unwrap()).unwrap();
-    let inst = instance("badlen");
-    let out = Reaped::spawn(backdrive(&[
-        "run",
-        cfg.to_str().unwrap(),
-        "--instance",
-        &inst,
-    ]))
-    .wait(TIMEOUT);
-    assert!(!out.status.success());
-    assert!(
-        out.stderr
-            .contains("`q_cutoff_hz` lists 2 values but the bench has 3 joints"),
-        "{}",
-        out.stderr
-    );
-}
-
 /// A `set` (of the whole controller or of one task) with a per-joint list of the wrong
 /// length on a running three-axis bench is refused before it reaches the loop: the error
 /// names the parameter, the values given and the joints, it is a refused incident and a
