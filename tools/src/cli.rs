@@ -262,12 +262,15 @@ pub struct BacklashIdArgs {
     /// Write the plot of one reversal (`backlash.png`, `.svg`) into this folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Print `{eps_rad, eps_spread_rad, reversals}` as one JSON object on stdout.
+    /// Print `{eps_rad, eps_spread_rad, reversals, joint}` as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
     /// Override a config field by its path, e.g. --set plant.backlash_eps=0.002
     #[arg(long = "set", value_name = "FIELD.PATH=VALUE")]
     pub set: Vec<String>,
+    /// The joint (axis) whose encoders and reference are read, 0 to the joint count − 1.
+    #[arg(long, default_value_t = 0)]
+    pub joint: usize,
 }
 
 /// Arguments of the recorder process.

@@ -23,10 +23,12 @@ pub fn run(a: &BacklashIdArgs) -> anyhow::Result<i32> {
     let (exp, _) = load_experiment(&a.config, &a.set, None, None)?;
     let origin = a.config.display();
     let cap = capture(&exp, &a.config, "the backlash-identification run")?;
-    let sig = signals(&cap, &exp.controller.plugin, &origin.to_string())?;
+    cap.check_joint(a.joint)
+        .with_context(|| format!("backlash-id on {origin}"))?;
+    let sig = signals(&cap, a.joint, &exp.controller.plugin, &origin.to_string())?;
     let reversals = reversals_from_reference(sig.period_s, &sig.reference);
     let est = estimate(sig.period_s, &sig.theta_m, &sig.theta_l, &reversals)
-        .with_context(|| format!("backlash-id on {origin}"))?;
+        .with_context(|| format!("backlash-id on {origin}, joint {}", a.joint))?;
     let figure = match &a.out {
         Some(dir) => Some(write_figure(dir, &sig, &est)?),
         None => None,
@@ -36,17 +38,23 @@ pub fn run(a: &BacklashIdArgs) -> anyhow::Result<i32> {
             "eps_rad": est.eps_rad,
             "eps_spread_rad": est.eps_spread_rad,
             "reversals": est.widths.len(),
+            "joint": a.joint,
         });
         println!("{j}");
     } else {
-        print_report(&origin.to_string(), &est, figure.as_ref());
+        print_report(&origin.to_string(), a.joint, &est, figure.as_ref());
     }
     Ok(0)
 }
 
-/// Joint 0's encoders and the reference the controller wrote into `DIAG_AUX0`, checked to be
-/// one sample per cycle.
-fn signals(cap: &capture::Capture, plugin: &str, origin: &str) -> anyhow::Result<Signals> {
+/// Joint `joint`'s encoders and the reference the controller wrote into its `DIAG_AUX0`,
+/// checked to be one sample per cycle.
+fn signals(
+    cap: &capture::Capture,
+    joint: usize,
+    plugin: &str,
+    origin: &str,
+) -> anyhow::Result<Signals> {
     let first = cap.sensor[0].cycle;
     if let Some((i, s)) = cap
         .sensor
@@ -71,7 +79,7 @@ fn signals(cap: &capture::Capture, plugin: &str, origin: &str) -> anyhow::Result
             .checked_sub(first)
             .and_then(|k| reference.get_mut(k as usize))
         {
-            *r = c.diag[0][DIAG_AUX0];
+            *r = c.diag[joint][DIAG_AUX0];
         }
     }
     if reference.iter().all(|r| !r.is_finite()) {
@@ -83,8 +91,16 @@ fn signals(cap: &capture::Capture, plugin: &str, origin: &str) -> anyhow::Result
     }
     Ok(Signals {
         period_s: cap.period_s,
-        theta_m: cap.sensor.iter().map(|s| s.joints[0].motor_angle).collect(),
-        theta_l: cap.sensor.iter().map(|s| s.joints[0].load_angle).collect(),
+        theta_m: cap
+            .sensor
+            .iter()
+            .map(|s| s.joints[joint].motor_angle)
+            .collect(),
+        theta_l: cap
+            .sensor
+            .iter()
+            .map(|s| s.joints[joint].load_angle)
+            .collect(),
         reference,
     })
 }
@@ -104,8 +120,8 @@ fn write_figure(dir: &std::path::Path, sig: &Signals, est: &Estimate) -> anyhow:
         .with_context(|| format!("writing the backlash figure into {}", dir.display()))
 }
 
-fn print_report(origin: &str, est: &Estimate, figure: Option<&PathBuf>) {
-    println!("backdrive backlash-id {origin}");
+fn print_report(origin: &str, joint: usize, est: &Estimate, figure: Option<&PathBuf>) {
+    println!("backdrive backlash-id {origin} (joint {joint})");
     println!(
         "  ε              {:.4} mrad ± {:.4} mrad (mean ± standard deviation over {} of {} reversals; {} contacts seen)",
         est.eps_rad * 1e3,

@@ -25,6 +25,10 @@ pub struct FreqrespArgs {
     /// fitting (default: the config's `plant.current_loop_hz`; 0: none).
     #[arg(long, value_name = "HZ")]
     pub current_loop_hz: Option<f64>,
+    /// The joint (axis) to identify, 0 to the bench's joint count − 1: its encoders, its
+    /// torque command and its excitation.
+    #[arg(long, default_value_t = 0)]
+    pub joint: usize,
     /// Instance name (default: unique to this run).
     #[arg(long)]
     pub instance: Option<String>,
@@ -49,22 +53,25 @@ pub fn run(a: FreqrespArgs) -> anyhow::Result<i32> {
     }
     if !a.json {
         eprintln!(
-            "backdrive: exciting {} ({} s, {:?}, controller `{}`)",
+            "backdrive: exciting {} ({} s, {:?}, controller `{}`, joint {})",
             a.config.display(),
             exp.duration_s,
             exp.mode,
-            exp.controller.plugin
+            exp.controller.plugin,
+            a.joint
         );
     }
-    let id = identify(&exp, &a.config, current_loop_hz)?;
+    let id = identify(&exp, &a.config, a.joint, current_loop_hz)?;
     let written = match &a.out {
         Some(o) => crate::ident::bode::write(o, &id)?,
         None => Vec::new(),
     };
     if a.json {
-        println!("{}", id.to_json());
+        let mut j = id.to_json();
+        j["joint"] = a.joint.into();
+        println!("{j}");
     } else {
-        print_text(&a.config, &id, &written);
+        print_text(&a.config, a.joint, &id, &written);
     }
     Ok(crate::exit::OK)
 }
@@ -72,11 +79,11 @@ pub fn run(a: FreqrespArgs) -> anyhow::Result<i32> {
 /// RMS |ln(G_model/G)| above which the text output warns that the fit is poor.
 const FIT_WARN: f64 = 0.1;
 
-fn print_text(config: &Path, id: &FreqResp, written: &[PathBuf]) {
+fn print_text(config: &Path, joint: usize, id: &FreqResp, written: &[PathBuf]) {
     let m = &id.fit.model;
     let r = &id.response;
     let hz = |v: Option<f64>| v.map_or("-".to_string(), |f| format!("{f:.2} Hz"));
-    println!("backdrive freqresp {}", config.display());
+    println!("backdrive freqresp {} (joint {joint})", config.display());
     println!(
         "  excitation     {} lines {:.1}–{:.1} Hz, {} periods of {} samples averaged",
         r.freq_hz.len(),

@@ -1,6 +1,7 @@
 //! `backdrive live`: serve a running bench to Foxglove (see [`crate::live`]).
 
 use crate::exit;
+use crate::live::control::eps_array;
 use crate::live::{DEFAULT_ADDR, DEFAULT_RATE_HZ, LiveOptions, serve};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -19,7 +20,8 @@ pub struct LiveArgs {
     /// (events are sent every one).
     #[arg(long, default_value_t = DEFAULT_RATE_HZ)]
     pub rate: f64,
-    /// The bench's experiment file (RON or JSON), for the backlash ±ε lines of `/backdrive/live`.
+    /// The bench's experiment file (RON or JSON), for the backlash ±ε lines of `/backdrive/live`
+    /// (default: each axis' ε from the bench's status).
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
@@ -27,10 +29,8 @@ pub struct LiveArgs {
 /// Runs `backdrive live` until SIGINT/SIGTERM.
 pub fn run(a: LiveArgs) -> anyhow::Result<i32> {
     let eps = match &a.config {
-        Some(c) => backdrive_plant_sim::load_experiment(c)?.driver["plant"]["backlash_eps"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
-        None => f64::NAN,
+        Some(c) => Some(eps_array(&backdrive_plant_sim::load_experiment(c)?.driver)),
+        None => None,
     };
     serve(&LiveOptions {
         instance: a.instance,

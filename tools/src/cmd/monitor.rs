@@ -30,6 +30,10 @@ pub struct MonitorArgs {
     /// Exit when the bench ends (default: say so and stay until quit).
     #[arg(long)]
     pub exit_on_end: bool,
+    /// The joint whose Δθ and ω_L are plotted at start (0 to the joint count − 1; in the
+    /// terminal view the digit keys and Tab change it; `--plain` prints every joint).
+    #[arg(long, default_value_t = 0)]
+    pub joint: usize,
     /// No terminal view: one plain line per refresh and one per event (for pipes and logs).
     #[arg(long, conflicts_with = "snapshot")]
     pub plain: bool,
@@ -65,6 +69,14 @@ pub fn run(a: MonitorArgs) -> anyhow::Result<i32> {
         next_status: Instant::now(),
     };
     m.state.on_status(status);
+    anyhow::ensure!(
+        m.state.select_joint(a.joint),
+        "--joint {}: bench `{}` has {} joint(s) (0 to {})",
+        a.joint,
+        a.instance,
+        m.state.joints,
+        m.state.joints.saturating_sub(1)
+    );
     m.source.refresh_listing(&mut m.state);
     match size {
         Some((w, h)) => m.snapshot(a.window_s, w, h),
@@ -172,6 +184,9 @@ impl Monitor {
                     {
                         break;
                     }
+                    Event::Key(k) if k.kind == KeyEventKind::Press => {
+                        redraw |= select(&mut self.state, k.code);
+                    }
                     Event::Resize(..) => redraw = true,
                     _ => {}
                 }
@@ -182,6 +197,19 @@ impl Monitor {
             println!("backdrive monitor: bench ended: {why}");
         }
         Ok(exit::OK)
+    }
+}
+
+/// The joint keys: a digit shows that joint (if the bench has it), Tab the next one; true
+/// if the key was one of them.
+fn select(state: &mut crate::monitor::MonitorState, code: KeyCode) -> bool {
+    match code {
+        KeyCode::Char(c @ '0'..='9') => state.select_joint(c as usize - '0' as usize),
+        KeyCode::Tab => {
+            state.next_joint();
+            true
+        }
+        _ => false,
     }
 }
 
@@ -222,5 +250,18 @@ mod tests {
         assert!(quits(KeyCode::Esc, KeyModifiers::NONE));
         assert!(quits(KeyCode::Char('c'), KeyModifiers::CONTROL));
         assert!(!quits(KeyCode::Char('c'), KeyModifiers::NONE));
+    }
+
+    #[test]
+    fn joint_keys_select_only_joints_the_bench_has() {
+        let mut s = MonitorState::new("k", 1.0, 1000.0);
+        s.joints = 3;
+        assert!(select(&mut s, KeyCode::Char('2')));
+        assert_eq!(s.joint, 2);
+        assert!(!select(&mut s, KeyCode::Char('3')));
+        assert_eq!(s.joint, 2);
+        assert!(select(&mut s, KeyCode::Tab));
+        assert_eq!(s.joint, 0, "Tab after the last joint wraps to joint 0");
+        assert!(!select(&mut s, KeyCode::Char('x')));
     }
 }

@@ -6,7 +6,7 @@ use crate::launch::{LaunchOptions, launch, stop_flag};
 use crate::recording::reader::Recording;
 use anyhow::{Context, bail};
 use backdrive_core::config::{Experiment, plugin_search_dirs};
-use backdrive_core::sample::{ActuatorCommand, SensorSample};
+use backdrive_core::sample::{ActuatorCommand, MAX_JOINTS, SensorSample};
 use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
 
@@ -19,6 +19,28 @@ pub struct Capture {
     pub sensor: Vec<SensorSample>,
     /// Commands in cycle order.
     pub command: Vec<ActuatorCommand>,
+}
+
+impl Capture {
+    /// Joints of the bench, as its first sensor sample reports them.
+    pub fn joint_count(&self) -> usize {
+        self.sensor.first().map_or(0, |s| s.joint_count as usize)
+    }
+
+    /// Checks that the bench has joint `joint` (the tools' `--joint`); the error names the
+    /// joint count.
+    pub fn check_joint(&self, joint: usize) -> anyhow::Result<()> {
+        let n = self.joint_count();
+        if joint >= n.min(MAX_JOINTS) {
+            let range = match n {
+                0 => "none".to_string(),
+                1 => "only joint 0".to_string(),
+                n => format!("joints 0 to {}", n - 1),
+            };
+            bail!("--joint {joint}: the bench has {n} joint(s) ({range})");
+        }
+        Ok(())
+    }
 }
 
 /// Runs `exp` (already loaded with overrides) through the real processes with a recorder into

@@ -66,8 +66,9 @@ pub fn config_current_loop_hz(exp: &Experiment) -> Option<f64> {
 }
 
 /// The signals of a capture as dense per-cycle arrays from cycle 0 (NaN where a cycle is
-/// missing): r and the segment index from the command's DIAG_AUX0/DIAG_AUX1.
-pub fn signals(c: &Capture) -> Signals {
+/// missing) of joint `joint`: r and the segment index from its command's DIAG_AUX0/DIAG_AUX1.
+/// `joint` must be below [`Capture::joint_count`].
+pub fn signals(c: &Capture, joint: usize) -> Signals {
     let len = c
         .sensor
         .iter()
@@ -85,38 +86,46 @@ pub fn signals(c: &Capture) -> Signals {
     };
     for x in &c.sensor {
         let i = x.cycle as usize;
-        s.theta_m[i] = x.joints[0].motor_angle;
-        s.theta_l[i] = x.joints[0].load_angle;
+        s.theta_m[i] = x.joints[joint].motor_angle;
+        s.theta_l[i] = x.joints[joint].load_angle;
     }
     for x in &c.command {
         let i = x.cycle as usize;
-        s.u[i] = x.torque_ref[0];
-        s.r[i] = x.diag[0][DIAG_AUX0];
-        s.segment[i] = x.diag[0][DIAG_AUX1];
+        s.u[i] = x.torque_ref[joint];
+        s.r[i] = x.diag[joint][DIAG_AUX0];
+        s.segment[i] = x.diag[joint][DIAG_AUX1];
     }
     s
 }
 
-/// Identifies the bench `exp` describes: runs its excitation, estimates, fits, with the
-/// current-loop lag at `current_loop_hz` (None: no current-loop lag) divided out.
+/// Identifies joint `joint` of the bench `exp` describes: runs its excitation, estimates,
+/// fits, with the current-loop lag at `current_loop_hz` (None: no current-loop lag) divided
+/// out.
 pub fn identify(
     exp: &Experiment,
     config_path: &Path,
+    joint: usize,
     current_loop_hz: Option<f64>,
 ) -> anyhow::Result<FreqResp> {
     let cap = capture(exp, config_path, "the frequency-response excitation")?;
-    analyse(&cap, current_loop_hz).with_context(|| {
+    cap.check_joint(joint)
+        .with_context(|| format!("freqresp on {}", config_path.display()))?;
+    analyse(&cap, joint, current_loop_hz).with_context(|| {
         format!(
-            "analysing the excitation run of {} (controller `{}`)",
+            "analysing joint {joint} of the excitation run of {} (controller `{}`)",
             config_path.display(),
             exp.controller.plugin
         )
     })
 }
 
-/// [`identify`] from a capture.
-pub fn analyse(cap: &Capture, current_loop_hz: Option<f64>) -> anyhow::Result<FreqResp> {
-    let response = estimate(&signals(cap), cap.period_s)?;
+/// [`identify`] from a capture, on joint `joint` (below [`Capture::joint_count`]).
+pub fn analyse(
+    cap: &Capture,
+    joint: usize,
+    current_loop_hz: Option<f64>,
+) -> anyhow::Result<FreqResp> {
+    let response = estimate(&signals(cap, joint), cap.period_s)?;
     let lag = Lag {
         period_s: cap.period_s,
         current_loop_hz,

@@ -13,7 +13,7 @@
 use crate::recording::ros2::{self, EventMsg};
 use crate::recording::schema::{CDR_LE, Kind, Pod, bytes_of, schema_text};
 use backdrive_core::control::ControlEvent;
-use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats};
+use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS};
 use foxglove::messages::{Log, Timestamp, log};
 use foxglove::{Channel, ChannelBuilder, RawChannel, Schema};
 use std::sync::Arc;
@@ -25,7 +25,8 @@ pub const LIVE_TOPIC: &str = "/backdrive/live";
 /// Schema name of the derived message.
 pub const LIVE_SCHEMA: &str = "backdrive_msgs/msg/LiveView";
 
-/// The derived message's fields, all `float64` after the cycle (names as in the schema).
+/// The derived message's fields, all `float64` after the cycle (names as in the schema):
+/// joint 0's and the loop's, under the names a one-joint bench always had.
 const LIVE_FIELDS: [&str; 10] = [
     "time",
     "dtheta",
@@ -39,52 +40,102 @@ const LIVE_FIELDS: [&str; 10] = [
     "compute_us",
 ];
 
+/// The per-joint fields, repeated after [`LIVE_FIELDS`] for joints 1 to `MAX_JOINTS − 1`
+/// with the trace's `_j` suffix (`dtheta_1`, …, `torque_motor_1`, `dtheta_2`, …). Flat fields
+/// of one message, because Foxglove's Plot panel addresses a field as simply as
+/// `/backdrive/live.dtheta_2`, and one message keeps every joint of a cycle together.
+const JOINT_FIELDS: [&str; 7] = [
+    "dtheta",
+    "eps_upper",
+    "eps_lower",
+    "omega_l",
+    "omega_model",
+    "torque_ref",
+    "torque_motor",
+];
+
+/// Number of `float64` fields of the derived message.
+pub const LIVE_VALUES: usize = LIVE_FIELDS.len() + JOINT_FIELDS.len() * (MAX_JOINTS - 1);
+
+/// Every `float64` field of the derived message, in order.
+pub fn live_fields() -> Vec<String> {
+    let mut v: Vec<String> = LIVE_FIELDS.iter().map(|f| f.to_string()).collect();
+    for j in 1..MAX_JOINTS {
+        v.extend(JOINT_FIELDS.iter().map(|f| format!("{f}_{j}")));
+    }
+    v
+}
+
 /// The `ros2msg` text of `/backdrive/live`.
 pub fn live_schema_text() -> String {
     let mut s = String::from(
-        "# One cycle of the live view (joint 0): delta theta against +-eps, load velocity against the\n# model's, torque, loop lateness. NaN where the cycle's command or loop statistics were not seen.\nuint64 cycle\n",
+        "# One cycle of the live view: delta theta against +-eps, load velocity against the model's,\n# torque (joint 0 unsuffixed, joint j suffixed _j), loop lateness and compute time.\n# NaN where the cycle's command or loop statistics were not seen, and for joints the bench\n# does not have.\nuint64 cycle\n",
     );
-    for f in LIVE_FIELDS {
+    for f in live_fields() {
         s.push_str(&format!("float64 {f}\n"));
     }
     s
 }
 
-/// One derived message: joint 0 of a cycle's ground truth with that cycle's command and loop
-/// statistics when they were seen.
+/// One derived message: every joint of a cycle's ground truth with that cycle's command and
+/// loop statistics when they were seen.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LiveView {
     /// The cycle (the ground truth's).
     pub cycle: u64,
-    /// The fields of [`LIVE_FIELDS`], in order.
-    pub values: [f64; LIVE_FIELDS.len()],
+    /// The fields of [`live_fields`], in order.
+    pub values: [f64; LIVE_VALUES],
+}
+
+/// One joint's [`JOINT_FIELDS`] (NaN for a joint the bench does not have).
+fn joint_values(
+    g: &GroundTruth,
+    c: Option<&ActuatorCommand>,
+    eps: f64,
+    j: usize,
+) -> [f64; JOINT_FIELDS.len()] {
+    let nan = f64::NAN;
+    // Joint 0 always (as before there were joints); others only if the bench has them.
+    if j > 0 && j >= g.joint_count as usize {
+        return [nan; JOINT_FIELDS.len()];
+    }
+    let x = &g.joints[j];
+    [
+        x.theta_m - x.theta_l,
+        eps,
+        -eps,
+        x.omega_l,
+        x.omega_model,
+        c.map_or(nan, |c| c.torque_ref[j]),
+        x.torque_motor,
+    ]
 }
 
 impl LiveView {
     /// The view of ground truth `g` with its cycle's command `c` and statistics `l`;
-    /// `eps` is the plant's backlash half-width (NaN if unknown).
+    /// `eps[j]` is joint j's backlash half-width (NaN if unknown).
     pub fn of(
         g: &GroundTruth,
         c: Option<&ActuatorCommand>,
         l: Option<&LoopStats>,
-        eps: f64,
+        eps: &[f64; MAX_JOINTS],
     ) -> Self {
-        let j = &g.joints[0];
         let nan = f64::NAN;
+        let mut values = [nan; LIVE_VALUES];
+        let j0 = joint_values(g, c, eps[0], 0);
+        values[0] = g.time;
+        values[1..8].copy_from_slice(&j0);
+        values[8] = l.map_or(nan, |l| l.lateness_ns as f64 / 1e3);
+        values[9] = l.map_or(nan, |l| l.compute_ns as f64 / 1e3);
+        for (j, chunk) in values[LIVE_FIELDS.len()..]
+            .chunks_exact_mut(JOINT_FIELDS.len())
+            .enumerate()
+        {
+            chunk.copy_from_slice(&joint_values(g, c, eps[j + 1], j + 1));
+        }
         Self {
             cycle: g.cycle,
-            values: [
-                g.time,
-                j.theta_m - j.theta_l,
-                eps,
-                -eps,
-                j.omega_l,
-                j.omega_model,
-                c.map_or(nan, |c| c.torque_ref[0]),
-                j.torque_motor,
-                l.map_or(nan, |l| l.lateness_ns as f64 / 1e3),
-                l.map_or(nan, |l| l.compute_ns as f64 / 1e3),
-            ],
+            values,
         }
     }
 
@@ -216,7 +267,7 @@ mod tests {
         };
         g.joints[0].theta_m = 0.010;
         g.joints[0].theta_l = 0.004;
-        let v = LiveView::of(&g, None, None, 0.006);
+        let v = LiveView::of(&g, None, None, &[0.006; MAX_JOINTS]);
         let mut b = Vec::new();
         v.encode(&mut b);
         let lines = live_schema_text()
@@ -229,6 +280,35 @@ mod tests {
         approx::assert_relative_eq!(f(2), 0.006, max_relative = 1e-12);
         assert_eq!((f(3), f(4)), (0.006, -0.006));
         assert!(f(7).is_nan(), "no command seen: torque_ref is NaN");
+        assert!(f(10).is_nan(), "a one-joint bench has no joint 1");
+    }
+
+    #[test]
+    fn each_joint_has_its_suffixed_fields_with_its_own_eps() {
+        let mut g = GroundTruth {
+            cycle: 3,
+            joint_count: 3,
+            ..Default::default()
+        };
+        let mut c = ActuatorCommand::default();
+        for j in 0..3 {
+            g.joints[j].theta_m = 0.01 * (j + 1) as f64;
+            g.joints[j].omega_l = 2.0 + j as f64;
+            c.torque_ref[j] = -0.5 * j as f64;
+        }
+        let eps = [0.006, 0.003, 0.010, f64::NAN];
+        let v = LiveView::of(&g, Some(&c), None, &eps);
+        let names = live_fields();
+        let field = |n: &str| v.values[names.iter().position(|x| x == n).unwrap()];
+        assert_eq!(names.len(), LIVE_VALUES);
+        for (j, suffix) in ["", "_1", "_2"].into_iter().enumerate() {
+            let at = |base: &str| field(&format!("{base}{suffix}"));
+            assert_eq!(at("dtheta"), 0.01 * (j + 1) as f64, "joint {j}");
+            assert_eq!((at("eps_upper"), at("eps_lower")), (eps[j], -eps[j]));
+            assert_eq!(at("omega_l"), 2.0 + j as f64);
+            assert_eq!(at("torque_ref"), -0.5 * j as f64);
+        }
+        assert!(field("dtheta_3").is_nan() && field("torque_ref_3").is_nan());
     }
 
     /// The panels the layout tree shows, recursively.
@@ -254,17 +334,18 @@ mod tests {
         configured.sort();
         assert_eq!(shown, configured);
         let mut plotted = 0;
+        let fields = live_fields();
         for (id, cfg) in panels.iter().filter(|(id, _)| id.starts_with("Plot!")) {
             for p in cfg["paths"].as_array().unwrap() {
                 let v = p["value"].as_str().unwrap();
                 let field = v
                     .strip_prefix(&format!("{LIVE_TOPIC}."))
                     .unwrap_or_else(|| panic!("{id}: {v}"));
-                assert!(LIVE_FIELDS.contains(&field), "{id}: no field {field}");
+                assert!(fields.iter().any(|f| f == field), "{id}: no field {field}");
                 plotted += 1;
             }
         }
-        assert_eq!(plotted, 9);
+        assert_eq!(plotted, 15);
         assert_eq!(panels["Log!events"]["topicToRender"], LOG_TOPIC);
         assert!(panels.keys().any(|k| k.starts_with("Parameters!")));
     }

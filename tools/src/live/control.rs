@@ -6,7 +6,9 @@
 //! the bench's real-time loop: the scheduler serves these requests on its control thread.
 
 use super::params::{Job, set_params, switch_request, to_parameters};
+use backdrive_core::config::DriverSections;
 use backdrive_core::control::{Answer, ControlClient, Request};
+use backdrive_core::sample::MAX_JOINTS;
 use foxglove::WebSocketServerHandle;
 use foxglove::websocket::Parameter;
 use serde_json::Value;
@@ -27,6 +29,8 @@ pub struct Control {
     /// Read them again at the next [`Control::refresh`] (after a change event).
     stale: bool,
     last_try: Option<Instant>,
+    /// Each axis' ε [rad] from the last status's `driver` sections (NaN: unknown).
+    pub eps: [f64; MAX_JOINTS],
 }
 
 impl Control {
@@ -38,6 +42,7 @@ impl Control {
             params: None,
             stale: true,
             last_try: None,
+            eps: [f64::NAN; MAX_JOINTS],
         }
     }
 
@@ -67,6 +72,7 @@ impl Control {
         self.last_try = Some(Instant::now());
         if let Ok(Answer::Status(s)) = self.call(&Request::Status) {
             self.stale = false;
+            self.eps = eps_array(&s.driver);
             self.publish(s.active.params, server);
         }
     }
@@ -164,4 +170,13 @@ impl Control {
             other => Err(format!("unexpected answer {}", other.to_json())),
         }
     }
+}
+
+/// Each axis' ε [rad] of a bench's driver sections, NaN for axes it does not state.
+pub fn eps_array(driver: &DriverSections) -> [f64; MAX_JOINTS] {
+    let mut out = [f64::NAN; MAX_JOINTS];
+    for (o, e) in out.iter_mut().zip(crate::paper::axes::eps_per_axis(driver)) {
+        *o = e;
+    }
+    out
 }

@@ -32,7 +32,7 @@ pub mod params;
 use crate::recording::Kind;
 use anyhow::Context;
 use backdrive_core::control::EventKind;
-use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
+use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS, SensorSample};
 use backdrive_core::transport::{Ipc, Names, node, termination_flag};
 use channels::{Channels, LiveView};
 use iceoryx2::port::subscriber::Subscriber;
@@ -59,8 +59,9 @@ pub struct LiveOptions {
     pub addr: SocketAddr,
     /// Rate of the decimated channels [Hz].
     pub rate_hz: f64,
-    /// The plant's backlash half-width ε [rad] for the ±ε lines (NaN: unknown).
-    pub eps: f64,
+    /// Each axis' backlash half-width ε [rad] for the ±ε lines (NaN: unknown); None: from
+    /// the bench's status (its `driver` sections).
+    pub eps: Option<[f64; MAX_JOINTS]>,
 }
 
 /// Cycles of command, ground truth and statistics kept to pair them by cycle.
@@ -159,7 +160,7 @@ impl Inputs {
 
     /// Logs the newest sample of every service (those not shown yet), and the derived view
     /// of the newest cycle whose command (and statistics, when they flow) arrived.
-    fn show(&mut self, ch: &mut Channels, eps: f64) {
+    fn show(&mut self, ch: &mut Channels, eps: &[f64; MAX_JOINTS]) {
         if let Some(v) = self.last.0.fresh() {
             ch.pod(Kind::Sensor, &v);
         }
@@ -234,7 +235,7 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
             control.invalidate();
         }
         if Instant::now() >= next {
-            inputs.show(&mut ch, o.eps);
+            inputs.show(&mut ch, &o.eps.unwrap_or(control.eps));
             next += period;
             if next < Instant::now() {
                 next = Instant::now() + period;

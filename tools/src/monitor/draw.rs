@@ -12,9 +12,12 @@ use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph, Wrap};
 
 /// Draws the whole monitor into `frame`.
 pub fn draw(frame: &mut Frame, s: &MonitorState) {
-    let [header, top, plots, events, footer] = Layout::vertical([
+    // Several joints: a row each under the loop panel.
+    let table = if s.joints > 1 { s.joints as u16 + 2 } else { 0 };
+    let [header, top, joints, plots, events, footer] = Layout::vertical([
         Constraint::Length(1),
         Constraint::Length(10),
+        Constraint::Length(table),
         Constraint::Min(12),
         Constraint::Length(7),
         Constraint::Length(1),
@@ -25,6 +28,9 @@ pub fn draw(frame: &mut Frame, s: &MonitorState) {
         Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(top);
     frame.render_widget(controller_panel(s), ctrl);
     frame.render_widget(loop_panel(s), stats);
+    if table > 0 {
+        frame.render_widget(joints_panel(s), joints);
+    }
     let [dtheta, omega] =
         Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(plots);
     draw_dtheta(frame, s, dtheta);
@@ -57,6 +63,13 @@ fn header_line(s: &MonitorState) -> Line<'static> {
 
 fn footer_line(s: &MonitorState) -> Line<'static> {
     let mut spans = vec![Span::raw("q / Esc / Ctrl-C: quit")];
+    if s.joints > 1 {
+        spans.push(Span::raw(format!(
+            "   0–{} / Tab: plot joint (now {})",
+            s.joints - 1,
+            s.joint
+        )));
+    }
     if let Some(why) = &s.ended {
         spans.push(Span::styled(
             format!("   bench ended: {why}"),
@@ -124,9 +137,6 @@ fn loop_panel(s: &MonitorState) -> Paragraph<'static> {
         .first_fault
         .as_ref()
         .map_or(String::new(), |(k, m)| format!(", first at cycle {k}: {m}"));
-    let eps = s
-        .eps
-        .map_or("unknown".to_string(), |e| format!("{:.3} mrad", e * 1e3));
     let lines = vec![
         Line::raw(format!(
             "rate      {} Hz nominal, {rate} Hz measured",
@@ -150,16 +160,65 @@ fn loop_panel(s: &MonitorState) -> Paragraph<'static> {
             "changes   {} swaps, {} sets, {} refused",
             st.swaps, st.param_changes, st.refused
         )),
-        Line::raw(format!(
-            "plant     ε {eps}, max |Δθ| {:.3} mrad in window",
-            s.max_abs_dtheta() * 1e3
-        )),
+        Line::raw(plant_line(s)),
         Line::raw(format!(
             "monitor   {} samples, {} not received",
             s.samples, s.samples_missed
         )),
     ];
     Paragraph::new(lines).block(block)
+}
+
+/// ε of joint `j` as text.
+fn eps_text(s: &MonitorState, j: usize) -> String {
+    s.eps(j)
+        .map_or("unknown".to_string(), |e| format!("{:.3} mrad", e * 1e3))
+}
+
+/// The loop panel's plant line: joint 0's ε and |Δθ|, or where the joints' table is.
+fn plant_line(s: &MonitorState) -> String {
+    if s.joints > 1 {
+        return format!("plant     {} joints (table below)", s.joints);
+    }
+    format!(
+        "plant     ε {}, max |Δθ| {:.3} mrad in window",
+        eps_text(s, 0),
+        s.max_abs_dtheta(0) * 1e3
+    )
+}
+
+/// A row per joint: ε, the largest |Δθ| in the window, the newest ω_L; the plotted one marked.
+fn joints_panel(s: &MonitorState) -> Paragraph<'static> {
+    let lines: Vec<Line> = (0..s.joints)
+        .map(|j| {
+            let omega = s
+                .omega_l(j)
+                .last()
+                .map_or(String::new(), |p| format!("   ω_L {:.4} rad/s", p.1));
+            let text = format!(
+                "{} joint {j}   ε {}   max |Δθ| {:.3} mrad in window{omega}",
+                if j == s.joint { "▶" } else { " " },
+                eps_text(s, j),
+                s.max_abs_dtheta(j) * 1e3,
+            );
+            let style = if j == s.joint {
+                Style::new().add_modifier(Modifier::BOLD)
+            } else {
+                Style::new()
+            };
+            Line::styled(text, style)
+        })
+        .collect();
+    Paragraph::new(lines).block(Block::bordered().title(" joints "))
+}
+
+/// "joint j: " before a plot's title when the bench has several joints.
+fn joint_prefix(s: &MonitorState) -> String {
+    if s.joints > 1 {
+        format!(" joint {}:", s.joint)
+    } else {
+        String::new()
+    }
 }
 
 /// The plot's x axis: the last window of plant time.
@@ -173,21 +232,23 @@ fn time_axis(s: &MonitorState) -> Axis<'static> {
 
 fn draw_dtheta(frame: &mut Frame, s: &MonitorState, area: Rect) {
     let width = area.width as usize * 2;
-    let pts: Vec<(f64, f64)> = s.dtheta().map(|&(t, v)| (t, v * 1e3)).collect();
+    let j = s.joint;
+    let pts: Vec<(f64, f64)> = s.dtheta(j).map(|&(t, v)| (t, v * 1e3)).collect();
     let pts = decimate(&pts, width);
-    let max = s.max_abs_dtheta() * 1e3;
+    let max = s.max_abs_dtheta(j) * 1e3;
+    let prefix = joint_prefix(s);
     // With ε known the bounds are a multiple of 2ε, so the labels at ±L/2 read ±ε.
-    let (lim, title, eps_lines) = match s.eps {
+    let (lim, title, eps_lines) = match s.eps(j) {
         Some(e) if e > 0.0 => {
             let e = e * 1e3;
             let lim = 2.0 * e * (max / (2.0 * e)).ceil().max(1.0);
             let (x0, x1) = (s.t_last - s.window_s, s.t_last.max(s.window_s));
-            let t = format!(" Δθ [mrad] against ±ε = ±{e:.3} mrad ");
+            let t = format!("{prefix} Δθ [mrad] against ±ε = ±{e:.3} mrad ");
             (lim, t, Some([[(x0, e), (x1, e)], [(x0, -e), (x1, -e)]]))
         }
         _ => (
             symmetric_limit(max),
-            " Δθ [mrad] (ε unknown: the bench did not report plant.backlash_eps) ".to_string(),
+            format!("{prefix} Δθ [mrad] (ε unknown: the bench did not report plant.backlash_eps) "),
             None,
         ),
     };
@@ -207,8 +268,8 @@ fn draw_dtheta(frame: &mut Frame, s: &MonitorState, area: Rect) {
 
 fn draw_omega(frame: &mut Frame, s: &MonitorState, area: Rect) {
     let width = area.width as usize * 2;
-    let omega: Vec<(f64, f64)> = s.omega_l().copied().collect();
-    let model: Vec<(f64, f64)> = s.omega_model().copied().collect();
+    let omega: Vec<(f64, f64)> = s.omega_l(s.joint).copied().collect();
+    let model: Vec<(f64, f64)> = s.omega_model(s.joint).copied().collect();
     let (omega, model) = (decimate(&omega, width), decimate(&model, width));
     let max = omega
         .iter()
@@ -220,12 +281,13 @@ fn draw_omega(frame: &mut Frame, s: &MonitorState, area: Rect) {
     } else {
         " ω_L [rad/s] (true) and the model 1/(J_L s + D_L) "
     };
+    let title = format!("{}{title}", joint_prefix(s));
     // ω_L drawn last: where it equals the model (the proposed method's point) it shows.
     let sets = vec![
         series("model", Color::Magenta, &model),
         series("ω_L", Color::Yellow, &omega),
     ];
-    frame.render_widget(chart(sets, title.to_string(), s, lim, 3), area);
+    frame.render_widget(chart(sets, title, s, lim, 3), area);
 }
 
 /// A line through `data`, named in the legend.

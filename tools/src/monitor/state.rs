@@ -4,7 +4,9 @@
 use super::ring::Ring;
 use crate::cmd::bench::dist::Dist;
 use backdrive_core::control::{Event, EventRecord, Listing, Status};
-use backdrive_core::sample::{GroundTruth, LoopStats, SENSOR_LAST, STATS_MISSED, SensorSample};
+use backdrive_core::sample::{
+    GroundTruth, LoopStats, MAX_JOINTS, SENSOR_LAST, STATS_MISSED, SensorSample,
+};
 
 /// Most points one plotted series keeps; above `rate × window` every n-th cycle is kept.
 pub const MAX_POINTS: usize = 1 << 15;
@@ -26,6 +28,16 @@ pub struct EventLine {
     pub text: String,
 }
 
+/// One joint's plotted series against plant time.
+#[derive(Debug)]
+struct JointPlots {
+    /// Δθ = θ_M − θ_L [s, rad].
+    dtheta: Ring<(f64, f64)>,
+    /// ω_L and the model's ω [s, rad/s] (ground truth only).
+    omega_l: Ring<(f64, f64)>,
+    omega_model: Ring<(f64, f64)>,
+}
+
 /// Everything the monitor shows, fed by samples, events and status answers.
 #[derive(Debug)]
 pub struct MonitorState {
@@ -39,15 +51,17 @@ pub struct MonitorState {
     pub status: Option<Status>,
     /// The latest plug-in listing.
     pub listing: Option<Listing>,
-    /// Backlash half-width ε [rad], from the bench's resolved config (status `driver`).
-    pub eps: Option<f64>,
-    /// Δθ = θ_M − θ_L against plant time [s, rad].
-    dtheta: Ring<(f64, f64)>,
+    /// Each axis' backlash half-width ε [rad], from the bench's resolved config (status
+    /// `driver`); empty until known.
+    eps: Vec<f64>,
+    /// Joints of the bench (the status's, or the most a sample carried).
+    pub joints: usize,
+    /// The joint the plots show (`--joint`, the joint keys).
+    pub joint: usize,
+    /// Per joint: Δθ, ω_L and the model's ω.
+    plots: Vec<JointPlots>,
     /// Whether Δθ comes from ground truth (true states) rather than the encoders.
     pub dtheta_from_truth: bool,
-    /// ω_L and the model's ω against plant time [s, rad/s] (ground truth only).
-    omega_l: Ring<(f64, f64)>,
-    omega_model: Ring<(f64, f64)>,
     /// Loop statistics of the latest cycles.
     stats: Ring<LoopStats>,
     /// Events since the monitor started.
@@ -78,11 +92,17 @@ impl MonitorState {
             stride,
             status: None,
             listing: None,
-            eps: None,
-            dtheta: Ring::new(points),
+            eps: Vec::new(),
+            joints: 1,
+            joint: 0,
+            plots: (0..MAX_JOINTS)
+                .map(|_| JointPlots {
+                    dtheta: Ring::new(points),
+                    omega_l: Ring::new(points),
+                    omega_model: Ring::new(points),
+                })
+                .collect(),
             dtheta_from_truth: false,
-            omega_l: Ring::new(points),
-            omega_model: Ring::new(points),
             stats: Ring::new(per_window.min(MAX_STATS)),
             events: Ring::new(MAX_EVENTS),
             events_seen: 0,
@@ -105,9 +125,12 @@ impl MonitorState {
         }
         self.last_sensor_cycle = Some(s.cycle);
         self.t_last = self.t_last.max(s.time);
-        if !self.dtheta_from_truth && s.joint_count > 0 && s.cycle.is_multiple_of(self.stride) {
-            let j = &s.joints[0];
-            self.dtheta.push((s.time, j.motor_angle - j.load_angle));
+        let n = (s.joint_count as usize).min(MAX_JOINTS);
+        self.joints = self.joints.max(n);
+        if !self.dtheta_from_truth && s.cycle.is_multiple_of(self.stride) {
+            for (p, j) in self.plots.iter_mut().zip(&s.joints[..n]) {
+                p.dtheta.push((s.time, j.motor_angle - j.load_angle));
+            }
         }
         if s.status & SENSOR_LAST != 0 {
             self.end(format!("the run finished (last sample, cycle {})", s.cycle));
@@ -121,17 +144,20 @@ impl MonitorState {
         }
         if !self.dtheta_from_truth {
             // The encoders' Δθ is quantised; once the true one is there, plot only it.
-            self.dtheta.clear();
+            self.plots.iter_mut().for_each(|p| p.dtheta.clear());
             self.dtheta_from_truth = true;
         }
+        let n = (g.joint_count as usize).min(MAX_JOINTS);
+        self.joints = self.joints.max(n);
         self.t_last = self.t_last.max(g.time);
         if !g.cycle.is_multiple_of(self.stride) {
             return;
         }
-        let j = &g.joints[0];
-        self.dtheta.push((g.time, j.theta_m - j.theta_l));
-        self.omega_l.push((g.time, j.omega_l));
-        self.omega_model.push((g.time, j.omega_model));
+        for (p, j) in self.plots.iter_mut().zip(&g.joints[..n]) {
+            p.dtheta.push((g.time, j.theta_m - j.theta_l));
+            p.omega_l.push((g.time, j.omega_l));
+            p.omega_model.push((g.time, j.omega_model));
+        }
     }
 
     /// One cycle's loop statistics.
@@ -153,16 +179,35 @@ impl MonitorState {
         });
     }
 
-    /// A status answer: controller, counters and ε.
+    /// A status answer: controller, counters, the joint count and each axis' ε.
     pub fn on_status(&mut self, s: Status) {
         self.status_failures = 0;
-        self.eps = s
-            .driver
-            .get("plant")
-            .and_then(|p| p.get("backlash_eps"))
-            .and_then(serde_json::Value::as_f64)
-            .or(self.eps);
+        let eps = crate::paper::axes::eps_per_axis(&s.driver);
+        if !eps.is_empty() {
+            self.eps = eps;
+        }
+        self.joints = self.joints.max((s.joints as usize).min(MAX_JOINTS));
         self.status = Some(s);
+    }
+
+    /// Shows joint `j` in the plots; false (and nothing changes) if the bench has no such
+    /// joint.
+    pub fn select_joint(&mut self, j: usize) -> bool {
+        let ok = j < self.joints;
+        if ok {
+            self.joint = j;
+        }
+        ok
+    }
+
+    /// Shows the next joint (after the last, joint 0).
+    pub fn next_joint(&mut self) {
+        self.joint = (self.joint + 1) % self.joints.max(1);
+    }
+
+    /// Joint `j`'s backlash half-width ε [rad], if the bench told it.
+    pub fn eps(&self, j: usize) -> Option<f64> {
+        self.eps.get(j).copied()
     }
 
     /// A plug-in listing.
@@ -184,19 +229,19 @@ impl MonitorState {
         self.ended.get_or_insert(why);
     }
 
-    /// Δθ points [s, rad], oldest first.
-    pub fn dtheta(&self) -> impl DoubleEndedIterator<Item = &(f64, f64)> + Clone {
-        self.dtheta.iter()
+    /// Joint `j`'s Δθ points [s, rad], oldest first.
+    pub fn dtheta(&self, j: usize) -> impl DoubleEndedIterator<Item = &(f64, f64)> + Clone {
+        self.plots[j.min(MAX_JOINTS - 1)].dtheta.iter()
     }
 
-    /// ω_L points [s, rad/s], oldest first.
-    pub fn omega_l(&self) -> impl DoubleEndedIterator<Item = &(f64, f64)> + Clone {
-        self.omega_l.iter()
+    /// Joint `j`'s ω_L points [s, rad/s], oldest first.
+    pub fn omega_l(&self, j: usize) -> impl DoubleEndedIterator<Item = &(f64, f64)> + Clone {
+        self.plots[j.min(MAX_JOINTS - 1)].omega_l.iter()
     }
 
-    /// The model's ω points [s, rad/s], oldest first.
-    pub fn omega_model(&self) -> impl DoubleEndedIterator<Item = &(f64, f64)> + Clone {
-        self.omega_model.iter()
+    /// Joint `j`'s model ω points [s, rad/s], oldest first.
+    pub fn omega_model(&self, j: usize) -> impl DoubleEndedIterator<Item = &(f64, f64)> + Clone {
+        self.plots[j.min(MAX_JOINTS - 1)].omega_model.iter()
     }
 
     /// Events, oldest first.
@@ -204,9 +249,9 @@ impl MonitorState {
         self.events.iter()
     }
 
-    /// Largest |Δθ| in the window [rad].
-    pub fn max_abs_dtheta(&self) -> f64 {
-        self.dtheta.iter().fold(0.0, |m, p| m.max(p.1.abs()))
+    /// Joint `j`'s largest |Δθ| in the window [rad].
+    pub fn max_abs_dtheta(&self, j: usize) -> f64 {
+        self.dtheta(j).fold(0.0, |m, p| m.max(p.1.abs()))
     }
 
     /// Cycles of loop statistics the percentiles cover.

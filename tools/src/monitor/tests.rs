@@ -107,14 +107,15 @@ fn fed() -> MonitorState {
 #[test]
 fn the_model_derives_rate_percentiles_misses_and_eps_from_what_it_was_fed() {
     let s = fed();
-    assert_eq!(s.eps, Some(EPS));
+    assert_eq!(s.eps(0), Some(EPS));
+    assert_eq!(s.joints, 1);
     let late = s.lateness_us();
     assert_eq!((late.p50, late.p99, late.max), (500.0, 990.0, 1000.0));
     assert_eq!(s.compute_us().p50, 2.0);
     assert_eq!(s.window_misses(), 3);
     approx::assert_relative_eq!(s.loop_rate_hz().unwrap(), RATE, max_relative = 1e-12);
     assert!(s.dtheta_from_truth);
-    approx::assert_relative_eq!(s.max_abs_dtheta(), 0.004, max_relative = 1e-3);
+    approx::assert_relative_eq!(s.max_abs_dtheta(0), 0.004, max_relative = 1e-3);
     assert_eq!((s.samples, s.samples_missed), (1000, 0));
     assert!(s.ended.is_none());
 }
@@ -132,14 +133,14 @@ fn buffers_stay_bounded_and_lost_cycles_are_counted() {
         });
     }
     assert_eq!(s.stats_cycles(), 100);
-    assert!(s.dtheta().count() <= 101);
+    assert!(s.dtheta(0).count() <= 101);
     assert_eq!(s.samples_missed, 9);
     // A fast bench and a long window: every n-th cycle, never more than MAX_POINTS.
     let mut s = MonitorState::new("fast", 10.0, 100_000.0);
     for k in 0..2_000_000u64 {
         s.on_truth(&truth(k, 0.0, 0.0));
     }
-    let n = s.omega_l().count();
+    let n = s.omega_l(0).count();
     assert!(n <= MAX_POINTS + 1 && n > MAX_POINTS / 2, "{n}");
 }
 
@@ -203,6 +204,77 @@ fn an_ended_bench_is_said_and_small_or_empty_states_still_draw() {
         "pd_torsional",
         "ε 6.000 mrad",
         "p99 990.0",
+    ] {
+        assert!(line.contains(want), "no `{want}` in {line}");
+    }
+}
+
+/// A three-joint bench (ε 6, 3, 10 mrad): joint j's Δθ peaks at (j + 1) mrad, its ω_L is j.
+fn three_joints() -> MonitorState {
+    let mut s = MonitorState::new("three", 1.0, RATE);
+    let mut st = status(json!({"k_p": 31.2}), 0);
+    st.joints = 3;
+    st.driver = [(
+        "axes".into(),
+        json!([{"plant": {"backlash_eps": 0.006}}, {"plant": {"backlash_eps": 0.003}},
+               {"plant": {"backlash_eps": 0.010}}]),
+    )]
+    .into();
+    s.on_status(st);
+    for k in 0..1000u64 {
+        let mut g = truth(k, 0.0, 0.0);
+        g.joint_count = 3;
+        for j in 0..3 {
+            let x = &mut g.joints[j];
+            x.theta_m = 1e-3 * (j + 1) as f64 * (k as f64 * 0.01).sin();
+            x.theta_l = 0.0;
+            (x.omega_l, x.omega_model) = (j as f64, j as f64);
+        }
+        s.on_truth(&g);
+    }
+    s
+}
+
+#[test]
+fn every_joint_has_its_eps_its_largest_dtheta_and_its_plots() {
+    let mut s = three_joints();
+    assert_eq!(s.joints, 3);
+    for (j, eps) in [0.006, 0.003, 0.010].into_iter().enumerate() {
+        assert_eq!(s.eps(j), Some(eps));
+        approx::assert_relative_eq!(
+            s.max_abs_dtheta(j),
+            1e-3 * (j + 1) as f64,
+            max_relative = 1e-3
+        );
+        assert_eq!(s.omega_l(j).last().unwrap().1, j as f64);
+    }
+    assert!(!s.select_joint(3), "the bench has 3 joints");
+    let frame = text::snapshot(&s, 120, 50);
+    for want in [
+        "▶ joint 0   ε 6.000 mrad   max |Δθ| 1.000 mrad",
+        "joint 1   ε 3.000 mrad   max |Δθ| 2.000 mrad",
+        "joint 2   ε 10.000 mrad   max |Δθ| 3.000 mrad",
+        "joint 0: Δθ [mrad] against ±ε = ±6.000 mrad",
+        "0–2 / Tab: plot joint (now 0)",
+    ] {
+        assert!(frame.contains(want), "no `{want}` in\n{frame}");
+    }
+    assert!(s.select_joint(2));
+    let frame = text::snapshot(&s, 120, 50);
+    for want in [
+        "▶ joint 2",
+        "joint 2: Δθ [mrad] against ±ε = ±10.000 mrad",
+        "joint 2: ω_L [rad/s] (true)",
+        // Δθ's bounds are ±2ε of joint 2.
+        "-20.000",
+    ] {
+        assert!(frame.contains(want), "no `{want}` in\n{frame}");
+    }
+    let line = text::line(&s);
+    for want in [
+        "joint 0: max|Δθ| 1.000 mrad / ε 6.000 mrad  ω_L 0.0000 rad/s",
+        "joint 1: max|Δθ| 2.000 mrad / ε 3.000 mrad  ω_L 1.0000 rad/s",
+        "joint 2: max|Δθ| 3.000 mrad / ε 10.000 mrad  ω_L 2.0000 rad/s",
     ] {
         assert!(line.contains(want), "no `{want}` in {line}");
     }

@@ -17,15 +17,9 @@ pub fn line(s: &MonitorState) -> String {
     let rate = s
         .loop_rate_hz()
         .map_or("–".to_string(), |r| format!("{r:.1}"));
-    let eps = s.eps.map_or("ε unknown".to_string(), |e| {
-        format!("ε {:.3} mrad", e * 1e3)
-    });
-    let omega = s
-        .omega_l()
-        .last()
-        .map_or(String::new(), |p| format!("  ω_L {:.4} rad/s", p.1));
+    let joints: Vec<String> = (0..s.joints).map(|j| joint_text(s, j)).collect();
     format!(
-        "cycle {}  t {:.3} s  {} {} Hz ({rate} Hz measured)  lateness p50 {:.1} p99 {:.1} max {:.1} µs  misses {}  faults {}  {} {}  max|Δθ| {:.3} mrad / {eps}{omega}",
+        "cycle {}  t {:.3} s  {} {} Hz ({rate} Hz measured)  lateness p50 {:.1} p99 {:.1} max {:.1} µs  misses {}  faults {}  {} {}  {}",
         st.cycle,
         s.t_last,
         st.mode,
@@ -37,7 +31,28 @@ pub fn line(s: &MonitorState) -> String {
         st.faults,
         st.active.plugin,
         st.active.params,
-        s.max_abs_dtheta() * 1e3,
+        joints.join("  "),
+    )
+}
+
+/// Joint `j`'s part of the plain line: its largest |Δθ| against its ε, its newest ω_L
+/// (prefixed `joint j:` when the bench has several).
+fn joint_text(s: &MonitorState, j: usize) -> String {
+    let eps = s.eps(j).map_or("ε unknown".to_string(), |e| {
+        format!("ε {:.3} mrad", e * 1e3)
+    });
+    let omega = s
+        .omega_l(j)
+        .last()
+        .map_or(String::new(), |p| format!("  ω_L {:.4} rad/s", p.1));
+    let which = if s.joints > 1 {
+        format!("joint {j}: ")
+    } else {
+        String::new()
+    };
+    format!(
+        "{which}max|Δθ| {:.3} mrad / {eps}{omega}",
+        s.max_abs_dtheta(j) * 1e3
     )
 }
 

@@ -4,7 +4,8 @@
 use super::Method;
 use super::analysis::Trace;
 use anyhow::bail;
-use backdrive_plant_sim::SimConfig;
+use backdrive_core::config::DriverSections;
+use backdrive_plant_sim::{AxisConfig, PlantConfig, SimConfig};
 
 /// `method` and its trace `tr` split per axis: `<name>/axis<j>` with axis j's one-axis
 /// experiment and columns. A one-axis run is returned as it is.
@@ -34,6 +35,23 @@ pub fn per_axis(method: &Method, tr: &Trace) -> anyhow::Result<(Vec<Method>, Vec
     Ok((methods, (0..n).map(|j| tr.axis(j)).collect()))
 }
 
+/// Each axis' backlash half-width ε [rad] as a bench's driver sections state it (`axes`, or
+/// `plant` for one axis; defaults filled in as the simulator fills them); empty when they
+/// describe no simulated plant (another driver) or do not parse. What `monitor` and `live`
+/// draw ±ε from (the status's `driver`).
+pub fn eps_per_axis(driver: &DriverSections) -> Vec<f64> {
+    let parse = |v: &serde_json::Value| serde_json::from_value::<Vec<AxisConfig>>(v.clone());
+    match (driver.get("axes"), driver.get("plant")) {
+        (Some(a), _) if !a.is_null() => parse(a)
+            .map(|axes| axes.iter().map(|a| a.plant.backlash_eps).collect())
+            .unwrap_or_default(),
+        (_, Some(p)) => serde_json::from_value::<PlantConfig>(p.clone())
+            .map(|p| vec![p.backlash_eps])
+            .unwrap_or_default(),
+        _ => Vec::new(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -59,7 +77,29 @@ mod tests {
         assert_eq!(traces[1].need("dtheta").unwrap(), [0.003, 0.004]);
         assert_eq!(traces[1].need("t").unwrap(), [0.0, 0.001]);
         assert!(traces[0].col("dtheta_1").is_none());
+        assert_eq!(eps_per_axis(&methods[1].exp.driver), [0.002]);
+        assert_eq!(eps_per_axis(&m.exp.driver), [0.006, 0.002]);
         let one = Trace::parse("t,dtheta\n0,1\n", "one").unwrap();
         assert_eq!(per_axis(&methods[0], &one).unwrap().0.len(), 1);
+    }
+}
+
+#[cfg(test)]
+mod eps_tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn eps_of_driver_sections_per_axis_with_the_simulators_default() {
+        let d = |k: &str, v| DriverSections::from([(k.to_string(), v)]);
+        let axes = json!([{"plant": {"backlash_eps": 0.003}}, {}, {"plant": {"k": 60.0}}]);
+        let default = backdrive_plant_sim::table1::BACKLASH_EPS;
+        assert_eq!(eps_per_axis(&d("axes", axes)), [0.003, default, default]);
+        assert_eq!(
+            eps_per_axis(&d("plant", json!({"backlash_eps": 0.01}))),
+            [0.01]
+        );
+        assert!(eps_per_axis(&DriverSections::new()).is_empty());
+        assert!(eps_per_axis(&d("plant", json!({"no_such_field": 1}))).is_empty());
     }
 }

@@ -4,7 +4,7 @@
 
 use super::analysis::Trace;
 use super::plots::{PALETTE, Panel, Series, figure};
-use super::{Method, labels};
+use super::{Method, labels, references};
 use plotters::style::RGBColor;
 use std::path::Path;
 
@@ -58,15 +58,16 @@ pub fn write_figures(
     Ok(written)
 }
 
-/// Fig. 14: ω_L and its error from the model response.
+/// Fig. 14: ω_L and its error from the model response (each method's own model response
+/// where they differ, as the axes of a multi-axis run do).
 fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
-    let t0 = traces[0].need("t")?;
     let mut a = panel("(a) ω_L responses", "ω_L [rad/s]");
     let mut b = panel(
         "(b) ω_L errors from the model response",
         "ω_L − ω_model [rad/s]",
     );
-    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
+    let names = labels(methods);
+    for (i, (m, tr)) in names.iter().zip(traces).enumerate() {
         let t = tr.need("t")?;
         let (wl, wm) = (tr.need("omega_l")?, tr.need("omega_model")?);
         a.series
@@ -79,13 +80,9 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
             wl.iter().zip(wm).map(|(x, y)| x - y),
         ));
     }
-    a.series.push(series(
-        "Model 1/(J_L s + D_L)",
-        BLACK,
-        true,
-        t0,
-        traces[0].need("omega_model")?.iter().copied(),
-    ));
+    let model = references::columns(&names, color, traces, "omega_model")?;
+    a.series
+        .extend(references::dashed("Model 1/(J_L s + D_L)", BLACK, &model));
     figure(
         &out.join("fig14"),
         "Fig. 14 — load-side velocity",
@@ -94,11 +91,11 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
     )
 }
 
-/// Fig. 15: Δθ with the backlash limits.
+/// Fig. 15: Δθ with the backlash limits (each method's own ε where they differ).
 fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
-    let t0 = traces[0].need("t")?;
     let mut p = panel("Δθ responses (dashed: ±ε)", "Δθ = θ_M − θ_L [mrad]");
-    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
+    let names = labels(methods);
+    for (i, (m, tr)) in names.iter().zip(traces).enumerate() {
         p.series.push(series(
             m,
             color(i),
@@ -107,11 +104,10 @@ fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
             tr.need("dtheta")?.iter().map(|x| x * 1e3),
         ));
     }
-    let eps = backdrive_plant_sim::backlash_eps(&methods[0].exp) * 1e3;
-    p.series
-        .push(series("+ε", GREY, true, t0, t0.iter().map(|_| eps)));
-    p.series
-        .push(series("−ε", GREY, true, t0, t0.iter().map(|_| -eps)));
+    for (name, sign) in [("+ε", 1.0), ("−ε", -1.0)] {
+        let eps = references::eps(&names, color, methods, traces, sign)?;
+        p.series.extend(references::dashed(name, GREY, &eps));
+    }
     figure(
         &out.join("fig15"),
         "Fig. 15 — torsional angle",
@@ -120,12 +116,13 @@ fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
     )
 }
 
-/// Fig. 16: shaft torque and load-side torque T_L = T_s + d_L.
+/// Fig. 16: shaft torque and load-side torque T_L = T_s + d_L (each method's own d_L where
+/// they differ).
 fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
-    let t0 = traces[0].need("t")?;
     let mut a = panel("(a) joint torque T_s", "T_s [Nm]");
     let mut b = panel("(b) load-side torque T_L = T_s + d_L", "T_L [Nm]");
-    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
+    let names = labels(methods);
+    for (i, (m, tr)) in names.iter().zip(traces).enumerate() {
         let t = tr.need("t")?;
         let (ts, dl) = (tr.need("shaft_torque")?, tr.need("d_l")?);
         a.series
@@ -138,13 +135,8 @@ fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
             ts.iter().zip(dl).map(|(x, y)| x + y),
         ));
     }
-    b.series.push(series(
-        "d_L",
-        BLACK,
-        true,
-        t0,
-        traces[0].need("d_l")?.iter().copied(),
-    ));
+    let loads = references::columns(&names, color, traces, "d_l")?;
+    b.series.extend(references::dashed("d_L", BLACK, &loads));
     figure(
         &out.join("fig16"),
         "Fig. 16 — joint and load-side torque",

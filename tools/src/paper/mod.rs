@@ -6,6 +6,7 @@ pub mod axes;
 pub mod figures;
 pub mod metrics;
 pub mod plots;
+pub mod references;
 
 use backdrive_core::config::Experiment;
 use std::path::PathBuf;
