@@ -2,9 +2,11 @@
 `websockets` (no Foxglove code): offers subprotocol `foxglove.sdk.v1`, reads the channels the
 server advertises, subscribes, decodes the `cdr` messages by their `ros2msg` layouts, sets a
 parameter (once accepted, once refused) and calls the `switch` service with a plug-in that does
-not exist. Prints one JSON object with what it saw.
+not exist. Prints one JSON object with what it saw (NaN values as null).
 
 usage: live_client.py ws://127.0.0.1:PORT PARAM GOOD_VALUE BAD_VALUE
+       live_client.py ws://127.0.0.1:PORT --watch N   (only watch until N /backdrive/live
+                                                       messages arrived; no requests)
 """
 
 import asyncio
@@ -62,7 +64,8 @@ def live(data, schema):
     c = Cdr(data)
     out = {fields[0]: c.take("Q", 8)}
     for f in fields[1:]:
-        out[f] = c.take("d", 8)
+        v = c.take("d", 8)
+        out[f] = None if v != v else v  # NaN (a joint the bench lacks) is not JSON
     return out
 
 
@@ -84,8 +87,9 @@ async def connect(url):
 
 
 class Client:
-    def __init__(self, ws, param, good, bad):
+    def __init__(self, ws, param, good, bad, watch=None):
         self.ws, self.param, self.good, self.bad = ws, param, good, bad
+        self.watch = watch  # only watch until this many live messages arrived
         self.seen = {"truth": [], "command": [], "live": [], "events": [], "status": [],
                      "answers": {}, "subprotocol": ws.subprotocol}
         self.chans, self.subs, self.services, self.sent = {}, {}, {}, set()
@@ -153,6 +157,8 @@ class Client:
     async def act(self):
         """The next request once its turn has come; true when everything was seen."""
         seen, sent, answers = self.seen, self.sent, self.seen["answers"]
+        if self.watch is not None:
+            return len(seen["live"]) >= self.watch
         n = len(seen["truth"])
         if ("get" not in sent and "parameters" in seen.get("capabilities", [])
                 and time.monotonic() >= self.get_retry_at):
@@ -193,10 +199,14 @@ class Client:
         print(json.dumps(self.seen))
 
 
-async def main(url, param, good, bad):
-    await Client(await connect(url), param, good, bad).run()
+async def main(argv):
+    url = argv[1]
+    if argv[2] == "--watch":
+        client = Client(await connect(url), None, None, None, watch=int(argv[3]))
+    else:
+        client = Client(await connect(url), argv[2], float(argv[3]), float(argv[4]))
+    await client.run()
 
 
 if __name__ == "__main__":
-    url, param, good, bad = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
-    asyncio.run(main(url, param, good, bad))
+    asyncio.run(main(sys.argv))

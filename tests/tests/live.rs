@@ -3,7 +3,9 @@
 //! the live view of a real-time run, decodes its `cdr` messages, and finds in them the values
 //! of the run's trace, cycle by cycle; a parameter it sets through Foxglove's `setParameters`
 //! takes effect in the trace at the cycle of its event, a refused one comes back as an error
-//! status, and the `switch` service answers a refusal as the call's failure.
+//! status, and the `switch` service answers a refusal as the call's failure. On a three-axis
+//! bench every joint's fields (`_j`) equal the trace's `_j` columns by cycle, with each axis'
+//! ε taken from the bench's status.
 
 use approx::assert_relative_eq;
 use backdrive_e2e::*;
@@ -120,6 +122,10 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
         close(f(m, "omega_model"), omega_model[k]);
         close(f(m, "torque_ref"), torque[k]);
         assert!(f(m, "lateness_us") >= 0.0, "{m}");
+        assert!(
+            m["dtheta_1"].is_null(),
+            "a one-joint bench has no joint 1: {m}"
+        );
     }
     for m in seen["command"].as_array().unwrap() {
         close(f(m, "torque_ref"), torque[cycle(m)]);
@@ -221,5 +227,81 @@ fn a_stopped_live_view_neither_blocks_nor_changes_a_lockstep_run() {
         out.status,
         out.stderr
     );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// ε of configs/examples/three_axes.ron's axes [rad].
+const THREE_AXES_EPS: [f64; 3] = [6.0e-3, 3.0e-3, 10.0e-3];
+
+#[test]
+fn every_joint_of_a_three_axis_bench_is_in_the_live_view_with_its_eps() {
+    let dir = scratch("live-axes");
+    let csv = dir.join("trace.csv");
+    let inst = instance("live-axes");
+    venv::python();
+    // Standalone and without --config: ε comes from the bench's status.
+    let (live, line) = start_live(&inst);
+    let url = line
+        .trim()
+        .strip_prefix("live: ")
+        .unwrap_or_default()
+        .to_string();
+    assert!(url.starts_with("ws://"), "ready line {line:?}");
+    let cfg = config("examples/three_axes.ron");
+    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
+    args.extend(realtime_1khz(&[
+        "--duration",
+        "6",
+        "--trace",
+        csv.to_str().unwrap(),
+    ]));
+    let run = Reaped::spawn(backdrive(&args));
+    let client = venv::run_script("live_client.py", &[&url, "--watch", "40"].map(Path::new));
+    let out = run.wait(TIMEOUT);
+    live.signal(libc::SIGTERM);
+    let live_out = live.wait(TIMEOUT);
+    assert!(out.status.success(), "run failed: {}", out.stderr);
+    assert!(client.status.success(), "client: {}", client.stderr);
+    assert!(live_out.status.success(), "live: {}", live_out.stderr);
+    let seen: Value = serde_json::from_str(client.stdout.trim())
+        .unwrap_or_else(|e| panic!("client output ({e}): {}", client.stdout));
+    let msgs = seen["live"].as_array().unwrap();
+    assert!(msgs.len() >= 40, "{} live messages: {seen}", msgs.len());
+    let mut with_eps = 0;
+    for (j, eps) in THREE_AXES_EPS.into_iter().enumerate() {
+        let suffix = if j == 0 {
+            String::new()
+        } else {
+            format!("_{j}")
+        };
+        let name = |base: &str| format!("{base}{suffix}");
+        let col = |base: &str| column(&csv, &name(base));
+        let (dtheta, omega_l, omega_model) = (col("dtheta"), col("omega_l"), col("omega_model"));
+        let (torque_ref, torque_motor) = (col("torque_ref"), col("torque_motor"));
+        for m in msgs {
+            let k = cycle(m);
+            close(f(m, &name("dtheta")), dtheta[k]);
+            close(f(m, &name("omega_l")), omega_l[k]);
+            close(f(m, &name("omega_model")), omega_model[k]);
+            close(f(m, &name("torque_ref")), torque_ref[k]);
+            close(f(m, &name("torque_motor")), torque_motor[k]);
+            // Unknown (null) only until the bench's first status answer.
+            if !m[name("eps_upper")].is_null() {
+                assert_eq!(
+                    (f(m, &name("eps_upper")), f(m, &name("eps_lower"))),
+                    (eps, -eps)
+                );
+                with_eps += 1;
+            }
+        }
+    }
+    assert!(
+        with_eps >= 3 * 30,
+        "ε known in only {with_eps} joint values"
+    );
+    assert!(msgs.iter().all(|m| m["dtheta_3"].is_null()), "no joint 3");
+    // Joints differ (their backlash and load torques do), so no joint's field is joint 0's.
+    let last = msgs.last().unwrap();
+    assert_ne!(f(last, "dtheta_2"), f(last, "dtheta"), "{last}");
     std::fs::remove_dir_all(dir).ok();
 }

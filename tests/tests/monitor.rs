@@ -172,3 +172,70 @@ fn without_a_terminal_or_without_a_bench_it_says_what_to_do() {
         out.stderr
     );
 }
+
+#[test]
+fn on_a_three_axis_bench_every_joint_is_shown_and_joint_2_plotted_with_its_eps() {
+    let bench = Bench::start(
+        "examples/three_axes.ron",
+        &realtime_1khz(&["--duration", "600"]),
+    );
+    let inst = bench.instance.clone();
+    let mut mon = Reaped::spawn(backdrive(&[
+        "monitor",
+        "--instance",
+        &inst,
+        "--plain",
+        "--refresh-ms",
+        "50",
+    ]));
+    let lines = follow(&mut mon);
+    let first = wait_for(&lines, "a status line with joint 2", |l| {
+        l.starts_with("cycle ") && l.contains("joint 2:")
+    });
+    for want in [
+        "joint 0: max|Δθ|",
+        "ε 6.000 mrad",
+        "ε 3.000 mrad",
+        "ε 10.000 mrad",
+    ] {
+        assert!(first.contains(want), "no `{want}` in {first}");
+    }
+    assert!(!first.contains("joint 3:"), "{first}");
+    let snapshot = |joint: &str| {
+        Reaped::spawn(backdrive(&[
+            "monitor",
+            "--instance",
+            &inst,
+            "--snapshot",
+            "130x50",
+            "--window-s",
+            "0.5",
+            "--joint",
+            joint,
+        ]))
+        .wait(TIMEOUT)
+    };
+    let snap = snapshot("2");
+    assert!(snap.status.success(), "{}", snap.stderr);
+    for want in [
+        "joint 0   ε 6.000 mrad",
+        "joint 1   ε 3.000 mrad",
+        "▶ joint 2   ε 10.000 mrad",
+        "joint 2: Δθ [mrad] against ±ε = ±10.000 mrad",
+    ] {
+        assert!(
+            snap.stdout.contains(want),
+            "no `{want}` in\n{}",
+            snap.stdout
+        );
+    }
+    let bad = snapshot("3");
+    assert_eq!(bad.status.code(), Some(1), "{}", bad.stdout);
+    assert!(
+        bad.stderr.contains("--joint 3: bench") && bad.stderr.contains("has 3 joint(s) (0 to 2)"),
+        "{}",
+        bad.stderr
+    );
+    assert!(terminate(mon).success());
+    bench.stop();
+}
