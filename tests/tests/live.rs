@@ -35,8 +35,13 @@ fn cycle(v: &Value) -> usize {
         .unwrap_or_else(|| panic!("no cycle in {v}")) as usize
 }
 
+/// The real-time tests here run one at a time: two real-time benches with their live views
+/// and clients on a loaded 2-core machine starve each other's clients.
+static REALTIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
+    let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = scratch("live");
     let csv = dir.join("trace.csv");
     let addr = format!("127.0.0.1:{}", free_port());
@@ -237,30 +242,27 @@ const THREE_AXES_EPS: [f64; 3] = [6.0e-3, 3.0e-3, 10.0e-3];
 fn every_joint_of_a_three_axis_bench_is_in_the_live_view_with_its_eps() {
     let dir = scratch("live-axes");
     let csv = dir.join("trace.csv");
-    let inst = instance("live-axes");
     venv::python();
+    let _one = REALTIME.lock().unwrap_or_else(|e| e.into_inner());
+    // The bench runs until stopped, so a client slow to connect on a loaded machine still
+    // sees it.
+    let trace = csv.to_str().unwrap();
+    let bench = Bench::start(
+        "examples/three_axes.ron",
+        &realtime_1khz(&["--duration", "600", "--trace", trace]),
+    );
     // Standalone and without --config: ε comes from the bench's status.
-    let (live, line) = start_live(&inst);
+    let (live, line) = start_live(&bench.instance);
     let url = line
         .trim()
         .strip_prefix("live: ")
         .unwrap_or_default()
         .to_string();
     assert!(url.starts_with("ws://"), "ready line {line:?}");
-    let cfg = config("examples/three_axes.ron");
-    let mut args = vec!["run", cfg.to_str().unwrap(), "--json", "--instance", &inst];
-    args.extend(realtime_1khz(&[
-        "--duration",
-        "6",
-        "--trace",
-        csv.to_str().unwrap(),
-    ]));
-    let run = Reaped::spawn(backdrive(&args));
     let client = venv::run_script("live_client.py", &[&url, "--watch", "40"].map(Path::new));
-    let out = run.wait(TIMEOUT);
     live.signal(libc::SIGTERM);
     let live_out = live.wait(TIMEOUT);
-    assert!(out.status.success(), "run failed: {}", out.stderr);
+    bench.stop();
     assert!(client.status.success(), "client: {}", client.stderr);
     assert!(live_out.status.success(), "live: {}", live_out.stderr);
     let seen: Value = serde_json::from_str(client.stdout.trim())
