@@ -66,8 +66,7 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
         "(b) ω_L errors from the model response",
         "ω_L − ω_model [rad/s]",
     );
-    let names = labels(methods);
-    for (i, (m, tr)) in names.iter().zip(traces).enumerate() {
+    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
         let t = tr.need("t")?;
         let (wl, wm) = (tr.need("omega_l")?, tr.need("omega_model")?);
         a.series
@@ -80,7 +79,7 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
             wl.iter().zip(wm).map(|(x, y)| x - y),
         ));
     }
-    let model = references::columns(&names, color, traces, "omega_model")?;
+    let model = references::columns(methods, color, traces, "omega_model")?;
     a.series
         .extend(references::dashed("Model 1/(J_L s + D_L)", BLACK, &model));
     figure(
@@ -94,8 +93,7 @@ fn fig14(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
 /// Fig. 15: Δθ with the backlash limits (each method's own ε where they differ).
 fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
     let mut p = panel("Δθ responses (dashed: ±ε)", "Δθ = θ_M − θ_L [mrad]");
-    let names = labels(methods);
-    for (i, (m, tr)) in names.iter().zip(traces).enumerate() {
+    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
         p.series.push(series(
             m,
             color(i),
@@ -105,7 +103,7 @@ fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
         ));
     }
     for (name, sign) in [("+ε", 1.0), ("−ε", -1.0)] {
-        let eps = references::eps(&names, color, methods, traces, sign)?;
+        let eps = references::eps(methods, color, traces, sign)?;
         p.series.extend(references::dashed(name, GREY, &eps));
     }
     figure(
@@ -121,8 +119,7 @@ fn fig15(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
 fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()> {
     let mut a = panel("(a) joint torque T_s", "T_s [Nm]");
     let mut b = panel("(b) load-side torque T_L = T_s + d_L", "T_L [Nm]");
-    let names = labels(methods);
-    for (i, (m, tr)) in names.iter().zip(traces).enumerate() {
+    for (i, (m, tr)) in labels(methods).iter().zip(traces).enumerate() {
         let t = tr.need("t")?;
         let (ts, dl) = (tr.need("shaft_torque")?, tr.need("d_l")?);
         a.series
@@ -135,7 +132,7 @@ fn fig16(out: &Path, methods: &[Method], traces: &[Trace]) -> anyhow::Result<()>
             ts.iter().zip(dl).map(|(x, y)| x + y),
         ));
     }
-    let loads = references::columns(&names, color, traces, "d_l")?;
+    let loads = references::columns(methods, color, traces, "d_l")?;
     b.series.extend(references::dashed("d_L", BLACK, &loads));
     figure(
         &out.join("fig16"),

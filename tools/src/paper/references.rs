@@ -10,7 +10,8 @@ use plotters::style::RGBColor;
 
 /// One reference per method: its times and values.
 pub struct Reference<'a> {
-    /// The method's figure label.
+    /// The method's short name in the legend: its name's last part (`axis2` of
+    /// `three_axes/axis2`, `proposed` of `proposed`).
     pub label: &'a str,
     /// The method's colour.
     pub color: RGBColor,
@@ -20,12 +21,22 @@ pub struct Reference<'a> {
     pub y: Vec<f64>,
 }
 
+/// Relative difference (to the line's peak) below which two references are one line: the
+/// simulator's model response and load torque differ between runs of one bench at the
+/// rounding level (1e-13 of the peak seen), a different axis' by far more.
+const SAME_LINE: f64 = 1e-9;
+
 /// Whether two series are the same line (NaN equal to NaN: a trace column may be NaN).
 fn same(a: &[f64], b: &[f64]) -> bool {
+    let peak = a
+        .iter()
+        .chain(b)
+        .filter(|x| x.is_finite())
+        .fold(0.0, |m: f64, x| m.max(x.abs()));
     a.len() == b.len()
         && a.iter()
             .zip(b)
-            .all(|(x, y)| x == y || (x.is_nan() && y.is_nan()))
+            .all(|(x, y)| (x - y).abs() <= SAME_LINE * peak || x == y || (x.is_nan() && y.is_nan()))
 }
 
 /// The dashed series `name` of `refs`: one in `shared` when all methods' are equal (named
@@ -53,20 +64,25 @@ pub fn dashed(name: &str, shared: RGBColor, refs: &[Reference]) -> Vec<Series> {
     }
 }
 
+/// The legend's short name of method `m` (see [`Reference::label`]).
+fn short(m: &Method) -> &str {
+    m.name.rsplit('/').next().unwrap_or(&m.name)
+}
+
 /// Each method's column `col` as its reference.
 pub fn columns<'a>(
-    labels: &'a [String],
+    methods: &'a [Method],
     colors: impl Fn(usize) -> RGBColor,
     traces: &'a [Trace],
     col: &str,
 ) -> anyhow::Result<Vec<Reference<'a>>> {
     traces
         .iter()
-        .zip(labels)
+        .zip(methods)
         .enumerate()
-        .map(|(i, (tr, label))| {
+        .map(|(i, (tr, m))| {
             Ok(Reference {
-                label,
+                label: short(m),
                 color: colors(i),
                 t: tr.need("t")?,
                 y: tr.need(col)?.to_vec(),
@@ -77,22 +93,20 @@ pub fn columns<'a>(
 
 /// Each method's backlash half-width ε [mrad] times `sign`, constant over its trace.
 pub fn eps<'a>(
-    labels: &'a [String],
+    methods: &'a [Method],
     colors: impl Fn(usize) -> RGBColor,
-    methods: &[Method],
     traces: &'a [Trace],
     sign: f64,
 ) -> anyhow::Result<Vec<Reference<'a>>> {
     methods
         .iter()
         .zip(traces)
-        .zip(labels)
         .enumerate()
-        .map(|(i, ((m, tr), label))| {
+        .map(|(i, (m, tr))| {
             let e = sign * backdrive_plant_sim::backlash_eps(&m.exp) * 1e3;
             let t = tr.need("t")?;
             Ok(Reference {
-                label,
+                label: short(m),
                 color: colors(i),
                 t,
                 y: vec![e; t.len()],
@@ -105,7 +119,6 @@ pub fn eps<'a>(
 mod tests {
     use super::*;
     use crate::paper::axes::per_axis;
-    use crate::paper::labels;
 
     const GREY: RGBColor = RGBColor(1, 2, 3);
 
@@ -134,27 +147,14 @@ mod tests {
     #[test]
     fn each_axis_gets_its_own_eps_lines() {
         let (methods, traces) = three_axes();
-        let names = labels(&methods);
-        let upper = dashed(
-            "+ε",
-            GREY,
-            &eps(&names, color, &methods, &traces, 1.0).unwrap(),
-        );
-        let lower = dashed(
-            "−ε",
-            GREY,
-            &eps(&names, color, &methods, &traces, -1.0).unwrap(),
-        );
+        let upper = dashed("+ε", GREY, &eps(&methods, color, &traces, 1.0).unwrap());
+        let lower = dashed("−ε", GREY, &eps(&methods, color, &traces, -1.0).unwrap());
         assert_eq!(upper.len(), 3);
         for (j, e) in [6.0, 3.0, 10.0].into_iter().enumerate() {
             assert_eq!(upper[j].points, [(0.0, e), (0.001, e)], "axis {j}");
             assert_eq!(lower[j].points, [(0.0, -e), (0.001, -e)], "axis {j}");
             assert_eq!(upper[j].color, color(j));
-            assert!(
-                upper[j].name.contains(&format!("axis{j}")),
-                "{}",
-                upper[j].name
-            );
+            assert_eq!(upper[j].name, format!("+ε (axis{j})"));
             assert!(upper[j].dashed);
         }
     }
@@ -162,11 +162,10 @@ mod tests {
     #[test]
     fn a_shared_reference_is_drawn_once_and_distinct_ones_per_axis() {
         let (methods, traces) = three_axes();
-        let names = labels(&methods);
         let model = dashed(
             "Model",
             GREY,
-            &columns(&names, color, &traces, "omega_model").unwrap(),
+            &columns(&methods, color, &traces, "omega_model").unwrap(),
         );
         assert_eq!(model.len(), 3, "axis 2's load differs");
         assert_eq!(model[2].points, [(0.0, -0.25), (0.001, -0.5)]);
@@ -176,15 +175,17 @@ mod tests {
         let shared = dashed(
             "Model",
             GREY,
-            &columns(&names, color, two, "omega_model").unwrap(),
+            &columns(&methods, color, two, "omega_model").unwrap(),
         );
         assert_eq!(shared.len(), 1);
         assert_eq!((shared[0].name.as_str(), shared[0].color), ("Model", GREY));
-        let e = dashed(
-            "+ε",
-            GREY,
-            &eps(&names, color, &methods[..2], two, 1.0).unwrap(),
-        );
+        // Runs of one bench differ at the rounding level only: still one line.
+        let mut close = traces[..2].to_vec();
+        let csv = "t,omega_model\n0,0.5\n0.001,0.75000000000001\n";
+        close[1] = Trace::parse(csv, "close").unwrap();
+        let refs = columns(&methods, color, &close, "omega_model").unwrap();
+        assert_eq!(dashed("Model", GREY, &refs).len(), 1);
+        let e = dashed("+ε", GREY, &eps(&methods[..2], color, two, 1.0).unwrap());
         assert_eq!(e.len(), 2);
     }
 }
