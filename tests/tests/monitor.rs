@@ -38,6 +38,20 @@ fn wait_for(rx: &Receiver<String>, what: &str, want: impl Fn(&str) -> bool) -> S
     panic!("no line with {what}; seen:\n{}", seen.join("\n"));
 }
 
+/// `backdrive monitor --plain` on `inst`, refreshing every 50 ms, and its lines.
+fn plain(inst: &str) -> (Reaped, Receiver<String>) {
+    let mut mon = Reaped::spawn(backdrive(&[
+        "monitor",
+        "--instance",
+        inst,
+        "--plain",
+        "--refresh-ms",
+        "50",
+    ]));
+    let lines = follow(&mut mon);
+    (mon, lines)
+}
+
 /// Sends SIGTERM to `r` and waits for its exit status.
 fn terminate(mut r: Reaped) -> std::process::ExitStatus {
     r.signal(libc::SIGTERM);
@@ -63,15 +77,7 @@ fn the_monitor_shows_a_real_time_bench_and_a_set_on_it() {
         &realtime_1khz(&["--duration", "600", "--set", "plant.backlash_eps=0.0045"]),
     );
     let inst = bench.instance.clone();
-    let mut mon = Reaped::spawn(backdrive(&[
-        "monitor",
-        "--instance",
-        &inst,
-        "--plain",
-        "--refresh-ms",
-        "50",
-    ]));
-    let lines = follow(&mut mon);
+    let (mon, lines) = plain(&inst);
     let first = wait_for(&lines, "a status line", |l| l.starts_with("cycle "));
     for want in ["Realtime 1000 Hz", "pd_torsional", "ε 4.500 mrad"] {
         assert!(first.contains(want), "no `{want}` in {first}");
@@ -180,15 +186,7 @@ fn on_a_three_axis_bench_every_joint_is_shown_and_joint_2_plotted_with_its_eps()
         &realtime_1khz(&["--duration", "600"]),
     );
     let inst = bench.instance.clone();
-    let mut mon = Reaped::spawn(backdrive(&[
-        "monitor",
-        "--instance",
-        &inst,
-        "--plain",
-        "--refresh-ms",
-        "50",
-    ]));
-    let lines = follow(&mut mon);
+    let (mon, lines) = plain(&inst);
     let first = wait_for(&lines, "a status line with joint 2", |l| {
         l.starts_with("cycle ") && l.contains("joint 2:")
     });

@@ -25,25 +25,12 @@ pub const LIVE_TOPIC: &str = "/backdrive/live";
 /// Schema name of the derived message.
 pub const LIVE_SCHEMA: &str = "backdrive_msgs/msg/LiveView";
 
-/// The derived message's fields, all `float64` after the cycle (names as in the schema):
-/// joint 0's and the loop's, under the names a one-joint bench always had.
-const LIVE_FIELDS: [&str; 10] = [
-    "time",
-    "dtheta",
-    "eps_upper",
-    "eps_lower",
-    "omega_l",
-    "omega_model",
-    "torque_ref",
-    "torque_motor",
-    "lateness_us",
-    "compute_us",
-];
-
-/// The per-joint fields, repeated after [`LIVE_FIELDS`] for joints 1 to `MAX_JOINTS − 1`
-/// with the trace's `_j` suffix (`dtheta_1`, …, `torque_motor_1`, `dtheta_2`, …). Flat fields
-/// of one message, because Foxglove's Plot panel addresses a field as simply as
-/// `/backdrive/live.dtheta_2`, and one message keeps every joint of a cycle together.
+/// The per-joint fields of the derived message: joint 0's unsuffixed after `time` (the names
+/// a one-joint bench always had), then, after the loop's [`LOOP_FIELDS`], again for joints 1
+/// to `MAX_JOINTS − 1` with the trace's `_j` suffix (`dtheta_1`, …, `torque_motor_1`,
+/// `dtheta_2`, …). Flat fields of one message, because Foxglove's Plot panel addresses a field
+/// as simply as `/backdrive/live.dtheta_2`, and one message keeps every joint of a cycle
+/// together.
 const JOINT_FIELDS: [&str; 7] = [
     "dtheta",
     "eps_upper",
@@ -54,12 +41,22 @@ const JOINT_FIELDS: [&str; 7] = [
     "torque_motor",
 ];
 
+/// The loop's fields, after joint 0's.
+const LOOP_FIELDS: [&str; 2] = ["lateness_us", "compute_us"];
+
+/// Index of the first field after joint 0's and the loop's (joint 1's `dtheta_1`).
+const JOINTS_FROM: usize = 1 + JOINT_FIELDS.len() + LOOP_FIELDS.len();
+
 /// Number of `float64` fields of the derived message.
-pub const LIVE_VALUES: usize = LIVE_FIELDS.len() + JOINT_FIELDS.len() * (MAX_JOINTS - 1);
+pub const LIVE_VALUES: usize = JOINTS_FROM + JOINT_FIELDS.len() * (MAX_JOINTS - 1);
 
 /// Every `float64` field of the derived message, in order.
 pub fn live_fields() -> Vec<String> {
-    let mut v: Vec<String> = LIVE_FIELDS.iter().map(|f| f.to_string()).collect();
+    let mut v: Vec<String> = std::iter::once(&"time")
+        .chain(&JOINT_FIELDS)
+        .chain(&LOOP_FIELDS)
+        .map(|f| f.to_string())
+        .collect();
     for j in 1..MAX_JOINTS {
         v.extend(JOINT_FIELDS.iter().map(|f| format!("{f}_{j}")));
     }
@@ -122,12 +119,11 @@ impl LiveView {
     ) -> Self {
         let nan = f64::NAN;
         let mut values = [nan; LIVE_VALUES];
-        let j0 = joint_values(g, c, eps[0], 0);
         values[0] = g.time;
-        values[1..8].copy_from_slice(&j0);
-        values[8] = l.map_or(nan, |l| l.lateness_ns as f64 / 1e3);
-        values[9] = l.map_or(nan, |l| l.compute_ns as f64 / 1e3);
-        for (j, chunk) in values[LIVE_FIELDS.len()..]
+        values[1..=JOINT_FIELDS.len()].copy_from_slice(&joint_values(g, c, eps[0], 0));
+        values[JOINTS_FROM - 2] = l.map_or(nan, |l| l.lateness_ns as f64 / 1e3);
+        values[JOINTS_FROM - 1] = l.map_or(nan, |l| l.compute_ns as f64 / 1e3);
+        for (j, chunk) in values[JOINTS_FROM..]
             .chunks_exact_mut(JOINT_FIELDS.len())
             .enumerate()
         {
@@ -280,7 +276,11 @@ mod tests {
         approx::assert_relative_eq!(f(2), 0.006, max_relative = 1e-12);
         assert_eq!((f(3), f(4)), (0.006, -0.006));
         assert!(f(7).is_nan(), "no command seen: torque_ref is NaN");
-        assert!(f(10).is_nan(), "a one-joint bench has no joint 1");
+        assert_eq!(live_fields()[JOINTS_FROM], "dtheta_1");
+        assert!(
+            f(1 + JOINTS_FROM).is_nan(),
+            "a one-joint bench has no joint 1"
+        );
     }
 
     #[test]
