@@ -29,7 +29,8 @@ pub const CLOCK_SPIN_NS: u64 = 50_000;
 pub struct RtSettings {
     /// SCHED_FIFO priority; 0: SCHED_OTHER.
     pub priority: u8,
-    /// CPUs of the loop thread; empty: unchanged.
+    /// CPUs of the loop thread; empty: unchanged (requested), not pinned (applied). A
+    /// SCHED_FIFO thread that asked for none is pinned to its highest CPU (`pin_to_shared_cpu`).
     pub cpus: Vec<usize>,
     /// Memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
     pub lock_memory: bool,
@@ -69,6 +70,9 @@ pub struct RtReport {
     pub prefaulted_bytes: u64,
     /// Time spent applying (mostly `mlockall` faulting pages in) [ms].
     pub setup_ms: f64,
+    /// How the scheduler's control thread runs beside this loop (see [`place_control_thread`];
+    /// empty: left alone, as in lockstep and in the driver).
+    pub control_thread: String,
 }
 
 impl RtReport {
@@ -100,6 +104,9 @@ impl RtReport {
         for r in &self.refused {
             line.push_str(&format!("; {} REFUSED: {}", r.option, r.reason));
         }
+        if !self.control_thread.is_empty() {
+            line.push_str(&format!("; control thread: {}", self.control_thread));
+        }
         line
     }
 
@@ -109,22 +116,6 @@ impl RtReport {
             reason: reason.into(),
         });
     }
-}
-
-/// Nice value of the scheduler's control thread in real time. Without SCHED_FIFO (not asked
-/// for, or refused) the loop runs at normal priority, and the control thread's work — loading
-/// a plug-in, parsing parameters — competed with it for the two CPUs: change windows missed
-/// ≈ 3× as many deadlines as quiet ones (bench figure 6, `attribution_without_rt`). At nice 10
-/// the loop wins each CPU it wants; the control thread still gets the rest.
-pub const CONTROL_THREAD_NICE: i32 = 10;
-
-/// Lowers the calling thread (the control thread) to [`CONTROL_THREAD_NICE`] in real-time
-/// mode; lockstep leaves it alone (its loop waits on no clock). Best effort: the error, if any.
-pub fn lower_control_thread(exp: &Experiment) -> Result<(), String> {
-    if exp.mode != Mode::Realtime {
-        return Ok(());
-    }
-    os::set_thread_nice(CONTROL_THREAD_NICE)
 }
 
 /// Resolves `role`'s options for this run ([`Experiment::realtime_for`]), applies the spin
@@ -225,8 +216,27 @@ pub fn apply(rt: &ProcessRt, what: &str) -> RtReport {
             Err(why) => r.refuse("priority", why),
         }
     }
+    if req.cpus.is_empty() && r.applied.priority > 0 {
+        r.applied.cpus = pin_to_shared_cpu();
+    }
     r.setup_ms = start.elapsed().as_secs_f64() * 1e3;
     r
+}
+
+/// Pins a SCHED_FIFO thread that asked for no CPUs to the highest CPU it may use, so the
+/// scheduler and its driver (started with the same CPU set) share one CPU: the driver's
+/// sample then wakes the scheduler on its own CPU, without an inter-processor wake-up, and
+/// only that one vCPU's host stalls reach the loop. Measured at 1 kHz on this 2-vCPU VM,
+/// 8 interleaved rounds of 5 s: 0.29 % missed on one CPU, 0.58 % unplaced, 0.98 % on two
+/// (a bare timer loop: 0.17 %). Best effort: nothing pinned if the call fails.
+fn pin_to_shared_cpu() -> Vec<usize> {
+    let Some(&cpu) = os::allowed_cpu_list(0).last() else {
+        return Vec::new();
+    };
+    match os::set_affinity(&[cpu]) {
+        Ok(()) => vec![cpu],
+        Err(_) => Vec::new(),
+    }
 }
 
 /// Writes [`STACK_RESERVE`] bytes of this thread's stack below the caller's frame.
@@ -237,8 +247,12 @@ fn prefault_stack() {
     std::hint::black_box(&mut reserve);
 }
 
+#[path = "realtime_control.rs"]
+mod control;
 #[path = "realtime_os.rs"]
 mod os;
+
+pub use control::{current_tid, place_control_thread};
 
 #[cfg(test)]
 #[path = "realtime_tests.rs"]

@@ -25,18 +25,26 @@ fn rlimit(resource: libc::__rlimit_resource_t) -> String {
     }
 }
 
-/// The CPUs the calling thread may run on, as `0-1` or `0,2,5`.
-fn allowed_cpus() -> String {
+/// The CPUs thread `tid` (0: the calling thread) may run on; empty if unknown.
+pub(super) fn allowed_cpu_list(tid: libc::pid_t) -> Vec<usize> {
     // SAFETY: cpu_set_t is plain data; all zeroes is the empty set.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
-    // SAFETY: pid 0 is this thread; the size matches `set`.
-    if unsafe { libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) } != 0 {
-        return "unknown".to_string();
+    // SAFETY: `tid` names a thread (or 0, this one); the size matches `set`.
+    if unsafe { libc::sched_getaffinity(tid, std::mem::size_of_val(&set), &mut set) } != 0 {
+        return Vec::new();
     }
-    let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+    (0..libc::CPU_SETSIZE as usize)
         // SAFETY: `cpu` is below CPU_SETSIZE, inside `set`.
         .filter(|&cpu| unsafe { libc::CPU_ISSET(cpu, &set) })
-        .collect();
+        .collect()
+}
+
+/// The CPUs the calling thread may run on, as `0-1` or `0,2,5`.
+fn allowed_cpus() -> String {
+    let cpus = allowed_cpu_list(0);
+    if cpus.is_empty() {
+        return "unknown".to_string();
+    }
     let contiguous = cpus.windows(2).all(|w| w[1] == w[0] + 1);
     match (cpus.first(), cpus.last()) {
         (Some(a), Some(b)) if contiguous && a != b => format!("{a}-{b}"),
@@ -50,6 +58,11 @@ fn allowed_cpus() -> String {
 
 /// Pins the calling thread to `cpus` (each below `CPU_SETSIZE`, checked by the config).
 pub(super) fn set_affinity(cpus: &[usize]) -> Result<(), String> {
+    set_affinity_of(0, cpus)
+}
+
+/// Pins thread `tid` (0: the calling thread) to `cpus`.
+pub(super) fn set_affinity_of(tid: libc::pid_t, cpus: &[usize]) -> Result<(), String> {
     // SAFETY: cpu_set_t is plain data; all zeroes is the empty set.
     let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
     for &cpu in cpus {
@@ -60,8 +73,8 @@ pub(super) fn set_affinity(cpus: &[usize]) -> Result<(), String> {
         unsafe { libc::CPU_SET(cpu, &mut set) };
     }
     let before = allowed_cpus();
-    // SAFETY: pid 0 is this thread; the size matches `set`.
-    if unsafe { libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set) } != 0 {
+    // SAFETY: `tid` names a thread (or 0, this one); the size matches `set`.
+    if unsafe { libc::sched_setaffinity(tid, std::mem::size_of_val(&set), &set) } != 0 {
         return Err(format!(
             "{} (CPUs {cpus:?} requested; this thread may run on CPUs {before})",
             last_error()
@@ -94,15 +107,21 @@ pub(super) fn set_timer_slack(ns: u64) -> Result<(), String> {
     Ok(())
 }
 
-/// Sets the calling thread's nice value (Linux: `setpriority` on a thread id is per thread).
-pub(super) fn set_thread_nice(nice: i32) -> Result<(), String> {
-    // SAFETY: gettid has no arguments and cannot fail.
-    let tid = unsafe { libc::gettid() };
-    // SAFETY: PRIO_PROCESS with a thread id changes only that thread's nice value.
-    if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) } != 0 {
+/// Switches thread `tid` to SCHED_IDLE: it runs only on CPU time no normal thread wants, and
+/// any normal thread that wakes up preempts it at once (no privilege needed).
+pub(super) fn set_idle(tid: libc::pid_t) -> Result<(), String> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: `tid` names a thread of this process; `param` is a valid sched_param.
+    if unsafe { libc::sched_setscheduler(tid, libc::SCHED_IDLE, &param) } != 0 {
         return Err(last_error());
     }
     Ok(())
+}
+
+/// The calling thread's id.
+pub(super) fn gettid() -> libc::pid_t {
+    // SAFETY: gettid has no arguments and cannot fail.
+    unsafe { libc::gettid() }
 }
 
 /// Switches the calling thread to SCHED_FIFO at `priority`, reset on fork so a process or

@@ -139,22 +139,65 @@ fn a_spinning_scheduler_reports_its_fifo_refused_and_runs_at_normal_priority() {
     );
 }
 
-/// The calling thread's nice value.
-fn thread_nice() -> i32 {
-    // SAFETY: gettid cannot fail; getpriority on a thread id reads that thread's nice value.
-    unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
+/// Places a parked thread as the control thread beside a loop that got `loop_rt` in `exp`;
+/// returns the description and that thread's policy and CPUs afterwards.
+fn placed(exp: Experiment, loop_rt: RtReport) -> (String, i32, Vec<usize>) {
+    let (tid_tx, tid_rx) = std::sync::mpsc::channel();
+    let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+    let control = std::thread::spawn(move || {
+        tid_tx.send(current_tid()).expect("tid");
+        go_rx.recv().expect("placed");
+        // SAFETY: 0 is the calling thread.
+        let policy = unsafe { libc::sched_getscheduler(0) };
+        (policy, os::allowed_cpu_list(0))
+    });
+    let tid = tid_rx.recv().expect("tid");
+    let text = place_control_thread(&exp, &loop_rt, tid);
+    go_tx.send(()).expect("go");
+    let (policy, cpus) = control.join().expect("control thread");
+    (text, policy, cpus)
+}
+
+fn loop_got(priority: u8, cpus: Vec<usize>) -> RtReport {
+    RtReport {
+        applied: RtSettings {
+            priority,
+            cpus,
+            ..Default::default()
+        },
+        ..Default::default()
+    }
 }
 
 #[test]
-fn the_control_thread_is_lowered_in_real_time_only() {
+fn the_control_thread_is_sched_idle_beside_a_loop_without_fifo_and_normal_beside_fifo() {
     let rt = exp_with("Realtime", "Event", 1000.0);
-    let (r, nice) = on_thread(move || (lower_control_thread(&rt), thread_nice()));
-    assert_eq!(r, Ok(()));
-    assert_eq!(nice, CONTROL_THREAD_NICE);
+    let (text, policy, _) = placed(rt.clone(), loop_got(0, vec![]));
+    assert_eq!(policy, libc::SCHED_IDLE, "{text}");
+    assert!(text.starts_with("SCHED_IDLE"), "{text}");
+    let (text, policy, _) = placed(rt, loop_got(80, vec![]));
+    assert_eq!(policy, libc::SCHED_OTHER, "{text}");
+    assert!(text.starts_with("normal priority"), "{text}");
     let ls = exp_with("Lockstep", "Event", 1000.0);
-    let (before, after) = on_thread(move || {
-        let before = thread_nice();
-        (before, (lower_control_thread(&ls), thread_nice()))
-    });
-    assert_eq!(after, (Ok(()), before), "lockstep leaves the thread alone");
+    let (text, policy, _) = placed(ls, loop_got(0, vec![]));
+    assert_eq!(
+        (text.as_str(), policy),
+        ("", libc::SCHED_OTHER),
+        "lockstep: left alone"
+    );
+}
+
+#[test]
+fn the_control_thread_leaves_a_pinned_loops_cpus_to_it() {
+    let all = on_thread(|| os::allowed_cpu_list(0));
+    let rt = exp_with("Realtime", "Event", 1000.0);
+    let loop_cpu = *all.last().expect("some CPU");
+    let (text, _, cpus) = placed(rt, loop_got(80, vec![loop_cpu]));
+    if all.len() > 1 {
+        let others: Vec<usize> = all.iter().copied().filter(|&c| c != loop_cpu).collect();
+        assert_eq!(cpus, others, "{text}");
+        assert!(text.ends_with(&format!("CPUs {others:?}")), "{text}");
+    } else {
+        assert_eq!(cpus, all, "one CPU: nowhere else to go ({text})");
+    }
 }

@@ -4,8 +4,10 @@
 //! A field left out (or `None`) is "auto", resolved by [`Experiment::realtime_for`] from the
 //! run's mode: in real time the process asks for SCHED_FIFO (scheduler 80, driver 79),
 //! `mlockall` and a 1 ns timer slack, and goes on at normal priority, reporting why, where the
-//! OS refuses; in lockstep nothing is applied. Lockstep results do not depend on timing, and a
-//! lockstep pair never sleeps (each side busy-waits for the other's answer), so at SCHED_FIFO
+//! OS refuses; a loop thread at SCHED_FIFO without `cpus` is pinned to the highest CPU it may
+//! use, the same for scheduler and driver; in lockstep nothing is applied. Lockstep results
+//! do not depend on timing, and a lockstep pair never sleeps (each side busy-waits for the
+//! other's answer), so at SCHED_FIFO
 //! it would occupy both cores of a small machine for the whole run, starve the recorder and
 //! every other process, and run into the kernel's RT throttling. Explicit values apply in
 //! either mode. `realtime.rs` (the module, not this section) applies and reports them.
@@ -44,7 +46,8 @@ pub struct ProcessRt {
     /// SCHED_FIFO priority 1..=99; 0: SCHED_OTHER (no change).
     #[serde(deserialize_with = "plain_or_option")]
     pub priority: Option<u8>,
-    /// CPUs the loop thread may run on; empty: no affinity change.
+    /// CPUs the loop thread may run on; empty: when the thread gets SCHED_FIFO, the highest
+    /// CPU the process may use (scheduler and driver then share one CPU), else no change.
     pub cpus: Vec<usize>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` and pre-faulting of the stack reserve.
     #[serde(deserialize_with = "plain_or_option")]

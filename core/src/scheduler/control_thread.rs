@@ -366,8 +366,6 @@ impl ControlThread {
 
     /// Serves until the real-time loop has finished, then answers what never applied.
     pub(super) fn run(mut self) -> Result<ControlReport, SchedulerError> {
-        // Best effort: at worst it keeps normal priority, as before.
-        let _ = crate::realtime::lower_control_thread(&self.setup.exp);
         let node = node(&format!("backdrive-control-{}", self.setup.instance))?;
         let server = ControlServer::create(&node, &self.setup.instance)?;
         let names = Names::new(&self.setup.instance);

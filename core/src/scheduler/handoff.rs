@@ -12,7 +12,7 @@ use super::fault::FaultReason;
 use crate::loader::{ControllerInstance, PreparedParams, StepFault};
 use crate::sample::{ActuatorCommand, SensorSample};
 use crate::signals::Signal;
-use std::sync::atomic::{AtomicBool, AtomicU64};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64};
 
 /// What the real-time thread does with a controller. Every method is real-time safe: no
 /// allocation, no locks.
@@ -248,4 +248,6 @@ pub struct LiveStatus {
     pub max_change_compute_ns: AtomicU64,
     /// Set when the loop has ended.
     pub finished: AtomicBool,
+    /// Thread id of the control thread (0: none), for the loop to place it beside itself.
+    pub control_tid: AtomicI32,
 }

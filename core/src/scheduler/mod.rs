@@ -288,6 +288,9 @@ fn spawn_control(
     let handle = std::thread::Builder::new()
         .name("backdrive-control".into())
         .spawn(move || {
+            // Before the loop starts: it places this thread beside itself (realtime_control.rs).
+            let tid = crate::realtime::current_tid();
+            parts.live.control_tid.store(tid, Ordering::Relaxed);
             let mut control = ControlThread::new(parts);
             match control.prepare_schedule() {
                 Ok(()) => {

@@ -273,6 +273,9 @@ impl Loop<'_> {
                 // After the handshake sample, before its command: see realtime.rs.
                 self.io.command.connect();
                 self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
+                let control = live.control_tid.load(Ordering::Relaxed);
+                self.summary.realtime.control_thread =
+                    crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
                 self.timing.prefault();
             }
             let t_start = clock::now_ns();

@@ -25,6 +25,15 @@ pub struct Machine {
     pub sched_fifo_available: bool,
     /// `mlockall` succeeded for this process.
     pub mlockall_available: bool,
+    /// RT throttling: SCHED_FIFO threads of a CPU may run `sched_rt_runtime_us` of every
+    /// `sched_rt_period_us` (-1: unlimited).
+    pub sched_rt_runtime_us: i64,
+    /// The throttling period [µs].
+    pub sched_rt_period_us: i64,
+    /// Time the hypervisor ran something else on this VM's CPUs, in % of all CPU time since
+    /// boot (`steal` in /proc/stat): a VM's vCPU that is not running misses every deadline a
+    /// loop on it has, whatever its priority. Each `realtime` row has the steal of its runs.
+    pub steal_pct_since_boot: f64,
     /// What the runs' processes reported about the RT options they applied (their `realtime`
     /// summaries), or why none are reported.
     pub rt_used: Value,
@@ -55,7 +64,50 @@ pub fn probe() -> Machine {
         isolated_cpus: read("/sys/devices/system/cpu/isolated"),
         sched_fifo_available: std::thread::spawn(try_fifo).join().unwrap_or(false),
         mlockall_available: try_mlockall(),
+        sched_rt_runtime_us: read("/proc/sys/kernel/sched_rt_runtime_us")
+            .parse()
+            .unwrap_or(0),
+        sched_rt_period_us: read("/proc/sys/kernel/sched_rt_period_us")
+            .parse()
+            .unwrap_or(0),
+        steal_pct_since_boot: cpu_times().map_or(f64::NAN, |t| 100.0 * t.steal / t.total),
         rt_used: Value::Null,
+    }
+}
+
+/// All CPUs' time since boot from the `cpu` line of /proc/stat [ms].
+#[derive(Debug, Clone, Copy)]
+pub struct CpuTimes {
+    /// Stolen by the hypervisor.
+    pub steal: f64,
+    /// Every state together (user .. steal).
+    pub total: f64,
+}
+
+/// The machine's CPU times now, if /proc/stat can be read.
+pub fn cpu_times() -> Option<CpuTimes> {
+    let stat = read("/proc/stat");
+    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
+    let ticks: Vec<f64> = line
+        .split_whitespace()
+        .skip(1)
+        .take(8)
+        .filter_map(|v| v.parse().ok())
+        .collect();
+    // SAFETY: sysconf takes a constant and has no side effects.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    (ticks.len() == 8 && hz > 0.0).then(|| CpuTimes {
+        steal: ticks[7] * 1e3 / hz,
+        total: ticks.iter().sum::<f64>() * 1e3 / hz,
+    })
+}
+
+/// Steal time of all CPUs since `before` [ms] (NaN if /proc/stat cannot be read); /proc/stat
+/// counts it in ticks (10 ms), so a short run reads 0 or a multiple of 10.
+pub fn steal_since(before: Option<CpuTimes>) -> f64 {
+    match (before, cpu_times()) {
+        (Some(a), Some(b)) => b.steal - a.steal,
+        _ => f64::NAN,
     }
 }
 

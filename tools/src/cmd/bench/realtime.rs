@@ -74,6 +74,10 @@ pub struct Row {
     pub bare_missed_pct: f64,
     /// The bare loop's thread got SCHED_FIFO.
     pub bare_fifo: bool,
+    /// Hypervisor steal of all CPUs during the bare loop's run [ms] (10 ms ticks).
+    pub bare_steal_ms: f64,
+    /// The same during the loop's run (process start included) [ms].
+    pub loop_steal_ms: f64,
     /// Loop's lateness at the scheduler [µs].
     pub loop_lateness_us: Dist,
     /// Loop's missed deadlines (command after the next period began, or a skipped sample).
@@ -213,7 +217,10 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         let _hogs = (load == "hog").then(Hogs::start).transpose()?;
         for rate_hz in [1000.0, 10_000.0] {
             for &rt in &options {
+                let t0 = super::machine::cpu_times();
                 let (h, bare_missed, bare_fifo) = bare_loop(rate_hz, seconds, rt);
+                let (bare_steal_ms, t1) =
+                    (super::machine::steal_since(t0), super::machine::cpu_times());
                 let exp = loop_experiment(
                     ctx,
                     rate_hz,
@@ -222,6 +229,7 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
                     &NONE,
                 )?;
                 let r = ctx.launch(&exp, loop_driver().0)?;
+                let loop_steal_ms = super::machine::steal_since(t1);
                 if rt {
                     rt_used = reported_rt(&r);
                 }
@@ -240,6 +248,8 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
                     bare_missed,
                     bare_missed_pct,
                     bare_fifo,
+                    bare_steal_ms,
+                    loop_steal_ms,
                     loop_lateness_us: lp,
                     loop_missed: r.scheduler.missed_deadlines,
                     loop_missed_pct,

@@ -37,6 +37,9 @@ pub struct Figure {
     /// Missed deadlines of the whole run (changes and host stalls alike: an upper bound of
     /// what the changes caused).
     pub missed_deadlines: u64,
+    /// Hypervisor steal of all CPUs during the run [ms] (10 ms ticks): time the VM's CPUs did
+    /// not run at all, a cause of misses no priority can prevent.
+    pub steal_ms: f64,
     /// Compute time of the change cycles [µs].
     pub change_compute_us: Dist,
     /// Compute time of the ordinary cycles [µs].
@@ -180,7 +183,9 @@ fn drive(instance: &str, ended: &AtomicBool, stop: &AtomicBool) -> anyhow::Resul
 /// The figure: a run with the RT options `rt` (the table), then one without (`rt_off`),
 /// each with its change/quiet attribution.
 pub fn measure(ctx: &Ctx, rt: &[String], rt_off: &[String]) -> anyhow::Result<Figure> {
+    let t0 = super::machine::cpu_times();
     let (r, attribution) = run(ctx, rt, !rt.is_empty())?;
+    let steal_ms = super::machine::steal_since(t0);
     let (_, attribution_without_rt) = run(ctx, rt_off, false)?;
     let s = &r.scheduler;
     let change = Dist::from_summary(&s.change_compute, 1.0);
@@ -196,6 +201,7 @@ pub fn measure(ctx: &Ctx, rt: &[String], rt_off: &[String]) -> anyhow::Result<Fi
         refused: s.refused_changes,
         cycles: s.cycles,
         missed_deadlines: s.missed_deadlines,
+        steal_ms,
         ratio_p50: ratio(change.p50, ordinary.p50),
         change_latency_cycles: (s.change_latency_cycles_mean, s.change_latency_cycles_max),
         goal_missed: Goal::at_most("missed_deadlines", s.missed_deadlines as f64, 0.0),
