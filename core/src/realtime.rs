@@ -252,7 +252,7 @@ mod control;
 #[path = "realtime_os.rs"]
 mod os;
 
-pub use control::{current_tid, place_control_thread};
+pub use control::{CONTROL_THREAD_NICE, current_tid, place_control_thread};
 
 #[cfg(test)]
 #[path = "realtime_tests.rs"]

@@ -9,18 +9,21 @@
 //!   whenever it wakes, so nothing lower helps the loop, and at normal priority the control
 //!   thread still answers `status` promptly on a loaded machine (at nice 10 a cold test run's
 //!   monitor saw answers late).
-//! - loop without SCHED_FIFO (not asked for, or refused): SCHED_IDLE. A nice value only
-//!   shrinks the control thread's share: under EEVDF a woken loop thread may still wait out
-//!   the control thread's slice (≈ 1.5 ms on 2 CPUs, more than a 1 kHz period; at nice 10 the
-//!   change windows still missed 64 / 980 cycles against 0 / 1169 quiet, bench figure 6).
-//!   A running SCHED_IDLE thread is preempted by every waking normal thread at once. The
-//!   price: on a machine saturated by normal work it gets almost no CPU, so changes and
-//!   answers wait for idle time.
+//! - loop without SCHED_FIFO (not asked for, or refused): nice [`CONTROL_THREAD_NICE`], so
+//!   the loop wins the CPUs it wants more often. SCHED_IDLE, which any waking normal thread
+//!   preempts at once, was tried and measured worse: side by side with nice 10 (bench
+//!   figure 6 without RT options, 8 interleaved runs each, loaded machine) its quiet
+//!   windows missed 7.5 % against 2.9 %, and plain runs with no change at all 1527 against
+//!   932 misses over 6 × 5000 cycles; a thread that gets no CPU while the machine is busy
+//!   also answers nothing.
 //! - loop pinned (`realtime.scheduler.cpus`): the control thread is pinned to the CPUs the
 //!   loop is not on, if the process may use any.
 
 use super::{RtReport, os};
 use crate::config::{Experiment, Mode};
+
+/// Nice value of the control thread beside a loop without SCHED_FIFO.
+pub const CONTROL_THREAD_NICE: i32 = 10;
 
 /// The calling thread's id, for [`place_control_thread`].
 pub fn current_tid() -> i32 {
@@ -38,9 +41,11 @@ pub fn place_control_thread(exp: &Experiment, loop_rt: &RtReport, tid: i32) -> S
     if loop_rt.applied.priority > 0 {
         parts.push("normal priority (the loop runs at SCHED_FIFO)".to_string());
     } else {
-        match os::set_idle(tid) {
-            Ok(()) => parts.push("SCHED_IDLE (the loop runs without SCHED_FIFO)".to_string()),
-            Err(why) => parts.push(format!("normal priority; SCHED_IDLE REFUSED: {why}")),
+        match os::set_nice_of(tid, CONTROL_THREAD_NICE) {
+            Ok(()) => parts.push(format!(
+                "nice {CONTROL_THREAD_NICE} (the loop runs without SCHED_FIFO)"
+            )),
+            Err(why) => parts.push(format!("normal priority; nice REFUSED: {why}")),
         }
     }
     let away = cpus_away_from(&loop_rt.applied.cpus, &os::allowed_cpu_list(tid));

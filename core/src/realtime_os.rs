@@ -107,12 +107,10 @@ pub(super) fn set_timer_slack(ns: u64) -> Result<(), String> {
     Ok(())
 }
 
-/// Switches thread `tid` to SCHED_IDLE: it runs only on CPU time no normal thread wants, and
-/// any normal thread that wakes up preempts it at once (no privilege needed).
-pub(super) fn set_idle(tid: libc::pid_t) -> Result<(), String> {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: `tid` names a thread of this process; `param` is a valid sched_param.
-    if unsafe { libc::sched_setscheduler(tid, libc::SCHED_IDLE, &param) } != 0 {
+/// Sets thread `tid`'s nice value (Linux: `setpriority` on a thread id is per thread).
+pub(super) fn set_nice_of(tid: libc::pid_t, nice: i32) -> Result<(), String> {
+    // SAFETY: PRIO_PROCESS with a thread id changes only that thread's nice value.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, tid as libc::id_t, nice) } != 0 {
         return Err(last_error());
     }
     Ok(())

@@ -140,8 +140,8 @@ fn a_spinning_scheduler_reports_its_fifo_refused_and_runs_at_normal_priority() {
 }
 
 /// Places a parked thread as the control thread beside a loop that got `loop_rt` in `exp`;
-/// returns the description and that thread's policy and CPUs afterwards.
-fn placed(exp: Experiment, loop_rt: RtReport) -> (String, i32, Vec<usize>) {
+/// returns the description and that thread's policy, nice value and CPUs afterwards.
+fn placed(exp: Experiment, loop_rt: RtReport) -> (String, (i32, i32), Vec<usize>) {
     let (tid_tx, tid_rx) = std::sync::mpsc::channel();
     let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
     let control = std::thread::spawn(move || {
@@ -149,13 +149,19 @@ fn placed(exp: Experiment, loop_rt: RtReport) -> (String, i32, Vec<usize>) {
         go_rx.recv().expect("placed");
         // SAFETY: 0 is the calling thread.
         let policy = unsafe { libc::sched_getscheduler(0) };
-        (policy, os::allowed_cpu_list(0))
+        ((policy, thread_nice()), os::allowed_cpu_list(0))
     });
     let tid = tid_rx.recv().expect("tid");
     let text = place_control_thread(&exp, &loop_rt, tid);
     go_tx.send(()).expect("go");
     let (policy, cpus) = control.join().expect("control thread");
     (text, policy, cpus)
+}
+
+/// The calling thread's nice value.
+fn thread_nice() -> i32 {
+    // SAFETY: gettid cannot fail; getpriority on a thread id reads that thread's nice value.
+    unsafe { libc::getpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t) }
 }
 
 fn loop_got(priority: u8, cpus: Vec<usize>) -> RtReport {
@@ -170,19 +176,20 @@ fn loop_got(priority: u8, cpus: Vec<usize>) -> RtReport {
 }
 
 #[test]
-fn the_control_thread_is_sched_idle_beside_a_loop_without_fifo_and_normal_beside_fifo() {
+fn the_control_thread_is_lowered_beside_a_loop_without_fifo_and_normal_beside_fifo() {
     let rt = exp_with("Realtime", "Event", 1000.0);
     let (text, policy, _) = placed(rt.clone(), loop_got(0, vec![]));
-    assert_eq!(policy, libc::SCHED_IDLE, "{text}");
-    assert!(text.starts_with("SCHED_IDLE"), "{text}");
+    assert_eq!(policy, (libc::SCHED_OTHER, CONTROL_THREAD_NICE), "{text}");
+    assert!(text.starts_with("nice 10"), "{text}");
+    let base = thread_nice();
     let (text, policy, _) = placed(rt, loop_got(80, vec![]));
-    assert_eq!(policy, libc::SCHED_OTHER, "{text}");
+    assert_eq!(policy, (libc::SCHED_OTHER, base), "{text}");
     assert!(text.starts_with("normal priority"), "{text}");
     let ls = exp_with("Lockstep", "Event", 1000.0);
     let (text, policy, _) = placed(ls, loop_got(0, vec![]));
     assert_eq!(
         (text.as_str(), policy),
-        ("", libc::SCHED_OTHER),
+        ("", (libc::SCHED_OTHER, base)),
         "lockstep: left alone"
     );
 }

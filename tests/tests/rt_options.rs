@@ -13,6 +13,8 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// `SCHED_FIFO` in /proc/<pid>/task/<tid>/stat.
 const SCHED_FIFO: u32 = 1;
+/// The control thread's name as /proc shows it (15 characters of `backdrive-control`).
+const CONTROL_COMM: &str = "backdrive-contr";
 
 /// A thread as /proc shows it: name, policy (stat field 41), rt_priority (field 40).
 #[derive(Debug, Clone, PartialEq)]
@@ -20,6 +22,10 @@ struct Task {
     comm: String,
     policy: u32,
     rt_priority: u32,
+    /// Nice value (stat field 19).
+    nice: i32,
+    /// `Cpus_allowed_list` of the thread, as the kernel writes it (`0-1`, `1`).
+    cpus: String,
 }
 
 /// The pids of `program`s started for `inst` (its command line has `--instance <inst>`).
@@ -55,10 +61,18 @@ fn tasks(pid: u32) -> Vec<Task> {
             let (head, rest) = stat.rsplit_once(')')?;
             let comm = head.split_once('(')?.1.to_string();
             let f: Vec<&str> = rest.split_whitespace().collect();
+            let status = std::fs::read_to_string(e.path().join("status")).ok()?;
+            let cpus = status
+                .lines()
+                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?
+                .trim()
+                .to_string();
             Some(Task {
                 comm,
                 rt_priority: f.get(40 - 3)?.parse().ok()?,
                 policy: f.get(41 - 3)?.parse().ok()?,
+                nice: f.get(19 - 3)?.parse().ok()?,
+                cpus,
             })
         })
         .collect()
@@ -250,4 +264,118 @@ fn lockstep_applies_nothing_by_default_and_the_text_summary_names_refusals() {
             .any(|l| l.contains("real time") && l.contains("driver:")),
         "the driver had nothing to apply: {refused}"
     );
+}
+
+/// Watches `program` of `inst` until `done` holds for the threads of one of its processes
+/// (returned), or the process has come and gone, or `limit` passed (empty).
+fn watch_until(
+    program: &str,
+    inst: &str,
+    limit: Duration,
+    done: impl Fn(&[Task]) -> bool,
+) -> Vec<Task> {
+    let t = Instant::now();
+    let mut appeared = false;
+    while t.elapsed() < limit {
+        let pids = pids_of(program, inst);
+        if appeared && pids.is_empty() {
+            break;
+        }
+        appeared |= !pids.is_empty();
+        for pid in pids {
+            let all = tasks(pid);
+            if done(&all) {
+                return all;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    Vec::new()
+}
+
+/// A kernel CPU list (`0-2,5`) as numbers.
+fn cpu_list(text: &str) -> Vec<usize> {
+    let mut out = Vec::new();
+    for part in text.trim().split(',').filter(|p| !p.is_empty()) {
+        let (a, b) = part.split_once('-').unwrap_or((part, part));
+        let (a, b): (usize, usize) = (a.parse().expect("CPU"), b.parse().expect("CPU"));
+        out.extend(a..=b);
+    }
+    out
+}
+
+fn control_thread(threads: &[Task]) -> Option<&Task> {
+    threads.iter().find(|t| t.comm == CONTROL_COMM)
+}
+
+#[test]
+fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = instance("rtnice");
+    let run = start(
+        &inst,
+        &["--duration", "2", "--set", "realtime.scheduler.priority=0"],
+    );
+    let seen = watch_until(
+        "backdrive-scheduler",
+        &inst,
+        Duration::from_secs(120),
+        |all| control_thread(all).is_some_and(|t| t.policy == 0 && t.nice == 10),
+    );
+    let r = finish(run);
+    let s = &r["scheduler"]["realtime"];
+    assert!(
+        control_thread(&seen).is_some(),
+        "no control thread at nice 10 seen; report: {s}"
+    );
+    assert_eq!(s["applied"]["priority"], 0, "{s}");
+    let text = s["control_thread"].as_str().unwrap_or_default();
+    assert!(text.starts_with("nice 10"), "{s}");
+    completed(&r, 2000);
+}
+
+#[test]
+fn scheduler_and_driver_share_one_cpu_at_fifo_and_the_control_thread_keeps_off_it() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = instance("rtpin");
+    let run = start(&inst, &["--duration", "3"]);
+    let limit = Duration::from_secs(120);
+    let fifo_on_one_cpu = |all: &[Task]| {
+        all.iter()
+            .any(|t| t.policy == SCHED_FIFO && t.cpus.parse::<usize>().is_ok())
+    };
+    let sched = watch_until("backdrive-scheduler", &inst, limit, fifo_on_one_cpu);
+    let driver = watch_until("backdrive-plant-sim", &inst, limit, fifo_on_one_cpu);
+    let r = finish(run);
+    let fifo_cpu = |all: &[Task], who: &str| {
+        let t = all.iter().find(|t| t.policy == SCHED_FIFO);
+        t.map(|t| t.cpus.clone())
+            .unwrap_or_else(|| panic!("{who}: no SCHED_FIFO thread on one CPU seen: {all:?}; {r}"))
+    };
+    let cpu = fifo_cpu(&sched, "scheduler");
+    assert_eq!(fifo_cpu(&driver, "driver"), cpu, "{sched:?} {driver:?}");
+    let s = &r["scheduler"]["realtime"];
+    let n: usize = cpu.parse().expect("one CPU");
+    assert_eq!(s["applied"]["cpus"], serde_json::json!([n]), "{s}");
+    assert_eq!(
+        r["plant"]["realtime"]["applied"]["cpus"],
+        serde_json::json!([n])
+    );
+    // Normal scheduling beside a FIFO loop, and on the other CPUs where there are any.
+    let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
+    assert_eq!((control.policy, control.nice), (0, 0), "{control:?}");
+    let text = s["control_thread"].as_str().unwrap_or_default();
+    assert!(text.starts_with("normal priority"), "{s}");
+    let own = std::fs::read_to_string("/proc/self/status").expect("own status");
+    let all = cpu_list(
+        own.lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap(),
+    );
+    let others: Vec<usize> = all.into_iter().filter(|&c| c != n).collect();
+    if !others.is_empty() {
+        assert_eq!(cpu_list(&control.cpus), others, "{control:?}");
+        assert!(text.ends_with(&format!("CPUs {others:?}")), "{s}");
+    }
+    completed(&r, 3000);
 }
