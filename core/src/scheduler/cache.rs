@@ -9,10 +9,13 @@ use crate::abi::CreateInfo;
 use crate::config::{ControllerConfig, Experiment, GraphConfig, TaskConfig, TaskPorts};
 use crate::loader::{ControllerInstance, Plugin, PluginError, resolve};
 use crate::sample::{MAX_JOINTS, SensorSample};
-use crate::transport::{Names, node, subscriber, termination_flag};
+use crate::transport::{Inbox, Ipc, Received};
+use iceoryx2::sample::Sample;
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 /// Inode, size and modification time of a plug-in file.
 type FileStamp = (u64, u64, std::time::SystemTime);
@@ -85,34 +88,40 @@ pub fn create_info(exp: &Experiment, joint_count: u32) -> CreateInfo {
     }
 }
 
-/// The joint count of the driver of `instance`, from its next sample (the handshake's sample 0,
-/// which the driver republishes until it is answered, or a running driver's next one), read
-/// before any controller is created so that each is created for the bench's joints. Off the
-/// real-time path. A signal first gives 1 (the loop then stops on the same signal); no driver
-/// within the start-up timeout is [`SchedulerError::NoDriver`], as in the loop.
-pub fn driver_joint_count(exp: &Experiment, instance: &str) -> Result<u32, SchedulerError> {
-    let names = Names::new(instance);
-    let service = names.service("sensor");
-    let node = node(&format!("backdrive-scheduler-{instance}"))?;
-    let sub = subscriber::<SensorSample>(&node, &service)?;
-    let stop = termination_flag();
-    let start = std::time::Instant::now();
-    let timeout = std::time::Duration::from_secs_f64(exp.startup_timeout_s);
+/// The driver's next sample (the handshake's sample 0, which the driver republishes until it
+/// is answered, or a running driver's next one) on the loop's own subscriber `sensor`, waited
+/// for while another thread loads the controller: each controller is then created for the
+/// bench's joints (the sample's `joint_count`), and the loop starts from that very sample, so
+/// the process needs no node or subscriber of its own for it. Off the real-time path. `None`
+/// when a signal came first (the loop then stops on the same signal) or when `give_up` was
+/// raised (the loading failed: its error is the one reported); no driver within the start-up
+/// timeout is [`SchedulerError::NoDriver`], as in the loop.
+pub(super) fn first_sample(
+    sensor: &Inbox<SensorSample>,
+    exp: &Experiment,
+    instance: &str,
+    give_up: &AtomicBool,
+) -> Result<Option<Sample<Ipc, SensorSample, ()>>, SchedulerError> {
+    // Short slices (polled, no event: see `Inbox::wait_for`) so a failed load is noticed.
+    const SLICE: Duration = Duration::from_millis(5);
+    let start = Instant::now();
+    let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
     loop {
-        if let Ok(Some(s)) = sub.receive() {
-            return Ok(s.joint_count);
+        match sensor.wait_for(SLICE, |_| true) {
+            Received::Message(s) => return Ok(Some(s)),
+            Received::Interrupted => return Ok(None),
+            Received::Timeout => {}
         }
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            return Ok(1);
+        if give_up.load(Ordering::Relaxed) {
+            return Ok(None);
         }
         if start.elapsed() > timeout {
             return Err(SchedulerError::NoDriver {
-                service,
+                service: sensor.service().to_string(),
                 instance: instance.to_string(),
                 timeout_s: exp.startup_timeout_s,
             });
         }
-        std::thread::sleep(std::time::Duration::from_micros(200));
     }
 }
 

@@ -63,7 +63,7 @@ use control_thread::{ControlParts, ControlReport, ControlThread};
 use plan::{ActiveMeta, Plan};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Errors of a scheduler run.
 #[derive(Debug, thiserror::Error)]
@@ -143,22 +143,39 @@ pub fn run_scheduler_resumed(
     // is refused here and never touches the running bench.
     let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
     crate::clock::mark("scheduler claimed");
-    // The plug-in (file check, private copy, dlopen, create) loads on a helper thread while
-    // this thread, the loop's, opens its node and ports: both take milliseconds at start-up.
+    // The plug-in (file check, private copy, dlopen) loads on a helper thread while this
+    // thread, the loop's, opens its node and ports and waits on them for the driver's first
+    // sample, whose joint count the controllers are then created for: each takes milliseconds
+    // at start-up, and the run waits for both.
+    let (joints_tx, joints) = std::sync::mpsc::channel();
+    // A receiver is not `Sync`; the loading (on either thread) is its only user.
+    let joints = std::sync::Mutex::new(joints);
+    let load_failed = AtomicBool::new(false);
     let (loaded, ports) = std::thread::scope(|s| {
+        let load_here = || {
+            let r = load(exp, plugin_dirs, &joints);
+            load_failed.store(r.is_err(), Ordering::Relaxed);
+            r
+        };
         let loading = std::thread::Builder::new()
             .name("backdrive-load".into())
-            .spawn_scoped(s, || load(exp, instance, plugin_dirs));
-        let ports = rt_loop::LoopPorts::open(exp, instance);
+            .spawn_scoped(s, load_here);
+        let ports = rt_loop::LoopPorts::open(exp, instance).and_then(|mut p| {
+            let _ = joints_tx.send(p.await_driver(exp, instance, &load_failed)?);
+            Ok(p)
+        });
+        // A loop that failed leaves the loading without a joint count: it stops there.
+        drop(joints_tx);
         let loaded = match loading {
             Ok(h) => h.join().unwrap_or_else(|_| Err(load_panicked(exp))),
             // No thread to be had: load here instead.
-            Err(_) => load(exp, instance, plugin_dirs),
+            Err(_) => load_here(),
         };
         (loaded, ports)
     });
-    let loaded = loaded?;
+    // The loop's error first: a loading without a joint count only reports that it had none.
     let ports = ports?;
+    let loaded = loaded?;
     crate::clock::mark("controller created, loop ports open");
     let handoff = Arc::new(Handoff::default());
     let live = Arc::new(LiveStatus::default());
@@ -207,23 +224,37 @@ struct Loaded {
 }
 
 /// Loads and creates the configured graph (started) and the fallback, if any, for the
-/// joints of `instance`'s driver.
+/// driver's joints, which the loop thread sends on `joints` once the driver's first sample
+/// is there.
 fn load(
     exp: &Experiment,
-    instance: &str,
     plugin_dirs: &[PathBuf],
+    joints: &std::sync::Mutex<std::sync::mpsc::Receiver<u32>>,
 ) -> Result<Loaded, SchedulerError> {
     let mut cache = PluginCache::new(plugin_dirs);
     let graph = exp.tasks();
     // Every controller is created for the driver's joints (its samples' `joint_count`); a
     // missing plug-in or bad parameters are still reported before waiting for the driver.
+    // The images are held until the controllers exist: the cache keeps only weak references,
+    // and a dropped image would be read, copied and mapped a second time by `create`.
+    let mut images = Vec::with_capacity(graph.tasks.len() + 1);
     for t in &graph.tasks {
         let (image, _) = cache.load(&t.plugin)?;
         image.parse_params(&t.params.to_string())?;
+        images.push(image);
     }
-    cache.set_joint_count(cache::driver_joint_count(exp, instance)?);
+    if let Some(f) = &exp.fallback {
+        images.push(cache.load(&f.plugin)?.0);
+    }
+    crate::clock::mark("T load plugins loaded");
+    // No joint count: the loop thread failed, and its error is the one reported.
+    let joint_count = (joints.lock().unwrap_or_else(|e| e.into_inner()).recv())
+        .map_err(|_| TransportError::Interrupted)?;
+    cache.set_joint_count(joint_count);
+    crate::clock::mark("T load joint count");
     let (mut ctrl, files) = create_graph(&mut cache, &graph, exp)?;
     start_graph(&mut ctrl, &graph)?;
+    crate::clock::mark("T load created");
     let file = files[graph.task_index(&graph.torque).unwrap_or(0)].clone();
     let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
     let (fallback, fallback_meta) = match &exp.fallback {
@@ -236,6 +267,7 @@ fn load(
         None => (None, None),
     };
     let tasks = tasks::TaskBook::of(&graph, &ctrl);
+    drop(images);
     Ok(Loaded {
         cache,
         ctrl,

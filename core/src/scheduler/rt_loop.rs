@@ -136,6 +136,8 @@ struct Loop<'a> {
     exp: &'a Experiment,
     instance: &'a str,
     live: &'a LiveStatus,
+    /// The driver's first sample, received while the controller loaded.
+    first: Option<Sample<Ipc, SensorSample, ()>>,
     io: SchedulerPorts,
     /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
     stats: Optional<LoopStats>,
@@ -157,6 +159,8 @@ struct Loop<'a> {
 /// `Send`) while another thread loads the controller: the two take milliseconds each at
 /// start-up, and the run waits for both.
 pub(super) struct LoopPorts {
+    /// The driver's first sample, taken while the controller loaded (see `await_driver`).
+    first: Option<Sample<Ipc, SensorSample, ()>>,
     io: SchedulerPorts,
     stats: Optional<LoopStats>,
     pace: Pace,
@@ -168,12 +172,33 @@ impl LoopPorts {
     pub(super) fn open(exp: &Experiment, instance: &str) -> Result<Self, SchedulerError> {
         let names = Names::new(instance);
         let node = node(&format!("backdrive-scheduler-{instance}"))?;
+        crate::clock::mark("T loop node");
+        let io = SchedulerPorts::open(&node, &names, exp.wait)?;
+        crate::clock::mark("T loop io");
+        let stats = Optional::new(&node, &names.service("loop_stats"))?;
+        crate::clock::mark("T loop stats");
+        let pace = Pace::open(&node, &names)?;
+        crate::clock::mark("T loop pace");
         Ok(Self {
-            io: SchedulerPorts::open(&node, &names, exp.wait)?,
-            stats: Optional::new(&node, &names.service("loop_stats"))?,
-            pace: Pace::open(&node, &names)?,
+            first: None,
+            io,
+            stats,
+            pace,
             node,
         })
+    }
+
+    /// Waits on the loop's own sensor subscriber for the driver's first sample and keeps it
+    /// for the loop's first cycle; returns its joint count (1 without a sample: see
+    /// [`super::cache::first_sample`]).
+    pub(super) fn await_driver(
+        &mut self,
+        exp: &Experiment,
+        instance: &str,
+        give_up: &std::sync::atomic::AtomicBool,
+    ) -> Result<u32, SchedulerError> {
+        self.first = super::cache::first_sample(&self.io.sensor, exp, instance, give_up)?;
+        Ok(self.first.as_ref().map_or(1, |s| s.joint_count))
     }
 }
 
@@ -191,6 +216,7 @@ pub(super) fn rt_loop(
     resume: Option<Resume>,
 ) -> Result<SchedulerSummary, SchedulerError> {
     let LoopPorts {
+        first,
         io,
         stats,
         pace,
@@ -200,6 +226,7 @@ pub(super) fn rt_loop(
         exp,
         instance,
         live,
+        first,
         io,
         stats,
         pace,
@@ -364,6 +391,9 @@ impl Loop<'_> {
         let exp = self.exp;
         let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
         let Some(l) = last_cycle else {
+            if let Some(s) = self.first.take() {
+                return Ok(Some(self.newest_or(s)));
+            }
             return match self.io.sensor.wait_for(timeout, |_| true) {
                 Received::Message(s) => Ok(Some(self.newest_or(s))),
                 Received::Interrupted => Ok(None),
