@@ -3,10 +3,11 @@
 //! the host refuses anything that is not a complete ELF shared object for this machine.
 //!
 //! The check runs on the control thread or at start, never on the real-time path. It reads the
-//! file once; parsing uses the `object` crate (gimli-rs) rather than hand-written ELF code.
+//! headers and the loadable part of the file once; parsing uses the `object` crate (gimli-rs)
+//! rather than hand-written ELF code.
 
 use object::read::elf::{FileHeader, ProgramHeader, SectionHeader};
-use object::{Endianness, elf};
+use object::{Endianness, ReadRef, elf};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
@@ -53,8 +54,23 @@ fn host_machine() -> Option<elf::Machine> {
 /// the header, every program header and section header, and every segment and section with
 /// file contents lie inside the data.
 pub fn check_elf(data: &[u8]) -> Result<(), String> {
-    if data.len() < 4 || &data[..4] != b"\x7fELF" {
-        return Err(format!("no ELF magic number ({} bytes)", data.len()));
+    check_elf_in(data).map(|_| ())
+}
+
+/// The part of a checked file the dynamic loader maps: the headers and every segment's file
+/// contents (a plug-in's debug information and symbol table lie outside it: most of a
+/// release build's file).
+struct LoadablePart {
+    len: u64,
+    /// The copy may drop the section header table (nothing the loader needs refers to it).
+    strip_sections: bool,
+}
+
+/// [`check_elf`] of `data`, in memory or a file read only where its headers are.
+fn check_elf_in<'d, R: ReadRef<'d>>(data: R) -> Result<LoadablePart, String> {
+    let len = data.len().map_err(|_| "cannot tell its length".to_string())?;
+    if len < 4 || data.read_bytes_at(0, 4) != Ok(&b"\x7fELF"[..]) {
+        return Err(format!("no ELF magic number ({len} bytes)"));
     }
     let header = elf::FileHeader64::<Endianness>::parse(data).map_err(|e| format!("{e}"))?;
     let endian = header.endian().map_err(|e| format!("{e}"))?;
@@ -71,17 +87,22 @@ pub fn check_elf(data: &[u8]) -> Result<(), String> {
             std::env::consts::ARCH
         ));
     }
-    let len = data.len() as u64;
     let segments = header
         .program_headers(endian, data)
         .map_err(|e| format!("truncated program headers: {e}"))?;
+    let table_end = header.e_phoff(endian)
+        + (segments.len() * std::mem::size_of::<elf::ProgramHeader64<Endianness>>()) as u64;
+    let mut loadable = table_end.max(std::mem::size_of_val(header) as u64);
     for (i, p) in segments.iter().enumerate() {
         let end = p.p_offset(endian).checked_add(p.p_filesz(endian));
-        if end.is_none_or(|end| end > len) {
-            return Err(format!(
-                "truncated: segment {i} ends at byte {} of a {len}-byte file",
-                end.map_or("overflow".to_string(), |e| e.to_string())
-            ));
+        match end {
+            Some(end) if end <= len => loadable = loadable.max(end),
+            _ => {
+                return Err(format!(
+                    "truncated: segment {i} ends at byte {} of a {len}-byte file",
+                    end.map_or("overflow".to_string(), |e| e.to_string())
+                ));
+            }
         }
     }
     let sections = header
@@ -99,7 +120,19 @@ pub fn check_elf(data: &[u8]) -> Result<(), String> {
             ));
         }
     }
-    Ok(())
+    Ok(LoadablePart {
+        len: loadable,
+        // A program header count too large for its field is kept in section 0.
+        strip_sections: header.e_phnum(endian) < elf::PN_XNUM,
+    })
+}
+
+/// Makes an image cut after its loadable part a well-formed ELF file without section headers
+/// (`e_shoff`, `e_shentsize`, `e_shnum`, `e_shstrndx` zero: the ELF64 header's offsets 40,
+/// 58, 60 and 62), so nothing reads a table past its end.
+fn drop_section_table(image: &mut [u8]) {
+    image[40..48].fill(0);
+    image[58..64].fill(0);
 }
 
 fn stamp(path: &Path) -> std::io::Result<(u64, SystemTime)> {
@@ -110,8 +143,12 @@ fn stamp(path: &Path) -> std::io::Result<(u64, SystemTime)> {
 /// How long a file must have been left alone before it is trusted as finished.
 const SETTLE: Duration = Duration::from_millis(200);
 
-/// Reads `path` once it is stable and checks it is a complete shared object; returns its
-/// bytes so the caller can write its private copy from exactly what was checked.
+/// Checks that `path` is a complete shared object once it is stable, and returns the image to
+/// map: the file's loadable part (headers and segments) as read, without its section header
+/// table. Only the headers and that part are read: a release plug-in's debug information and
+/// symbols, about nine tenths of its file here, are neither read nor copied (they made reading
+/// and copying each plug-in most of a scheduler's start-up), so plug-in frames in a backtrace
+/// have no names.
 ///
 /// A file modified less than [`SETTLE`] ago is read again after that time and refused if its
 /// size or modification time moved meanwhile.
@@ -125,18 +162,26 @@ pub fn read_checked(path: &Path) -> Result<Vec<u8>, PluginFileError> {
     if young {
         std::thread::sleep(SETTLE);
     }
-    let data = std::fs::read(path).map_err(read_err)?;
+    let file = std::fs::File::open(path).map_err(read_err)?;
+    let part = check_elf_in(&object::ReadCache::new(&file)).map_err(|reason| {
+        PluginFileError::Invalid {
+            path: path.to_path_buf(),
+            reason,
+        }
+    })?;
+    let mut image = vec![0; part.len as usize];
+    let read = std::os::unix::fs::FileExt::read_exact_at(&file, &mut image, 0);
     let after = stamp(path).map_err(read_err)?;
-    if after != before || after.0 != data.len() as u64 {
+    if after != before {
         return Err(PluginFileError::Unstable {
             path: path.to_path_buf(),
         });
     }
-    check_elf(&data).map_err(|reason| PluginFileError::Invalid {
-        path: path.to_path_buf(),
-        reason,
-    })?;
-    Ok(data)
+    read.map_err(read_err)?;
+    if part.strip_sections {
+        drop_section_table(&mut image);
+    }
+    Ok(image)
 }
 
 #[cfg(test)]
@@ -207,5 +252,33 @@ mod tests {
         let missing = dir.path().join("libmissing.so");
         let e = read_checked(&missing).unwrap_err().to_string();
         assert!(e.contains("libmissing.so"), "{e}");
+    }
+
+    #[test]
+    fn the_image_is_the_loadable_part_without_section_headers() {
+        let full = mapped_library();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("libc-copy.so");
+        std::fs::write(&p, &full).unwrap();
+        let image = read_checked(&p).unwrap();
+        assert!(image.len() <= full.len());
+        // Every segment's bytes are there, unchanged; only the section table fields differ.
+        assert_eq!(image[..40], full[..40]);
+        assert_eq!(image[64..], full[64..image.len()]);
+        assert_eq!(&image[40..48], &[0; 8]);
+        assert_eq!(&image[60..62], &[0; 2]);
+        check_elf(&image).unwrap();
+        let header = elf::FileHeader64::<Endianness>::parse(&image[..]).unwrap();
+        let endian = header.endian().unwrap();
+        let segments = header.program_headers(endian, &image[..]).unwrap();
+        let end = (segments.iter())
+            .map(|p| p.p_offset(endian) + p.p_filesz(endian))
+            .max()
+            .unwrap();
+        assert!(end <= image.len() as u64 && !segments.is_empty());
+        // Cut anywhere inside a segment, the file is refused as before.
+        std::fs::write(&p, &full[..end as usize - 1]).unwrap();
+        let e = read_checked(&p).unwrap_err().to_string();
+        assert!(e.contains("truncated"), "{e}");
     }
 }

@@ -253,6 +253,9 @@ pub(super) fn rt_loop(
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
         .with_policy(super::fault::FaultPolicy::of(&exp.faults));
     let r = lp.run(&mut logic);
+    // No outcome comes after the last cycle: the control thread may wind down (its node and
+    // ports) while this one tears down its own.
+    live.finished.store(true, Ordering::Release);
     crate::clock::mark("loop over");
     crate::rtcheck::leave();
     r?;
