@@ -68,7 +68,9 @@ struct LoadablePart {
 
 /// [`check_elf`] of `data`, in memory or a file read only where its headers are.
 fn check_elf_in<'d, R: ReadRef<'d>>(data: R) -> Result<LoadablePart, String> {
-    let len = data.len().map_err(|_| "cannot tell its length".to_string())?;
+    let len = data
+        .len()
+        .map_err(|_| "cannot tell its length".to_string())?;
     if len < 4 || data.read_bytes_at(0, 4) != Ok(&b"\x7fELF"[..]) {
         return Err(format!("no ELF magic number ({len} bytes)"));
     }

@@ -356,30 +356,23 @@ impl DriverPorts {
         strategy: WaitStrategy,
     ) -> Result<Self, TransportError> {
         let claim = Claim::take(&names.instance, Role::Driver)?;
-        crate::clock::mark("T drv claim");
-        let command = Inbox::new(
-            node,
-            &names.service("command"),
-            &names.service("command_ready"),
-            strategy,
-        )?
-        .with_wake(WakeFlag::shared(Waiter::Command));
-        crate::clock::mark("T drv command");
-        let sensor = Outbox::new(
-            node,
-            &names.service("sensor"),
-            &names.service("sensor_ready"),
-            strategy,
-        )?
-        .with_wake(WakeFlag::shared(Waiter::Sensor));
-        crate::clock::mark("T drv sensor");
-        let truth = Optional::new(node, &names.service("truth"))?;
-        crate::clock::mark("T drv truth");
         Ok(Self {
             _claim: claim,
-            command,
-            sensor,
-            truth,
+            command: Inbox::new(
+                node,
+                &names.service("command"),
+                &names.service("command_ready"),
+                strategy,
+            )?
+            .with_wake(WakeFlag::shared(Waiter::Command)),
+            sensor: Outbox::new(
+                node,
+                &names.service("sensor"),
+                &names.service("sensor_ready"),
+                strategy,
+            )?
+            .with_wake(WakeFlag::shared(Waiter::Sensor)),
+            truth: Optional::new(node, &names.service("truth"))?,
         })
     }
 

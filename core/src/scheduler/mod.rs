@@ -246,15 +246,12 @@ fn load(
     if let Some(f) = &exp.fallback {
         images.push(cache.load(&f.plugin)?.0);
     }
-    crate::clock::mark("T load plugins loaded");
     // No joint count: the loop thread failed, and its error is the one reported.
     let joint_count = (joints.lock().unwrap_or_else(|e| e.into_inner()).recv())
         .map_err(|_| TransportError::Interrupted)?;
     cache.set_joint_count(joint_count);
-    crate::clock::mark("T load joint count");
     let (mut ctrl, files) = create_graph(&mut cache, &graph, exp)?;
     start_graph(&mut ctrl, &graph)?;
-    crate::clock::mark("T load created");
     let file = files[graph.task_index(&graph.torque).unwrap_or(0)].clone();
     let active = ActiveMeta::of(&ctrl, file.clone(), exp.controller.params.clone());
     let (fallback, fallback_meta) = match &exp.fallback {

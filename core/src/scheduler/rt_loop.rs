@@ -172,18 +172,11 @@ impl LoopPorts {
     pub(super) fn open(exp: &Experiment, instance: &str) -> Result<Self, SchedulerError> {
         let names = Names::new(instance);
         let node = node(&format!("backdrive-scheduler-{instance}"))?;
-        crate::clock::mark("T loop node");
-        let io = SchedulerPorts::open(&node, &names, exp.wait)?;
-        crate::clock::mark("T loop io");
-        let stats = Optional::new(&node, &names.service("loop_stats"))?;
-        crate::clock::mark("T loop stats");
-        let pace = Pace::open(&node, &names)?;
-        crate::clock::mark("T loop pace");
         Ok(Self {
             first: None,
-            io,
-            stats,
-            pace,
+            io: SchedulerPorts::open(&node, &names, exp.wait)?,
+            stats: Optional::new(&node, &names.service("loop_stats"))?,
+            pace: Pace::open(&node, &names)?,
             node,
         })
     }

@@ -63,9 +63,7 @@ impl Claim {
     /// process that holds it.
     pub fn take(instance: &str, role: Role) -> Result<Claim, TransportError> {
         let node = node(&role.node_name(instance))?;
-        crate::clock::mark("T claim node");
         remove_dead_nodes();
-        crate::clock::mark("T claim dead removed");
         let name = Names::new(instance).service(&format!("claim/{role}"));
         let sn = service_name(&name)?;
         let svc = retry(&name, || {
