@@ -92,8 +92,7 @@ fn check_elf_in<'d, R: ReadRef<'d>>(data: R) -> Result<LoadablePart, String> {
     let segments = header
         .program_headers(endian, data)
         .map_err(|e| format!("truncated program headers: {e}"))?;
-    let table_end = header.e_phoff(endian)
-        + (segments.len() * std::mem::size_of::<elf::ProgramHeader64<Endianness>>()) as u64;
+    let table_end = header.e_phoff(endian) + std::mem::size_of_val(segments) as u64;
     let mut loadable = table_end.max(std::mem::size_of_val(header) as u64);
     for (i, p) in segments.iter().enumerate() {
         let end = p.p_offset(endian).checked_add(p.p_filesz(endian));
