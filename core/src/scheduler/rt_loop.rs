@@ -136,6 +136,8 @@ struct Loop<'a> {
     exp: &'a Experiment,
     instance: &'a str,
     live: &'a LiveStatus,
+    /// The driver's first sample, received while the controller loaded.
+    first: Option<Sample<Ipc, SensorSample, ()>>,
     io: SchedulerPorts,
     /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
     stats: Optional<LoopStats>,
@@ -157,6 +159,8 @@ struct Loop<'a> {
 /// `Send`) while another thread loads the controller: the two take milliseconds each at
 /// start-up, and the run waits for both.
 pub(super) struct LoopPorts {
+    /// The driver's first sample, taken while the controller loaded (see `await_driver`).
+    first: Option<Sample<Ipc, SensorSample, ()>>,
     io: SchedulerPorts,
     stats: Optional<LoopStats>,
     pace: Pace,
@@ -169,11 +173,25 @@ impl LoopPorts {
         let names = Names::new(instance);
         let node = node(&format!("backdrive-scheduler-{instance}"))?;
         Ok(Self {
+            first: None,
             io: SchedulerPorts::open(&node, &names, exp.wait)?,
             stats: Optional::new(&node, &names.service("loop_stats"))?,
             pace: Pace::open(&node, &names)?,
             node,
         })
+    }
+
+    /// Waits on the loop's own sensor subscriber for the driver's first sample and keeps it
+    /// for the loop's first cycle; returns its joint count (1 without a sample: see
+    /// [`super::cache::first_sample`]).
+    pub(super) fn await_driver(
+        &mut self,
+        exp: &Experiment,
+        instance: &str,
+        give_up: &std::sync::atomic::AtomicBool,
+    ) -> Result<u32, SchedulerError> {
+        self.first = super::cache::first_sample(&self.io.sensor, exp, instance, give_up)?;
+        Ok(self.first.as_ref().map_or(1, |s| s.joint_count))
     }
 }
 
@@ -191,6 +209,7 @@ pub(super) fn rt_loop(
     resume: Option<Resume>,
 ) -> Result<SchedulerSummary, SchedulerError> {
     let LoopPorts {
+        first,
         io,
         stats,
         pace,
@@ -200,6 +219,7 @@ pub(super) fn rt_loop(
         exp,
         instance,
         live,
+        first,
         io,
         stats,
         pace,
@@ -226,6 +246,9 @@ pub(super) fn rt_loop(
     let mut logic = CycleLogic::new(handoff, ctrl, fallback, exp.blend_cycles)
         .with_policy(super::fault::FaultPolicy::of(&exp.faults));
     let r = lp.run(&mut logic);
+    // No outcome comes after the last cycle: the control thread may wind down (its node and
+    // ports) while this one tears down its own.
+    live.finished.store(true, Ordering::Release);
     crate::clock::mark("loop over");
     crate::rtcheck::leave();
     r?;
@@ -367,6 +390,9 @@ impl Loop<'_> {
         let exp = self.exp;
         let timeout = Duration::from_secs_f64(exp.startup_timeout_s);
         let Some(l) = last_cycle else {
+            if let Some(s) = self.first.take() {
+                return Ok(Some(self.newest_or(s)));
+            }
             return match self.io.sensor.wait_for(timeout, |_| true) {
                 Received::Message(s) => Ok(Some(self.newest_or(s))),
                 Received::Interrupted => Ok(None),
