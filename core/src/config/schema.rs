@@ -79,6 +79,9 @@ pub struct ScheduledChange {
     pub cycle: u64,
     /// What changes.
     pub change: Change,
+    /// The graph task it addresses (as `switch`/`set --task`); absent: the whole controller.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub task: Option<String>,
 }
 
 /// A controller change.

@@ -66,6 +66,10 @@ pub enum Event {
         plugin: String,
         /// Its parameters.
         params: serde_json::Value,
+        /// The graph task swapped; absent: the whole controller (recordings before per-task
+        /// changes have none).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        task: Option<String>,
     },
     /// A parameter change took effect.
     Set {
@@ -73,6 +77,9 @@ pub enum Event {
         plugin: String,
         /// Its full parameters after the change.
         params: serde_json::Value,
+        /// The graph task changed; absent: the whole controller.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        task: Option<String>,
     },
     /// A change was refused.
     Refused {
@@ -226,10 +233,22 @@ mod tests {
             Event::Switch {
                 plugin: "pd".into(),
                 params: json!({"k_p": 1.0}),
+                task: None,
             },
             Event::Set {
                 plugin: "pd".into(),
                 params: json!({"k_p": 2.0, "k_d": 0.5}),
+                task: None,
+            },
+            Event::Switch {
+                plugin: "dob".into(),
+                params: json!({}),
+                task: Some("observer".into()),
+            },
+            Event::Set {
+                plugin: "impedance_law".into(),
+                params: json!({"k_p": 4.0}),
+                task: Some("law".into()),
             },
             Event::Refused {
                 reason: "no active controller".into(),
@@ -266,6 +285,30 @@ mod tests {
         // The detail of the untyped protocol decodes as well.
         let old = ControlEvent::new(3, 1, r#"{"plugin":"pd","params":{"k_p":1.0}}"#);
         assert_eq!(old.decode().unwrap().event.kind(), EventKind::Switch);
+    }
+
+    #[test]
+    fn a_task_is_named_only_when_there_is_one_and_old_lines_mean_the_whole_controller() {
+        let whole = Event::Set {
+            plugin: "pd".into(),
+            params: json!({"k_p": 1.0}),
+            task: None,
+        };
+        let v = serde_json::to_value(&whole).unwrap();
+        assert_eq!(v["detail"], json!({"plugin": "pd", "params": {"k_p": 1.0}}));
+        let one = Event::Switch {
+            plugin: "dob".into(),
+            params: json!({}),
+            task: Some("observer".into()),
+        };
+        let v = serde_json::to_value(&one).unwrap();
+        assert_eq!(v["detail"]["task"], json!("observer"));
+        // A line recorded before tasks were named: the whole controller.
+        let old: EventRecord = serde_json::from_value(
+            json!({"cycle": 5, "kind": "set", "detail": {"plugin": "pd", "params": {}}}),
+        )
+        .unwrap();
+        assert!(matches!(old.event, Event::Set { task: None, .. }));
     }
 
     #[test]

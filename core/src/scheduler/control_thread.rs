@@ -124,6 +124,9 @@ impl ControlThread {
         let mut planned = self.setup.plan.active.clone();
         let schedule = self.setup.exp.schedule.clone();
         for (index, sc) in schedule.iter().enumerate() {
+            if self.schedule_task_change(index, sc)? {
+                continue;
+            }
             let id = self.id();
             let err = |source| SchedulerError::Schedule {
                 index,

@@ -39,6 +39,8 @@ mod outcomes;
 mod pace;
 mod plan;
 mod rt_loop;
+pub mod signals_out;
+mod task_schedule;
 mod tasks;
 
 #[cfg(test)]

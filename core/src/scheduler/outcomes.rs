@@ -100,9 +100,11 @@ impl ControlThread {
     }
 
     fn applied(&mut self, p: PendingChange, cycle: u64, events: &Events) {
+        let mut task = None;
         let done = if let Some(u) = p.task {
             // One task of a graph: a swap if its plug-in changed, else a parameter change.
             let swapped = u.swap;
+            task = Some(u.cfg.name.clone());
             let (plugin, params) = (u.plugin.name().to_string(), u.cfg.params.clone());
             if swapped {
                 self.report.swaps += 1;
@@ -134,10 +136,12 @@ impl ControlThread {
             ChangeOp::Switch => Event::Switch {
                 plugin: plugin.clone(),
                 params: params.clone(),
+                task,
             },
             ChangeOp::Set => Event::Set {
                 plugin: plugin.clone(),
                 params: params.clone(),
+                task,
             },
         };
         publish(events, cycle, &event);

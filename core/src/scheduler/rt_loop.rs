@@ -139,6 +139,8 @@ struct Loop<'a> {
     io: SchedulerPorts,
     /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
     stats: Optional<LoopStats>,
+    /// A graph's signals (none for a single controller or a graph without any).
+    signals: Option<super::signals_out::SignalsOut>,
     pace: Pace,
     timing: Timing,
     watch: DriverWatch,
@@ -196,12 +198,14 @@ pub(super) fn rt_loop(
         pace,
         node,
     } = ports;
+    let signals = super::signals_out::SignalsOut::open(&node, instance, exp, &ctrl)?;
     let mut lp = Loop {
         exp,
         instance,
         live,
         io,
         stats,
+        signals,
         pace,
         _node: node,
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
@@ -326,6 +330,9 @@ impl Loop<'_> {
                 cmd.status |= COMMAND_LAST;
             }
             self.io.command.publish(cmd)?;
+            if let Some(o) = &self.signals {
+                o.publish(cmd.cycle, s.joint_count, logic.active());
+            }
 
             let t_end = clock::now_ns();
             let stats = self.account(k, t_start, t_end, outcome);

@@ -22,6 +22,9 @@ pub(super) struct TaskBook {
     slots: Vec<TaskSlots>,
 }
 
+/// A change of one task as the real-time thread applies it.
+pub(super) type TaskChange = GraphChange<crate::loader::ControllerInstance>;
+
 /// A change of one task waiting to apply: what the task runs afterwards.
 pub(super) struct TaskUpdate {
     pub(super) index: usize,
@@ -130,13 +133,42 @@ impl ControlThread {
         plugin: String,
         params: serde_json::Value,
     ) {
-        let Some(book) = &self.tasks else {
+        if self.tasks.is_none() {
             return self.single_task(req, task, |me, req| me.switch(req, now, plugin, params));
-        };
-        let t = match book.index(task) {
-            Ok(t) => t,
-            Err(e) => return self.refuse(req, e),
-        };
+        }
+        match self.task_switch(task, plugin, params) {
+            Ok((change, u)) => self.offer_task(req, now, change, u),
+            Err(e) => self.refuse(req, e),
+        }
+    }
+
+    /// `set --task`: merges onto the task's queued parameters, parses them with its plug-in.
+    pub(super) fn set_task(
+        &mut self,
+        req: ActiveRequest,
+        now: u64,
+        task: &str,
+        changes: &serde_json::Value,
+    ) {
+        if self.tasks.is_none() {
+            return self.single_task(req, task, |me, req| me.set(req, now, changes));
+        }
+        match self.task_set(task, changes) {
+            Ok((change, u)) => self.offer_task(req, now, change, u),
+            Err(e) => self.refuse(req, e),
+        }
+    }
+
+    /// The change a swap of task `task` to `plugin` with `params` makes (the controller
+    /// created and checked to fit), or why there is none. Needs a graph of several tasks.
+    pub(super) fn task_switch(
+        &mut self,
+        task: &str,
+        plugin: String,
+        params: serde_json::Value,
+    ) -> Result<(TaskChange, TaskUpdate), String> {
+        let book = self.tasks.as_ref().ok_or("not a graph of several tasks")?;
+        let t = book.index(task)?;
         let params = if params.is_null() {
             serde_json::json!({})
         } else {
@@ -148,73 +180,55 @@ impl ControlThread {
             ..book.graph.tasks[t].clone()
         };
         let made = create_task(&mut self.setup.cache, &cfg, &self.setup.exp);
-        let (inst, _file) = match made {
-            Ok(x) => x,
-            Err(e) => return self.refuse(req, e.to_string()),
-        };
-        if let Err(e) = book.check_fit(t, inst.plugin()) {
-            return self.refuse(req, e);
-        }
+        let (inst, _file) = made.map_err(|e| e.to_string())?;
+        book.check_fit(t, inst.plugin())?;
         let plugin = Arc::clone(inst.plugin());
-        let change = GraphChange::Swap { task: t, inst };
-        self.offer_task(
-            req,
-            now,
-            change,
-            TaskUpdate {
-                index: t,
-                plugin,
-                cfg,
-                swap: true,
-            },
-        );
+        let u = TaskUpdate {
+            index: t,
+            plugin,
+            cfg,
+            swap: true,
+        };
+        Ok((GraphChange::Swap { task: t, inst }, u))
     }
 
-    /// `set --task`: merges onto the task's queued parameters, parses them with its plug-in.
-    pub(super) fn set_task(
-        &mut self,
-        req: ActiveRequest,
-        now: u64,
+    /// The change `changes` (merged onto task `task`'s queued parameters) makes, or why there
+    /// is none. Needs a graph of several tasks.
+    pub(super) fn task_set(
+        &self,
         task: &str,
         changes: &serde_json::Value,
-    ) {
-        let Some(book) = &self.tasks else {
-            return self.single_task(req, task, |me, req| me.set(req, now, changes));
-        };
-        let t = match book.index(task) {
-            Ok(t) => t,
-            Err(e) => return self.refuse(req, e),
-        };
+    ) -> Result<(TaskChange, TaskUpdate), String> {
+        let book = self.tasks.as_ref().ok_or("not a graph of several tasks")?;
+        let t = book.index(task)?;
         if !changes.is_object() {
-            return self.refuse(req, "set takes name=value pairs");
+            return Err("set takes name=value pairs".into());
         }
         let (plugin, queued) = &book.queued[t];
         let cfg = TaskConfig {
             params: merge_params(&queued.params, changes),
             ..queued.clone()
         };
-        let params = match plugin.parse_params(&cfg.params.to_string()) {
-            Ok(p) => p,
-            Err(e) => return self.refuse(req, e.to_string()),
-        };
-        let plugin = Arc::clone(plugin);
-        let change = GraphChange::Params { task: t, params };
+        let params = plugin
+            .parse_params(&cfg.params.to_string())
+            .map_err(|e| e.to_string())?;
         let u = TaskUpdate {
             index: t,
-            plugin,
+            plugin: Arc::clone(plugin),
             cfg,
             swap: false,
         };
-        self.offer_task(req, now, change, u);
+        Ok((GraphChange::Params { task: t, params }, u))
     }
 
-    fn offer_task(
-        &mut self,
-        req: ActiveRequest,
-        now: u64,
-        change: GraphChange<crate::loader::ControllerInstance>,
-        u: TaskUpdate,
-    ) {
+    /// Task `u.index` runs what `u` brings once the changes handed over so far applied.
+    pub(super) fn queue_task(&mut self, u: &TaskUpdate) {
+        if let Some(book) = &mut self.tasks {
+            book.queued[u.index] = (Arc::clone(&u.plugin), u.cfg.clone());
+        }
+    }
+
+    fn offer_task(&mut self, req: ActiveRequest, now: u64, change: TaskChange, u: TaskUpdate) {
         let id = self.next_change_id();
         if let Err(busy) = self
             .setup
@@ -223,9 +237,7 @@ impl ControlThread {
         {
             return self.refuse(req, busy);
         }
-        if let Some(book) = &mut self.tasks {
-            book.queued[u.index] = (Arc::clone(&u.plugin), u.cfg.clone());
-        }
+        self.queue_task(&u);
         let p = PendingChange {
             origin: Origin::Client(req, now),
             switch_to: None,

@@ -320,4 +320,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Optional<T> {
             let _ = send_with(&self.publisher, &self.service, msg, |_| {});
         }
     }
+
+    /// Like [`Self::publish`], `fill` completing the loaned message in place (for large ones).
+    #[inline]
+    pub fn publish_with(&self, init: T, fill: impl FnOnce(&mut T)) {
+        if self.wanted() {
+            let _ = send_with(&self.publisher, &self.service, init, fill);
+        }
+    }
 }

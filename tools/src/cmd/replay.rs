@@ -197,6 +197,7 @@ mod tests {
         exp.schedule = vec![ScheduledChange {
             cycle: 10,
             change: Change::Set(serde_json::json!({"k_p": 1.0})),
+            task: None,
         }];
         exp
     }

@@ -249,8 +249,8 @@ impl MonitorState {
 /// The events panel's text of `e`.
 fn event_text(e: &Event) -> String {
     match e {
-        Event::Switch { plugin, params } => format!("switch to {plugin} {params}"),
-        Event::Set { plugin, params } => format!("set {plugin} {params}"),
+        Event::Switch { plugin, params, .. } => format!("switch to {plugin} {params}"),
+        Event::Set { plugin, params, .. } => format!("set {plugin} {params}"),
         Event::Refused { reason } => format!("refused: {reason}"),
         Event::Fault { error, fallback } => {
             let then = if *fallback {

@@ -86,6 +86,7 @@ fn fed() -> MonitorState {
     let set = Event::Set {
         plugin: "pd_torsional".into(),
         params: json!({"k_p": 40.0}),
+        task: None,
     };
     s.on_event(
         ControlEvent::of(500, &set)

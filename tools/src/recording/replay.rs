@@ -109,13 +109,22 @@ pub fn schedule_from_events(
         else {
             continue;
         };
-        let change = match event {
-            Event::Switch { plugin, params } => Change::Switch(ControllerConfig { plugin, params }),
-            Event::Set { params, .. } => Change::Set(params),
+        // A change of one graph task names it and is replayed on that task.
+        let (change, task) = match event {
+            Event::Switch {
+                plugin,
+                params,
+                task,
+            } => (Change::Switch(ControllerConfig { plugin, params }), task),
+            Event::Set { params, task, .. } => (Change::Set(params), task),
             _ => continue,
         };
         if cycle > 0 {
-            out.push(ScheduledChange { cycle, change });
+            out.push(ScheduledChange {
+                cycle,
+                change,
+                task,
+            });
         }
     }
     out
@@ -212,6 +221,21 @@ mod tests {
         }
         assert_eq!(s[1].cycle, 30);
         assert_eq!(s[1].change, Change::Set(serde_json::json!({"k_d": 0.5})));
+        assert_eq!((s[0].task.as_deref(), s[1].task.as_deref()), (None, None));
+    }
+
+    #[test]
+    fn a_recorded_task_change_is_scheduled_for_that_task() {
+        let events: Vec<serde_json::Value> = vec![
+            serde_json::json!({"cycle": 12, "kind": "set", "detail": {"plugin": "impedance_law", "params": {"k_p": 4.0}, "task": "law"}}),
+            serde_json::json!({"cycle": 40, "kind": "switch", "detail": {"plugin": "dob", "params": {}, "task": "observer"}}),
+        ];
+        let s = schedule_from_events(&events);
+        assert_eq!(s.len(), 2);
+        assert_eq!((s[0].cycle, s[0].task.as_deref()), (12, Some("law")));
+        assert_eq!(s[0].change, Change::Set(serde_json::json!({"k_p": 4.0})));
+        assert_eq!((s[1].cycle, s[1].task.as_deref()), (40, Some("observer")));
+        assert!(matches!(&s[1].change, Change::Switch(c) if c.plugin == "dob"));
     }
 
     #[test]
