@@ -102,6 +102,9 @@ pub enum Cmd {
         /// Output CSV.
         #[arg(long)]
         csv: PathBuf,
+        /// Also write a controller graph's recorded signals to this CSV (`cycle,t,<signal>…`).
+        #[arg(long)]
+        signals: Option<PathBuf>,
     },
     /// Replay a recording's sensor samples against a controller and compare the commands.
     Replay {

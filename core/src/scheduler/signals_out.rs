@@ -21,9 +21,12 @@ use super::handoff::RtController;
 use crate::config::graph::{HOST_SIGNALS, MAX_SIGNALS};
 use crate::config::{Experiment, TorqueSource};
 use crate::sample::MAX_JOINTS;
-use crate::transport::{Ipc, Names, Optional, TransportError, publisher};
+use crate::transport::{Ipc, Names, Optional, TransportError, retry};
 use iceoryx2::node::Node;
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ServiceName, ZeroCopySend};
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use serde::{Deserialize, Serialize};
 
 /// Service (leaf) of the per-cycle values.
@@ -144,6 +147,41 @@ pub fn published(exp: &Experiment, ctrl: &RtController) -> Vec<(usize, SignalInf
     out
 }
 
+/// The layout service: one message per scheduler start, so a small buffer (the bench's deep
+/// one would reserve megabytes of shared memory for 4 KiB messages).
+fn layout_factory(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<PortFactory<Ipc, SignalLayout, ()>, String> {
+    let sn = ServiceName::new(name).map_err(|e| format!("{e:?}"))?;
+    node.service_builder(&sn)
+        .publish_subscribe::<SignalLayout>()
+        .subscriber_max_buffer_size(LAYOUT_BUFFER)
+        .max_subscribers(8)
+        .max_publishers(2)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| format!("{e:?}"))
+}
+
+/// Layout messages a subscriber keeps.
+const LAYOUT_BUFFER: usize = 4;
+
+/// A subscriber to the signal layout of the bench `names` (for recorders).
+pub fn layout_subscriber(
+    node: &Node<Ipc>,
+    names: &Names,
+) -> Result<Subscriber<Ipc, SignalLayout, ()>, TransportError> {
+    let name = names.service(LAYOUT_SERVICE);
+    retry(&name, || {
+        layout_factory(node, &name)?
+            .subscriber_builder()
+            .buffer_size(LAYOUT_BUFFER)
+            .create()
+            .map_err(|e| format!("{e:?}"))
+    })
+}
+
 /// The loop's publisher of a graph's signals.
 pub struct SignalsOut {
     data: Optional<SignalsSample>,
@@ -152,6 +190,8 @@ pub struct SignalsOut {
     /// Tasks of the graph: a different active controller (a fallback, a whole-controller
     /// swap) has none of these signals, and nothing is published while it runs.
     tasks: usize,
+    /// Kept open: a dropped publisher takes its unread samples (the layout) with it.
+    _layout: Publisher<Ipc, SignalLayout, ()>,
 }
 
 impl SignalsOut {
@@ -176,7 +216,8 @@ impl SignalsOut {
                 message,
             }
         })?;
-        let lp = publisher::<SignalLayout>(node, &layout_service)?;
+        let lp: Publisher<Ipc, SignalLayout, ()> =
+            retry(&layout_service, || layout_factory(node, &layout_service)?.publisher_builder().create().map_err(|e| format!("{e:?}")))?;
         // Best effort: without a subscriber there is nobody to tell.
         let _ = lp.send_copy(layout);
         let mut slots = [0u8; MAX_SIGNALS];
@@ -188,6 +229,7 @@ impl SignalsOut {
             slots,
             count: published.len(),
             tasks: ctrl.tasks().len(),
+            _layout: lp,
         }))
     }
 

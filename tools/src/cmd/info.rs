@@ -63,6 +63,7 @@ pub fn to_json(path: &Path, f: &Facts, read: &str) -> serde_json::Value {
         "sensor_cycles": sensor.0,
         "sensor_gaps": sensor.1,
         "events": f.events,
+        "signals": f.signals,
         "loop_skipped_cycles": f.loop_skipped,
         "recorder_lost_messages": lost,
         "recorder": recorder,
@@ -111,6 +112,18 @@ fn print_text(path: &Path, f: &Facts, v: &serde_json::Value) {
         v["recorder_lost_messages"], f.loop_skipped
     );
     println!("  events     {}", f.events);
+    if !f.signals.is_empty() {
+        let named: Vec<String> = f
+            .signals
+            .iter()
+            .map(|s| format!("{} [{}] (task {})", s.name, s.unit, s.task))
+            .collect();
+        println!(
+            "  signals    on {}: {}",
+            crate::recording::signals::TOPIC,
+            named.join(", ")
+        );
+    }
     if let Some(c) = v["config"].as_str() {
         let indented: Vec<String> = c.lines().map(|l| format!("    {l}")).collect();
         println!("  config\n{}", indented.join("\n"));

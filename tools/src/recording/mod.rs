@@ -21,6 +21,7 @@ pub mod reader;
 pub mod replay;
 pub mod ros2;
 pub mod schema;
+pub mod signals;
 mod sink;
 pub mod stepped;
 pub mod summary;

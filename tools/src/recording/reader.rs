@@ -3,6 +3,8 @@
 
 use super::ros2::{self, EventMsg};
 use super::schema::{CDR_LE, Kind, Pod, from_bytes};
+use super::signals::{self, SignalsRow};
+use backdrive_core::scheduler::signals_out::SignalInfo;
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS, SensorSample};
@@ -24,6 +26,11 @@ pub struct Recording {
     pub stats: Vec<LoopStats>,
     /// Control events as `{"cycle", "kind", "detail"}` records.
     pub events: Vec<serde_json::Value>,
+    /// A controller graph's signals: their names and units (empty without the channel) and
+    /// their values by cycle ([`super::signals`]).
+    pub signal_layout: Vec<SignalInfo>,
+    /// The signals of each recorded cycle, in order.
+    pub signals: Vec<SignalsRow>,
     /// Messages per channel, by short name (`sensor`, …, `joint_states`; see
     /// [`super::CHANNELS`]), whichever topic names the file uses.
     pub counts: BTreeMap<String, u64>,
@@ -76,6 +83,13 @@ impl Recording {
                 }
             };
             *r.topics.entry(m.channel.topic.clone()).or_default() += 1;
+            if m.channel.topic == signals::TOPIC {
+                if let Err(e) = r.decode_signals(&m.channel.metadata, &m.data) {
+                    r.error = Some(format!("message {i} on `{}`: {e}", m.channel.topic));
+                    break;
+                }
+                continue;
+            }
             let Some(kind) = Kind::of_topic(&m.channel.topic) else {
                 continue; // a channel this version does not know
             };
@@ -129,6 +143,21 @@ impl Recording {
             // Derived from the truth, which is read already.
             Kind::JointStates => {}
         }
+        Ok(())
+    }
+
+    /// Decodes one message of the signals channel, whose `metadata` names them.
+    fn decode_signals(
+        &mut self,
+        metadata: &BTreeMap<String, String>,
+        data: &[u8],
+    ) -> Result<(), String> {
+        if self.signal_layout.is_empty() {
+            self.signal_layout = signals::layout_of(metadata);
+        }
+        *self.counts.entry(signals::NAME.to_string()).or_default() += 1;
+        let row = signals::decode(data, self.signal_layout.len())?;
+        self.signals.push(row);
         Ok(())
     }
 

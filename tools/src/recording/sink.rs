@@ -9,15 +9,20 @@
 
 use super::order::Reorder;
 use super::ros2::{self, EventMsg, JointState};
+use super::signals;
 use super::schema::{CDR_LE, CHANNELS, Kind, OFFERED_QOS, PROFILE, Pod, bytes_of, schema_text};
 use anyhow::Context;
 use backdrive_core::config::Experiment;
 use backdrive_core::control::ControlEvent;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, SensorSample};
+use backdrive_core::scheduler::signals_out::{SignalInfo, SignalLayout, SignalsSample};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
+
+/// Channel index of the graph signals (after every [`Kind`]).
+const SIGNALS: usize = CHANNELS.len();
 
 /// Which cycles of one topic were accepted.
 #[derive(Debug, Default)]
@@ -66,9 +71,13 @@ fn plant_ns(time: f64) -> u64 {
 /// The MCAP file being written.
 pub(crate) struct Sink {
     w: mcap::Writer<BufWriter<File>>,
-    channels: [u16; CHANNELS.len()],
+    channels: [u16; CHANNELS.len() + 1],
     /// Sensor, command, truth and loop statistics, in [`Kind`] order.
     pub(crate) tracks: [Track; 4],
+    /// A graph's signals: their layout once it arrived (the channel exists from then on),
+    /// and their cycles.
+    signal_layout: Option<Vec<SignalInfo>>,
+    signal_track: Track,
     n_events: u64,
     n_joint_states: u64,
     loop_skipped: u64,
@@ -105,7 +114,7 @@ impl Sink {
             metadata: meta,
         })?;
         let qos = BTreeMap::from([("offered_qos_profiles".to_string(), OFFERED_QOS.to_string())]);
-        let mut channels = [0u16; CHANNELS.len()];
+        let mut channels = [0u16; CHANNELS.len() + 1];
         for (id, c) in channels.iter_mut().zip(&CHANNELS) {
             let sid = w.add_schema(c.schema, "ros2msg", schema_text(c.kind).as_bytes())?;
             *id = w.add_channel(sid, c.topic, "cdr", &qos)?;
@@ -114,6 +123,8 @@ impl Sink {
             w,
             channels,
             tracks: Default::default(),
+            signal_layout: None,
+            signal_track: Track::default(),
             n_events: 0,
             n_joint_states: 0,
             loop_skipped: 0,
@@ -133,12 +144,23 @@ impl Sink {
         log_ns: u64,
         body: impl FnOnce(&mut Vec<u8>) -> anyhow::Result<()>,
     ) -> anyhow::Result<()> {
+        self.hold_at(kind as usize, cycle, log_ns, body)
+    }
+
+    /// [`Self::hold`] on channel index `channel` (a [`Kind`], or [`SIGNALS`]).
+    fn hold_at(
+        &mut self,
+        channel: usize,
+        cycle: u64,
+        log_ns: u64,
+        body: impl FnOnce(&mut Vec<u8>) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
         let mut b = self.order.buffer();
         body(&mut b)?;
         let log = self.origin_ns + log_ns;
         let now = std::time::Instant::now();
         self.order
-            .push(log, kind as usize, sequence(cycle), wall_ns(), b, now);
+            .push(log, channel, sequence(cycle), wall_ns(), b, now);
         Ok(())
     }
 
@@ -204,6 +226,36 @@ impl Sink {
         })
     }
 
+    /// The layout of a graph's signals: adds their channel (once; a restarted scheduler
+    /// sends it again).
+    pub(crate) fn signal_layout(&mut self, l: &SignalLayout) -> anyhow::Result<()> {
+        if self.signal_layout.is_some() {
+            return Ok(());
+        }
+        let layout = l.signals();
+        let text = signals::schema_text(&layout);
+        let sid = self.w.add_schema(signals::SCHEMA, "ros2msg", text.as_bytes())?;
+        let meta = BTreeMap::from([
+            ("offered_qos_profiles".to_string(), OFFERED_QOS.to_string()),
+            (signals::LAYOUT_KEY.to_string(), serde_json::to_string(&layout)?),
+        ]);
+        self.channels[SIGNALS] = self.w.add_channel(sid, signals::TOPIC, "cdr", &meta)?;
+        self.signal_layout = Some(layout);
+        Ok(())
+    }
+
+    /// A graph's signals of one cycle (dropped before their layout arrived).
+    pub(crate) fn signals(&mut self, m: &SignalsSample) -> anyhow::Result<()> {
+        if self.signal_layout.is_some() && self.signal_track.accept(m.cycle) {
+            let log = m.cycle * self.period_ns;
+            self.hold_at(SIGNALS, m.cycle, log, |b| {
+                signals::encode(m, b);
+                Ok(())
+            })?;
+        }
+        Ok(())
+    }
+
     /// Writes the held messages that are due (every one when `all`), in log-time order.
     pub(crate) fn write_due(&mut self, all: bool) -> anyhow::Result<()> {
         while let Some(p) = self.order.pop(all, std::time::Instant::now()) {
@@ -242,6 +294,15 @@ impl Sink {
         if let Some((a, b)) = self.sensor_times {
             end.insert("sensor.first_time".into(), a.to_string());
             end.insert("sensor.last_time".into(), b.to_string());
+        }
+        if let Some(l) = &self.signal_layout {
+            let t = &self.signal_track;
+            end.insert(format!("{}.count", signals::NAME), t.count.to_string());
+            end.insert(format!("{}.gaps", signals::NAME), t.gaps.to_string());
+            end.insert(
+                format!("{}.layout", signals::NAME),
+                serde_json::to_string(l)?,
+            );
         }
         end.insert("events.count".into(), self.n_events.to_string());
         end.insert("joint_states.count".into(), self.n_joint_states.to_string());

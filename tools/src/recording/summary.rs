@@ -31,6 +31,9 @@ pub struct Facts {
     pub events: u64,
     /// Cycles the loop skipped itself (the sum of `loop_stats.skipped`).
     pub loop_skipped: u64,
+    /// The names, units and tasks of a controller graph's recorded signals (none without
+    /// the signals channel).
+    pub signals: Vec<backdrive_core::scheduler::signals_out::SignalInfo>,
 }
 
 impl Facts {
@@ -55,6 +58,7 @@ impl Facts {
             ],
             events: r.events.len() as u64,
             loop_skipped: r.stats.iter().map(|s| u64::from(s.skipped)).sum(),
+            signals: r.signal_layout.clone(),
         }
     }
 
@@ -109,6 +113,10 @@ impl Facts {
             ],
             events: num("events.count").unwrap_or(0),
             loop_skipped: num("loop_stats.skipped").unwrap_or(0),
+            signals: end
+                .get(&format!("{}.layout", super::signals::NAME))
+                .and_then(|t| serde_json::from_str(t).ok())
+                .unwrap_or_default(),
             ..Self::default()
         };
         for (id, &n) in stats.channel_message_counts.iter().filter(|c| *c.1 > 0) {
@@ -118,6 +126,8 @@ impl Facts {
             *facts.topics.entry(ch.topic.clone()).or_default() += n;
             if let Some(k) = Kind::of_topic(&ch.topic) {
                 *facts.counts.entry(k.spec().name.to_string()).or_default() += n;
+            } else if ch.topic == super::signals::TOPIC {
+                *facts.counts.entry(super::signals::NAME.into()).or_default() += n;
             }
         }
         facts.metadata = metadata;
@@ -127,6 +137,9 @@ impl Facts {
     /// The topic of a channel's short name in this file (the ROS 2 name, or the bare one in
     /// older recordings).
     pub fn topic_of<'a>(&self, name: &'a str) -> &'a str {
+        if name == super::signals::NAME {
+            return super::signals::TOPIC;
+        }
         CHANNELS
             .iter()
             .find(|c| c.name == name)

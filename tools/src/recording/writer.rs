@@ -10,6 +10,9 @@ use backdrive_core::control::ControlEvent;
 use backdrive_core::sample::{
     ActuatorCommand, GroundTruth, LoopStats, RecorderProgress, SensorSample,
 };
+use backdrive_core::scheduler::signals_out::{
+    SIGNALS_SERVICE, SignalLayout, SignalsSample, layout_subscriber,
+};
 use backdrive_core::transport::{Ipc, Names, node, publisher, subscriber, termination_flag};
 use iceoryx2::node::Node;
 use iceoryx2::port::subscriber::Subscriber;
@@ -26,6 +29,9 @@ pub(crate) struct Inputs {
     pub(crate) truth: Subscriber<Ipc, GroundTruth, ()>,
     pub(crate) stats: Subscriber<Ipc, LoopStats, ()>,
     pub(crate) events: Subscriber<Ipc, ControlEvent, ()>,
+    /// A graph's signals and their layout (silent for a single controller).
+    pub(crate) signals: Subscriber<Ipc, SignalsSample, ()>,
+    pub(crate) signal_layout: Subscriber<Ipc, SignalLayout, ()>,
 }
 
 impl Inputs {
@@ -38,6 +44,8 @@ impl Inputs {
             truth: subscriber(node, &names.service("truth"))?,
             stats: subscriber(node, &names.service("loop_stats"))?,
             events: subscriber(node, &names.service("events"))?,
+            signals: subscriber(node, &names.service(SIGNALS_SERVICE))?,
+            signal_layout: layout_subscriber(node, names)?,
         })
     }
 }
@@ -63,6 +71,9 @@ fn drain(inputs: &Inputs, sink: &mut Sink) -> anyhow::Result<bool> {
     got |= each(&inputs.command, sink, Sink::command)?;
     got |= each(&inputs.stats, sink, Sink::stats)?;
     got |= each(&inputs.events, sink, Sink::event)?;
+    // The layout first: it is sent before the first cycle's signals, and adds their channel.
+    got |= each(&inputs.signal_layout, sink, Sink::signal_layout)?;
+    got |= each(&inputs.signals, sink, Sink::signals)?;
     sink.write_due(false)?;
     Ok(got)
 }
