@@ -72,7 +72,10 @@ fn record_with_task_changes(rec: &Path) -> (u64, u64) {
     );
     assert_eq!(s["faults"], 0, "{s}");
     let allocs = s["rt_allocations"].as_u64().unwrap();
-    assert!(allocs <= 16, "publishing the signals allocates: {allocs}: {s}");
+    assert!(
+        allocs <= 16,
+        "publishing the signals allocates: {allocs}: {s}"
+    );
     (a.active_cycle, b.active_cycle)
 }
 
@@ -111,14 +114,24 @@ fn graph_signals_are_recorded_exported_and_per_task_changes_replay_on_their_task
     assert_eq!(d_hat_l.len() as u64, cycles);
     // The trace has a row per ground-truth message: the stop may leave one without command.
     let n = d_hat_l.len().min(d_hat.len());
-    assert!(n as u64 + 1 >= cycles, "{n} trace rows with signals of {cycles} cycles");
+    assert!(
+        n as u64 + 1 >= cycles,
+        "{n} trace rows with signals of {cycles} cycles"
+    );
     for k in 0..n {
         assert_eq!(cycle[k], k as f64);
         assert_eq!(d_hat_l[k].to_bits(), d_hat[k].to_bits(), "d̂_L at cycle {k}");
-        assert_eq!(omega_l_ref[k].to_bits(), omega_ref[k].to_bits(), "ω_L* at {k}");
+        assert_eq!(
+            omega_l_ref[k].to_bits(),
+            omega_ref[k].to_bits(),
+            "ω_L* at {k}"
+        );
     }
     let moving = d_hat_l[switch_at as usize..].iter().any(|v| *v != 0.0);
-    assert!(moving, "d̂_L is all zero after the swap: nothing was checked");
+    assert!(
+        moving,
+        "d̂_L is all zero after the swap: nothing was checked"
+    );
 
     // The replay applies each change to its task: every command bit for bit.
     let again = dir.path().join("replayed.mcap");
@@ -140,8 +153,16 @@ fn graph_signals_are_recorded_exported_and_per_task_changes_replay_on_their_task
     // Its own recording (of a replay driver: no ground truth, so no trace) has the signals
     // channel too, and both changes.
     let info = info_json(&again);
-    assert_eq!(info["channels"]["signals"].as_u64(), Some(compared), "{info}");
-    assert_eq!(info["events"].as_u64(), Some(2), "set at {set_at}, switch at {switch_at}");
+    assert_eq!(
+        info["channels"]["signals"].as_u64(),
+        Some(compared),
+        "{info}"
+    );
+    assert_eq!(
+        info["events"].as_u64(),
+        Some(2),
+        "set at {set_at}, switch at {switch_at}"
+    );
 }
 
 #[test]

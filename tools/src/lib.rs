@@ -68,9 +68,7 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
     match command {
         Cmd::Run(a) => cmd::run::run(a),
         Cmd::Info { file, json, verify } => cmd::info::info(&file, json, verify),
-        Cmd::Export { file, csv, signals } => {
-            cmd::export::export(&file, &csv, signals.as_deref())
-        }
+        Cmd::Export { file, csv, signals } => cmd::export::export(&file, &csv, signals.as_deref()),
         Cmd::Live(a) => cmd::live::run(a),
         Cmd::Replay {
             file,

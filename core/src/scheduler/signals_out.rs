@@ -210,14 +210,16 @@ impl SignalsOut {
         let names = Names::new(instance);
         let layout_service = names.service(LAYOUT_SERVICE);
         let infos: Vec<SignalInfo> = published.iter().map(|(_, i)| i.clone()).collect();
-        let layout = SignalLayout::new(&infos).map_err(|message| {
-            TransportError::Service {
-                service: layout_service.clone(),
-                message,
-            }
+        let layout = SignalLayout::new(&infos).map_err(|message| TransportError::Service {
+            service: layout_service.clone(),
+            message,
         })?;
-        let lp: Publisher<Ipc, SignalLayout, ()> =
-            retry(&layout_service, || layout_factory(node, &layout_service)?.publisher_builder().create().map_err(|e| format!("{e:?}")))?;
+        let lp: Publisher<Ipc, SignalLayout, ()> = retry(&layout_service, || {
+            layout_factory(node, &layout_service)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| format!("{e:?}"))
+        })?;
         // Best effort: without a subscriber there is nobody to tell.
         let _ = lp.send_copy(layout);
         let mut slots = [0u8; MAX_SIGNALS];

@@ -56,7 +56,8 @@ impl ControlThread {
             },
         );
         let params = change;
-        self.schedule.push_back((sc.cycle, RtChange::Params { id, params }));
+        self.schedule
+            .push_back((sc.cycle, RtChange::Params { id, params }));
         Ok(true)
     }
 }

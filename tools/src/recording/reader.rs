@@ -4,10 +4,10 @@
 use super::ros2::{self, EventMsg};
 use super::schema::{CDR_LE, Kind, Pod, from_bytes};
 use super::signals::{self, SignalsRow};
-use backdrive_core::scheduler::signals_out::SignalInfo;
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::config::Experiment;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS, SensorSample};
+use backdrive_core::scheduler::signals_out::SignalInfo;
 use std::collections::BTreeMap;
 use std::path::Path;
 

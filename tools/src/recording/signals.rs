@@ -139,7 +139,8 @@ pub fn write_csv(
             "the recording has no `{TOPIC}` channel: only a controller graph with named signals records them"
         );
     }
-    let f = std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let f =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut w = std::io::BufWriter::new(f);
     let mut head = vec!["cycle".to_string(), "t".to_string()];
     for j in 0..joints {
@@ -201,7 +202,10 @@ mod tests {
     #[test]
     fn the_schema_names_each_signal_with_its_unit() {
         let s = schema_text(&[info("d_hat_l", "N*m"), info("ω-ref 2", "rad/s")]);
-        assert!(s.contains("float64[4] d_hat_l # d_hat_l [N*m] from task t\n"), "{s}");
+        assert!(
+            s.contains("float64[4] d_hat_l # d_hat_l [N*m] from task t\n"),
+            "{s}"
+        );
         assert!(s.contains("float64[4] ref_2 # ω-ref 2 [rad/s]"), "{s}");
         assert_eq!(field_name("2x"), "s_2x");
         assert_eq!(field_name("A__b_"), "a_b");

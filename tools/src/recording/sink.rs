@@ -9,8 +9,8 @@
 
 use super::order::Reorder;
 use super::ros2::{self, EventMsg, JointState};
-use super::signals;
 use super::schema::{CDR_LE, CHANNELS, Kind, OFFERED_QOS, PROFILE, Pod, bytes_of, schema_text};
+use super::signals;
 use anyhow::Context;
 use backdrive_core::config::Experiment;
 use backdrive_core::control::ControlEvent;
@@ -234,10 +234,15 @@ impl Sink {
         }
         let layout = l.signals();
         let text = signals::schema_text(&layout);
-        let sid = self.w.add_schema(signals::SCHEMA, "ros2msg", text.as_bytes())?;
+        let sid = self
+            .w
+            .add_schema(signals::SCHEMA, "ros2msg", text.as_bytes())?;
         let meta = BTreeMap::from([
             ("offered_qos_profiles".to_string(), OFFERED_QOS.to_string()),
-            (signals::LAYOUT_KEY.to_string(), serde_json::to_string(&layout)?),
+            (
+                signals::LAYOUT_KEY.to_string(),
+                serde_json::to_string(&layout)?,
+            ),
         ]);
         self.channels[SIGNALS] = self.w.add_channel(sid, signals::TOPIC, "cdr", &meta)?;
         self.signal_layout = Some(layout);
