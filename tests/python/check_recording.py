@@ -6,6 +6,9 @@ Usage: check_recording.py RECORDING.mcap EXPORT.csv
   truth, commands and `/joint_states` equal, value for value, the CSV `backdrive export` wrote.
 - `mcap_ros2` decodes every message too, with the same values.
 - The file's messages are in log-time order as stored, on a real (post-2020) timeline.
+- A controller graph's `/backdrive/signals` (if recorded): its layout is in the channel
+  metadata, and signals named `d_hat_l` / `omega_l_ref` equal the command's `d_hat` /
+  `omega_l_ref` diagnostics of the same cycle (joint 0), in both readers.
 
 Prints one JSON object (message counts per topic, events) and exits 0, or prints what
 differed and exits 1.
@@ -107,6 +110,30 @@ def check_trace(msgs, rows, get):
         check([float(x) for x in get(j, "effort")] == [want["torque_motor"], want["shaft_torque"]], "efforts")
 
 
+def check_signals(msgs, get):
+    """The graph signals of `msgs` against the commands of their cycles; their count."""
+    signals = msgs.get("/backdrive/signals", [])
+    commands = {get(c, "cycle"): c for c in msgs["/backdrive/command"]}
+    for s in signals:
+        c = commands.get(get(s, "cycle"))
+        check(c is not None, f"signals of cycle {get(s, 'cycle')} without a command")
+        for name, slot in (("d_hat_l", DIAG_D_HAT), ("omega_l_ref", DIAG_OMEGA_L_REF)):
+            if hasattr(s, name):
+                v, want = float(get(s, name)[0]), float(get(c, "diag")[slot])
+                check(same(v, want), f"cycle {get(s, 'cycle')} signal {name}: {v} != {want}")
+    return len(signals)
+
+
+def signal_layout(path):
+    """The names and units the signals channel's metadata gives (none without it)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    for ch in summary.channels.values():
+        if ch.topic == "/backdrive/signals":
+            return json.loads(ch.metadata["signals"])
+    return []
+
+
 def events_of(msgs, get):
     return [
         {
@@ -133,7 +160,10 @@ def main():
     check_trace(mr, rows, getattr)
     events = events_of(rb, getattr)
     check(events == events_of(mr, getattr), "events decode alike")
-    print(json.dumps({"counts": counts, "events": events, "rows": len(rows)}))
+    signals = check_signals(rb, getattr)
+    check(signals == check_signals(mr, getattr), "signals decode alike")
+    out = {"counts": counts, "events": events, "rows": len(rows), "signals": signal_layout(path)}
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -132,6 +132,16 @@ fn graph_signals_are_recorded_exported_and_per_task_changes_replay_on_their_task
         moving,
         "d̂_L is all zero after the swap: nothing was checked"
     );
+    // The ROS 2 ecosystem's readers decode the channel, with its layout, to the same values.
+    let out = venv::run_script("check_recording.py", &[&rec, &trace]);
+    assert!(out.status.success(), "{}\n{}", out.stdout, out.stderr);
+    let py: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    assert_eq!(
+        py["counts"]["/backdrive/signals"].as_u64(),
+        Some(cycles),
+        "{py}"
+    );
+    assert_eq!(py["signals"], info["signals"], "{py}");
 
     // The replay applies each change to its task: every command bit for bit.
     let again = dir.path().join("replayed.mcap");
