@@ -9,6 +9,8 @@
 //! | `truth`          | pub-sub  | [`GroundTruth`]    | simulator → anyone |
 //! | `loop_stats`     | pub-sub  | [`crate::sample::LoopStats`] | scheduler → recorder (only while subscribed) |
 //! | `events`         | pub-sub  | [`crate::control::ControlEvent`] | scheduler → recorder |
+//! | `signals`        | pub-sub  | [`crate::scheduler::signals_out::SignalsSample`] | scheduler → recorder (graphs with signals, only while subscribed) |
+//! | `signal_layout`  | pub-sub  | [`crate::scheduler::signals_out::SignalLayout`] | scheduler → recorder (once, at start) |
 //! | `recorder_progress` | pub-sub | [`crate::sample::RecorderProgress`] | recorder → scheduler |
 //! | `progress`       | pub-sub  | [`Progress`]       | scheduler (control thread) → launcher |
 //! | `control`        | req-resp | [`crate::control::ControlMsg`] | tools → scheduler |

@@ -179,20 +179,10 @@ fn graph_signals_are_recorded_exported_and_per_task_changes_replay_on_their_task
 fn a_single_controller_records_no_signals_and_export_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("single.mcap");
-    let cfg = config("paper/conv1.ron");
-    let inst = instance("nosignals");
-    let args = [
-        "run",
-        cfg.to_str().unwrap(),
-        "--instance",
-        &inst,
-        "--duration",
-        "0.02",
-        "--record",
-        rec.to_str().unwrap(),
-    ];
-    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
-    assert!(out.status.success(), "{}", out.stderr);
+    run_json(
+        "paper/conv1.ron",
+        &["--duration", "0.02", "--record", rec.to_str().unwrap()],
+    );
     let info = info_json(&rec);
     assert!(info["channels"].get("signals").is_none(), "{info}");
     assert_eq!(info["signals"], json!([]));
