@@ -40,6 +40,8 @@ mod pace;
 mod plan;
 mod rt_loop;
 mod set_check;
+pub mod signals_out;
+mod task_schedule;
 mod task_status;
 mod tasks;
 
