@@ -44,6 +44,7 @@ pub mod signals_out;
 mod task_schedule;
 mod task_status;
 mod tasks;
+mod timing;
 
 #[cfg(test)]
 mod cycle_tests;

@@ -15,121 +15,20 @@ use super::handoff::RtController;
 use super::handoff::{Handoff, LiveStatus};
 use super::liveness::DriverWatch;
 use super::pace::Pace;
+use super::timing::Timing;
 use crate::clock;
 use crate::config::{Experiment, Mode, RtRole};
 use crate::sample::{
     ActuatorCommand, COMMAND_LAST, LoopStats, SENSOR_LAST, STATS_CHANGE, STATS_FAULT, STATS_MISSED,
     SensorSample,
 };
-use crate::stats::{Histogram, SchedulerSummary};
+use crate::stats::SchedulerSummary;
 use crate::transport::{Ipc, Names, Optional, Received, SchedulerPorts, TransportError, node};
 use iceoryx2::node::Node;
 use iceoryx2::sample::Sample;
 use std::path::Path;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
-
-/// Time grid, lateness and compute-time statistics of the loop.
-struct Timing {
-    period_ns: u64,
-    anchor: u64,
-    /// Scheduler cycle at which the current driver's numbering starts (its cycle 0).
-    epoch: u64,
-    /// A sample from the current driver's clock (past its handshake) has arrived.
-    clocked: bool,
-    first: u64,
-    prev: u64,
-    compute: Histogram,
-    change_compute: Histogram,
-    lateness: Histogram,
-    cycle_time: Histogram,
-}
-
-impl Timing {
-    fn new(period_ns: u64) -> Self {
-        Self {
-            period_ns,
-            anchor: 0,
-            epoch: 0,
-            clocked: false,
-            first: 0,
-            prev: 0,
-            compute: Histogram::new(),
-            change_compute: Histogram::new(),
-            lateness: Histogram::new(),
-            cycle_time: Histogram::new(),
-        }
-    }
-
-    /// Notes the arrival of sample `k` at `t_start`.
-    fn arrive(&mut self, k: u64, t_start: u64, first: bool) {
-        // The ideal grid is anchored at the earliest arrival seen (cycle 0 is the handshake and
-        // arrives before the driver's clock starts, so it does not count); a restarted driver
-        // has a clock of its own, so the grid starts again. The first clocked sample re-anchors
-        // whatever its cycle: when cycle 1 itself was skipped as stale, keeping the handshake's
-        // anchor would count the start-up gap as lateness for the whole run.
-        let ideal_zero = t_start.saturating_sub(k * self.period_ns);
-        let e = self.epoch;
-        let clocked = k > e;
-        if (clocked && (!self.clocked || ideal_zero < self.anchor)) || first {
-            self.anchor = ideal_zero;
-        }
-        self.clocked |= clocked;
-        if first {
-            self.first = t_start;
-        } else {
-            self.cycle_time.record(t_start - self.prev);
-        }
-        self.prev = t_start;
-    }
-
-    /// Records cycle `k` (`t_start` to `t_end`); returns its lateness and whether it missed
-    /// its deadline.
-    fn finish(
-        &mut self,
-        mode: Mode,
-        k: u64,
-        t_start: u64,
-        t_end: u64,
-        change: bool,
-    ) -> (u64, bool) {
-        let dt = t_end - t_start;
-        if change {
-            self.change_compute.record(dt);
-        } else {
-            self.compute.record(dt);
-        }
-        match mode {
-            Mode::Lockstep => (0, dt > self.period_ns),
-            Mode::Realtime => {
-                let ideal = self.anchor + k * self.period_ns;
-                let late = t_start.saturating_sub(ideal);
-                self.lateness.record(late);
-                (late, t_end > ideal + self.period_ns)
-            }
-        }
-    }
-
-    fn prefault(&mut self) {
-        let t = self;
-        for h in [
-            &mut t.compute,
-            &mut t.change_compute,
-            &mut t.lateness,
-            &mut t.cycle_time,
-        ] {
-            h.prefault();
-        }
-    }
-
-    fn summarise(&self, s: &mut SchedulerSummary) {
-        s.wall_s = (clock::now_ns() - self.first) as f64 * 1e-9;
-        s.compute = self.compute.summary();
-        s.change_compute = self.change_compute.summary();
-        s.lateness = self.lateness.summary();
-        s.cycle_time = self.cycle_time.summary();
-    }
-}
 
 /// The loop's ports, state and statistics.
 struct Loop<'a> {
@@ -297,13 +196,7 @@ impl Loop<'_> {
                 return Ok(());
             };
             if last_cycle.is_none() {
-                // After the handshake sample, before its command: see realtime.rs.
-                self.io.command.connect();
-                self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
-                let control = live.control_tid.load(Ordering::Relaxed);
-                self.summary.realtime.control_thread =
-                    crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
-                self.timing.prefault();
+                self.after_handshake();
             }
             let t_start = clock::now_ns();
             let mut s: &SensorSample = &sample;
@@ -385,6 +278,18 @@ impl Loop<'_> {
                 return Ok(());
             }
         }
+    }
+
+    /// Connects the command port and applies the real-time options: after the handshake
+    /// sample, before its command (see realtime.rs), so the set-up never delays a cycle.
+    fn after_handshake(&mut self) {
+        let exp = self.exp;
+        self.io.command.connect();
+        self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
+        let control = self.live.control_tid.load(Ordering::Relaxed);
+        self.summary.realtime.control_thread =
+            crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
+        self.timing.prefault();
     }
 
     /// The next new sample (in real time the newest; older ones count as skipped cycles), or
