@@ -50,8 +50,9 @@ impl PerJoint {
         if self.len == 0 || self.len == joints as usize {
             return Ok(());
         }
+        let noun = if joints == 1 { "joint" } else { "joints" };
         Err(format!(
-            "`{name}` lists {} values but the bench has {joints} joints (give one per joint, or \
+            "`{name}` lists {} values but the bench has {joints} {noun} (give one per joint, or \
              one number for all)",
             self.len
         ))
@@ -164,6 +165,8 @@ mod tests {
             e.contains("`k_d`") && e.contains("3 values") && e.contains("2 joints"),
             "{e}"
         );
+        let one = p.check_len("k_d", 1).unwrap_err();
+        assert!(one.contains("the bench has 1 joint ("), "{one}");
         assert!(parse("[]").is_err());
         assert!(
             parse("[1, 2, 3, 4, 5]")
