@@ -128,11 +128,7 @@ mod tests {
     use super::*;
 
     fn create(params: &str, joints: u32) -> Result<Dob, String> {
-        let info = CreateInfo {
-            period_s: 1e-4,
-            joint_count: joints,
-            reserved: 0,
-        };
+        let info = CreateInfo::new(1e-4, joints);
         Dob::new(Dob::parse_params(params)?, &info)
     }
 

@@ -40,6 +40,17 @@ pub struct CreateInfo {
     pub reserved: u32,
 }
 
+impl CreateInfo {
+    /// The info for a bench of `joint_count` joints stepped every `period_s` (hosts, tests).
+    pub const fn new(period_s: f64, joint_count: u32) -> Self {
+        Self {
+            period_s,
+            joint_count,
+            reserved: 0,
+        }
+    }
+}
+
 /// What the host tells a controller with every sample, next to the sample itself.
 ///
 /// The host computes it per controller instance: `interval_s` is the time since the previous
