@@ -58,30 +58,26 @@ impl TaskBook {
     }
 
     fn index(&self, task: &str) -> Result<usize, String> {
-        self.graph.task_index(task).ok_or_else(|| {
-            let names: Vec<String> = self
-                .graph
-                .tasks
-                .iter()
-                .map(|t| format!("`{}`", t.name))
-                .collect();
-            format!("no task `{task}`; the graph has {}", names.join(", "))
-        })
+        self.graph
+            .task_index(task)
+            .ok_or_else(|| format!("no task `{task}`; the graph has {}", self.task_names()))
     }
 
     /// The refusal of a `switch`/`set` that names no task.
     pub(super) fn name_one(&self) -> String {
-        let names: Vec<String> = self
-            .graph
-            .tasks
-            .iter()
-            .map(|t| format!("`{}`", t.name))
-            .collect();
         format!(
             "the controller graph has {} tasks ({}): name one with --task",
-            names.len(),
-            names.join(", ")
+            self.graph.tasks.len(),
+            self.task_names()
         )
+    }
+
+    /// The graph's task names, quoted, for refusals: "`a`, `b`".
+    fn task_names(&self) -> String {
+        let names: Vec<String> = (self.graph.tasks.iter())
+            .map(|t| format!("`{}`", t.name))
+            .collect();
+        names.join(", ")
     }
 
     /// Checks that `plugin` fits task `t`'s connections exactly as the current one does.

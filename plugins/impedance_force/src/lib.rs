@@ -7,43 +7,14 @@
 //! Parameters: `(k_p: 3.0, j_model: 0.870e-3, d_model: 1.71e-3)`; the model defaults to Table I.
 //! Each is one number for every joint or a list of one per joint.
 
-use backdrive_sdk::abi::{
-    Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
-};
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext};
 use backdrive_sdk::blocks::ImpedanceLaw;
-use backdrive_sdk::per_joint::{PerJoint, table1_d_l_all, table1_j_l_all};
 use backdrive_sdk::sample::{
     ActuatorCommand, DIAG_D_HAT, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample,
 };
 
-/// Parameters of the force-sensor impedance controller.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// Velocity P gain K_p [Nms/rad].
-    pub k_p: PerJoint,
-    /// Model impedance inertia [kg m²].
-    #[serde(default = "table1_j_l_all")]
-    pub j_model: PerJoint,
-    /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "table1_d_l_all")]
-    pub d_model: PerJoint,
-}
-
-impl Validate for Params {
-    fn validate(&self) -> Result<(), String> {
-        self.k_p.each("k_p", require_non_negative)?;
-        self.j_model.each("j_model", require_positive)?;
-        self.d_model.each("d_model", require_non_negative)
-    }
-}
-
-impl Params {
-    /// Joint j's impedance law at period `t`.
-    fn law(&self, j: usize, t: f64) -> ImpedanceLaw {
-        ImpedanceLaw::new(self.k_p.get(j), self.j_model.get(j), self.d_model.get(j), t)
-    }
-}
+/// Parameters: the shared impedance law's, one set per bench.
+pub use backdrive_sdk::blocks::ImpedanceParams as Params;
 
 /// Per-joint impedance law fed by the force sensor.
 pub struct ImpedanceForce {
@@ -67,10 +38,7 @@ impl Controller for ImpedanceForce {
     type Params = Params;
 
     fn new(params: Params, info: &CreateInfo) -> Result<Self, String> {
-        let n = info.joint_count;
-        params.k_p.check_len("k_p", n)?;
-        params.j_model.check_len("j_model", n)?;
-        params.d_model.check_len("d_model", n)?;
+        params.check_joints(info.joint_count)?;
         Ok(Self::with(params, info.period_s))
     }
 

@@ -11,49 +11,13 @@
 //! Table I's load. Each is one number for every joint or a list of one per joint (a list of
 //! the wrong length is refused at creation, naming it).
 
-use backdrive_sdk::abi::{
-    Controller, CreateInfo, StepContext, Validate, require_non_negative, require_positive,
-};
+use backdrive_sdk::abi::{Controller, CreateInfo, StepContext};
 use backdrive_sdk::blocks::ImpedanceLaw;
-use backdrive_sdk::per_joint::{PerJoint, table1_d_l_all, table1_j_l_all};
 use backdrive_sdk::sample::{ActuatorCommand, DIAG_OMEGA_L_REF, MAX_JOINTS, SensorSample};
 use backdrive_sdk::signals::{Port, SignalIo};
 
-/// Parameters of the law.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Params {
-    /// Velocity P gain K_p [Nms/rad].
-    pub k_p: PerJoint,
-    /// Model impedance inertia [kg m²].
-    #[serde(default = "table1_j_l_all")]
-    pub j_model: PerJoint,
-    /// Model impedance viscosity [Nms/rad].
-    #[serde(default = "table1_d_l_all")]
-    pub d_model: PerJoint,
-}
-
-impl Validate for Params {
-    fn validate(&self) -> Result<(), String> {
-        self.k_p.each("k_p", require_non_negative)?;
-        self.j_model.each("j_model", require_positive)?;
-        self.d_model.each("d_model", require_non_negative)
-    }
-}
-
-impl Params {
-    /// Lists must give one value per joint of a bench of `joints`.
-    fn check_joints(&self, joints: u32) -> Result<(), String> {
-        self.k_p.check_len("k_p", joints)?;
-        self.j_model.check_len("j_model", joints)?;
-        self.d_model.check_len("d_model", joints)
-    }
-
-    /// Joint j's law at period `t`.
-    fn law(&self, j: usize, t: f64) -> ImpedanceLaw {
-        ImpedanceLaw::new(self.k_p.get(j), self.j_model.get(j), self.d_model.get(j), t)
-    }
-}
+/// Parameters: the shared impedance law's, one set per bench.
+pub use backdrive_sdk::blocks::ImpedanceParams as Params;
 
 /// One law per joint.
 pub struct Law {

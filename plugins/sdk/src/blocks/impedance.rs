@@ -1,7 +1,8 @@
 //! The velocity-based impedance law every impedance plug-in shares.
 
 use super::filters::{BackwardDiff, ModelImpedance};
-use crate::abi::StepContext;
+use crate::abi::{StepContext, Validate, require_non_negative, require_positive};
+use crate::per_joint::{PerJoint, table1_d_l_all, table1_j_l_all};
 use crate::sample::{ActuatorCommand, DIAG_OMEGA_L_REF, SensorSample};
 
 /// Velocity-based impedance control: ω_L* = d / (J_model s + D_model), then velocity P control
@@ -68,5 +69,43 @@ impl ImpedanceLaw {
     pub fn prime(&mut self, motor_angle: f64, omega_ref: f64) {
         self.vel_m.prime(motor_angle);
         self.model.set_output(omega_ref);
+    }
+}
+
+/// The parameters of an impedance law on every joint, `(k_p: 3.0, j_model, d_model)`, each one
+/// number for all joints or a list of one per joint; the model defaults to Table I's load.
+/// What `impedance_force` and the graph task `impedance_law` take as a whole.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImpedanceParams {
+    /// Velocity P gain K_p [Nms/rad].
+    pub k_p: PerJoint,
+    /// Model impedance inertia [kg m²].
+    #[serde(default = "table1_j_l_all")]
+    pub j_model: PerJoint,
+    /// Model impedance viscosity [Nms/rad].
+    #[serde(default = "table1_d_l_all")]
+    pub d_model: PerJoint,
+}
+
+impl Validate for ImpedanceParams {
+    fn validate(&self) -> Result<(), String> {
+        self.k_p.each("k_p", require_non_negative)?;
+        self.j_model.each("j_model", require_positive)?;
+        self.d_model.each("d_model", require_non_negative)
+    }
+}
+
+impl ImpedanceParams {
+    /// Lists must give one value per joint of a bench of `joints`.
+    pub fn check_joints(&self, joints: u32) -> Result<(), String> {
+        self.k_p.check_len("k_p", joints)?;
+        self.j_model.check_len("j_model", joints)?;
+        self.d_model.check_len("d_model", joints)
+    }
+
+    /// Joint j's law at period `t`.
+    pub fn law(&self, j: usize, t: f64) -> ImpedanceLaw {
+        ImpedanceLaw::new(self.k_p.get(j), self.j_model.get(j), self.d_model.get(j), t)
     }
 }

@@ -18,5 +18,5 @@ mod impedance;
 mod observer;
 
 pub use filters::{BackwardDiff, LowPass, ModelImpedance};
-pub use impedance::ImpedanceLaw;
+pub use impedance::{ImpedanceLaw, ImpedanceParams};
 pub use observer::{DisturbanceObserver, NominalPlant, ObserverModel, table1_d_l, table1_j_l};
