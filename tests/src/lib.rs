@@ -194,6 +194,11 @@ pub fn column(csv: &Path, name: &str) -> Vec<f64> {
         .collect()
 }
 
+/// `--set` value of a 3 Hz sine load that keeps the bench moving for the whole run (the
+/// paper's step load ends at 0.25 s and the bench comes to rest), so a swap shows in the
+/// commands whenever it lands.
+pub const SINE_LOAD: &str = "disturbance.sine=(amplitude: 0.01, frequency_hz: 3.0, phase_rad: 0.0)";
+
 /// The `backdrive run` options of a real-time run at 1 kHz.
 pub const REALTIME_1KHZ: [&str; 4] = ["--mode", "realtime", "--set", "rate_hz=1000"];
 

@@ -181,12 +181,22 @@ fn same_config_twice_gives_identical_per_cycle_data() {
 fn a_recording_with_a_live_swap_replays_the_swap_at_the_same_cycle() {
     let dir = scratch("recswap");
     let rec = dir.join("r.mcap");
+    // A sine load keeps the bench moving for the whole run: at rest every controller outputs
+    // the same command, so a swap that a loaded machine delays past the paper's step load (a
+    // full test run once applied it at cycle 92 706) would not show in the commands.
     let bench = Bench::start(
         "paper/proposed.ron",
-        &["--duration", "600", "--record", rec.to_str().unwrap()],
+        &[
+            "--duration",
+            "600",
+            "--set",
+            SINE_LOAD,
+            "--record",
+            rec.to_str().unwrap(),
+        ],
     );
-    // Swap once the load torque (from 0.05 s, cycle 500) moves the bench: before it every
-    // controller outputs exactly zero, so a swap there would not show in the commands.
+    // Swap once the load moves the bench: before it every controller outputs exactly zero,
+    // so a swap there would not show in the commands.
     let t0 = std::time::Instant::now();
     while bench.status().cycle < 1000 {
         assert!(t0.elapsed() < TIMEOUT, "the bench did not reach cycle 1000");

@@ -11,9 +11,6 @@ fn pd() -> serde_json::Value {
     json!({"k_p": 31.2, "k_d": 0.243, "derivative_cutoff_hz": 1000.0})
 }
 
-/// A sine load keeps the bench moving for the whole run, so swaps happen under load.
-const SINE: &str = "disturbance.sine=(amplitude: 0.01, frequency_hz: 3.0, phase_rad: 0.0)";
-
 #[test]
 fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
     let dir = scratch("swaps");
@@ -24,7 +21,7 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
             "--duration",
             "600",
             "--set",
-            SINE,
+            SINE_LOAD,
             "--trace",
             trace.to_str().unwrap(),
         ],
@@ -318,7 +315,7 @@ fn swaps_from_another_process_in_realtime_at_1khz() {
             "--duration",
             "600",
             "--set",
-            SINE,
+            SINE_LOAD,
         ],
     );
     for i in 0..10 {
