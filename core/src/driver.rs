@@ -119,6 +119,7 @@ pub fn run_driver<B: Backend>(
 ) -> Result<DriverReport, DriverError> {
     let names = Names::new(instance);
     crate::clock::mark("driver start");
+    let placed = crate::realtime::place_lockstep(exp, crate::config::RtRole::Driver);
     let node = node(node_name)?;
     crate::clock::mark("driver node");
     let ports = DriverPorts::open(&node, &names, exp.wait)?;
@@ -141,7 +142,8 @@ pub fn run_driver<B: Backend>(
     crate::clock::mark("driver handshake");
     // The scheduler answered, so its listener exists: connect to it now, not on the loop.
     run.ports.sensor.connect();
-    run.report.realtime = crate::realtime::apply_for(exp, crate::config::RtRole::Driver);
+    run.report.realtime =
+        crate::realtime::apply_placed(exp, crate::config::RtRole::Driver, &placed);
     // ---- real-time path from here: no allocation, no logging ----
     let r = match exp.mode {
         Mode::Lockstep => run.lockstep(first),

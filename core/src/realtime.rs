@@ -73,12 +73,15 @@ pub struct RtReport {
     /// How the scheduler's control thread runs beside this loop (see [`place_control_thread`];
     /// empty: left alone, as in lockstep and in the driver).
     pub control_thread: String,
+    /// Why the loop thread runs on `applied.cpus` without asking (see [`place_lockstep`];
+    /// empty: it asked, or it was not placed).
+    pub placement: String,
 }
 
 impl RtReport {
     /// Anything was requested (so there is something to report).
     pub fn used(&self) -> bool {
-        !self.requested.is_empty() || !self.refused.is_empty()
+        !self.requested.is_empty() || !self.refused.is_empty() || !self.placement.is_empty()
     }
 
     /// One line for people: what is in force, then each refusal with its reason, e.g.
@@ -91,7 +94,9 @@ impl RtReport {
         } else {
             parts.push("normal priority".to_string());
         }
-        if !a.cpus.is_empty() {
+        if !a.cpus.is_empty() && !self.placement.is_empty() {
+            parts.push(format!("CPUs {:?} ({})", a.cpus, self.placement));
+        } else if !a.cpus.is_empty() {
             parts.push(format!("CPUs {:?}", a.cpus));
         }
         if a.lock_memory {
@@ -237,6 +242,51 @@ fn pin_to_shared_cpu() -> Vec<usize> {
         Ok(()) => vec![cpu],
         Err(_) => Vec::new(),
     }
+}
+
+/// Lockstep placement, on the loop thread before its ports open: with at least two CPUs and
+/// no `cpus` of its own, the scheduler's loop thread goes to the highest allowed CPU and the
+/// driver's to the next one, so the pair never shares a CPU. Two lockstep loops that share one
+/// spin out their budget in turn and then wake each other through the kernel: measured on
+/// this 2-vCPU VM (the paper's 5 000-cycle scenario, interleaved runs), such runs took 40–90
+/// ms in the loop against 10–20 ms apart. Threads created later on the loop thread (the node
+/// lister) inherit its CPU; the control thread is created before and floats. Returns the CPUs
+/// set (empty: left alone). Best effort, like every option here.
+pub fn place_lockstep(exp: &Experiment, role: RtRole) -> Vec<usize> {
+    if exp.mode != Mode::Lockstep || !exp.realtime_for(role).cpus.is_empty() {
+        return Vec::new();
+    }
+    let allowed = os::allowed_cpu_list(0);
+    let Some(cpu) = lockstep_cpu(&allowed, role) else {
+        return Vec::new();
+    };
+    match os::set_affinity(&[cpu]) {
+        Ok(()) => vec![cpu],
+        Err(_) => Vec::new(),
+    }
+}
+
+/// The CPU of `allowed` for `role`'s lockstep loop, if there are two to keep the pair apart.
+fn lockstep_cpu(allowed: &[usize], role: RtRole) -> Option<usize> {
+    let n = allowed.len();
+    if n < 2 {
+        return None;
+    }
+    Some(match role {
+        RtRole::Scheduler => allowed[n - 1],
+        RtRole::Driver => allowed[n - 2],
+    })
+}
+
+/// [`apply_for`] on a loop thread that [`place_lockstep`] placed on `placed`: the placement is
+/// reported as applied CPUs, with why.
+pub fn apply_placed(exp: &Experiment, role: RtRole, placed: &[usize]) -> RtReport {
+    let mut r = apply_for(exp, role);
+    if r.applied.cpus.is_empty() && !placed.is_empty() {
+        r.applied.cpus = placed.to_vec();
+        r.placement = "lockstep: scheduler and driver kept on CPUs apart".into();
+    }
+    r
 }
 
 /// Writes [`STACK_RESERVE`] bytes of this thread's stack below the caller's frame.

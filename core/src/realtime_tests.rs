@@ -208,3 +208,25 @@ fn the_control_thread_leaves_a_pinned_loops_cpus_to_it() {
         assert_eq!(cpus, all, "one CPU: nowhere else to go ({text})");
     }
 }
+
+#[test]
+fn a_lockstep_pair_takes_the_two_highest_cpus_and_one_cpu_is_left_alone() {
+    use RtRole::{Driver, Scheduler};
+    assert_eq!(lockstep_cpu(&[0, 1], Scheduler), Some(1));
+    assert_eq!(lockstep_cpu(&[0, 1], Driver), Some(0));
+    assert_eq!(lockstep_cpu(&[0, 2, 5], Scheduler), Some(5));
+    assert_eq!(lockstep_cpu(&[0, 2, 5], Driver), Some(2));
+    assert_eq!(lockstep_cpu(&[3], Scheduler), None);
+    assert_eq!(lockstep_cpu(&[], Driver), None);
+}
+
+#[test]
+fn only_lockstep_without_cpus_of_its_own_is_placed() {
+    let stw = "SpinThenWait(spin_us: 20)";
+    let exp = exp_with("Realtime", stw, 1000.0);
+    assert!(on_thread(move || place_lockstep(&exp, RtRole::Scheduler)).is_empty());
+    let mut exp = exp_with("Lockstep", stw, 1000.0);
+    exp.realtime.driver.cpus = vec![0];
+    assert!(on_thread(move || place_lockstep(&exp, RtRole::Driver)).is_empty());
+    // The placed case (and its CPUs) is checked on running processes in rt_options.rs.
+}

@@ -47,6 +47,8 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use std::fmt::Debug;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -174,6 +176,14 @@ pub fn iceoryx2_config() -> &'static Config {
         if let Some(p) = wanted.and_then(|w| Path::new(w.as_bytes()).ok()) {
             c.global.set_root_path(&p);
         }
+        // iceoryx2 scans for dead nodes on every node's creation and drop and on every service
+        // open: some 40 scans per run, each listing every node of the machine, ≈ 10 ms of CPU
+        // at start-up and tear-down. Each process scans once instead, before its first node
+        // (`node`), and every claim scans before it is taken (`Claim::take`): a dead peer's
+        // ports are gone before its replacement opens a service.
+        c.global.node.cleanup_dead_nodes_on_creation = false;
+        c.global.node.cleanup_dead_nodes_on_destruction = false;
+        c.global.service.cleanup_dead_nodes_on_open = false;
         c
     })
 }
@@ -184,8 +194,8 @@ pub fn iceoryx2_root() -> std::path::PathBuf {
 }
 
 /// Creates a node named `name` with iceoryx2's own signal handling off (we install ours, so a
-/// loop that never blocks still shuts down cleanly). Creating a node also removes resources of
-/// dead nodes left by a crashed run.
+/// loop that never blocks still shuts down cleanly). A process's first node also removes
+/// resources of dead nodes left by a crashed run.
 pub fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
     set_log_level_from_env_or(LogLevel::Error);
     let err = |message: String| TransportError::Node {
@@ -196,6 +206,9 @@ pub fn node(name: &str) -> Result<Node<Ipc>, TransportError> {
     // Before the node exists: a signal from here on only raises the flag, so the node is
     // always dropped (and its files removed) instead of the process dying with it.
     let _ = termination_flag();
+    if !claim::SCANNED.load(std::sync::atomic::Ordering::Relaxed) {
+        claim::remove_dead_nodes();
+    }
     let node = NodeBuilder::new()
         .config(iceoryx2_config())
         .name(&node_name)
@@ -227,8 +240,7 @@ pub fn retry<T, E: Debug>(
     loop {
         match f() {
             Ok(v) => return Ok(v),
-            Err(e) if start.elapsed() < Duration::from_secs(5) => {
-                let _ = e;
+            Err(_) if start.elapsed() < Duration::from_secs(5) => {
                 std::thread::sleep(pause);
                 pause = (pause * 2).min(Duration::from_millis(5));
             }
@@ -256,14 +268,52 @@ pub(crate) fn pubsub<T: Debug + ZeroCopySend + 'static>(
     TransportError,
 > {
     let sn = service_name(name)?;
-    retry(name, || {
+    let builder = || {
         node.service_builder(&sn)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
             .max_subscribers(8)
             .max_publishers(2)
             .enable_safe_overflow(true)
-            .open_or_create()
+    };
+    retry(name, || {
+        open_else_create(
+            || builder().open(),
+            |e| matches!(e, PublishSubscribeOpenError::DoesNotExist),
+            || builder().create(),
+        )
+    })
+}
+
+/// Opens a service, or creates it where it does not exist yet. iceoryx2's own
+/// `open_or_create` sleeps 25 ms (its fixed I/O tick) when it loses the creation race to
+/// another process — the scheduler and its driver open the same services at the same moment
+/// at start-up, and 2 of 30 runs lost 25 ms that way — while here a lost race is an error
+/// that [`retry`] repeats after 50 µs.
+fn open_else_create<S, EO: Debug, EC: Debug>(
+    open: impl FnOnce() -> Result<S, EO>,
+    absent: impl FnOnce(&EO) -> bool,
+    create: impl FnOnce() -> Result<S, EC>,
+) -> Result<S, String> {
+    match open() {
+        Ok(s) => Ok(s),
+        Err(e) if absent(&e) => create().map_err(|e| format!("{e:?}")),
+        Err(e) => Err(format!("{e:?}")),
+    }
+}
+
+/// The event service `name`, opened or created (see [`open_else_create`]).
+fn event_service(
+    node: &Node<Ipc>,
+    name: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, TransportError> {
+    let sn = service_name(name)?;
+    retry(name, || {
+        open_else_create(
+            || node.service_builder(&sn).event().open(),
+            |e| matches!(e, EventOpenError::DoesNotExist),
+            || node.service_builder(&sn).event().create(),
+        )
     })
 }
 
@@ -291,15 +341,13 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
 
 /// Opens (or creates) an event service and makes a notifier.
 pub fn notifier(node: &Node<Ipc>, name: &str) -> Result<Notifier<Ipc>, TransportError> {
-    let sn = service_name(name)?;
-    let svc = retry(name, || node.service_builder(&sn).event().open_or_create())?;
+    let svc = event_service(node, name)?;
     retry(name, || svc.notifier_builder().create())
 }
 
 /// Opens (or creates) an event service and makes a listener.
 pub fn listener(node: &Node<Ipc>, name: &str) -> Result<Listener<Ipc>, TransportError> {
-    let sn = service_name(name)?;
-    let svc = retry(name, || node.service_builder(&sn).event().open_or_create())?;
+    let svc = event_service(node, name)?;
     retry(name, || svc.listener_builder().create())
 }
 

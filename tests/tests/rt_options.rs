@@ -235,34 +235,100 @@ fn refused_options_are_reported_with_the_reason_and_the_run_completes() {
     completed(&r, 1000);
 }
 
+/// The CPUs this test process may use (the bench's processes inherit them).
+fn own_cpus() -> Vec<usize> {
+    let own = std::fs::read_to_string("/proc/self/status").expect("own status");
+    cpu_list(
+        own.lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .expect("Cpus_allowed_list"),
+    )
+}
+
+/// The one CPU the single-CPU threads of `all` are pinned to (panics if they disagree).
+fn pinned_cpu(all: &[Task], who: &str) -> Option<usize> {
+    let pinned: Vec<usize> = all.iter().filter_map(|t| t.cpus.parse().ok()).collect();
+    if let Some(&c) = pinned.first() {
+        assert!(
+            pinned.iter().all(|&p| p == c),
+            "{who}: threads on different CPUs: {all:?}"
+        );
+    }
+    pinned.first().copied()
+}
+
 #[test]
-fn lockstep_applies_nothing_by_default_and_the_text_summary_names_refusals() {
+fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config("paper/proposed.ron");
-    let text = |extra: &[&str]| {
-        let inst = instance("rtls");
-        let mut args = vec!["run", cfg.to_str().unwrap(), "--instance", &inst];
-        args.extend_from_slice(extra);
-        let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
-        assert!(out.status.success(), "{}", out.stderr);
-        out.stdout
+    let inst = instance("rtls");
+    // 20 s simulated, a few seconds of lockstep: long enough to read /proc while it runs.
+    let args = [
+        "run",
+        cfg.to_str().unwrap(),
+        "--instance",
+        &inst,
+        "--duration",
+        "20",
+    ];
+    let run = Reaped::spawn(backdrive(&args));
+    let limit = Duration::from_secs(120);
+    let one_cpu = |all: &[Task]| all.iter().any(|t| t.cpus.parse::<usize>().is_ok());
+    let sched = watch_until("backdrive-scheduler", &inst, limit, one_cpu);
+    let driver = watch_until("backdrive-plant-sim", &inst, limit, one_cpu);
+    let out = run.wait(TIMEOUT);
+    assert!(out.status.success(), "{}", out.stderr);
+    let line = |who: &str| {
+        (out.stdout.lines())
+            .find(|l| l.contains("real time") && l.contains(&format!("{who}:")))
+            .map(str::to_string)
     };
-    let plain = text(&[]);
-    assert!(!plain.contains("real time"), "lockstep default: {plain}");
-    let refused = text(&["--set", "realtime.scheduler.cpus=[1000]"]);
-    let line = refused
-        .lines()
+    let cpus = own_cpus();
+    if cpus.len() < 2 {
+        // One CPU: nothing to keep apart, nothing applied, nothing reported.
+        assert!(!out.stdout.contains("real time"), "{}", out.stdout);
+        return;
+    }
+    let (hi, next) = (cpus[cpus.len() - 1], cpus[cpus.len() - 2]);
+    assert_eq!(pinned_cpu(&sched, "scheduler"), Some(hi), "{sched:?}");
+    assert_eq!(pinned_cpu(&driver, "driver"), Some(next), "{driver:?}");
+    // The control thread is not the loop's: it keeps every CPU.
+    let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
+    assert_eq!(cpu_list(&control.cpus), cpus, "{control:?}");
+    for (who, cpu) in [("scheduler", hi), ("driver", next)] {
+        let l = line(who).unwrap_or_else(|| panic!("no {who} line: {}", out.stdout));
+        assert!(
+            l.contains(&format!(
+                "normal priority, CPUs [{cpu}] (lockstep: scheduler and driver kept on CPUs apart)"
+            )),
+            "{l}"
+        );
+    }
+}
+
+#[test]
+fn lockstep_options_refused_are_named_in_the_text_summary() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cfg = config("paper/proposed.ron");
+    let inst = instance("rtlr");
+    let set = "realtime.scheduler.cpus=[1000]";
+    let args = [
+        "run",
+        cfg.to_str().unwrap(),
+        "--instance",
+        &inst,
+        "--set",
+        set,
+    ];
+    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
+    assert!(out.status.success(), "{}", out.stderr);
+    let line = (out.stdout.lines())
         .find(|l| l.contains("real time") && l.contains("scheduler:"))
-        .unwrap_or_else(|| panic!("no real-time line: {refused}"));
+        .unwrap_or_else(|| panic!("no real-time line: {}", out.stdout));
+    // Asked for CPUs of its own: refused, and not placed instead.
     assert!(
-        line.contains("normal priority") && line.contains("cpus REFUSED: Invalid argument"),
+        line.contains("normal priority; cpus REFUSED: Invalid argument"),
         "{line}"
-    );
-    assert!(
-        !refused
-            .lines()
-            .any(|l| l.contains("real time") && l.contains("driver:")),
-        "the driver had nothing to apply: {refused}"
     );
 }
 

@@ -3,18 +3,18 @@
 
 use super::SchedulerError;
 use super::cache::{PluginCache, create};
+use super::control_start::ControlPorts;
 use super::graph::{Graph, GraphChange};
 use super::handoff::{Handoff, LiveStatus, RtChange};
 use super::plan::{ActiveMeta, Plan};
 use super::set_check::check_set;
 use crate::config::{Change, ControllerConfig, Experiment};
 use crate::control::{
-    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Event, Listing, Request,
-    Status, respond,
+    ActiveRequest, Answer, AvailablePlugin, ControlEvent, Event, Listing, Request, Status, respond,
 };
 use crate::incident::{Incident, IncidentKind};
 use crate::loader::{Plugin, PluginError};
-use crate::transport::{Ipc, Names, Optional, PROGRESS_PERIOD, Progress, node, publisher};
+use crate::transport::{Ipc, Optional, PROGRESS_PERIOD, Progress};
 use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -376,13 +376,15 @@ impl ControlThread {
         if busy { POLL_BUSY } else { POLL_IDLE }
     }
 
-    /// Serves until the real-time loop has finished, then answers what never applied.
-    pub(super) fn run(mut self) -> Result<ControlReport, SchedulerError> {
-        let node = node(&format!("backdrive-control-{}", self.setup.instance))?;
-        let server = ControlServer::create(&node, &self.setup.instance)?;
-        let names = Names::new(&self.setup.instance);
-        let events = publisher::<ControlEvent>(&node, &names.service("events"))?;
-        let progress = Optional::<Progress>::new(&node, &names.service("progress"))?;
+    /// Serves on `ports` until the real-time loop has finished, then answers what never
+    /// applied.
+    pub(super) fn run(mut self, ports: ControlPorts) -> Result<ControlReport, SchedulerError> {
+        let ControlPorts {
+            server,
+            events,
+            progress,
+            node,
+        } = ports;
         let mut sampled = std::time::Instant::now();
         loop {
             if sampled.elapsed() >= PROGRESS_PERIOD {
@@ -415,6 +417,8 @@ impl ControlThread {
                 );
             }
         }
+        // The ports before their node (the bindings above would drop the node first).
+        drop((server, events, progress, node));
         let plan = &self.setup.plan;
         self.report.final_controller = plan.active.name.clone();
         self.report.final_faulted = plan.faulted_now();

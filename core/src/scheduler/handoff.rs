@@ -250,4 +250,18 @@ pub struct LiveStatus {
     pub finished: AtomicBool,
     /// Thread id of the control thread (0: none), for the loop to place it beside itself.
     pub control_tid: AtomicI32,
+    /// The control thread, set before the loop starts: the loop wakes it as soon as it ends,
+    /// so both threads tear down their iceoryx2 ports at once.
+    pub control_thread: std::sync::OnceLock<std::thread::Thread>,
+}
+
+impl LiveStatus {
+    /// Marks the loop as ended and wakes the control thread (off the real-time path).
+    pub fn finish(&self) {
+        self.finished
+            .store(true, std::sync::atomic::Ordering::Release);
+        if let Some(t) = self.control_thread.get() {
+            t.unpark();
+        }
+    }
 }

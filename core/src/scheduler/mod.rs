@@ -29,6 +29,7 @@
 
 pub mod blend;
 pub mod cache;
+mod control_start;
 mod control_thread;
 pub mod cycle;
 pub mod fault;
@@ -64,7 +65,8 @@ use crate::loader::PluginError;
 use crate::stats::SchedulerSummary;
 use crate::transport::TransportError;
 use cache::{create, create_graph};
-use control_thread::{ControlParts, ControlReport, ControlThread};
+use control_start::ControlStart;
+use control_thread::{ControlParts, ControlReport};
 use plan::{ActiveMeta, Plan};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -148,6 +150,9 @@ pub fn run_scheduler_resumed(
     // is refused here and never touches the running bench.
     let _claim = crate::transport::Claim::take(instance, crate::transport::Role::Scheduler)?;
     crate::clock::mark("scheduler claimed");
+    // First, so it opens its ports while this thread waits for the driver, and floats rather
+    // than inheriting a lockstep loop's CPU.
+    let control_start = ControlStart::spawn(instance, &exp.controller.plugin)?;
     // The plug-in (file check, private copy, dlopen) loads on a helper thread while this
     // thread, the loop's, opens its node and ports and waits on them for the driver's first
     // sample, whose joint count the controllers are then created for: each takes milliseconds
@@ -166,7 +171,8 @@ pub fn run_scheduler_resumed(
             .name("backdrive-load".into())
             .spawn_scoped(s, load_here);
         let ports = rt_loop::LoopPorts::open(exp, instance).and_then(|mut p| {
-            let _ = joints_tx.send(p.await_driver(exp, instance, &load_failed)?);
+            let j = p.await_driver(exp, instance, &load_failed)?;
+            let _ = joints_tx.send(j);
             Ok(p)
         });
         // A loop that failed leaves the loading without a joint count: it stops there.
@@ -193,7 +199,7 @@ pub fn run_scheduler_resumed(
         plan: Plan::new(loaded.active, loaded.fallback_meta),
         tasks: loaded.tasks,
     };
-    let control = spawn_control(control, exp)?;
+    let control = control_start.finish(control)?;
     crate::clock::mark("control thread ready");
     let controllers = (loaded.ctrl, loaded.fallback);
     let summary = rt_loop::rt_loop(
@@ -206,8 +212,7 @@ pub fn run_scheduler_resumed(
         &loaded.file,
         resume,
     );
-    live.finished.store(true, Ordering::Release);
-    control.thread().unpark();
+    live.finish();
     let report = control
         .join()
         .unwrap_or_else(|_| Ok(ControlReport::default()));
@@ -310,53 +315,6 @@ fn start_graph(
         })?;
     }
     Ok(())
-}
-
-/// Starts the control thread and waits until it prepared the schedule.
-fn spawn_control(
-    parts: ControlParts,
-    exp: &Experiment,
-) -> Result<std::thread::JoinHandle<Result<ControlReport, SchedulerError>>, SchedulerError> {
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-    // The control thread's iceoryx2 ports are not Send, so they are made inside the thread.
-    let handle = std::thread::Builder::new()
-        .name("backdrive-control".into())
-        .spawn(move || {
-            // Before the loop starts: it places this thread beside itself (realtime_control.rs).
-            let tid = crate::realtime::current_tid();
-            parts.live.control_tid.store(tid, Ordering::Relaxed);
-            let mut control = ControlThread::new(parts);
-            match control.prepare_schedule() {
-                Ok(()) => {
-                    let _ = ready_tx.send(None);
-                    control.run()
-                }
-                Err(e) => {
-                    let _ = ready_tx.send(Some(e));
-                    Ok(ControlReport::default())
-                }
-            }
-        })
-        .map_err(|e| PluginError::Call {
-            plugin: exp.controller.plugin.clone(),
-            op: "prepare",
-            message: format!("cannot start the control thread: {e}"),
-        })?;
-    match ready_rx.recv() {
-        Ok(None) => Ok(handle),
-        Ok(Some(e)) => {
-            let _ = handle.join();
-            Err(e)
-        }
-        Err(_) => {
-            let _ = handle.join();
-            Err(SchedulerError::Plugin(PluginError::Call {
-                plugin: exp.controller.plugin.clone(),
-                op: "prepare",
-                message: "the control thread died while preparing the schedule".into(),
-            }))
-        }
-    }
 }
 
 /// Adds the control thread's counters and incidents to the loop's summary.

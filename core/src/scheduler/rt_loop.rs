@@ -38,6 +38,8 @@ struct Loop<'a> {
     /// The driver's first sample, received while the controller loaded.
     first: Option<Sample<Ipc, SensorSample, ()>>,
     io: SchedulerPorts,
+    /// CPUs `place_lockstep` put this thread on (reported after the handshake).
+    placed: Vec<usize>,
     /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
     stats: Optional<LoopStats>,
     /// A graph's signals (none for a single controller or a graph without any).
@@ -45,8 +47,9 @@ struct Loop<'a> {
     pace: Pace,
     timing: Timing,
     watch: DriverWatch,
-    // Lockstep: the driver's iceoryx2 node ids, to tell its death from a replacement.
-    driver_ids: Vec<u128>,
+    // Lockstep: the driver's iceoryx2 node ids, to tell its death from a replacement; `None`
+    // until the driver first falls silent.
+    driver_ids: Option<Vec<u128>>,
     /// Lists the driver's nodes off the loop thread (it allocates): see `rtcheck::Offload`.
     nodes: NodeLister,
     /// This scheduler replaces one that died: its first sample is mid-run.
@@ -66,11 +69,14 @@ pub(super) struct LoopPorts {
     stats: Optional<LoopStats>,
     pace: Pace,
     node: Node<Ipc>,
+    /// CPUs the loop thread was placed on before its ports opened (`place_lockstep`).
+    placed: Vec<usize>,
 }
 
 impl LoopPorts {
     /// Creates the scheduler's node and its loop ports for `instance`.
     pub(super) fn open(exp: &Experiment, instance: &str) -> Result<Self, SchedulerError> {
+        let placed = crate::realtime::place_lockstep(exp, RtRole::Scheduler);
         let names = Names::new(instance);
         let node = node(&format!("backdrive-scheduler-{instance}"))?;
         Ok(Self {
@@ -79,6 +85,7 @@ impl LoopPorts {
             stats: Optional::new(&node, &names.service("loop_stats"))?,
             pace: Pace::open(&node, &names)?,
             node,
+            placed,
         })
     }
 
@@ -115,6 +122,7 @@ pub(super) fn rt_loop(
         stats,
         pace,
         node,
+        placed,
     } = ports;
     let signals = super::signals_out::SignalsOut::open(&node, instance, exp, &ctrl)?;
     let mut lp = Loop {
@@ -123,13 +131,14 @@ pub(super) fn rt_loop(
         live,
         first,
         io,
+        placed,
         stats,
         signals,
         pace,
         _node: node,
         timing: Timing::new((exp.period_s() * 1e9).round() as u64),
         watch: DriverWatch::new(exp),
-        driver_ids: Vec::new(),
+        driver_ids: None,
         nodes: node_lister(instance)?,
         resumed: resume.is_some(),
         summary: SchedulerSummary {
@@ -151,7 +160,7 @@ pub(super) fn rt_loop(
     let r = lp.run(&mut logic);
     // No outcome comes after the last cycle: the control thread may wind down (its node and
     // ports) while this one tears down its own.
-    live.finished.store(true, Ordering::Release);
+    live.finish();
     crate::clock::mark("loop over");
     crate::rtcheck::leave();
     r?;
@@ -232,7 +241,10 @@ impl Loop<'_> {
             }
             if exp.mode == Mode::Lockstep && (last_cycle.is_none() || restarted) {
                 // At the first sample (before the steady state) and after a restart only.
-                self.driver_ids = self.nodes.run()?;
+                // Listed when the driver first falls silent (`driver_gone`), not here: the
+                // listing took 1–4 ms of the first cycle, and on a helper thread it competed
+                // with the two spinning loops for the machine's CPUs.
+                self.driver_ids = None;
             }
             let k = s.cycle;
             self.timing.arrive(k, t_start, last_cycle.is_none());
@@ -285,7 +297,7 @@ impl Loop<'_> {
     fn after_handshake(&mut self) {
         let exp = self.exp;
         self.io.command.connect();
-        self.summary.realtime = crate::realtime::apply_for(exp, RtRole::Scheduler);
+        self.summary.realtime = crate::realtime::apply_placed(exp, RtRole::Scheduler, &self.placed);
         let control = self.live.control_tid.load(Ordering::Relaxed);
         self.summary.realtime.control_thread =
             crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
@@ -363,15 +375,21 @@ impl Loop<'_> {
 
     /// In real time an overdue sample means a lost driver; in lockstep only a dead process
     /// does (the loop waits as long as the driver is alive; a stalled one is the launcher's).
-    fn driver_gone(&self) -> Result<bool, SchedulerError> {
+    fn driver_gone(&mut self) -> Result<bool, SchedulerError> {
         Ok(match self.exp.mode {
             Mode::Realtime => true,
             Mode::Lockstep => {
                 let alive = self.nodes.run()?;
-                if self.driver_ids.is_empty() {
-                    alive.is_empty()
-                } else {
-                    !alive.iter().any(|id| self.driver_ids.contains(id))
+                match &self.driver_ids {
+                    // First silence of this driver: the nodes alive now are its own (a
+                    // replacement announces itself with a fresh handshake sample).
+                    None => {
+                        let gone = alive.is_empty();
+                        self.driver_ids = Some(alive);
+                        gone
+                    }
+                    Some(ids) if ids.is_empty() => alive.is_empty(),
+                    Some(ids) => !alive.iter().any(|id| ids.contains(id)),
                 }
             }
         })

@@ -62,8 +62,9 @@ impl Claim {
     /// Takes `role` of `instance`, or fails at once with [`TransportError::InUse`] naming the
     /// process that holds it.
     pub fn take(instance: &str, role: Role) -> Result<Claim, TransportError> {
-        let node = node(&role.node_name(instance))?;
+        // Before the node: its creation then skips the once-per-process scan (see `node`).
         remove_dead_nodes();
+        let node = node(&role.node_name(instance))?;
         let name = Names::new(instance).service(&format!("claim/{role}"));
         let sn = service_name(&name)?;
         let svc = retry(&name, || {
@@ -90,6 +91,10 @@ impl Claim {
     }
 }
 
+/// This process has scanned for dead nodes (`transport::node` then need not).
+pub(super) static SCANNED: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
 /// Removes what dead nodes left (their ports, their share of services, their node folder).
 ///
 /// Node creation already tries this, but skips a dead node another process is cleaning at
@@ -98,6 +103,7 @@ impl Claim {
 /// remains hold no shared memory any more, only files in iceoryx2's node folder, which are
 /// removed here so nothing of a killed run survives the next start.
 pub fn remove_dead_nodes() {
+    SCANNED.store(true, std::sync::atomic::Ordering::Relaxed);
     let mut orphans = Vec::new();
     let _ = Node::<Ipc>::list(super::iceoryx2_config(), |state| {
         if let NodeState::Dead(view) = state {

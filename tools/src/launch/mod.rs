@@ -144,9 +144,12 @@ pub fn launch(
         .transpose()?;
     let _live = live::start(exp, &cfg, instance, opts, stop)?; // reaped on return
     let monitor = monitor::Monitor::start(instance);
+    // The driver first: its start-up (plant, node, ports) is the longer one, and the
+    // scheduler's first cycle waits for its first sample.
+    let driver = Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?;
     let procs = [
         Proc::spawn("scheduler", sched_cmd, opts.forward_stderr)?,
-        Proc::spawn(driver_name, driver_cmd, opts.forward_stderr)?,
+        driver,
     ];
     let mut respawn = |attempt: u32, what: supervise::Restart| match what {
         supervise::Restart::Driver { duration_s } => {
@@ -191,6 +194,7 @@ pub fn launch(
     let ((scheduler, scheduler_processes), plant, driver_report, incidents) =
         read_results(opts, &sup)?;
     let trace_rows_lost = join_plant_traces(exp, opts, dir, &sup.driver_summaries)?;
+    backdrive_core::clock::mark("launch over");
     Ok(RunResult {
         instance: instance.to_string(),
         driver: opts.driver.name(),

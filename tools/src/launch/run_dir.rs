@@ -65,12 +65,16 @@ pub(super) fn remove_stale(tmp: &Path) -> Vec<PathBuf> {
     // SAFETY: geteuid has no preconditions.
     let me = unsafe { libc::geteuid() };
     for e in entries.flatten() {
+        // The name first: a shared temp folder holds hundreds of entries, and a stat of each
+        // took 1–2 ms of every launch.
+        if !e.file_name().to_string_lossy().starts_with(PREFIX) {
+            continue;
+        }
         let path = e.path();
-        let ours = e.file_name().to_string_lossy().starts_with(PREFIX);
         let Ok(meta) = std::fs::symlink_metadata(&path) else {
             continue;
         };
-        if !ours || !meta.is_dir() || meta.uid() != me {
+        if !meta.is_dir() || meta.uid() != me {
             continue;
         }
         let stale = match std::fs::read_to_string(path.join(OWNER)) {
