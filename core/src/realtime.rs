@@ -256,6 +256,12 @@ pub fn place_lockstep(exp: &Experiment, role: RtRole) -> Vec<usize> {
     if exp.mode != Mode::Lockstep || !exp.realtime_for(role).cpus.is_empty() {
         return Vec::new();
     }
+    place_apart(role)
+}
+
+/// The placement of [`place_lockstep`] for the calling thread as `role`, whatever the run
+/// (the bench's raw ping-pong takes it so its baseline is placed like the loop).
+pub fn place_apart(role: RtRole) -> Vec<usize> {
     let allowed = os::allowed_cpu_list(0);
     let Some(cpu) = lockstep_cpu(&allowed, role) else {
         return Vec::new();

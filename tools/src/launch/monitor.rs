@@ -18,6 +18,13 @@ use std::time::{Duration, Instant};
 /// `u64::MAX`: nothing seen yet.
 const NONE: u64 = u64::MAX;
 
+/// The monitor's node and subscriber are made this long after the launch: the whole paper
+/// scenario is over in ~25 ms, and making them at once took a CPU from the scheduler and the
+/// driver while they started (and its tear-down delayed the end); a progress message comes
+/// every [`PROGRESS_PERIOD`], so nothing is lost but the first few, which say nothing a
+/// later one does not.
+const START_AFTER: Duration = Duration::from_millis(20);
+
 /// How often the active controller is asked for (a status request costs the control thread
 /// tens of µs; the loop nothing).
 pub(super) const STATUS_EVERY: Duration = Duration::from_millis(100);
@@ -37,6 +44,8 @@ struct Shared {
     driver: AtomicU64,
     active: Mutex<Option<ActiveAt>>,
     stop: AtomicBool,
+    /// Subscribed to `progress` (or given up trying): what it has seen is what there is.
+    ready: AtomicBool,
 }
 
 /// A running monitor; dropping it stops and joins the thread (its services go with it).
@@ -54,6 +63,7 @@ impl Monitor {
             driver: AtomicU64::new(NONE),
             active: Mutex::new(None),
             stop: AtomicBool::new(false),
+            ready: AtomicBool::new(false),
         });
         let s = Arc::clone(&shared);
         let instance = instance.to_string();
@@ -70,9 +80,22 @@ impl Monitor {
         some(self.shared.scheduler.load(Ordering::Relaxed))
     }
 
+    /// Waits (at most 1 s) until the monitor watches, so a child that died early is reported
+    /// with the cycles it reached rather than "none" (off every hot path: a failure or a
+    /// restart is being handled).
+    pub(super) fn await_ready(&self) {
+        let t = Instant::now();
+        while !self.shared.ready.load(Ordering::Acquire) && t.elapsed() < Duration::from_secs(1) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // One progress period and a monitor round, so the latest sample is in.
+        std::thread::sleep(PROGRESS_PERIOD * 4);
+    }
+
     /// The scheduler's last cycle once it stopped advancing (no new cycle for 30 ms, many
     /// progress periods; at most 1 s): a scheduler that lost its driver holds.
     pub(super) fn settled_scheduler_cycle(&self) -> Option<u64> {
+        self.await_ready();
         let t = std::time::Instant::now();
         let mut last = self.scheduler_cycle();
         let mut since = std::time::Instant::now();
@@ -118,10 +141,14 @@ fn some(v: u64) -> Option<u64> {
 
 fn watch(instance: &str, s: &Shared) {
     let names = Names::new(instance);
-    let Ok(node) = node(&format!("backdrive-launcher-{instance}")) else {
-        return;
-    };
-    let Ok(progress) = subscriber::<Progress>(&node, &names.service("progress")) else {
+    let t = Instant::now();
+    while !s.stop.load(Ordering::Relaxed) && t.elapsed() < START_AFTER {
+        std::thread::park_timeout(START_AFTER.saturating_sub(t.elapsed()));
+    }
+    let opened = open_progress(instance, &names, s);
+    s.ready.store(true, Ordering::Release);
+    // The subscriber is dropped before its node (declared after it).
+    let Some((_node, progress)) = opened else {
         return;
     };
     let mut client: Option<ControlClient> = None;
@@ -142,6 +169,27 @@ fn watch(instance: &str, s: &Shared) {
         std::thread::park_timeout(PROGRESS_PERIOD * 3);
     }
 }
+
+/// The monitor's node and `progress` subscriber, unless the run already ended (or iceoryx2
+/// failed: then the monitor reports nothing).
+fn open_progress(
+    instance: &str,
+    names: &Names,
+    s: &Shared,
+) -> Option<(
+    iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    Subscriber,
+)> {
+    if s.stop.load(Ordering::Relaxed) {
+        return None;
+    }
+    let n = node(&format!("backdrive-launcher-{instance}")).ok()?;
+    let sub = subscriber::<Progress>(&n, &names.service("progress")).ok()?;
+    Some((n, sub))
+}
+
+type Subscriber =
+    iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, Progress, ()>;
 
 /// One status request; a client that gets no answer (its scheduler died) is dropped and the
 /// next round connects again, to whichever scheduler serves the instance then.

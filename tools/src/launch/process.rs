@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 use std::io::{BufRead, BufReader};
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -17,6 +18,41 @@ pub(super) struct Proc {
     pub(super) status: Option<std::process::ExitStatus>,
     /// Why the launcher itself ended this child, if it did (so its signal is never blamed).
     pub(super) ended_by_launcher: Option<&'static str>,
+    /// Readable once the child has exited (`None` where `pidfd_open` is not available).
+    pidfd: Option<OwnedFd>,
+}
+
+/// Sleeps up to `timeout`, returning early when one of the running `procs` exits: the
+/// supervisor then sees a child's exit at once, not up to a poll period later (half a
+/// millisecond of every run on average, where the paper's scenario takes ~25 ms).
+pub(super) fn wait_for_exit(procs: &[Proc], timeout: Duration) {
+    let mut fds: Vec<libc::pollfd> = (procs.iter())
+        .filter(|p| p.status.is_none())
+        .filter_map(|p| p.pidfd.as_ref())
+        .map(|fd| libc::pollfd {
+            fd: fd.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    if fds.is_empty() {
+        std::thread::sleep(timeout);
+        return;
+    }
+    let ms = timeout.as_millis().clamp(1, i32::MAX as u128) as i32;
+    // SAFETY: `fds` is a live array of `fds.len()` pollfd structs for the duration of the call.
+    unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
+}
+
+/// A pidfd of child `pid` (Linux ≥ 5.3), if the kernel gives one.
+fn pidfd_of(pid: u32) -> Option<OwnedFd> {
+    // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or -1.
+    let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+    if fd < 0 {
+        return None;
+    }
+    // SAFETY: `fd` was just returned by pidfd_open and is owned by nobody else.
+    Some(unsafe { OwnedFd::from_raw_fd(fd as i32) })
 }
 
 impl Proc {
@@ -64,6 +100,7 @@ impl Proc {
                 s.push('\n');
             }
         });
+        let pidfd = pidfd_of(child.id());
         Ok(Self {
             name,
             child,
@@ -71,6 +108,7 @@ impl Proc {
             reader: Some(reader),
             status: None,
             ended_by_launcher: None,
+            pidfd,
         })
     }
 

@@ -179,6 +179,7 @@ impl<'a> Bench<'a> {
 
     /// "scheduler at cycle 12, driver at cycle 13": the last cycle each side was seen at.
     fn last_cycles(&self) -> String {
+        self.monitor.await_ready();
         let c = |v: Option<u64>| v.map_or("none".to_string(), |c| c.to_string());
         format!(
             "last cycles seen: scheduler {}, driver {}",
@@ -222,7 +223,7 @@ impl<'a> Bench<'a> {
             if self.step() {
                 break;
             }
-            std::thread::sleep(POLL);
+            super::process::wait_for_exit(&self.procs, POLL);
         }
         (self.procs, self.out)
     }

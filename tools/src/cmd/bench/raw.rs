@@ -10,7 +10,7 @@
 use crate::launch::exe_dir;
 use anyhow::{Context, anyhow, bail};
 use backdrive_core::clock::now_ns;
-use backdrive_core::config::WaitStrategy;
+use backdrive_core::config::{RtRole, WaitStrategy};
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 use backdrive_core::stats::{Histogram, LatencySummary};
 use backdrive_core::transport::{node, retry};
@@ -154,6 +154,8 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
 /// The echo side (`backdrive bench-pong`): answers each ping until `count` were answered.
 pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
     let w: WaitStrategy = serde_json::from_str(wait_json).context("--wait")?;
+    // Placed like the lockstep loop's driver (`realtime::place_lockstep`).
+    backdrive_core::realtime::place_apart(RtRole::Driver);
     let node = node(&format!("backdrive-bench-pong-{instance}"))?;
     let rx = Rx::<SensorSample>::open(&node, instance, "ping", w)?;
     let tx = Tx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
@@ -170,8 +172,18 @@ pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Round trips [µs] of `count` pings against a `bench-pong` child, waiting the `w` way.
+/// Round trips [µs] of `count` pings against a `bench-pong` child, waiting the `w` way, on
+/// CPUs placed like the lockstep loop's (this side the scheduler's, the child the driver's).
 pub fn ping_pong(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<LatencySummary> {
+    let inst = instance.to_string();
+    // A thread of its own, so the placement (taken once the child exists: it would inherit
+    // it) ends with the measurement.
+    std::thread::spawn(move || ping_pong_here(&inst, w, count))
+        .join()
+        .map_err(|_| anyhow!("raw iceoryx2 ping-pong: the measuring thread panicked"))?
+}
+
+fn ping_pong_here(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<LatencySummary> {
     let node = node(&format!("backdrive-bench-ping-{instance}"))?;
     let tx = Tx::<SensorSample>::open(&node, instance, "ping", w)?;
     let rx = Rx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
@@ -183,6 +195,7 @@ pub fn ping_pong(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<
         .stdin(Stdio::null())
         .spawn()
         .context("cannot start `backdrive bench-pong`")?;
+    backdrive_core::realtime::place_apart(RtRole::Scheduler);
     let stop = crate::launch::stop_flag();
     let result = (|| {
         // Connection: repeat ping 0 until the echo process answers it.
