@@ -30,7 +30,7 @@ pub struct RtSettings {
     /// SCHED_FIFO priority; 0: SCHED_OTHER.
     pub priority: u8,
     /// CPUs of the loop thread; empty: unchanged (requested), not pinned (applied). A
-    /// SCHED_FIFO thread that asked for none is pinned to its highest CPU (`pin_to_shared_cpu`).
+    /// SCHED_FIFO thread that asked for none is placed apart from its peer (`apply_as`).
     pub cpus: Vec<usize>,
     /// Memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
     pub lock_memory: bool,
@@ -136,7 +136,7 @@ pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
     if spin.is_some() {
         rt.priority = Some(0);
     }
-    let mut report = apply(&rt, role.name());
+    let mut report = apply_as(&rt, role.name(), role);
     if let Some(why) = spin {
         report.requested.priority = fifo;
         report.refuse(
@@ -163,6 +163,14 @@ fn never_sleeps(exp: &Experiment, role: RtRole) -> Option<String> {
             )
         });
     }
+    let timed = exp.mode == Mode::Realtime && matches!(exp.wait, WaitStrategy::SpinThenWait { .. });
+    if role == RtRole::Scheduler && timed && CLOCK_SPIN_NS >= period_ns {
+        return Some(format!(
+            "the scheduler's timed wait spins the last {} µs before each sample, the whole {} µs period",
+            CLOCK_SPIN_NS / 1000,
+            period_ns / 1000
+        ));
+    }
     match exp.wait {
         WaitStrategy::Spin => Some("wait: Spin never sleeps".to_string()),
         WaitStrategy::SpinThenWait { .. } if exp.mode == Mode::Lockstep => Some(
@@ -180,9 +188,21 @@ fn never_sleeps(exp: &Experiment, role: RtRole) -> Option<String> {
 }
 
 /// Applies `rt` to the calling thread (`mlockall` to the process); `None` and zero fields are
-/// left alone. `what` names the process in the report.
+/// left alone. `what` names the process in the report. A SCHED_FIFO thread without `cpus`
+/// goes where the scheduler's loop would (see [`apply_as`]).
 pub fn apply(rt: &ProcessRt, what: &str) -> RtReport {
+    apply_as(rt, what, RtRole::Scheduler)
+}
+
+/// [`apply`] for the loop thread of `role`: a SCHED_FIFO thread that asked for no CPUs is
+/// placed like a lockstep loop ([`place_lockstep`]: the scheduler on the highest allowed CPU,
+/// the driver on the next), so neither waits for the other's CPU. Until this session the
+/// pair shared the highest CPU; with the scheduler's timed wait (`scheduler::rt_loop`, it
+/// spins the last 50 µs before a sample is due) a shared CPU would starve the driver, and
+/// apart the sample is seen within ~1–4 µs (p50) instead of 35–50 µs (BENCHMARKS.md).
+pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole) -> RtReport {
     let start = std::time::Instant::now();
+    let allowed = os::allowed_cpu_list(0);
     let mut r = RtReport {
         process: what.to_string(),
         requested: RtSettings {
@@ -222,26 +242,34 @@ pub fn apply(rt: &ProcessRt, what: &str) -> RtReport {
         }
     }
     if req.cpus.is_empty() && r.applied.priority > 0 {
-        r.applied.cpus = pin_to_shared_cpu();
+        // One CPU only: the loop stays on it (nothing to keep apart).
+        let cpu = apart_cpu(&allowed, role).or(allowed.last().copied());
+        if let Some(c) = cpu
+            && os::set_affinity(&[c]).is_ok()
+        {
+            r.applied.cpus = vec![c];
+            if allowed.len() >= 2 {
+                r.placement = APART.into();
+            }
+        }
     }
     r.setup_ms = start.elapsed().as_secs_f64() * 1e3;
     r
 }
 
-/// Pins a SCHED_FIFO thread that asked for no CPUs to the highest CPU it may use, so the
-/// scheduler and its driver (started with the same CPU set) share one CPU: the driver's
-/// sample then wakes the scheduler on its own CPU, without an inter-processor wake-up, and
-/// only that one vCPU's host stalls reach the loop. Measured at 1 kHz on this 2-vCPU VM,
-/// 8 interleaved rounds of 5 s: 0.29 % missed on one CPU, 0.58 % unplaced, 0.98 % on two
-/// (a bare timer loop: 0.17 %). Best effort: nothing pinned if the call fails.
-fn pin_to_shared_cpu() -> Vec<usize> {
-    let Some(&cpu) = os::allowed_cpu_list(0).last() else {
-        return Vec::new();
-    };
-    match os::set_affinity(&[cpu]) {
-        Ok(()) => vec![cpu],
-        Err(_) => Vec::new(),
+/// Why a loop thread runs on CPUs it did not ask for (the report's `placement`).
+pub const APART: &str = "scheduler and driver kept on CPUs apart";
+
+/// Whether the scheduler's loop thread, reported as `sched`, is known to have a CPU the
+/// driver's loop does not use: placed apart, or both given disjoint `cpus`.
+pub fn loop_apart(exp: &Experiment, sched: &RtReport) -> bool {
+    let driver = &exp.realtime.driver.cpus;
+    if !sched.placement.is_empty() {
+        return driver.is_empty() || !sched.applied.cpus.iter().any(|c| driver.contains(c));
     }
+    !sched.applied.cpus.is_empty()
+        && !driver.is_empty()
+        && !sched.applied.cpus.iter().any(|c| driver.contains(c))
 }
 
 /// Lockstep placement, on the loop thread before its ports open: with at least two CPUs and
@@ -263,7 +291,7 @@ pub fn place_lockstep(exp: &Experiment, role: RtRole) -> Vec<usize> {
 /// (the bench's raw ping-pong takes it so its baseline is placed like the loop).
 pub fn place_apart(role: RtRole) -> Vec<usize> {
     let allowed = os::allowed_cpu_list(0);
-    let Some(cpu) = lockstep_cpu(&allowed, role) else {
+    let Some(cpu) = apart_cpu(&allowed, role) else {
         return Vec::new();
     };
     match os::set_affinity(&[cpu]) {
@@ -273,7 +301,7 @@ pub fn place_apart(role: RtRole) -> Vec<usize> {
 }
 
 /// The CPU of `allowed` for `role`'s lockstep loop, if there are two to keep the pair apart.
-fn lockstep_cpu(allowed: &[usize], role: RtRole) -> Option<usize> {
+fn apart_cpu(allowed: &[usize], role: RtRole) -> Option<usize> {
     let n = allowed.len();
     if n < 2 {
         return None;
@@ -290,7 +318,7 @@ pub fn apply_placed(exp: &Experiment, role: RtRole, placed: &[usize]) -> RtRepor
     let mut r = apply_for(exp, role);
     if r.applied.cpus.is_empty() && !placed.is_empty() {
         r.applied.cpus = placed.to_vec();
-        r.placement = "lockstep: scheduler and driver kept on CPUs apart".into();
+        r.placement = APART.into();
     }
     r
 }

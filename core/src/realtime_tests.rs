@@ -105,6 +105,9 @@ fn only_waits_that_sleep_may_take_sched_fifo() {
         ("Realtime", "Spin", 10_000.0, RtRole::Driver, false),
         // ...above which its 50 µs clock spin is the whole period.
         ("Realtime", stw, 20_000.0, RtRole::Driver, true),
+        // So is the scheduler's timed wait (spin-then-wait in real time) there.
+        ("Realtime", stw, 20_000.0, RtRole::Scheduler, true),
+        ("Realtime", "Event", 20_000.0, RtRole::Scheduler, false),
     ] {
         let why = never_sleeps(&exp_with(mode, wait, rate), role);
         assert_eq!(
@@ -212,12 +215,12 @@ fn the_control_thread_leaves_a_pinned_loops_cpus_to_it() {
 #[test]
 fn a_lockstep_pair_takes_the_two_highest_cpus_and_one_cpu_is_left_alone() {
     use RtRole::{Driver, Scheduler};
-    assert_eq!(lockstep_cpu(&[0, 1], Scheduler), Some(1));
-    assert_eq!(lockstep_cpu(&[0, 1], Driver), Some(0));
-    assert_eq!(lockstep_cpu(&[0, 2, 5], Scheduler), Some(5));
-    assert_eq!(lockstep_cpu(&[0, 2, 5], Driver), Some(2));
-    assert_eq!(lockstep_cpu(&[3], Scheduler), None);
-    assert_eq!(lockstep_cpu(&[], Driver), None);
+    assert_eq!(apart_cpu(&[0, 1], Scheduler), Some(1));
+    assert_eq!(apart_cpu(&[0, 1], Driver), Some(0));
+    assert_eq!(apart_cpu(&[0, 2, 5], Scheduler), Some(5));
+    assert_eq!(apart_cpu(&[0, 2, 5], Driver), Some(2));
+    assert_eq!(apart_cpu(&[3], Scheduler), None);
+    assert_eq!(apart_cpu(&[], Driver), None);
 }
 
 #[test]
@@ -229,4 +232,25 @@ fn only_lockstep_without_cpus_of_its_own_is_placed() {
     exp.realtime.driver.cpus = vec![0];
     assert!(on_thread(move || place_lockstep(&exp, RtRole::Driver)).is_empty());
     // The placed case (and its CPUs) is checked on running processes in rt_options.rs.
+}
+
+#[test]
+fn a_loop_is_apart_from_its_driver_when_placed_so_or_given_disjoint_cpus() {
+    let report = |cpus: Vec<usize>, placement: &str| RtReport {
+        applied: RtSettings {
+            cpus,
+            ..Default::default()
+        },
+        placement: placement.into(),
+        ..Default::default()
+    };
+    let mut exp = exp_with("Realtime", "SpinThenWait(spin_us: 20)", 1000.0);
+    assert!(loop_apart(&exp, &report(vec![1], APART)));
+    assert!(!loop_apart(&exp, &report(vec![1], "")), "driver CPUs unknown");
+    assert!(!loop_apart(&exp, &report(vec![], "")));
+    exp.realtime.driver.cpus = vec![0];
+    assert!(loop_apart(&exp, &report(vec![1], "")));
+    exp.realtime.driver.cpus = vec![1];
+    assert!(!loop_apart(&exp, &report(vec![1], "")));
+    assert!(!loop_apart(&exp, &report(vec![1], APART)), "the driver was put on ours");
 }

@@ -247,4 +247,8 @@ pub struct SchedulerSummary {
     /// Real-time options of the loop thread: requested, applied, refused with the reason.
     #[serde(default)]
     pub realtime: crate::realtime::RtReport,
+    /// The loop waited for each sample by the clock (real time, spin-then-wait, on a CPU of
+    /// its own): slept until 50 µs before it was due, then spun.
+    #[serde(default)]
+    pub timed_wait: bool,
 }

@@ -299,7 +299,7 @@ fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
         let l = line(who).unwrap_or_else(|| panic!("no {who} line: {}", out.stdout));
         assert!(
             l.contains(&format!(
-                "normal priority, CPUs [{cpu}] (lockstep: scheduler and driver kept on CPUs apart)"
+                "normal priority, CPUs [{cpu}] (scheduler and driver kept on CPUs apart)"
             )),
             "{l}"
         );
@@ -401,7 +401,7 @@ fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
 }
 
 #[test]
-fn scheduler_and_driver_share_one_cpu_at_fifo_and_the_control_thread_keeps_off_it() {
+fn scheduler_and_driver_at_fifo_are_kept_apart_and_the_control_thread_keeps_off_the_loop() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let inst = instance("rtpin");
     let run = start(&inst, &["--duration", "3"]);
@@ -413,32 +413,38 @@ fn scheduler_and_driver_share_one_cpu_at_fifo_and_the_control_thread_keeps_off_i
     let sched = watch_until("backdrive-scheduler", &inst, limit, fifo_on_one_cpu);
     let driver = watch_until("backdrive-plant-sim", &inst, limit, fifo_on_one_cpu);
     let r = finish(run);
-    let fifo_cpu = |all: &[Task], who: &str| {
+    let fifo_cpu = |all: &[Task], who: &str| -> usize {
         let t = all.iter().find(|t| t.policy == SCHED_FIFO);
-        t.map(|t| t.cpus.clone())
+        t.and_then(|t| t.cpus.parse().ok())
             .unwrap_or_else(|| panic!("{who}: no SCHED_FIFO thread on one CPU seen: {all:?}; {r}"))
     };
-    let cpu = fifo_cpu(&sched, "scheduler");
-    assert_eq!(fifo_cpu(&driver, "driver"), cpu, "{sched:?} {driver:?}");
+    let (s_cpu, d_cpu) = (fifo_cpu(&sched, "scheduler"), fifo_cpu(&driver, "driver"));
+    let cpus = own_cpus();
     let s = &r["scheduler"]["realtime"];
-    let n: usize = cpu.parse().expect("one CPU");
-    assert_eq!(s["applied"]["cpus"], serde_json::json!([n]), "{s}");
+    assert_eq!(s["applied"]["cpus"], serde_json::json!([s_cpu]), "{s}");
     assert_eq!(
         r["plant"]["realtime"]["applied"]["cpus"],
-        serde_json::json!([n])
+        serde_json::json!([d_cpu])
     );
+    if cpus.len() >= 2 {
+        let (hi, next) = (cpus[cpus.len() - 1], cpus[cpus.len() - 2]);
+        assert_eq!((s_cpu, d_cpu), (hi, next), "{sched:?} {driver:?}");
+        assert_eq!(
+            s["placement"], "scheduler and driver kept on CPUs apart",
+            "{s}"
+        );
+        // On a CPU of its own the loop waits for each sample by the clock.
+        assert_eq!(r["scheduler"]["timed_wait"], true, "{r}");
+    } else {
+        assert_eq!(s_cpu, d_cpu);
+        assert_eq!(r["scheduler"]["timed_wait"], false, "{r}");
+    }
     // Normal scheduling beside a FIFO loop, and on the other CPUs where there are any.
     let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
     assert_eq!((control.policy, control.nice), (0, 0), "{control:?}");
     let text = s["control_thread"].as_str().unwrap_or_default();
     assert!(text.starts_with("normal priority"), "{s}");
-    let own = std::fs::read_to_string("/proc/self/status").expect("own status");
-    let all = cpu_list(
-        own.lines()
-            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-            .unwrap(),
-    );
-    let others: Vec<usize> = all.into_iter().filter(|&c| c != n).collect();
+    let others: Vec<usize> = cpus.into_iter().filter(|&c| c != s_cpu).collect();
     if !others.is_empty() {
         assert_eq!(cpu_list(&control.cpus), others, "{control:?}");
         assert!(text.ends_with(&format!("CPUs {others:?}")), "{s}");

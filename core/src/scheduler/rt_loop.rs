@@ -17,7 +17,8 @@ use super::liveness::DriverWatch;
 use super::pace::Pace;
 use super::timing::Timing;
 use crate::clock;
-use crate::config::{Experiment, Mode, RtRole};
+use crate::config::{Experiment, Mode, RtRole, WaitStrategy};
+use crate::realtime::CLOCK_SPIN_NS;
 use crate::sample::{
     ActuatorCommand, COMMAND_LAST, LoopStats, SENSOR_LAST, STATS_CHANGE, STATS_FAULT, STATS_MISSED,
     SensorSample,
@@ -40,6 +41,8 @@ struct Loop<'a> {
     io: SchedulerPorts,
     /// CPUs `place_lockstep` put this thread on (reported after the handshake).
     placed: Vec<usize>,
+    /// Real time on a CPU of its own, spin-then-wait: wait for each sample by the clock.
+    timed_wait: bool,
     /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
     stats: Optional<LoopStats>,
     /// A graph's signals (none for a single controller or a graph without any).
@@ -132,6 +135,7 @@ pub(super) fn rt_loop(
         first,
         io,
         placed,
+        timed_wait: false,
         stats,
         signals,
         pace,
@@ -301,6 +305,10 @@ impl Loop<'_> {
         let control = self.live.control_tid.load(Ordering::Relaxed);
         self.summary.realtime.control_thread =
             crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
+        self.timed_wait = exp.mode == Mode::Realtime
+            && matches!(exp.wait, WaitStrategy::SpinThenWait { .. })
+            && crate::realtime::loop_apart(exp, &self.summary.realtime);
+        self.summary.timed_wait = self.timed_wait;
         self.timing.prefault();
     }
 
@@ -339,10 +347,20 @@ impl Loop<'_> {
             } else {
                 self.watch.slice_until_clocked()
             };
-            let got = self
-                .io
-                .sensor
-                .wait_for(slice, |s| lost || s.cycle + offset > l || fresh_driver(s));
+            let accept = |s: &SensorSample| lost || s.cycle + offset > l || fresh_driver(s);
+            let got = if self.timed_wait && self.timing.clocked && !lost {
+                // The driver's own timer strategy: sleep until just before the sample is due,
+                // then spin for it. The sample is then seen 1–4 µs after it is published (p50),
+                // where short polling sleeps saw it 35–50 µs late. Only on a CPU of its own
+                // (`timed_wait`): at its higher priority the spin would starve a driver
+                // sharing the CPU.
+                let due = self.timing.anchor + (l + 1) * self.timing.period_ns;
+                clock::sleep_until(due.saturating_sub(CLOCK_SPIN_NS), 0);
+                let spin = Duration::from_nanos(2 * CLOCK_SPIN_NS);
+                self.io.sensor.wait_for_spinning(slice, spin, accept)
+            } else {
+                self.io.sensor.wait_for(slice, accept)
+            };
             match got {
                 Received::Message(s) => {
                     if !lost && fresh_driver(&s) {

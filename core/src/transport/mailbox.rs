@@ -113,8 +113,19 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     /// passes or a signal arrives. Real-time path: no allocation; blocks only in the
     /// transport's own wait.
     pub fn wait_for(&self, timeout: Duration, accept: impl FnMut(&T) -> bool) -> Received<T> {
+        self.wait_for_spinning(timeout, self.strategy.spin_budget(), accept)
+    }
+
+    /// [`Self::wait_for`] busy-polling the first `spin` of the wait whatever the strategy (a
+    /// caller that slept until just before the message is due).
+    pub fn wait_for_spinning(
+        &self,
+        timeout: Duration,
+        spin: Duration,
+        accept: impl FnMut(&T) -> bool,
+    ) -> Received<T> {
         let mut announced = false;
-        let r = self.wait_inner(timeout, accept, &mut announced);
+        let r = self.wait_inner(timeout, spin, accept, &mut announced);
         if announced && let Some(f) = &self.wake {
             f.clear();
         }
@@ -124,12 +135,12 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     fn wait_inner(
         &self,
         timeout: Duration,
+        spin: Duration,
         mut accept: impl FnMut(&T) -> bool,
         announced: &mut bool,
     ) -> Received<T> {
         // Spin mode reads the clock only every 64 empty polls: a clock read costs as much as
         // a poll, and the timeout is long (a slice of a watchdog period at least).
-        let spin = self.strategy.spin_budget();
         let start = Instant::now();
         let mut polls = 0u32;
         let mut unwoken = false;
