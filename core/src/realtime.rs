@@ -136,7 +136,9 @@ pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
     if spin.is_some() {
         rt.priority = Some(0);
     }
-    let mut report = apply_as(&rt, role.name(), role);
+    let period_ns = (exp.period_s() * 1e9) as u64;
+    let apart = exp.mode == Mode::Realtime && period_ns < APART_BELOW_PERIOD_NS;
+    let mut report = apply_as(&rt, role.name(), role, apart);
     if let Some(why) = spin {
         report.requested.priority = fifo;
         report.refuse(
@@ -191,16 +193,23 @@ fn never_sleeps(exp: &Experiment, role: RtRole) -> Option<String> {
 /// left alone. `what` names the process in the report. A SCHED_FIFO thread without `cpus`
 /// goes where the scheduler's loop would (see [`apply_as`]).
 pub fn apply(rt: &ProcessRt, what: &str) -> RtReport {
-    apply_as(rt, what, RtRole::Scheduler)
+    apply_as(rt, what, RtRole::Scheduler, false)
 }
 
-/// [`apply`] for the loop thread of `role`: a SCHED_FIFO thread that asked for no CPUs is
-/// placed like a lockstep loop ([`place_lockstep`]: the scheduler on the highest allowed CPU,
-/// the driver on the next), so neither waits for the other's CPU. Until this session the
-/// pair shared the highest CPU; with the scheduler's timed wait (`scheduler::rt_loop`, it
-/// spins the last 50 µs before a sample is due) a shared CPU would starve the driver, and
-/// apart the sample is seen within ~1–4 µs (p50) instead of 35–50 µs (BENCHMARKS.md).
-pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole) -> RtReport {
+/// Real-time loops with a shorter period than this are placed apart ([`apply_as`]); slower
+/// ones share one CPU.
+pub const APART_BELOW_PERIOD_NS: u64 = 500_000;
+
+/// [`apply`] for the loop thread of `role`: a SCHED_FIFO thread that asked for no CPUs goes to
+/// the highest allowed CPU — the scheduler and its driver then share it — or, with `apart`,
+/// is placed like a lockstep loop ([`place_lockstep`]: the scheduler on the highest CPU, the
+/// driver on the next). Measured on this 2-vCPU VM (BENCHMARKS.md, "Placement and the timed
+/// wait"): apart, the scheduler waits for each sample by the clock (`scheduler::rt_loop`) and
+/// sees it 1–4 µs after it is published instead of 35–50 µs; at 10 kHz that also missed fewer
+/// deadlines (idle 234–482 vs 382–761 of ~19 800), at 1 kHz under a CPU hog more (13–25 vs
+/// 0–9 of 5 000: two vCPUs' host stalls reach the loop instead of one). Hence
+/// [`APART_BELOW_PERIOD_NS`].
+pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole, apart: bool) -> RtReport {
     let start = std::time::Instant::now();
     let allowed = os::allowed_cpu_list(0);
     let mut r = RtReport {
@@ -242,13 +251,13 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole) -> RtReport {
         }
     }
     if req.cpus.is_empty() && r.applied.priority > 0 {
-        // One CPU only: the loop stays on it (nothing to keep apart).
-        let cpu = apart_cpu(&allowed, role).or(allowed.last().copied());
-        if let Some(c) = cpu
+        // Shared, or only one CPU: the loop goes to the highest.
+        let own = apart.then(|| apart_cpu(&allowed, role)).flatten();
+        if let Some(c) = own.or(allowed.last().copied())
             && os::set_affinity(&[c]).is_ok()
         {
             r.applied.cpus = vec![c];
-            if allowed.len() >= 2 {
+            if own.is_some() {
                 r.placement = APART.into();
             }
         }
@@ -259,6 +268,13 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole) -> RtReport {
 
 /// Why a loop thread runs on CPUs it did not ask for (the report's `placement`).
 pub const APART: &str = "scheduler and driver kept on CPUs apart";
+
+/// Whether a driver sharing the scheduler's CPU would preempt the scheduler's loop thread
+/// (reported as `sched`): the driver asks for a higher SCHED_FIFO priority.
+pub fn driver_preempts(exp: &Experiment, sched: &RtReport) -> bool {
+    let driver = exp.realtime_for(RtRole::Driver).priority.unwrap_or(0);
+    sched.applied.priority > 0 && driver > sched.applied.priority
+}
 
 /// Whether the scheduler's loop thread, reported as `sched`, is known to have a CPU the
 /// driver's loop does not use: placed apart, or both given disjoint `cpus`.

@@ -246,11 +246,17 @@ fn a_loop_is_apart_from_its_driver_when_placed_so_or_given_disjoint_cpus() {
     };
     let mut exp = exp_with("Realtime", "SpinThenWait(spin_us: 20)", 1000.0);
     assert!(loop_apart(&exp, &report(vec![1], APART)));
-    assert!(!loop_apart(&exp, &report(vec![1], "")), "driver CPUs unknown");
+    assert!(
+        !loop_apart(&exp, &report(vec![1], "")),
+        "driver CPUs unknown"
+    );
     assert!(!loop_apart(&exp, &report(vec![], "")));
     exp.realtime.driver.cpus = vec![0];
     assert!(loop_apart(&exp, &report(vec![1], "")));
     exp.realtime.driver.cpus = vec![1];
     assert!(!loop_apart(&exp, &report(vec![1], "")));
-    assert!(!loop_apart(&exp, &report(vec![1], APART)), "the driver was put on ours");
+    assert!(
+        !loop_apart(&exp, &report(vec![1], APART)),
+        "the driver was put on ours"
+    );
 }

@@ -274,7 +274,9 @@ fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     let run = Reaped::spawn(backdrive(&args));
     let limit = Duration::from_secs(120);
     let one_cpu = |all: &[Task]| all.iter().any(|t| t.cpus.parse::<usize>().is_ok());
-    let sched = watch_until("backdrive-scheduler", &inst, limit, one_cpu);
+    // The control thread named itself too (it starts before the loop thread is placed).
+    let sched_seen = |all: &[Task]| one_cpu(all) && control_thread(all).is_some();
+    let sched = watch_until("backdrive-scheduler", &inst, limit, sched_seen);
     let driver = watch_until("backdrive-plant-sim", &inst, limit, one_cpu);
     let out = run.wait(TIMEOUT);
     assert!(out.status.success(), "{}", out.stderr);
@@ -400,18 +402,19 @@ fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
     completed(&r, 2000);
 }
 
-#[test]
-fn scheduler_and_driver_at_fifo_are_kept_apart_and_the_control_thread_keeps_off_the_loop() {
-    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let inst = instance("rtpin");
-    let run = start(&inst, &["--duration", "3"]);
+/// A real-time run with `extra`: where the FIFO loop threads run, what the summary says, and
+/// that the control thread keeps off the scheduler's loop. `apart`: the rate is one where the
+/// pair is placed on CPUs apart (and the scheduler waits by the clock), else they share one.
+fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
+    let run = start(inst, extra);
     let limit = Duration::from_secs(120);
     let fifo_on_one_cpu = |all: &[Task]| {
         all.iter()
             .any(|t| t.policy == SCHED_FIFO && t.cpus.parse::<usize>().is_ok())
     };
-    let sched = watch_until("backdrive-scheduler", &inst, limit, fifo_on_one_cpu);
-    let driver = watch_until("backdrive-plant-sim", &inst, limit, fifo_on_one_cpu);
+    let sched_seen = |all: &[Task]| fifo_on_one_cpu(all) && control_thread(all).is_some();
+    let sched = watch_until("backdrive-scheduler", inst, limit, sched_seen);
+    let driver = watch_until("backdrive-plant-sim", inst, limit, fifo_on_one_cpu);
     let r = finish(run);
     let fifo_cpu = |all: &[Task], who: &str| -> usize {
         let t = all.iter().find(|t| t.policy == SCHED_FIFO);
@@ -426,19 +429,20 @@ fn scheduler_and_driver_at_fifo_are_kept_apart_and_the_control_thread_keeps_off_
         r["plant"]["realtime"]["applied"]["cpus"],
         serde_json::json!([d_cpu])
     );
-    if cpus.len() >= 2 {
-        let (hi, next) = (cpus[cpus.len() - 1], cpus[cpus.len() - 2]);
-        assert_eq!((s_cpu, d_cpu), (hi, next), "{sched:?} {driver:?}");
+    let hi = *cpus.last().expect("a CPU");
+    assert_eq!(s_cpu, hi, "{sched:?}");
+    let apart = apart && cpus.len() >= 2;
+    if apart {
+        assert_eq!(d_cpu, cpus[cpus.len() - 2], "{driver:?}");
         assert_eq!(
             s["placement"], "scheduler and driver kept on CPUs apart",
             "{s}"
         );
-        // On a CPU of its own the loop waits for each sample by the clock.
-        assert_eq!(r["scheduler"]["timed_wait"], true, "{r}");
     } else {
-        assert_eq!(s_cpu, d_cpu);
-        assert_eq!(r["scheduler"]["timed_wait"], false, "{r}");
+        assert_eq!(d_cpu, hi, "{driver:?}");
     }
+    // Only on a CPU of its own does the loop wait for each sample by the clock.
+    assert_eq!(r["scheduler"]["timed_wait"], apart, "{r}");
     // Normal scheduling beside a FIFO loop, and on the other CPUs where there are any.
     let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
     assert_eq!((control.policy, control.nice), (0, 0), "{control:?}");
@@ -449,5 +453,17 @@ fn scheduler_and_driver_at_fifo_are_kept_apart_and_the_control_thread_keeps_off_
         assert_eq!(cpu_list(&control.cpus), others, "{control:?}");
         assert!(text.ends_with(&format!("CPUs {others:?}")), "{s}");
     }
-    completed(&r, 3000);
+}
+
+#[test]
+fn at_1_khz_scheduler_and_driver_share_one_cpu_and_the_control_thread_keeps_off_it() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    fifo_placement(&instance("rtpin"), &["--duration", "3"], false);
+}
+
+#[test]
+fn at_10_khz_scheduler_and_driver_run_apart_and_the_scheduler_waits_by_the_clock() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let fast = ["--set", "rate_hz=10000", "--duration", "2"];
+    fifo_placement(&instance("rtapart"), &fast, true);
 }

@@ -5,7 +5,8 @@
 //! run's mode: in real time the process asks for SCHED_FIFO (scheduler 80, driver 79),
 //! `mlockall` and a 1 ns timer slack, and goes on at normal priority, reporting why, where the
 //! OS refuses; a loop thread at SCHED_FIFO without `cpus` is pinned to the highest CPU it may
-//! use, the same for scheduler and driver; in lockstep nothing is applied but placement (the
+//! use, the same for scheduler and driver up to 2 kHz, apart above (`realtime::apply_as`); in
+//! lockstep nothing is applied but placement (the
 //! two loop threads on CPUs apart, `realtime::place_lockstep`). Lockstep results
 //! do not depend on timing, and a lockstep pair never sleeps (each side busy-waits for the
 //! other's answer), so at SCHED_FIFO

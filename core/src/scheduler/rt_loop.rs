@@ -307,7 +307,8 @@ impl Loop<'_> {
             crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
         self.timed_wait = exp.mode == Mode::Realtime
             && matches!(exp.wait, WaitStrategy::SpinThenWait { .. })
-            && crate::realtime::loop_apart(exp, &self.summary.realtime);
+            && (crate::realtime::loop_apart(exp, &self.summary.realtime)
+                || crate::realtime::driver_preempts(exp, &self.summary.realtime));
         self.summary.timed_wait = self.timed_wait;
         self.timing.prefault();
     }
