@@ -12,16 +12,23 @@ const FALLBACK: f64 = 0.001;
 
 /// A fault of `test_panic` at cycles 100.. (`count` of them) and the `--set`s it needs.
 fn faulty(fault: &str, count: u32) -> Vec<String> {
+    // A slow step sleeps 100 ms against a 30 ms budget: on a loaded machine an ordinary step
+    // preempted for a scheduler time slice (ms) must not count as slow too (a 1 ms budget
+    // did, once, in a fresh clone's test run).
+    let slow = if fault == "slow" {
+        ", slow_us: 100000"
+    } else {
+        ""
+    };
     let mut sets = vec![
         "controller.plugin=test_panic".to_string(),
         format!(
-            "controller.params=(panic_at: 100, torque: {OWN}, fault: \"{fault}\", count: {count})"
+            "controller.params=(panic_at: 100, torque: {OWN}, fault: \"{fault}\", count: {count}{slow})"
         ),
     ];
     match fault {
         "huge" => sets.push("faults.torque_limit=1.0".into()),
-        // The plug-in sleeps 5 ms, five times the budget.
-        "slow" => sets.push("faults.step_budget_us=1000".into()),
+        "slow" => sets.push("faults.step_budget_us=30000".into()),
         _ => {}
     }
     sets
