@@ -11,8 +11,10 @@
 //! so a process whose wait never sleeps must not take SCHED_FIFO. [`apply_for`] refuses the
 //! priority (reported, the run goes on at normal priority) for `wait: Spin`, for any
 //! spin-then-wait in lockstep (the peer answers within the spin budget, so the wait never
-//! blocks), and for a spin budget that covers the whole period in real time. The spin is not
-//! made to yield instead: `sched_yield` at FIFO does not let a lower-priority thread run.
+//! blocks), for a spin budget that covers the whole period in real time, and for a driver's
+//! clock spin or the scheduler's timed wait where their 50 µs spin is the whole period. The
+//! spin is not made to yield instead: `sched_yield` at FIFO does not let a lower-priority
+//! thread run.
 
 use crate::config::{Experiment, Mode, ProcessRt, RtRole, WaitStrategy};
 use serde::{Deserialize, Serialize};
@@ -30,7 +32,8 @@ pub struct RtSettings {
     /// SCHED_FIFO priority; 0: SCHED_OTHER.
     pub priority: u8,
     /// CPUs of the loop thread; empty: unchanged (requested), not pinned (applied). A
-    /// SCHED_FIFO thread that asked for none is placed apart from its peer (`apply_as`).
+    /// SCHED_FIFO thread that asked for none is placed (`apply_as`): on the highest CPU, with
+    /// its peer up to 2 kHz and apart from it above.
     pub cpus: Vec<usize>,
     /// Memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
     pub lock_memory: bool,
