@@ -7,7 +7,7 @@
 
 use super::SchedulerError;
 use super::control_thread::{ControlParts, ControlReport, ControlThread};
-use crate::control::{ControlEvent, ControlServer};
+use crate::control::ControlEvent;
 use crate::loader::PluginError;
 use crate::transport::{Ipc, Names, Optional, Progress, node, publisher};
 use std::sync::atomic::Ordering;
@@ -15,8 +15,9 @@ use std::sync::mpsc::{Receiver, Sender, channel};
 use std::thread::JoinHandle;
 
 /// The control thread's node and ports (made on that thread: iceoryx2 ports are not `Send`).
+/// Not its request server: that is made when the thread starts serving (`ControlThread::run`),
+/// so no client gets a change in before the loop runs.
 pub(super) struct ControlPorts {
-    pub(super) server: ControlServer,
     pub(super) events: iceoryx2::port::publisher::Publisher<Ipc, ControlEvent, ()>,
     pub(super) progress: Optional<Progress>,
     /// Dropped after the ports above.
@@ -29,7 +30,6 @@ impl ControlPorts {
         let node = node(&format!("backdrive-control-{instance}"))?;
         let names = Names::new(instance);
         Ok(Self {
-            server: ControlServer::create(&node, instance)?,
             events: publisher::<ControlEvent>(&node, &names.service("events"))?,
             progress: Optional::<Progress>::new(&node, &names.service("progress"))?,
             node,

@@ -10,7 +10,8 @@ use super::plan::{ActiveMeta, Plan};
 use super::set_check::check_set;
 use crate::config::{Change, ControllerConfig, Experiment};
 use crate::control::{
-    ActiveRequest, Answer, AvailablePlugin, ControlEvent, Event, Listing, Request, Status, respond,
+    ActiveRequest, Answer, AvailablePlugin, ControlEvent, ControlServer, Event, Listing, Request,
+    Status, respond,
 };
 use crate::incident::{Incident, IncidentKind};
 use crate::loader::{Plugin, PluginError};
@@ -380,11 +381,14 @@ impl ControlThread {
     /// applied.
     pub(super) fn run(mut self, ports: ControlPorts) -> Result<ControlReport, SchedulerError> {
         let ControlPorts {
-            server,
             events,
             progress,
             node,
         } = ports;
+        // Only now may clients connect. Made with the other ports before the loop started, it
+        // took requests that then applied in the loop's first cycles, and graph_signals failed
+        // 3 runs in 4: its recording replayed one of its two live changes.
+        let server = ControlServer::create(&node, &self.setup.instance)?;
         let mut sampled = std::time::Instant::now();
         loop {
             if sampled.elapsed() >= PROGRESS_PERIOD {
