@@ -1,5 +1,6 @@
-//! Starting the control thread: it is spawned first, opens its node and ports while the loop
-//! thread waits for the driver, and only then takes its parts (the loaded controllers' plan).
+//! Starting the control thread: it is spawned first, opens its node and ports (but its request
+//! server) while the loop thread waits for the driver, and only then takes its parts (the
+//! loaded controllers' plan).
 //!
 //! Opening them at the loop's start cost a few milliseconds of CPU while the lockstep pair
 //! was spinning on the machine's CPUs, and the control thread started before the loop thread
