@@ -256,13 +256,9 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole, apart: bool) -> RtRepo
     if req.cpus.is_empty() && r.applied.priority > 0 {
         // Shared, or only one CPU: the loop goes to the highest.
         let own = apart.then(|| apart_cpu(&allowed, role)).flatten();
-        if let Some(c) = own.or(allowed.last().copied())
-            && os::set_affinity(&[c]).is_ok()
-        {
-            r.applied.cpus = vec![c];
-            if own.is_some() {
-                r.placement = APART.into();
-            }
+        r.applied.cpus = pin(own.or(allowed.last().copied()));
+        if own.is_some() && !r.applied.cpus.is_empty() {
+            r.placement = APART.into();
         }
     }
     r.setup_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -283,12 +279,12 @@ pub fn driver_preempts(exp: &Experiment, sched: &RtReport) -> bool {
 /// driver's loop does not use: placed apart, or both given disjoint `cpus`.
 pub fn loop_apart(exp: &Experiment, sched: &RtReport) -> bool {
     let driver = &exp.realtime.driver.cpus;
+    let disjoint = !sched.applied.cpus.iter().any(|c| driver.contains(c));
     if !sched.placement.is_empty() {
-        return driver.is_empty() || !sched.applied.cpus.iter().any(|c| driver.contains(c));
+        // Placed apart; a driver given CPUs of its own may still have been put on ours.
+        return disjoint;
     }
-    !sched.applied.cpus.is_empty()
-        && !driver.is_empty()
-        && !sched.applied.cpus.iter().any(|c| driver.contains(c))
+    !sched.applied.cpus.is_empty() && !driver.is_empty() && disjoint
 }
 
 /// Lockstep placement, on the loop thread before its ports open: with at least two CPUs and
@@ -309,13 +305,15 @@ pub fn place_lockstep(exp: &Experiment, role: RtRole) -> Vec<usize> {
 /// The placement of [`place_lockstep`] for the calling thread as `role`, whatever the run
 /// (the bench's raw ping-pong takes it so its baseline is placed like the loop).
 pub fn place_apart(role: RtRole) -> Vec<usize> {
-    let allowed = os::allowed_cpu_list(0);
-    let Some(cpu) = apart_cpu(&allowed, role) else {
-        return Vec::new();
-    };
-    match os::set_affinity(&[cpu]) {
-        Ok(()) => vec![cpu],
-        Err(_) => Vec::new(),
+    pin(apart_cpu(&os::allowed_cpu_list(0), role))
+}
+
+/// Pins the calling thread to `cpu`; the CPU set, or empty (none given, or refused: best
+/// effort, like every placement here).
+fn pin(cpu: Option<usize>) -> Vec<usize> {
+    match cpu {
+        Some(c) if os::set_affinity(&[c]).is_ok() => vec![c],
+        _ => Vec::new(),
     }
 }
 

@@ -41,8 +41,6 @@ struct Loop<'a> {
     io: SchedulerPorts,
     /// CPUs `place_lockstep` put this thread on (reported after the handshake).
     placed: Vec<usize>,
-    /// Real time on a CPU of its own, spin-then-wait: wait for each sample by the clock.
-    timed_wait: bool,
     /// One message per cycle while anyone (the recorder) subscribes; nothing otherwise.
     stats: Optional<LoopStats>,
     /// A graph's signals (none for a single controller or a graph without any).
@@ -135,7 +133,6 @@ pub(super) fn rt_loop(
         first,
         io,
         placed,
-        timed_wait: false,
         stats,
         signals,
         pace,
@@ -305,11 +302,10 @@ impl Loop<'_> {
         let control = self.live.control_tid.load(Ordering::Relaxed);
         self.summary.realtime.control_thread =
             crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
-        self.timed_wait = exp.mode == Mode::Realtime
+        self.summary.timed_wait = exp.mode == Mode::Realtime
             && matches!(exp.wait, WaitStrategy::SpinThenWait { .. })
             && (crate::realtime::loop_apart(exp, &self.summary.realtime)
                 || crate::realtime::driver_preempts(exp, &self.summary.realtime));
-        self.summary.timed_wait = self.timed_wait;
         self.timing.prefault();
     }
 
@@ -349,7 +345,7 @@ impl Loop<'_> {
                 self.watch.slice_until_clocked()
             };
             let accept = |s: &SensorSample| lost || s.cycle + offset > l || fresh_driver(s);
-            let got = if self.timed_wait && self.timing.clocked && !lost {
+            let got = if self.summary.timed_wait && self.timing.clocked && !lost {
                 // The driver's own timer strategy: sleep until just before the sample is due,
                 // then spin for it. The sample is then seen 1–4 µs after it is published (p50),
                 // where short polling sleeps saw it 35–50 µs late. Only on a CPU of its own
