@@ -119,6 +119,60 @@ impl Histogram {
         self.max
     }
 
+    /// The non-empty buckets and totals, to ship across processes and [`Histogram::merge`]
+    /// there (off the real-time path: allocates).
+    pub fn counts(&self) -> HistogramCounts {
+        let all = self.micro.iter().chain(self.fine.iter());
+        let buckets = all
+            .chain(self.coarse.iter())
+            .enumerate()
+            .filter(|(_, c)| **c > 0)
+            .map(|(i, c)| [i as u64, *c])
+            .collect();
+        HistogramCounts {
+            buckets,
+            overflow: self.overflow,
+            count: self.count,
+            sum_ns: self.sum,
+            min_ns: self.min,
+            max_ns: self.max,
+        }
+    }
+
+    /// A histogram holding `counts` (see [`Histogram::merge`] for the error).
+    pub fn from_counts(counts: &HistogramCounts) -> Result<Self, String> {
+        let mut h = Self::new();
+        h.merge(counts)?;
+        Ok(h)
+    }
+
+    /// Adds `other`'s values, as if each had been recorded here. Bucket indices out of range
+    /// (counts from a histogram of another layout) are refused, naming the index.
+    pub fn merge(&mut self, other: &HistogramCounts) -> Result<(), String> {
+        let n = MICRO_BUCKETS + FINE_BUCKETS + COARSE_BUCKETS;
+        if let Some([i, _]) = other.buckets.iter().find(|[i, _]| *i as usize >= n) {
+            return Err(format!("histogram bucket {i} is out of range (0..{n})"));
+        }
+        for &[i, c] in &other.buckets {
+            let i = i as usize;
+            if i < MICRO_BUCKETS {
+                self.micro[i] += c;
+            } else if i < MICRO_BUCKETS + FINE_BUCKETS {
+                self.fine[i - MICRO_BUCKETS] += c;
+            } else {
+                self.coarse[i - MICRO_BUCKETS - FINE_BUCKETS] += c;
+            }
+        }
+        self.overflow += other.overflow;
+        self.count += other.count;
+        self.sum += other.sum_ns;
+        if other.count > 0 {
+            self.min = self.min.min(other.min_ns);
+            self.max = self.max.max(other.max_ns);
+        }
+        Ok(())
+    }
+
     /// Summary in microseconds.
     pub fn summary(&self) -> LatencySummary {
         let us = |ns: u64| ns as f64 / 1000.0;
@@ -136,6 +190,25 @@ impl Histogram {
             max_us: us(self.max),
         }
     }
+}
+
+/// A [`Histogram`]'s non-empty buckets (`[index, count]`, index over its three tiers in
+/// order) and totals: what a process reports so another can pool several runs' values
+/// exactly (the bench's interleaved runs) instead of averaging their quantiles.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct HistogramCounts {
+    /// `[bucket index, count]` of each non-empty bucket.
+    pub buckets: Vec<[u64; 2]>,
+    /// Values beyond the last bucket.
+    pub overflow: u64,
+    /// Values recorded.
+    pub count: u64,
+    /// Their sum [ns].
+    pub sum_ns: f64,
+    /// Smallest [ns] (`u64::MAX` when empty).
+    pub min_ns: u64,
+    /// Largest [ns].
+    pub max_ns: u64,
 }
 
 /// Writes a process's end-of-run summary as pretty JSON to `to` (where the launcher reads it)
@@ -228,6 +301,9 @@ pub struct SchedulerSummary {
     pub rt_pooled_allocations: Option<u64>,
     /// Wake-up lateness against each cycle's start (realtime only).
     pub lateness: LatencySummary,
+    /// Its histogram's counts (realtime only), to pool runs exactly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lateness_counts: Option<HistogramCounts>,
     /// Time from one sample to the next (lockstep round trip through the plant).
     pub cycle_time: LatencySummary,
     /// Cycles with no new sensor sample (realtime).

@@ -108,3 +108,34 @@ fn microsecond_medians_are_told_apart_to_a_few_percent() {
     assert_eq!(h.quantile(0.5), 20_000);
     assert_eq!(h.quantile(1.0), 20_000);
 }
+
+#[test]
+fn merged_counts_give_the_summary_of_all_values_recorded_in_one() {
+    // Values in all three tiers and beyond, split between two histograms.
+    let values: Vec<u64> = (0..5_000u64)
+        .map(|i| (i * 7_919) % 30_000_000 + i % 13)
+        .collect();
+    let (mut one, mut a, mut b) = (Histogram::new(), Histogram::new(), Histogram::new());
+    for (i, &v) in values.iter().enumerate() {
+        one.record(v);
+        if i % 3 == 0 { a.record(v) } else { b.record(v) }
+    }
+    let mut pooled = Histogram::from_counts(&a.counts()).unwrap();
+    pooled.merge(&b.counts()).unwrap();
+    assert_eq!(pooled.summary(), one.summary());
+    assert!(
+        one.counts().overflow > 0,
+        "the values reach past the last bucket"
+    );
+    // An empty histogram's counts change nothing.
+    pooled.merge(&Histogram::new().counts()).unwrap();
+    assert_eq!(pooled.summary(), one.summary());
+}
+
+#[test]
+fn counts_of_another_layout_are_refused_by_bucket_index() {
+    let mut c = Histogram::new().counts();
+    c.buckets.push([1_000_000, 1]);
+    let err = Histogram::from_counts(&c).err().unwrap();
+    assert!(err.contains("bucket 1000000"), "{err}");
+}

@@ -107,6 +107,26 @@ fn quick_bench_writes_every_figure() {
             &["loop_missed", "bare_missed", "bare_missed_pct", "ratio_p99"],
             "realtime row",
         );
+        // Each side ran in alternating slices; their misses add up to the row's.
+        let slices = r["slices"].as_u64().expect("realtime row: slices");
+        assert!(
+            slices >= 2,
+            "realtime row: {slices} slices, not interleaved"
+        );
+        for side in ["bare", "loop"] {
+            let per: Vec<u64> = r[format!("{side}_missed_per_slice")]
+                .as_array()
+                .unwrap_or_else(|| panic!("realtime row: {side}_missed_per_slice"))
+                .iter()
+                .map(|m| m.as_u64().unwrap())
+                .collect();
+            assert_eq!(per.len() as u64, slices, "{side} slices");
+            assert_eq!(
+                Some(per.iter().sum::<u64>()),
+                r[format!("{side}_missed")].as_u64(),
+                "{side}_missed is not the sum of its slices"
+            );
+        }
     }
     has(
         &rt["proposed_under_hog"],

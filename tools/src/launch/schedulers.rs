@@ -6,13 +6,14 @@
 //! and nothing else (its other counters died with it; [`SchedulerPart::summary_written`] says
 //! so). Latency summaries: counts add, min/max are exact, the mean is weighted by count, and
 //! each percentile is the largest of the processes' (an upper bound of the whole run's, which
-//! lies between the smallest and the largest of them). Controller, final state and real-time
+//! lies between the smallest and the largest of them) — except the lateness, pooled exactly
+//! from the histogram counts each process reports. Controller, final state and real-time
 //! options are the last process's; incidents are all of them, by cycle.
 
 use super::results::read_json;
 use super::supervise::SchedulerRun;
 use backdrive_core::incident::merge;
-use backdrive_core::stats::{LatencySummary, SchedulerSummary};
+use backdrive_core::stats::{Histogram, HistogramCounts, LatencySummary, SchedulerSummary};
 
 /// One scheduler process of the run, in order.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -106,11 +107,28 @@ fn add(t: &mut SchedulerSummary, s: &SchedulerSummary) {
     for (a, b) in [
         (&mut t.compute, &s.compute),
         (&mut t.change_compute, &s.change_compute),
-        (&mut t.lateness, &s.lateness),
         (&mut t.cycle_time, &s.cycle_time),
     ] {
         *a = latency(a, b);
     }
+    // Lateness pools exactly where both processes reported their histogram's counts.
+    match pooled(t.lateness_counts.as_ref(), s.lateness_counts.as_ref()) {
+        Some(h) => {
+            t.lateness = h.summary();
+            t.lateness_counts = Some(h.counts());
+        }
+        None => {
+            t.lateness = latency(&t.lateness, &s.lateness);
+            t.lateness_counts = None;
+        }
+    }
+}
+
+/// Both histograms as one, when both are there and valid.
+fn pooled(a: Option<&HistogramCounts>, b: Option<&HistogramCounts>) -> Option<Histogram> {
+    let mut h = Histogram::from_counts(a?).ok()?;
+    h.merge(b?).ok()?;
+    Some(h)
 }
 
 /// Two latency summaries as one (see the module doc for the percentiles).
@@ -155,6 +173,34 @@ mod tests {
         // An empty one changes nothing.
         let e = LatencySummary::default();
         assert_eq!(latency(&e, &lat(5, 1.0, 1.0, 1.0)).count, 5);
+    }
+
+    #[test]
+    fn lateness_pools_exactly_from_the_counts_and_falls_back_without_them() {
+        let run = |values: &[u64]| {
+            let mut h = Histogram::new();
+            values.iter().for_each(|&v| h.record(v));
+            SchedulerSummary {
+                lateness: h.summary(),
+                lateness_counts: Some(h.counts()),
+                ..Default::default()
+            }
+        };
+        // 99 values of 0.99 µs in the last process, 1 of 3 ms in the earlier one: the pooled
+        // p50 is 1 µs (the upper edge of its 25 ns bucket), where taking the larger of the
+        // two medians would say 3 ms.
+        let (mut last, first) = (run(&[990; 99]), run(&[3_000_000]));
+        add(&mut last, &first);
+        assert_eq!(last.lateness.count, 100);
+        approx::assert_relative_eq!(last.lateness.p50_us, 1.0);
+        approx::assert_relative_eq!(last.lateness.max_us, 3000.0);
+        assert_eq!(last.lateness_counts.as_ref().map(|c| c.count), Some(100));
+        // Without the earlier one's counts: the upper bound, and no counts claimed.
+        let (mut last, mut first) = (run(&[990; 99]), run(&[3_000_000]));
+        first.lateness_counts = None;
+        add(&mut last, &first);
+        approx::assert_relative_eq!(last.lateness.p50_us, 3000.0);
+        assert_eq!(last.lateness_counts, None);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Figure 2, `realtime`: the scheduler with the [`super::loop_driver`] in real-time mode at
 //! 1 kHz and 10 kHz against a bare loop in this process with the same timer strategy as the
-//! driver (absolute `clock_nanosleep` to 50 µs before the deadline, then spin, 1 ns timer
-//! slack): lateness against the ideal grid and missed deadlines. Each rate idle and under the
+//! driver (absolute `clock_nanosleep` to 50 µs before the deadline, then spin; a 1 ns timer
+//! slack with the RT options): lateness against the ideal grid and missed deadlines, the two
+//! in alternating short runs pooled per row ([`measure_row`]). Each rate idle and under the
 //! [`Hogs`], with and without the RT options (bare loop: SCHED_FIFO on its thread; bench:
 //! the config's `realtime` section). Plus the proposed controller on the plant simulator at
 //! 1 kHz under the hog with the RT options: does it stay inside the backlash?
@@ -63,12 +64,16 @@ pub struct Row {
     pub load: &'static str,
     /// The RT options were asked for.
     pub rt_options: bool,
-    /// Cycles of each run.
+    /// Loop cycles, all slices.
     pub cycles: u64,
+    /// Bare-loop and loop runs each, alternating (see `measure_row`).
+    pub slices: usize,
     /// Bare loop's lateness [µs].
     pub bare_lateness_us: Dist,
     /// Bare loop's misses (woke more than a period late).
     pub bare_missed: u64,
+    /// `bare_missed` of each slice, in order.
+    pub bare_missed_per_slice: Vec<u64>,
     /// `bare_missed` in % of its wake-ups: the machine's floor for `loop_missed_pct` (no loop
     /// on this machine can be expected to miss less than a bare timer loop).
     pub bare_missed_pct: f64,
@@ -82,6 +87,8 @@ pub struct Row {
     pub loop_lateness_us: Dist,
     /// Loop's missed deadlines (command after the next period began, or a skipped sample).
     pub loop_missed: u64,
+    /// `loop_missed` of each slice, in order.
+    pub loop_missed_per_slice: Vec<u64>,
     /// `loop_missed` in % of the cycles.
     pub loop_missed_pct: f64,
     /// `loop_missed_pct` over `bare_missed_pct` (both floored at 0.001 %): 1 when the loop
@@ -114,7 +121,7 @@ pub struct Proposed {
 /// The figure.
 #[derive(Debug, Clone, Serialize)]
 pub struct Figure {
-    /// Seconds per run.
+    /// Seconds of the bare loop, and of the loop, per row (in `slices` runs each).
     pub run_s: f64,
     /// The driver of the loop runs.
     pub driver: &'static str,
@@ -150,11 +157,12 @@ pub struct Figure {
 fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
     std::thread::scope(|s| {
         s.spawn(|| {
-            // The same set-up the bench's processes do (core's realtime::apply), minus the
-            // memory locking: FIFO when asked for, 1 ns timer slack always.
+            // The same set-up the loop's processes get (core's realtime::apply), minus the
+            // memory locking: with the RT options FIFO and a 1 ns timer slack, without them
+            // neither (Linux's default 50 µs slack, as the loop's "without" rows have).
             let rt = ProcessRt {
                 priority: Some(if fifo { BARE_PRIORITY } else { 0 }),
-                timer_slack_ns: Some(1),
+                timer_slack_ns: Some(if fifo { 1 } else { 0 }),
                 ..Default::default()
             };
             let got = fifo && realtime::apply(&rt, "bare loop").applied.priority == BARE_PRIORITY;
@@ -217,45 +225,18 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         let _hogs = (load == "hog").then(Hogs::start).transpose()?;
         for rate_hz in [1000.0, 10_000.0] {
             for &rt in &options {
-                let t0 = super::machine::cpu_times();
-                let (h, bare_missed, bare_fifo) = bare_loop(rate_hz, seconds, rt);
-                let (bare_steal_ms, t1) =
-                    (super::machine::steal_since(t0), super::machine::cpu_times());
-                let exp = loop_experiment(
-                    ctx,
-                    rate_hz,
-                    seconds,
-                    if rt { &rt_on } else { &rt_off },
-                    &NONE,
-                )?;
-                let r = ctx.launch(&exp, loop_driver().0)?;
-                let loop_steal_ms = super::machine::steal_since(t1);
-                if rt {
-                    rt_used = reported_rt(&r);
-                }
-                let bare = Dist::from_summary(&h.summary(), 1.0);
-                let lp = Dist::from_summary(&r.scheduler.lateness, 1.0);
-                let cycles = r.scheduler.cycles.max(1);
-                let bare_missed_pct = 100.0 * bare_missed as f64 / (rate_hz * seconds).max(1.0);
-                let loop_missed_pct = 100.0 * r.scheduler.missed_deadlines as f64 / cycles as f64;
-                rows.push(Row {
+                let c = Condition {
                     rate_hz,
                     load,
-                    rt_options: rt,
-                    cycles,
-                    ratios: Ratios::of(&lp, &bare),
-                    bare_lateness_us: bare,
-                    bare_missed,
-                    bare_missed_pct,
-                    bare_fifo,
-                    bare_steal_ms,
-                    loop_steal_ms,
-                    loop_lateness_us: lp,
-                    loop_missed: r.scheduler.missed_deadlines,
-                    loop_missed_pct,
-                    ratio_missed_loop_to_bare: loop_missed_pct.max(1e-3)
-                        / bare_missed_pct.max(1e-3),
-                });
+                    rt,
+                    seconds,
+                    slices: ctx.pick(2, SLICES),
+                };
+                let (row, used) = measure_row(ctx, &c, if rt { &rt_on } else { &rt_off })?;
+                if rt {
+                    rt_used = used;
+                }
+                rows.push(row);
             }
         }
         if load == "hog" {
@@ -271,6 +252,89 @@ pub fn measure(ctx: &Ctx) -> anyhow::Result<Figure> {
         }
     }
     unreachable!("the hog pass returns")
+}
+
+/// Slices each side of a full run's row is cut into (see [`measure_row`]).
+const SLICES: usize = 5;
+
+/// One row's condition.
+struct Condition {
+    rate_hz: f64,
+    load: &'static str,
+    rt: bool,
+    seconds: f64,
+    slices: usize,
+}
+
+/// One row: `c.slices` bare-loop runs and as many loop runs of `c.seconds / c.slices` each,
+/// alternating (bare first in even slices, the loop first in odd ones), pooled. This VM's
+/// host stalls come in bursts that last seconds; measured one after the other, the bare loop
+/// and the loop met different bursts, and the row's ratios said more about the moment than
+/// about the loop. The loop's lateness pools exactly (the scheduler reports its histogram's
+/// counts). Returns the row and the RT options the loop's processes reported.
+fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, Value)> {
+    let slice_s = c.seconds / c.slices as f64;
+    let (mut bare_h, mut loop_h) = (Histogram::new(), Histogram::new());
+    let (mut bare_missed, mut loop_missed, mut cycles) = (Vec::new(), Vec::new(), 0);
+    let (mut bare_steal_ms, mut loop_steal_ms, mut bare_fifo) = (0.0, 0.0, true);
+    let mut used = json!({});
+    for i in 0..c.slices {
+        for bare_turn in [i % 2 == 0, i % 2 == 1] {
+            let t0 = super::machine::cpu_times();
+            if bare_turn {
+                let (h, missed, fifo) = bare_loop(c.rate_hz, slice_s, c.rt);
+                bare_steal_ms += super::machine::steal_since(t0);
+                bare_h
+                    .merge(&h.counts())
+                    .map_err(|e| anyhow::anyhow!("bare loop: {e}"))?;
+                bare_missed.push(missed);
+                bare_fifo &= fifo;
+                continue;
+            }
+            let exp = loop_experiment(ctx, c.rate_hz, slice_s, rt, &NONE)?;
+            let r = ctx.launch(&exp, loop_driver().0)?;
+            loop_steal_ms += super::machine::steal_since(t0);
+            let counts = r.scheduler.lateness_counts.as_ref().ok_or_else(|| {
+                anyhow::anyhow!("the scheduler reported no lateness histogram (realtime run)")
+            })?;
+            loop_h
+                .merge(counts)
+                .map_err(|e| anyhow::anyhow!("scheduler lateness: {e}"))?;
+            loop_missed.push(r.scheduler.missed_deadlines);
+            cycles += r.scheduler.cycles;
+            used = reported_rt(&r);
+        }
+    }
+    let bare = Dist::from_summary(&bare_h.summary(), 1.0);
+    let lp = Dist::from_summary(&loop_h.summary(), 1.0);
+    let cycles = cycles.max(1);
+    let (bm, lm) = (
+        bare_missed.iter().sum::<u64>(),
+        loop_missed.iter().sum::<u64>(),
+    );
+    let bare_missed_pct = 100.0 * bm as f64 / bare_h.summary().count.max(1) as f64;
+    let loop_missed_pct = 100.0 * lm as f64 / cycles as f64;
+    let row = Row {
+        rate_hz: c.rate_hz,
+        load: c.load,
+        rt_options: c.rt,
+        cycles,
+        slices: c.slices,
+        ratios: Ratios::of(&lp, &bare),
+        bare_lateness_us: bare,
+        bare_missed: bm,
+        bare_missed_per_slice: bare_missed,
+        bare_missed_pct,
+        bare_fifo,
+        bare_steal_ms,
+        loop_steal_ms,
+        loop_lateness_us: lp,
+        loop_missed: lm,
+        loop_missed_per_slice: loop_missed,
+        loop_missed_pct,
+        ratio_missed_loop_to_bare: loop_missed_pct.max(1e-3) / bare_missed_pct.max(1e-3),
+    };
+    Ok((row, used))
 }
 
 /// The `realtime` reports of a run's scheduler and driver (null where the driver has none).

@@ -64,10 +64,12 @@ fn realtime(s: &mut String, b: &Bench) {
     let f = &b.realtime;
     let _ = writeln!(
         s,
-        "## 2. realtime\n\nLateness at the scheduler (`{}` driver, `none`) vs a bare timer loop, {} s per run. \
+        "## 2. realtime\n\nLateness at the scheduler (`{}` driver, `none`) vs a bare timer loop, {} s of each per row, \
+         in {} alternating runs of each (pooled; misses listed per run). \
          RT options: {}.\n\n| rate | load | RT | bare lateness µs | bare missed | loop lateness µs | loop missed | ratio_missed_loop_to_bare | ratio_p99 |\n|---|---|---|---|---|---|---|---|---|",
         f.driver,
         f.run_s,
+        f.rows.first().map_or(0, |r| r.slices),
         f.rt_options_error
             .as_deref()
             .map_or_else(|| f.rt_on.join(" "), |e| format!("unavailable ({e})"))
@@ -75,16 +77,18 @@ fn realtime(s: &mut String, b: &Bench) {
     for r in &f.rows {
         let _ = writeln!(
             s,
-            "| {} Hz | {} | {} | {} | {} ({:.3} %) | {} | {} ({:.3} %) | {:.2} | {:.2} |",
+            "| {} Hz | {} | {} | {} | {} ({:.3} %) {:?} | {} | {} ({:.3} %) {:?} | {:.2} | {:.2} |",
             r.rate_hz,
             r.load,
             if r.rt_options { "yes" } else { "no" },
             r.bare_lateness_us.show(1),
             r.bare_missed,
             r.bare_missed_pct,
+            r.bare_missed_per_slice,
             r.loop_lateness_us.show(1),
             r.loop_missed,
             r.loop_missed_pct,
+            r.loop_missed_per_slice,
             r.ratio_missed_loop_to_bare,
             r.ratios.ratio_p99
         );
