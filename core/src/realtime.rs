@@ -268,6 +268,20 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole, apart: bool) -> RtRepo
 /// Why a loop thread runs on CPUs it did not ask for (the report's `placement`).
 pub const APART: &str = "scheduler and driver kept on CPUs apart";
 
+/// Whether the scheduler's loop, reported as `sched`, waits for each sample by the clock
+/// (sleeps until [`CLOCK_SPIN_NS`] before it is due, then spins) rather than by polling with
+/// short sleeps: in real time with `SpinThenWait`, where its spin cannot starve the driver —
+/// on a CPU of its own ([`loop_apart`]) or below the driver's priority ([`driver_preempts`]).
+/// A FIFO scheduler above a driver on its CPU would hold the CPU the driver needs to publish
+/// (tried: lateness p50 125 µs). Floating at normal priority, the clock wait gained nothing
+/// where tried: Linux's default 50 µs timer slack makes its sleep as late as the polling
+/// (10 kHz, two 3 s runs: 29–35 % missed against 36 % polling), so it is not used there.
+pub fn timed_wait(exp: &Experiment, sched: &RtReport) -> bool {
+    exp.mode == Mode::Realtime
+        && matches!(exp.wait, WaitStrategy::SpinThenWait { .. })
+        && (loop_apart(exp, sched) || driver_preempts(exp, sched))
+}
+
 /// Whether a driver sharing the scheduler's CPU would preempt the scheduler's loop thread
 /// (reported as `sched`): the driver asks for a higher SCHED_FIFO priority.
 pub fn driver_preempts(exp: &Experiment, sched: &RtReport) -> bool {

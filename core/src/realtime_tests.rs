@@ -3,7 +3,7 @@
 //! scheduler and driver are checked end to end in tests/tests/rt_options.rs.)
 
 use super::*;
-use crate::config::{Experiment, ProcessRt, RealtimeConfig, RtRole};
+use crate::config::{AUTO_SCHEDULER_PRIORITY, Experiment, ProcessRt, RealtimeConfig, RtRole};
 
 /// Runs `f` on a thread of its own, so thread settings do not leak into other tests.
 fn on_thread<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> T {
@@ -259,4 +259,39 @@ fn a_loop_is_apart_from_its_driver_when_placed_so_or_given_disjoint_cpus() {
         !loop_apart(&exp, &report(vec![1], APART)),
         "the driver was put on ours"
     );
+}
+
+#[test]
+fn the_loop_waits_by_the_clock_only_where_its_spin_cannot_starve_the_driver() {
+    // The scheduler at FIFO `prio` sharing CPU 1 with the driver (no placement apart).
+    let shared = |prio: u8| RtReport {
+        applied: RtSettings {
+            cpus: vec![1],
+            priority: prio,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let stw = "SpinThenWait(spin_us: 20)";
+    let mut exp = exp_with("Realtime", stw, 1000.0);
+    exp.realtime.driver.priority = Some(80);
+    assert!(timed_wait(&exp, &shared(79)), "below the driver");
+    assert!(
+        !timed_wait(&exp, &shared(81)),
+        "above the driver on its CPU"
+    );
+    assert!(!timed_wait(&exp, &shared(0)), "normal priority, floating");
+    // The auto priorities put the driver above.
+    exp.realtime.driver.priority = None;
+    assert!(timed_wait(&exp, &shared(AUTO_SCHEDULER_PRIORITY)));
+    // Apart, the priorities do not matter; lockstep and Spin never wait by the clock.
+    let apart = RtReport {
+        placement: APART.into(),
+        ..shared(90)
+    };
+    assert!(timed_wait(&exp, &apart));
+    for (mode, wait) in [("Lockstep", stw), ("Realtime", "Spin")] {
+        let exp = exp_with(mode, wait, 1000.0);
+        assert!(!timed_wait(&exp, &apart), "{mode} {wait}");
+    }
 }

@@ -324,7 +324,8 @@ pub struct SchedulerSummary {
     #[serde(default)]
     pub realtime: crate::realtime::RtReport,
     /// The loop waited for each sample by the clock (real time, spin-then-wait, on a CPU of
-    /// its own): slept until 50 µs before it was due, then spun.
+    /// its own or below the driver's priority; `realtime::timed_wait`): slept until 50 µs
+    /// before it was due, then spun.
     #[serde(default)]
     pub timed_wait: bool,
 }

@@ -4,6 +4,7 @@
 //! root, where SCHED_FIFO and mlockall are permitted: a run that did not get them fails here
 //! loudly rather than skipping.
 
+use backdrive_core::config::{AUTO_DRIVER_PRIORITY, AUTO_SCHEDULER_PRIORITY};
 use backdrive_e2e::{Reaped, TIMEOUT, backdrive, config, instance, realtime_1khz};
 use serde_json::Value;
 use std::time::{Duration, Instant};
@@ -147,7 +148,7 @@ fn finish(run: Reaped) -> Value {
 fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let inst = instance("rtfifo");
-    // The scheduler's priority is set explicitly (42: no default), the driver's is auto (79).
+    // The scheduler's priority is set explicitly (42: no default), the driver's is auto.
     let run = start(
         &inst,
         &["--duration", "3", "--set", "realtime.scheduler.priority=42"],
@@ -163,7 +164,10 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
         t.rt_priority
     };
     assert_eq!(fifo_priority(&sched, &r["scheduler"]["realtime"]), 42);
-    assert_eq!(fifo_priority(&driver, &r["plant"]["realtime"]), 79);
+    assert_eq!(
+        fifo_priority(&driver, &r["plant"]["realtime"]),
+        u32::from(AUTO_DRIVER_PRIORITY)
+    );
     // Only the loop thread: the control thread keeps normal scheduling.
     assert!(
         sched.others.iter().any(|t| t.policy == 0),
@@ -179,7 +183,7 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     assert_eq!(s["applied"]["lock_memory"], true, "{s}");
     assert_eq!(s["refused"], serde_json::json!([]), "{s}");
     let d = &r["plant"]["realtime"];
-    assert_eq!(d["applied"]["priority"], 79, "{d}");
+    assert_eq!(d["applied"]["priority"], AUTO_DRIVER_PRIORITY, "{d}");
     assert_eq!(d["process"], "driver", "{d}");
     completed(&r, 3000);
 }
@@ -226,11 +230,14 @@ fn refused_options_are_reported_with_the_reason_and_the_run_completes() {
         "{why}"
     );
     assert_eq!(d["applied"]["cpus"], serde_json::json!([]), "{d}");
-    assert_eq!(d["applied"]["priority"], 79, "the rest still applies: {d}");
+    assert_eq!(
+        d["applied"]["priority"], AUTO_DRIVER_PRIORITY,
+        "the rest still applies: {d}"
+    );
     let s = &r["scheduler"]["realtime"];
     let why = refusal(s, "priority");
     assert!(why.contains("Spin") && why.contains("throttling"), "{why}");
-    assert_eq!(s["requested"]["priority"], 80, "{s}");
+    assert_eq!(s["requested"]["priority"], AUTO_SCHEDULER_PRIORITY, "{s}");
     assert_eq!(s["applied"]["priority"], 0, "{s}");
     completed(&r, 1000);
 }
@@ -404,7 +411,7 @@ fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
 
 /// A real-time run with `extra`: where the FIFO loop threads run, what the summary says, and
 /// that the control thread keeps off the scheduler's loop. `apart`: the rate is one where the
-/// pair is placed on CPUs apart (and the scheduler waits by the clock), else they share one.
+/// pair is placed on CPUs apart, else they share one.
 fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
     let run = start(inst, extra);
     let limit = Duration::from_secs(120);
@@ -441,8 +448,13 @@ fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
     } else {
         assert_eq!(d_cpu, hi, "{driver:?}");
     }
-    // Only on a CPU of its own does the loop wait for each sample by the clock.
-    assert_eq!(r["scheduler"]["timed_wait"], apart, "{r}");
+    // The loop waits for each sample by the clock: on a CPU of its own, or, sharing one,
+    // because the driver's auto priority is above the scheduler's (its spin cannot starve it).
+    if !apart {
+        let prio = |who: &Value| who["applied"]["priority"].as_u64().unwrap_or(0);
+        assert!(prio(&r["plant"]["realtime"]) > prio(s), "{r}");
+    }
+    assert_eq!(r["scheduler"]["timed_wait"], true, "{r}");
     // Normal scheduling beside a FIFO loop, and on the other CPUs where there are any.
     let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
     assert_eq!((control.policy, control.nice), (0, 0), "{control:?}");

@@ -2,7 +2,7 @@
 //! SCHED_FIFO priority, CPU affinity, memory locking and timer slack, per process.
 //!
 //! A field left out (or `None`) is "auto", resolved by [`Experiment::realtime_for`] from the
-//! run's mode: in real time the process asks for SCHED_FIFO (scheduler 80, driver 79),
+//! run's mode: in real time the process asks for SCHED_FIFO (driver 80, scheduler 79),
 //! `mlockall` and a 1 ns timer slack, and goes on at normal priority, reporting why, where the
 //! OS refuses; a loop thread at SCHED_FIFO without `cpus` is pinned to the highest CPU it may
 //! use, the same for scheduler and driver up to 2 kHz, apart above (`realtime::apply_as`); in
@@ -22,11 +22,14 @@ use serde::{Deserialize, Deserializer, Serialize};
 pub const MAX_PRIORITY: u8 = 99;
 /// CPUs a CPU list may name (`cpu_set_t` holds 1024).
 pub const MAX_CPU: usize = 1023;
-/// Auto SCHED_FIFO priority of the scheduler in real time: above the driver, so a scheduler
-/// sharing a core with its driver finishes its command before the driver's next tick.
-pub const AUTO_SCHEDULER_PRIORITY: u8 = 80;
-/// Auto SCHED_FIFO priority of the driver in real time.
-pub const AUTO_DRIVER_PRIORITY: u8 = 79;
+/// Auto SCHED_FIFO priority of the scheduler in real time: below the driver's, so that on a
+/// shared CPU the driver's tick preempts the scheduler and the scheduler can wait for each
+/// sample by the clock (`realtime::timed_wait`). Measured on this VM at 1 kHz (`backdrive
+/// bench`, interleaved with the bare loop): lateness p50 35 → 10 µs idle and p99 65 → 17 µs
+/// under a CPU hog against the scheduler above the driver polling; misses alike (BENCHMARKS.md).
+pub const AUTO_SCHEDULER_PRIORITY: u8 = 79;
+/// Auto SCHED_FIFO priority of the driver in real time: the sample's timing is the bench's.
+pub const AUTO_DRIVER_PRIORITY: u8 = 80;
 /// Auto timer slack in real time [ns] (Linux's default is 50 µs, which makes sleeps late).
 pub const AUTO_TIMER_SLACK_NS: u64 = 1;
 

@@ -17,7 +17,7 @@ use super::liveness::DriverWatch;
 use super::pace::Pace;
 use super::timing::Timing;
 use crate::clock;
-use crate::config::{Experiment, Mode, RtRole, WaitStrategy};
+use crate::config::{Experiment, Mode, RtRole};
 use crate::realtime::CLOCK_SPIN_NS;
 use crate::sample::{
     ActuatorCommand, COMMAND_LAST, LoopStats, SENSOR_LAST, STATS_CHANGE, STATS_FAULT, STATS_MISSED,
@@ -302,10 +302,7 @@ impl Loop<'_> {
         let control = self.live.control_tid.load(Ordering::Relaxed);
         self.summary.realtime.control_thread =
             crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
-        self.summary.timed_wait = exp.mode == Mode::Realtime
-            && matches!(exp.wait, WaitStrategy::SpinThenWait { .. })
-            && (crate::realtime::loop_apart(exp, &self.summary.realtime)
-                || crate::realtime::driver_preempts(exp, &self.summary.realtime));
+        self.summary.timed_wait = crate::realtime::timed_wait(exp, &self.summary.realtime);
         self.timing.prefault();
     }
 
@@ -348,9 +345,8 @@ impl Loop<'_> {
             let got = if self.summary.timed_wait && self.timing.clocked && !lost {
                 // The driver's own timer strategy: sleep until just before the sample is due,
                 // then spin for it. The sample is then seen 1–4 µs after it is published (p50),
-                // where short polling sleeps saw it 35–50 µs late. Only on a CPU of its own
-                // (`timed_wait`): at its higher priority the spin would starve a driver
-                // sharing the CPU.
+                // where short polling sleeps saw it 35–50 µs late. Only where the spin cannot
+                // starve the driver (`realtime::timed_wait`).
                 let due = self.timing.anchor + (l + 1) * self.timing.period_ns;
                 clock::sleep_until(due.saturating_sub(CLOCK_SPIN_NS), 0);
                 let spin = Duration::from_nanos(2 * CLOCK_SPIN_NS);

@@ -24,10 +24,10 @@ use serde_json::{Value, json};
 /// The RT options the "with" rows ask for (through the generic overrides).
 pub fn rt_on_overrides() -> Vec<String> {
     [
-        "realtime.scheduler.priority=80",
+        "realtime.scheduler.priority=79",
         "realtime.scheduler.lock_memory=true",
         "realtime.scheduler.timer_slack_ns=1",
-        "realtime.driver.priority=79",
+        "realtime.driver.priority=80",
         "realtime.driver.lock_memory=true",
         "realtime.driver.timer_slack_ns=1",
     ]
