@@ -29,6 +29,7 @@ use crate::incident::{Incident, IncidentKind};
 use crate::sample::{
     ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample,
 };
+use crate::stats::{Histogram, HistogramCounts, LatencySummary};
 use crate::transport::{DriverPorts, Names, Received, TransportError, node};
 use std::time::{Duration, Instant};
 
@@ -76,6 +77,13 @@ pub struct DriverReport {
     /// Real-time options of the driver's loop thread (applied after the handshake).
     #[serde(default)]
     pub realtime: crate::realtime::RtReport,
+    /// How late each real-time tick woke against its deadline (real time only): the
+    /// driver's own timer, the floor under the scheduler's lateness in the same run.
+    #[serde(default)]
+    pub tick_lateness: LatencySummary,
+    /// Its histogram's counts, to pool runs exactly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tick_lateness_counts: Option<HistogramCounts>,
 }
 
 /// Errors of the driver protocol.
@@ -135,6 +143,7 @@ pub fn run_driver<B: Backend>(
         events: Vec::with_capacity(MAX_EVENTS),
         last: SensorSample::default(),
         report: DriverReport::default(),
+        ticks: Histogram::new(),
     };
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
@@ -144,12 +153,18 @@ pub fn run_driver<B: Backend>(
     run.ports.sensor.connect();
     run.report.realtime =
         crate::realtime::apply_placed(exp, crate::config::RtRole::Driver, &placed);
+    // After `mlockall`: the histogram's pages are resident before the first tick.
+    run.ticks.prefault();
     // ---- real-time path from here: no allocation, no logging ----
     let r = match exp.mode {
         Mode::Lockstep => run.lockstep(first),
         Mode::Realtime => run.realtime(first),
     };
     crate::clock::mark("driver loop over");
+    if exp.mode == Mode::Realtime {
+        run.report.tick_lateness = run.ticks.summary();
+        run.report.tick_lateness_counts = Some(run.ticks.counts());
+    }
     let process = node_name;
     run.report.incidents = run
         .events
@@ -186,6 +201,8 @@ struct Run<'a, B> {
     // The last sample published, for lockstep republishing.
     last: SensorSample,
     report: DriverReport,
+    // Real-time tick lateness (allocated before the loop, recorded on it without allocating).
+    ticks: Histogram,
 }
 
 impl<B: Backend> Run<'_, B> {
@@ -327,7 +344,9 @@ impl<B: Backend> Run<'_, B> {
         let mut held = first;
         let mut since_fresh = 0u64;
         for k in 1..=self.n {
-            clock::sleep_until(t0 + k * period_ns, crate::realtime::CLOCK_SPIN_NS);
+            let deadline = t0 + k * period_ns;
+            clock::sleep_until(deadline, crate::realtime::CLOCK_SPIN_NS);
+            self.ticks.record(clock::now_ns().saturating_sub(deadline));
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 self.report.interrupted = true;
                 break;

@@ -140,6 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     summary.interrupted = report.interrupted;
     summary.incidents = report.incidents;
     summary.realtime = report.realtime;
+    summary.tick_lateness = report.tick_lateness;
     summary.peak_rss_kib = summary::peak_rss_kib();
     backdrive_core::stats::write_summary(&summary, args.summary.as_deref())?;
     Ok(())

@@ -40,6 +40,10 @@ pub struct PlantSummary {
     /// The driver's real-time options: requested, applied, refused with the reason.
     #[serde(default)]
     pub realtime: backdrive_core::realtime::RtReport,
+    /// How late the simulator's real-time ticks woke against their deadlines (real time
+    /// only; the driver's own timer, the floor under the scheduler's lateness).
+    #[serde(default)]
+    pub tick_lateness: backdrive_core::stats::LatencySummary,
     /// With several axes, each axis's metrics in joint order (axis 0 repeats the top level);
     /// empty (and not written) for one axis.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -129,6 +133,7 @@ pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
         interrupted: false,
         incidents: Vec::new(),
         realtime: Default::default(),
+        tick_lateness: Default::default(),
         axes: Vec::new(),
     }
 }

@@ -102,9 +102,19 @@ fn quick_bench_writes_every_figure() {
     for r in rows {
         dist(&r["bare_lateness_us"], "bare_lateness_us");
         dist(&r["loop_lateness_us"], "loop_lateness_us");
+        dist(&r["driver_tick_lateness_us"], "driver_tick_lateness_us");
+        // The driver ticks every cycle the scheduler runs (and the handshake's besides).
+        let ticks = r["driver_tick_lateness_us"]["count"].as_u64().unwrap();
+        assert!(ticks >= r["cycles"].as_u64().unwrap(), "{r}");
         has(
             r,
-            &["loop_missed", "bare_missed", "bare_missed_pct", "ratio_p99"],
+            &[
+                "loop_missed",
+                "bare_missed",
+                "bare_missed_pct",
+                "ratio_p99",
+                "ratio_p99_loop_to_driver",
+            ],
             "realtime row",
         );
         // Each side ran in alternating slices; their misses add up to the row's.

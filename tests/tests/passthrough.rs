@@ -52,6 +52,13 @@ fn lockstep_every_sample_echoes_the_previous_command_bit_for_bit() {
     assert_eq!(result["driver"], "passthrough");
     assert!(result.get("plant").is_none(), "no plant metrics: {result}");
     assert_eq!(result["driver_report"]["cycles"], 500);
+    // Lockstep has no clock to be late against.
+    assert_eq!(result["driver_report"]["tick_lateness"]["count"], 0);
+    assert!(
+        result["driver_report"]
+            .get("tick_lateness_counts")
+            .is_none()
+    );
     assert_eq!((r.sensor.len(), r.command.len()), (500, 500));
     assert!(
         r.truth.is_empty(),
@@ -88,6 +95,11 @@ fn real_time_samples_echo_the_command_they_answer_unless_flagged_missed() {
     let dir = scratch("pass-rt");
     let (v, r) = run_recorded(&dir, &realtime_1khz(&["--duration", "0.5"]));
     assert_eq!(v["result"]["driver"], "passthrough");
+    // The driver timed every tick it ran, and says so in its report.
+    let d = &v["result"]["driver_report"];
+    assert_eq!(d["cycles"], 500, "{d}");
+    assert_eq!(d["tick_lateness"]["count"], 500, "{d}");
+    assert_eq!(d["tick_lateness_counts"]["count"], 500, "{d}");
     let by_cycle: std::collections::BTreeMap<u64, f64> = r
         .command
         .iter()

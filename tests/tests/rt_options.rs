@@ -188,10 +188,16 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     completed(&r, 3000);
 }
 
-/// The driver ticked all `cycles` and neither process was interrupted (the scheduler may
-/// have skipped a few samples: real time on a shared VM).
+/// The driver ticked (and timed) all `cycles` and neither process was interrupted (the
+/// scheduler may have skipped a few samples: real time on a shared VM).
 fn completed(r: &Value, cycles: u64) {
     assert_eq!(r["plant"]["cycles"], cycles, "{}", r["plant"]);
+    // The simulator timed every tick, however late.
+    assert_eq!(
+        r["plant"]["tick_lateness"]["count"], cycles,
+        "{}",
+        r["plant"]
+    );
     assert_eq!(r["scheduler"]["interrupted"], false);
     assert_eq!(r["plant"]["interrupted"], false);
 }

@@ -49,6 +49,15 @@ pub fn print_summary(
         out!(w, "  driver         {} (no plant metrics)", r.driver);
     }
     print_loop(w, s, r.commands_missed(), exp.mode);
+    if let Some(t) = r.driver_tick_lateness() {
+        out!(
+            w,
+            "  driver ticks   p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs late (its own timer: the floor under the lateness)",
+            t.p50_us,
+            t.p99_us,
+            t.max_us
+        );
+    }
     out!(
         w,
         "  wall time      {:.3} s (loop), {:.3} s (whole run)",

@@ -56,6 +56,14 @@ impl RunResult {
         plant.or(self.driver_report.as_ref().map(|r| r.commands_missed))
     }
 
+    /// How late the driver's real-time ticks woke (the simulator's or another driver's), if
+    /// it timed any.
+    pub fn driver_tick_lateness(&self) -> Option<&backdrive_core::stats::LatencySummary> {
+        let plant = self.plant.as_ref().map(|p| &p.tick_lateness);
+        let t = plant.or(self.driver_report.as_ref().map(|d| &d.tick_lateness))?;
+        (t.count > 0).then_some(t)
+    }
+
     /// The driver's real-time report (the simulator's or another driver's), if it wrote one.
     pub fn driver_realtime(&self) -> Option<&backdrive_core::realtime::RtReport> {
         let plant = self.plant.as_ref().map(|p| &p.realtime);

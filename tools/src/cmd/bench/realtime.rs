@@ -85,6 +85,13 @@ pub struct Row {
     pub loop_steal_ms: f64,
     /// Loop's lateness at the scheduler [µs].
     pub loop_lateness_us: Dist,
+    /// The loop's driver's own tick lateness in the same runs [µs]: the same timer strategy
+    /// as the bare loop, at the same moments as the loop.
+    pub driver_tick_lateness_us: Dist,
+    /// Loop lateness p99 over its driver's tick lateness p99: what the scheduler's side adds
+    /// (the transport, its wait, its own wake-ups) on top of the driver's timer, measured at
+    /// the same moments — unlike `ratio_p99`, not moved by when a host stall came.
+    pub ratio_p99_loop_to_driver: f64,
     /// Loop's missed deadlines (command after the next period began, or a skipped sample).
     pub loop_missed: u64,
     /// `loop_missed` of each slice, in order.
@@ -274,7 +281,8 @@ struct Condition {
 /// counts). Returns the row and the RT options the loop's processes reported.
 fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, Value)> {
     let slice_s = c.seconds / c.slices as f64;
-    let (mut bare_h, mut loop_h) = (Histogram::new(), Histogram::new());
+    let (mut bare_h, mut loop_h, mut tick_h) =
+        (Histogram::new(), Histogram::new(), Histogram::new());
     let (mut bare_missed, mut loop_missed, mut cycles) = (Vec::new(), Vec::new(), 0);
     let (mut bare_steal_ms, mut loop_steal_ms, mut bare_fifo) = (0.0, 0.0, true);
     let mut used = json!({});
@@ -300,6 +308,16 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
             loop_h
                 .merge(counts)
                 .map_err(|e| anyhow::anyhow!("scheduler lateness: {e}"))?;
+            let ticks = r
+                .driver_report
+                .as_ref()
+                .and_then(|d| d.tick_lateness_counts.as_ref());
+            let ticks = ticks.ok_or_else(|| {
+                anyhow::anyhow!("the driver reported no tick lateness (realtime run)")
+            })?;
+            tick_h
+                .merge(ticks)
+                .map_err(|e| anyhow::anyhow!("driver tick lateness: {e}"))?;
             loop_missed.push(r.scheduler.missed_deadlines);
             cycles += r.scheduler.cycles;
             used = reported_rt(&r);
@@ -307,6 +325,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
     }
     let bare = Dist::from_summary(&bare_h.summary(), 1.0);
     let lp = Dist::from_summary(&loop_h.summary(), 1.0);
+    let ticks = Dist::from_summary(&tick_h.summary(), 1.0);
     let cycles = cycles.max(1);
     let (bm, lm) = (
         bare_missed.iter().sum::<u64>(),
@@ -329,6 +348,8 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
         bare_steal_ms,
         loop_steal_ms,
         loop_lateness_us: lp,
+        driver_tick_lateness_us: ticks,
+        ratio_p99_loop_to_driver: super::dist::ratio(lp.p99, ticks.p99),
         loop_missed: lm,
         loop_missed_per_slice: loop_missed,
         loop_missed_pct,
