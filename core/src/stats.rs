@@ -140,18 +140,18 @@ impl Histogram {
     }
 
     /// A histogram holding `counts` (see [`Histogram::merge`] for the error).
-    pub fn from_counts(counts: &HistogramCounts) -> Result<Self, String> {
+    pub fn from_counts(counts: &HistogramCounts) -> Result<Self, StatsError> {
         let mut h = Self::new();
         h.merge(counts)?;
         Ok(h)
     }
 
     /// Adds `other`'s values, as if each had been recorded here. Bucket indices out of range
-    /// (counts from a histogram of another layout) are refused, naming the index.
-    pub fn merge(&mut self, other: &HistogramCounts) -> Result<(), String> {
+    /// (counts from a histogram of another layout) are refused before anything is added.
+    pub fn merge(&mut self, other: &HistogramCounts) -> Result<(), StatsError> {
         let n = MICRO_BUCKETS + FINE_BUCKETS + COARSE_BUCKETS;
-        if let Some([i, _]) = other.buckets.iter().find(|[i, _]| *i as usize >= n) {
-            return Err(format!("histogram bucket {i} is out of range (0..{n})"));
+        if let Some(&[index, _]) = other.buckets.iter().find(|[i, _]| *i as usize >= n) {
+            return Err(StatsError::BucketOutOfRange { index, buckets: n });
         }
         for &[i, c] in &other.buckets {
             let i = i as usize;
@@ -190,6 +190,19 @@ impl Histogram {
             max_us: us(self.max),
         }
     }
+}
+
+/// Errors of pooling histograms.
+#[derive(Debug, thiserror::Error)]
+pub enum StatsError {
+    /// Counts name a bucket this histogram does not have (another layout or version).
+    #[error("histogram bucket {index} is out of range (this histogram has {buckets})")]
+    BucketOutOfRange {
+        /// The bucket index in the counts.
+        index: u64,
+        /// Buckets of this histogram.
+        buckets: usize,
+    },
 }
 
 /// A [`Histogram`]'s non-empty buckets (`[index, count]`, index over its three tiers in

@@ -136,6 +136,6 @@ fn merged_counts_give_the_summary_of_all_values_recorded_in_one() {
 fn counts_of_another_layout_are_refused_by_bucket_index() {
     let mut c = Histogram::new().counts();
     c.buckets.push([1_000_000, 1]);
-    let err = Histogram::from_counts(&c).err().unwrap();
+    let err = Histogram::from_counts(&c).err().unwrap().to_string();
     assert!(err.contains("bucket 1000000"), "{err}");
 }

@@ -105,7 +105,7 @@ impl Timing {
         s.compute = self.compute.summary();
         s.change_compute = self.change_compute.summary();
         s.lateness = self.lateness.summary();
-        s.lateness_counts = (self.lateness.summary().count > 0).then(|| self.lateness.counts());
+        s.lateness_counts = (s.lateness.count > 0).then(|| self.lateness.counts());
         s.cycle_time = self.cycle_time.summary();
     }
 }

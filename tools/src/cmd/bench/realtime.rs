@@ -14,6 +14,7 @@ use super::dist::{Dist, Goal, Ratios};
 use super::hog::Hogs;
 use super::{Ctx, loop_driver};
 use crate::launch::Driver;
+use anyhow::Context as _;
 use backdrive_core::clock::{now_ns, sleep_until};
 use backdrive_core::config::ProcessRt;
 use backdrive_core::realtime;
@@ -294,7 +295,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
                 bare_steal_ms += super::machine::steal_since(t0);
                 bare_h
                     .merge(&h.counts())
-                    .map_err(|e| anyhow::anyhow!("bare loop: {e}"))?;
+                    .context("pooling the bare loop's lateness")?;
                 bare_missed.push(missed);
                 bare_fifo &= fifo;
                 continue;
@@ -307,7 +308,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
             })?;
             loop_h
                 .merge(counts)
-                .map_err(|e| anyhow::anyhow!("scheduler lateness: {e}"))?;
+                .context("pooling the scheduler's lateness")?;
             let ticks = r
                 .driver_report
                 .as_ref()
@@ -317,7 +318,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
             })?;
             tick_h
                 .merge(ticks)
-                .map_err(|e| anyhow::anyhow!("driver tick lateness: {e}"))?;
+                .context("pooling the driver's tick lateness")?;
             loop_missed.push(r.scheduler.missed_deadlines);
             cycles += r.scheduler.cycles;
             used = reported_rt(&r);
