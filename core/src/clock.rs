@@ -39,6 +39,84 @@ pub fn sleep_until(deadline_ns: u64, spin_ns: u64) {
     }
 }
 
+/// A loop's clock: tick `k` is due at `t0 + k · period`; [`Ticker::wait`] blocks until
+/// `spin` before it, then spins. Backed by a periodic `timerfd` armed once, which the kernel
+/// re-arms as it fires: a loop that gives up its CPU after each tick then does so at once.
+/// `clock_nanosleep` arms its timer inside the sleep call, and on this VM that is a
+/// hypervisor exit (7–11 µs in 55 % of 1 kHz ticks, BENCHMARKS.md) which a lower-priority
+/// peer sharing the CPU — the scheduler waiting for the tick's sample — sits through. Where
+/// the kernel refuses a timerfd, [`sleep_until`] does the same job.
+pub struct Ticker {
+    fd: Option<std::os::fd::OwnedFd>,
+    t0: u64,
+    period: u64,
+    spin: u64,
+    /// Expirations read so far: expiration `j` (from 1) comes `spin` before tick `j`.
+    fired: u64,
+}
+
+impl Ticker {
+    /// Arms the clock (two syscalls: call it before the loop).
+    pub fn new(t0_ns: u64, period_ns: u64, spin_ns: u64) -> Self {
+        let fd = (spin_ns < period_ns)
+            .then(|| periodic_timerfd(t0_ns + period_ns - spin_ns, period_ns))
+            .flatten();
+        Self {
+            fd,
+            t0: t0_ns,
+            period: period_ns,
+            spin: spin_ns,
+            fired: 0,
+        }
+    }
+
+    /// Until tick `k` is due (at once when it is past). Real-time path: one `read` of the
+    /// timerfd while the tick's expiration has not come, then the spin.
+    pub fn wait(&mut self, k: u64) {
+        let deadline = self.t0 + k * self.period;
+        let Some(fd) = &self.fd else {
+            return sleep_until(deadline, self.spin);
+        };
+        use std::os::fd::AsRawFd;
+        while self.fired < k && now_ns() + self.spin < deadline {
+            let mut n = 0u64;
+            // SAFETY: reads 8 bytes into a u64 owned here from a timerfd this struct owns.
+            let got = unsafe { libc::read(fd.as_raw_fd(), (&raw mut n).cast(), 8) };
+            if got != 8 {
+                break; // a signal: the spin below still ends on time
+            }
+            self.fired += n;
+        }
+        while now_ns() < deadline {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// A CLOCK_MONOTONIC timerfd first firing at `first_ns`, then every `period_ns`.
+fn periodic_timerfd(first_ns: u64, period_ns: u64) -> Option<std::os::fd::OwnedFd> {
+    use std::os::fd::FromRawFd;
+    let ts = |ns: u64| libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: plain syscall; the fd it returns is owned by the OwnedFd below.
+    let raw = unsafe { libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_CLOEXEC) };
+    if raw < 0 {
+        return None;
+    }
+    // SAFETY: `raw` is a fresh fd nobody else owns.
+    let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(raw) };
+    let spec = libc::itimerspec {
+        it_interval: ts(period_ns),
+        it_value: ts(first_ns),
+    };
+    // SAFETY: valid fd and itimerspec; a null old value is allowed.
+    let ok =
+        unsafe { libc::timerfd_settime(raw, libc::TFD_TIMER_ABSTIME, &spec, std::ptr::null_mut()) };
+    (ok == 0).then_some(fd)
+}
+
 /// Start-up timeline: with `BACKDRIVE_MARKS=<file>` set, appends `<now_ns> <pid> <label>` to
 /// that file (every process of a run inherits it), so the phases of a run's start and end can
 /// be laid side by side on one clock. Off the real-time path; a no-op without the variable.
@@ -57,5 +135,32 @@ pub fn mark(label: &str) {
         // One write per line: the processes of a run append to the same file.
         let line = format!("{} {} {label}\n", now_ns(), std::process::id());
         let _ = f.write_all(line.as_bytes());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ticker_is_never_early_and_a_past_tick_returns_at_once() {
+        let (period, spin) = (2_000_000, 50_000);
+        let t0 = now_ns();
+        let mut t = Ticker::new(t0, period, spin);
+        assert!(t.fd.is_some(), "timerfd refused here");
+        for k in 1..=5 {
+            t.wait(k);
+            assert!(now_ns() >= t0 + k * period, "tick {k} early");
+        }
+        // Its expirations came in with the ticks (one each; more when a read came late).
+        assert!(t.fired >= 5, "{} expirations read", t.fired);
+        // Behind the clock: tick 6 is 3 periods past, so waiting reads nothing more.
+        std::thread::sleep(std::time::Duration::from_nanos(4 * period));
+        let (fired, before) = (t.fired, now_ns());
+        t.wait(6);
+        assert!(now_ns() - before < period, "a past tick blocked");
+        assert_eq!(t.fired, fired);
+        // A spin as long as the period never sleeps: no timer at all.
+        assert!(Ticker::new(t0, period, period).fd.is_none());
     }
 }

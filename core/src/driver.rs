@@ -343,9 +343,21 @@ impl<B: Backend> Run<'_, B> {
         let t0 = clock::now_ns();
         let mut held = first;
         let mut since_fresh = 0u64;
+        // A FIFO driver sharing its CPU with the scheduler (not placed apart) hands the CPU
+        // over after each tick: a timer the kernel re-arms lets it do so at once (hand-off p50
+        // 8–13 → 1.3–2.6 µs at 1 kHz, BENCHMARKS.md). On a CPU of its own it keeps
+        // `clock_nanosleep`: there the periodic timer missed more at 10 kHz (1 847 against
+        // 1 010 of ~119 000 in 4 interleaved pairs).
+        let rt = &self.report.realtime;
+        let shared = rt.applied.priority > 0 && rt.placement.is_empty();
+        let spin = crate::realtime::CLOCK_SPIN_NS;
+        let mut ticker = shared.then(|| clock::Ticker::new(t0, period_ns, spin));
         for k in 1..=self.n {
             let deadline = t0 + k * period_ns;
-            clock::sleep_until(deadline, crate::realtime::CLOCK_SPIN_NS);
+            match &mut ticker {
+                Some(t) => t.wait(k),
+                None => clock::sleep_until(deadline, spin),
+            }
             self.ticks.record(clock::now_ns().saturating_sub(deadline));
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 self.report.interrupted = true;
