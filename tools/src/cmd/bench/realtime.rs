@@ -1,7 +1,8 @@
 //! Figure 2, `realtime`: the scheduler with the [`super::loop_driver`] in real-time mode at
 //! 1 kHz and 10 kHz against a bare loop in this process with the same timer strategy as the
-//! driver (absolute `clock_nanosleep` to 50 µs before the deadline, then spin; a 1 ns timer
-//! slack with the RT options): lateness against the ideal grid and missed deadlines, the two
+//! driver (sleep to 50 µs before the deadline, then spin; a 1 ns timer slack with the RT
+//! options; the bare loop sleeps in `clock_nanosleep`, as the driver does on a CPU of its own
+//! — sharing one, it blocks on a periodic timerfd, `clock::Ticker`): lateness against the ideal grid and missed deadlines, the two
 //! in alternating short runs pooled per row ([`measure_row`]). Each rate idle and under the
 //! [`Hogs`], with and without the RT options (bare loop: SCHED_FIFO on its thread; bench:
 //! the config's `realtime` section). Plus the proposed controller on the plant simulator at
