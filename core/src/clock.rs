@@ -15,15 +15,20 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// `ns` on the monotonic clock as a `timespec`.
+fn timespec(ns: u64) -> libc::timespec {
+    libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+    }
+}
+
 /// Sleeps until `deadline_ns` with an absolute `clock_nanosleep`, waking `spin_ns` early and
 /// spinning the rest (sleep alone is tens of µs late here; see machine-facts).
 pub fn sleep_until(deadline_ns: u64, spin_ns: u64) {
     let wake = deadline_ns.saturating_sub(spin_ns);
     if now_ns() < wake {
-        let ts = libc::timespec {
-            tv_sec: (wake / 1_000_000_000) as libc::time_t,
-            tv_nsec: (wake % 1_000_000_000) as libc::c_long,
-        };
+        let ts = timespec(wake);
         // SAFETY: valid timespec; a null remainder is allowed with TIMER_ABSTIME.
         unsafe {
             libc::clock_nanosleep(
@@ -96,10 +101,6 @@ impl Ticker {
 /// A CLOCK_MONOTONIC timerfd first firing at `first_ns`, then every `period_ns`.
 fn periodic_timerfd(first_ns: u64, period_ns: u64) -> Option<std::os::fd::OwnedFd> {
     use std::os::fd::FromRawFd;
-    let ts = |ns: u64| libc::timespec {
-        tv_sec: (ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
-    };
     // SAFETY: plain syscall; the fd it returns is owned by the OwnedFd below.
     let raw = unsafe { libc::timerfd_create(libc::CLOCK_MONOTONIC, libc::TFD_CLOEXEC) };
     if raw < 0 {
@@ -108,8 +109,8 @@ fn periodic_timerfd(first_ns: u64, period_ns: u64) -> Option<std::os::fd::OwnedF
     // SAFETY: `raw` is a fresh fd nobody else owns.
     let fd = unsafe { std::os::fd::OwnedFd::from_raw_fd(raw) };
     let spec = libc::itimerspec {
-        it_interval: ts(period_ns),
-        it_value: ts(first_ns),
+        it_interval: timespec(period_ns),
+        it_value: timespec(first_ns),
     };
     // SAFETY: valid fd and itimerspec; a null old value is allowed.
     let ok =

@@ -325,7 +325,8 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
             used = reported_rt(&r);
         }
     }
-    let bare = Dist::from_summary(&bare_h.summary(), 1.0);
+    let bare_summary = bare_h.summary();
+    let bare = Dist::from_summary(&bare_summary, 1.0);
     let lp = Dist::from_summary(&loop_h.summary(), 1.0);
     let ticks = Dist::from_summary(&tick_h.summary(), 1.0);
     let cycles = cycles.max(1);
@@ -333,7 +334,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
         bare_missed.iter().sum::<u64>(),
         loop_missed.iter().sum::<u64>(),
     );
-    let bare_missed_pct = 100.0 * bm as f64 / bare_h.summary().count.max(1) as f64;
+    let bare_missed_pct = 100.0 * bm as f64 / bare_summary.count.max(1) as f64;
     let loop_missed_pct = 100.0 * lm as f64 / cycles as f64;
     let row = Row {
         rate_hz: c.rate_hz,
