@@ -25,9 +25,7 @@ impl RunDir {
             .permissions(std::fs::Permissions::from_mode(0o700))
             .tempdir()
             .context("cannot create the run folder in the temp directory")?;
-        let owner = dir.path().join(OWNER);
-        std::fs::write(&owner, owner_stamp(std::process::id()).unwrap_or_default())
-            .with_context(|| format!("cannot write {}", owner.display()))?;
+        write_owner(dir.path())?;
         Ok(Self(dir))
     }
 
@@ -35,6 +33,22 @@ impl RunDir {
     pub(super) fn path(&self) -> &Path {
         self.0.path()
     }
+}
+
+/// Writes the owner file whole or not at all: another launcher's [`remove_stale`] may read it
+/// at any moment, and a half-written (empty) stamp would look like a dead owner.
+fn write_owner(dir: &Path) -> anyhow::Result<()> {
+    use std::io::Write;
+    let owner = dir.join(OWNER);
+    let stamp = owner_stamp(std::process::id())
+        .with_context(|| format!("cannot read /proc/{}/stat", std::process::id()))?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("cannot create a file in {}", dir.display()))?;
+    tmp.write_all(stamp.as_bytes())
+        .with_context(|| format!("cannot write {}", tmp.path().display()))?;
+    tmp.persist(&owner)
+        .with_context(|| format!("cannot write {}", owner.display()))?;
+    Ok(())
 }
 
 /// "`<pid> <start time in clock ticks since boot>`" of process `pid`, if it exists.
@@ -45,17 +59,17 @@ fn owner_stamp(pid: u32) -> Option<String> {
     Some(format!("{pid} {start}"))
 }
 
-/// Whether the launcher that wrote `stamp` is still running.
-fn owner_alive(stamp: &str) -> bool {
-    let Some(pid) = stamp.split_whitespace().next().and_then(|p| p.parse().ok()) else {
-        return false;
-    };
-    owner_stamp(pid).is_some_and(|now| now == stamp.trim())
+/// Whether the launcher that wrote `stamp` is still running; `None` if `stamp` is not one.
+fn owner_alive(stamp: &str) -> Option<bool> {
+    let mut words = stamp.split_whitespace();
+    let pid = words.next()?.parse().ok()?;
+    words.next()?;
+    Some(owner_stamp(pid).is_some_and(|now| now == stamp.trim()))
 }
 
 /// Removes the run folders in `tmp` whose launcher is gone. Only folders of this user with
-/// the prefix and an owner file are touched; one just being created (no owner file yet) is
-/// left alone unless it is older than a minute.
+/// the prefix are touched; one without a readable stamp (just being created, or written by an
+/// older launcher non-atomically) is left alone unless it is older than a minute.
 pub(super) fn remove_stale(tmp: &Path) -> Vec<PathBuf> {
     use std::os::unix::fs::MetadataExt;
     let mut removed = Vec::new();
@@ -77,14 +91,18 @@ pub(super) fn remove_stale(tmp: &Path) -> Vec<PathBuf> {
         if !meta.is_dir() || meta.uid() != me {
             continue;
         }
-        let stale = match std::fs::read_to_string(path.join(OWNER)) {
-            Ok(stamp) => !owner_alive(&stamp),
-            Err(_) => meta
-                .modified()
-                .ok()
-                .and_then(|m| m.elapsed().ok())
-                .is_some_and(|age| age.as_secs() > 60),
-        };
+        let alive = std::fs::read_to_string(path.join(OWNER))
+            .ok()
+            .and_then(|stamp| owner_alive(&stamp));
+        let stale = alive.map_or_else(
+            || {
+                meta.modified()
+                    .ok()
+                    .and_then(|m| m.elapsed().ok())
+                    .is_some_and(|age| age.as_secs() > 60)
+            },
+            |alive| !alive,
+        );
         if stale && std::fs::remove_dir_all(&path).is_ok() {
             removed.push(path);
         }
@@ -115,6 +133,23 @@ mod tests {
         assert!(live.is_dir() && other.is_dir() && !dead.exists());
     }
 
+    /// Another launcher may read the owner file before it holds a stamp (CI saw a run folder
+    /// vanish under its launcher that way): a fresh folder without a whole stamp stays.
+    #[test]
+    fn fresh_folders_without_a_whole_stamp_stay() {
+        let tmp = tempfile::tempdir().unwrap();
+        let empty = tmp.path().join(format!("{PREFIX}empty"));
+        let partial = tmp.path().join(format!("{PREFIX}partial"));
+        let none = tmp.path().join(format!("{PREFIX}none"));
+        for d in [&empty, &partial, &none] {
+            std::fs::create_dir(d).unwrap();
+        }
+        std::fs::write(empty.join(OWNER), "").unwrap();
+        std::fs::write(partial.join(OWNER), std::process::id().to_string()).unwrap();
+        assert!(remove_stale(tmp.path()).is_empty());
+        assert!(empty.is_dir() && partial.is_dir() && none.is_dir());
+    }
+
     #[test]
     fn run_dir_is_owner_only_and_removed_on_drop() {
         use std::os::unix::fs::PermissionsExt;
@@ -122,9 +157,12 @@ mod tests {
         let p = d.path().to_path_buf();
         let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode, 0o700);
-        assert!(owner_alive(
-            &std::fs::read_to_string(p.join(OWNER)).unwrap()
-        ));
+        assert_eq!(
+            owner_alive(&std::fs::read_to_string(p.join(OWNER)).unwrap()),
+            Some(true)
+        );
+        // Only the owner file beside the folder's own: the stamp's temp file was renamed.
+        assert_eq!(std::fs::read_dir(&p).unwrap().count(), 1);
         drop(d);
         assert!(!p.exists());
     }
