@@ -11,8 +11,14 @@ fn overrides(specs: &[&str]) -> Vec<Override> {
     specs.iter().map(|s| s.parse().unwrap()).collect()
 }
 
-fn write(name: &str, text: &str) -> std::path::PathBuf {
-    let p = std::env::temp_dir().join(format!("plant-sim-{}-{name}", std::process::id()));
+/// `text` in a fresh temp file ending in `name` (the extension picks the reader), removed
+/// when dropped.
+fn write(name: &str, text: &str) -> tempfile::TempPath {
+    let p = tempfile::Builder::new()
+        .suffix(name)
+        .tempfile()
+        .unwrap()
+        .into_temp_path();
     std::fs::write(&p, text).unwrap();
     p
 }

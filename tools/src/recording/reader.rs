@@ -338,7 +338,11 @@ mod tests {
 
     #[test]
     fn a_file_that_is_not_mcap_is_refused_by_name() {
-        let p = std::env::temp_dir().join(format!("backdrive-not-mcap-{}.txt", std::process::id()));
+        let p = tempfile::Builder::new()
+            .suffix(".txt")
+            .tempfile()
+            .unwrap()
+            .into_temp_path();
         std::fs::write(&p, "hello, world").unwrap();
         let e = super::Recording::read(&p).unwrap_err().to_string();
         std::fs::remove_file(&p).unwrap();

@@ -240,8 +240,7 @@ mod tests {
 
     #[test]
     fn commands_file_round_trips() {
-        let p =
-            std::env::temp_dir().join(format!("backdrive-test-{}-cmds.bin", std::process::id()));
+        let p = tempfile::NamedTempFile::new().unwrap().into_temp_path();
         let cmds = [command(0, 1.5), command(1, -2.0)];
         let bytes: Vec<u8> = cmds.iter().flat_map(|c| bytes_of(c).to_vec()).collect();
         std::fs::write(&p, bytes).unwrap();

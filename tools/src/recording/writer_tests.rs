@@ -60,8 +60,14 @@ fn write_recording(path: &Path) -> Experiment {
     exp
 }
 
-fn temp_file(name: &str) -> std::path::PathBuf {
-    std::env::temp_dir().join(format!("backdrive-{name}-{}.mcap", std::process::id()))
+/// A fresh temp path `…<name>.mcap`, removed when dropped.
+fn temp_file(name: &str) -> tempfile::TempPath {
+    tempfile::Builder::new()
+        .prefix(&format!("backdrive-{name}-"))
+        .suffix(".mcap")
+        .tempfile()
+        .unwrap()
+        .into_temp_path()
 }
 
 #[test]
