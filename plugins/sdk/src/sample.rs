@@ -4,7 +4,8 @@
 //! `iceoryx2` feature (which the runtime turns on) they also derive iceoryx2's `ZeroCopySend`
 //! and live directly in shared memory. iceoryx2 matches services by type name
 //! (`backdrive_sdk::sample::...`), size and alignment, so every process must take them from
-//! this one crate.
+//! this one crate. They derive `bytemuck::Pod` too, which refuses to compile a type with
+//! padding, so recorders copy them to and from bytes without `unsafe`.
 //!
 //! ```
 //! use backdrive_sdk::sample::{SensorSample, ActuatorCommand};
@@ -43,7 +44,7 @@ pub const COMMAND_LAST: u32 = 1 << 1;
 
 /// Readings of one joint at the sample instant, in SI units.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct JointSensor {
     /// Motor-side encoder angle θ_M [rad] (quantised like the encoder).
@@ -58,7 +59,7 @@ pub struct JointSensor {
 
 /// One sensor sample, published by a driver once per control period.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct SensorSample {
     /// Control cycle index k (0-based) this sample opens.
@@ -75,7 +76,7 @@ pub struct SensorSample {
 
 /// The actuator command answering one [`SensorSample`].
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct ActuatorCommand {
     /// The sensor cycle this command answers.
@@ -108,7 +109,7 @@ impl ActuatorCommand {
 
 /// True plant states of one joint, only a simulator can publish them.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct JointTruth {
     /// True motor angle θ_M [rad].
@@ -131,7 +132,7 @@ pub struct JointTruth {
 
 /// Simulator-only ground truth at the instant of the sensor sample with the same cycle.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct GroundTruth {
     /// Cycle index of the matching [`SensorSample`].
@@ -148,7 +149,7 @@ pub struct GroundTruth {
 
 /// Loop statistics of one cycle, published by the scheduler for recorders.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct LoopStats {
     /// Cycle index.
@@ -174,7 +175,7 @@ pub const STATS_FAULT: u32 = 1 << 2;
 
 /// How far a recorder has got: every cycle below `cycles_recorded` is in its file.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 pub struct RecorderProgress {
     /// Number of leading cycles recorded completely.

@@ -2,7 +2,7 @@
 //! writes, the CDR header, and the byte-for-byte view of the `#[repr(C)]` payloads that makes
 //! their CDR body.
 
-use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS, SensorSample};
+use backdrive_core::sample::MAX_JOINTS;
 
 /// The MCAP profile: ROS 2 tools (rosbag2, `rosbags`) open only files with this profile.
 pub const PROFILE: &str = "ros2";
@@ -158,40 +158,17 @@ pub fn schema_text(kind: Kind) -> String {
     }
 }
 
-/// Plain-old-data payloads that can be copied to and from bytes.
-///
-/// # Safety
-/// Implementors are `#[repr(C)]`, contain only integers and floats, and have no padding, so
-/// every byte pattern of their size is a valid value.
-pub unsafe trait Pod: Copy + Default {}
-// SAFETY: repr(C), only u64/f64/u32 fields, sizes are multiples of 8 without padding.
-unsafe impl Pod for SensorSample {}
-// SAFETY: as above.
-unsafe impl Pod for ActuatorCommand {}
-// SAFETY: as above.
-unsafe impl Pod for GroundTruth {}
-// SAFETY: as above.
-unsafe impl Pod for LoopStats {}
+pub use bytemuck::{Pod, bytes_of};
 
-/// The bytes of a POD value.
-pub fn bytes_of<T: Pod>(v: &T) -> &[u8] {
-    // SAFETY: T is Pod: initialised, no padding; the slice covers exactly the value.
-    unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
-}
-
-/// A POD value from exactly `size_of::<T>()` bytes.
+/// A POD value from exactly `size_of::<T>()` bytes (any alignment), `None` for another size.
 pub fn from_bytes<T: Pod>(b: &[u8]) -> Option<T> {
-    if b.len() != std::mem::size_of::<T>() {
-        return None;
-    }
-    // SAFETY: length checked; T is Pod so any bit pattern is valid; read_unaligned handles
-    // the buffer's alignment.
-    Some(unsafe { std::ptr::read_unaligned(b.as_ptr().cast::<T>()) })
+    bytemuck::try_pod_read_unaligned(b).ok()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use backdrive_core::sample::{LoopStats, SensorSample};
 
     #[test]
     fn a_payload_round_trips_through_its_bytes() {
