@@ -1,7 +1,8 @@
 //! Monotonic clock and absolute-deadline sleeping for the loops.
 //!
-//! `CLOCK_MONOTONIC` read through the vDSO is the only syscall-like call the real-time path
-//! makes besides the transport.
+//! The real-time path's only calls outside the transport are here: `CLOCK_MONOTONIC` read
+//! through the vDSO, and the sleeps until a deadline (`clock_nanosleep`, or the `read` of a
+//! periodic timerfd, [`Ticker`]).
 
 /// Nanoseconds on `CLOCK_MONOTONIC`.
 #[inline]
@@ -15,7 +16,7 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// `ns` on the monotonic clock as a `timespec`.
+/// `ns` nanoseconds (a time on the monotonic clock, or a duration) as a `timespec`.
 fn timespec(ns: u64) -> libc::timespec {
     libc::timespec {
         tv_sec: (ns / 1_000_000_000) as libc::time_t,
@@ -75,6 +76,12 @@ impl Ticker {
         }
     }
 
+    /// Whether it blocks on a periodic timerfd (the kernel may refuse one, and a spin as long
+    /// as the period needs none); otherwise it sleeps with [`sleep_until`].
+    pub fn periodic(&self) -> bool {
+        self.fd.is_some()
+    }
+
     /// Until tick `k` is due (at once when it is past). Real-time path: one `read` of the
     /// timerfd while the tick's expiration has not come, then the spin.
     pub fn wait(&mut self, k: u64) {
@@ -87,10 +94,14 @@ impl Ticker {
             let mut n = 0u64;
             // SAFETY: reads 8 bytes into a u64 owned here from a timerfd this struct owns.
             let got = unsafe { libc::read(fd.as_raw_fd(), (&raw mut n).cast(), 8) };
-            if got != 8 {
-                break; // a signal: the spin below still ends on time
+            if got == 8 {
+                self.fired += n;
+            } else if std::io::Error::last_os_error().raw_os_error() != Some(libc::EINTR) {
+                // Never seen; but spinning out every period at SCHED_FIFO would starve the CPU,
+                // so the clock falls back to `clock_nanosleep` for the rest of the run.
+                self.fd = None;
+                return sleep_until(deadline, self.spin);
             }
-            self.fired += n;
         }
         while now_ns() < deadline {
             std::hint::spin_loop();
@@ -149,19 +160,34 @@ mod tests {
         let t0 = now_ns();
         let mut t = Ticker::new(t0, period, spin);
         assert!(t.fd.is_some(), "timerfd refused here");
+        let cpu0 = thread_cpu_ns();
         for k in 1..=5 {
             t.wait(k);
-            assert!(now_ns() >= t0 + k * period, "tick {k} early");
         }
-        // Its expirations came in with the ticks (one each; more when a read came late).
-        assert!(t.fired >= 5, "{} expirations read", t.fired);
+        // It blocked on the timer between ticks rather than spinning them out: 5 periods
+        // (10 ms) passed, and the thread ran for far less of them (its spins are 50 µs each).
+        assert!(now_ns() >= t0 + 5 * period);
+        let cpu = thread_cpu_ns() - cpu0;
+        assert!(cpu < 5 * period / 2, "the thread ran {cpu} ns of 10 ms");
+        // Expirations were read (one a tick; a tick that came late may find the next too).
+        assert!(t.fired >= 4, "{} expirations read", t.fired);
         // Behind the clock: tick 6 is 3 periods past, so waiting reads nothing more.
         std::thread::sleep(std::time::Duration::from_nanos(4 * period));
-        let (fired, before) = (t.fired, now_ns());
+        let fired = t.fired;
         t.wait(6);
-        assert!(now_ns() - before < period, "a past tick blocked");
-        assert_eq!(t.fired, fired);
+        assert_eq!(t.fired, fired, "a past tick read the timer");
         // A spin as long as the period never sleeps: no timer at all.
         assert!(Ticker::new(t0, period, period).fd.is_none());
+    }
+
+    /// CPU time of the calling thread [ns].
+    fn thread_cpu_ns() -> u64 {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: ts is a valid out-pointer; the clock exists on Linux.
+        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
     }
 }

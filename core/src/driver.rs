@@ -84,6 +84,10 @@ pub struct DriverReport {
     /// Its histogram's counts, to pool runs exactly.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tick_lateness_counts: Option<HistogramCounts>,
+    /// The real-time ticks blocked on a periodic timerfd (a CPU shared with the scheduler,
+    /// `realtime::driver_shares_cpu`) rather than `clock_nanosleep`.
+    #[serde(default)]
+    pub periodic_timer: bool,
 }
 
 /// Errors of the driver protocol.
@@ -144,6 +148,7 @@ pub fn run_driver<B: Backend>(
         last: SensorSample::default(),
         report: DriverReport::default(),
         ticks: Histogram::new(),
+        shares_cpu: false,
     };
     let Some(first) = run.handshake(instance)? else {
         return Ok(run.report);
@@ -153,6 +158,7 @@ pub fn run_driver<B: Backend>(
     run.ports.sensor.connect();
     run.report.realtime =
         crate::realtime::apply_placed(exp, crate::config::RtRole::Driver, &placed);
+    run.shares_cpu = crate::realtime::driver_shares_cpu(exp, &run.report.realtime);
     // After `mlockall`: the histogram's pages are resident before the first tick.
     run.ticks.prefault();
     // ---- real-time path from here: no allocation, no logging ----
@@ -203,6 +209,8 @@ struct Run<'a, B> {
     report: DriverReport,
     // Real-time tick lateness (allocated before the loop, recorded on it without allocating).
     ticks: Histogram,
+    /// Its loop may share a CPU with the scheduler's (`realtime::driver_shares_cpu`).
+    shares_cpu: bool,
 }
 
 impl<B: Backend> Run<'_, B> {
@@ -343,26 +351,26 @@ impl<B: Backend> Run<'_, B> {
         let t0 = clock::now_ns();
         let mut held = first;
         let mut since_fresh = 0u64;
-        // A FIFO driver sharing its CPU with the scheduler (not placed apart) hands the CPU
-        // over after each tick: a timer the kernel re-arms lets it do so at once (hand-off p50
-        // 8–13 → 1.3–2.6 µs at 1 kHz, BENCHMARKS.md). On a CPU of its own it keeps
-        // `clock_nanosleep`: there the periodic timer missed more at 10 kHz (1 847 against
-        // 1 010 of ~119 000 in 4 interleaved pairs).
-        let rt = &self.report.realtime;
-        let shared = rt.applied.priority > 0 && rt.placement.is_empty();
+        // A FIFO driver sharing its CPU with the scheduler hands the CPU over after each tick:
+        // a timer the kernel re-arms lets it do so at once (hand-off p50 8–13 → 1.3–2.6 µs at
+        // 1 kHz, BENCHMARKS.md). On a CPU of its own it keeps `clock_nanosleep`: there the
+        // periodic timer missed more at 10 kHz (1 847 against 1 010 of ~119 000 in 4
+        // interleaved pairs).
+        let shared = self.shares_cpu;
         let spin = crate::realtime::CLOCK_SPIN_NS;
         let mut ticker = shared.then(|| clock::Ticker::new(t0, period_ns, spin));
+        self.report.periodic_timer = ticker.as_ref().is_some_and(clock::Ticker::periodic);
         for k in 1..=self.n {
             let deadline = t0 + k * period_ns;
             match &mut ticker {
                 Some(t) => t.wait(k),
                 None => clock::sleep_until(deadline, spin),
             }
-            self.ticks.record(clock::now_ns().saturating_sub(deadline));
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 self.report.interrupted = true;
                 break;
             }
+            self.ticks.record(clock::now_ns().saturating_sub(deadline));
             let fresh = match self.ports.command.newest() {
                 Some(c) if c.cycle == k - 1 => Some(*c),
                 Some(c) => {

@@ -289,6 +289,16 @@ pub fn driver_preempts(exp: &Experiment, sched: &RtReport) -> bool {
     sched.applied.priority > 0 && driver > sched.applied.priority
 }
 
+/// Whether the driver's loop thread, reported as `driver`, may share a CPU with the
+/// scheduler's at SCHED_FIFO: FIFO, not placed apart, and not given CPUs disjoint from the
+/// scheduler's. There it hands the CPU over after each tick and blocks on a periodic timer
+/// ([`crate::clock::Ticker`]); on a CPU of its own it sleeps with `clock_nanosleep`.
+pub fn driver_shares_cpu(exp: &Experiment, driver: &RtReport) -> bool {
+    let (mine, sched) = (&driver.applied.cpus, &exp.realtime.scheduler.cpus);
+    let disjoint = !mine.is_empty() && !sched.is_empty() && !mine.iter().any(|c| sched.contains(c));
+    driver.applied.priority > 0 && driver.placement.is_empty() && !disjoint
+}
+
 /// Whether the scheduler's loop thread, reported as `sched`, is known to have a CPU the
 /// driver's loop does not use: placed apart, or both given disjoint `cpus`.
 pub fn loop_apart(exp: &Experiment, sched: &RtReport) -> bool {

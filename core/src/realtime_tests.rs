@@ -262,6 +262,39 @@ fn a_loop_is_apart_from_its_driver_when_placed_so_or_given_disjoint_cpus() {
 }
 
 #[test]
+fn the_driver_shares_a_cpu_unless_placed_or_given_cpus_apart() {
+    let driver = |cpus: Vec<usize>, placement: &str, priority: u8| RtReport {
+        applied: RtSettings {
+            cpus,
+            priority,
+            ..Default::default()
+        },
+        placement: placement.into(),
+        ..Default::default()
+    };
+    let mut exp = exp_with("Realtime", "SpinThenWait(spin_us: 20)", 1000.0);
+    assert!(
+        driver_shares_cpu(&exp, &driver(vec![1], "", 80)),
+        "auto, shared"
+    );
+    assert!(
+        !driver_shares_cpu(&exp, &driver(vec![0], APART, 80)),
+        "placed apart"
+    );
+    assert!(!driver_shares_cpu(&exp, &driver(vec![], "", 0)), "not FIFO");
+    exp.realtime.scheduler.cpus = vec![1];
+    assert!(
+        driver_shares_cpu(&exp, &driver(vec![1], "", 80)),
+        "both given CPU 1"
+    );
+    assert!(
+        !driver_shares_cpu(&exp, &driver(vec![0], "", 80)),
+        "given CPUs apart"
+    );
+    assert!(driver_shares_cpu(&exp, &driver(vec![], "", 80)), "floating");
+}
+
+#[test]
 fn the_loop_waits_by_the_clock_only_where_its_spin_cannot_starve_the_driver() {
     // The scheduler at FIFO `prio` sharing CPU 1 with the driver (no placement apart).
     let shared = |prio: u8| RtReport {

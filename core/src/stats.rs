@@ -147,11 +147,19 @@ impl Histogram {
     }
 
     /// Adds `other`'s values, as if each had been recorded here. Bucket indices out of range
-    /// (counts from a histogram of another layout) are refused before anything is added.
+    /// (counts from a histogram of another layout) and a total that is not the sum of the
+    /// buckets (it would shift every quantile) are refused before anything is added.
     pub fn merge(&mut self, other: &HistogramCounts) -> Result<(), StatsError> {
         let n = MICRO_BUCKETS + FINE_BUCKETS + COARSE_BUCKETS;
         if let Some(&[index, _]) = other.buckets.iter().find(|[i, _]| *i as usize >= n) {
             return Err(StatsError::BucketOutOfRange { index, buckets: n });
+        }
+        let in_buckets = other.buckets.iter().map(|[_, c]| c).sum::<u64>() + other.overflow;
+        if in_buckets != other.count {
+            return Err(StatsError::CountMismatch {
+                count: other.count,
+                in_buckets,
+            });
         }
         for &[i, c] in &other.buckets {
             let i = i as usize;
@@ -202,6 +210,14 @@ pub enum StatsError {
         index: u64,
         /// Buckets of this histogram.
         buckets: usize,
+    },
+    /// Counts whose total is not what their buckets and overflow hold.
+    #[error("histogram counts say {count} values but their buckets and overflow hold {in_buckets}")]
+    CountMismatch {
+        /// The counts' total.
+        count: u64,
+        /// The sum of the buckets and the overflow.
+        in_buckets: u64,
     },
 }
 

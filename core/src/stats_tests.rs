@@ -139,3 +139,20 @@ fn counts_of_another_layout_are_refused_by_bucket_index() {
     let err = Histogram::from_counts(&c).err().unwrap().to_string();
     assert!(err.contains("bucket 1000000"), "{err}");
 }
+
+#[test]
+fn counts_whose_total_is_not_their_buckets_are_refused() {
+    let mut h = Histogram::new();
+    [1_000, 2_000, 3_000_000].iter().for_each(|&v| h.record(v));
+    let mut c = h.counts();
+    c.count = 4;
+    let err = Histogram::from_counts(&c).err().unwrap().to_string();
+    assert!(
+        err.contains("say 4 values") && err.contains("hold 3"),
+        "{err}"
+    );
+    // Nothing of the refused counts was added.
+    let mut pooled = Histogram::new();
+    assert!(pooled.merge(&c).is_err());
+    assert_eq!(pooled.summary().count, 0);
+}

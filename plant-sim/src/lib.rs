@@ -141,6 +141,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     summary.incidents = report.incidents;
     summary.realtime = report.realtime;
     summary.tick_lateness = report.tick_lateness;
+    summary.periodic_timer = report.periodic_timer;
     summary.peak_rss_kib = summary::peak_rss_kib();
     backdrive_core::stats::write_summary(&summary, args.summary.as_deref())?;
     Ok(())

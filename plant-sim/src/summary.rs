@@ -44,6 +44,10 @@ pub struct PlantSummary {
     /// only; the driver's own timer, the floor under the scheduler's lateness).
     #[serde(default)]
     pub tick_lateness: backdrive_core::stats::LatencySummary,
+    /// The ticks blocked on a periodic timer (a CPU shared with the scheduler) rather than
+    /// `clock_nanosleep` (see the driver report's field of that name).
+    #[serde(default)]
+    pub periodic_timer: bool,
     /// With several axes, each axis's metrics in joint order (axis 0 repeats the top level);
     /// empty (and not written) for one axis.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -134,6 +138,7 @@ pub fn from_metrics(m: &Metrics, eps: f64, substeps: u32) -> PlantSummary {
         incidents: Vec::new(),
         realtime: Default::default(),
         tick_lateness: Default::default(),
+        periodic_timer: false,
         axes: Vec::new(),
     }
 }

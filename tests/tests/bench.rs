@@ -103,7 +103,8 @@ fn quick_bench_writes_every_figure() {
         dist(&r["bare_lateness_us"], "bare_lateness_us");
         dist(&r["loop_lateness_us"], "loop_lateness_us");
         dist(&r["driver_tick_lateness_us"], "driver_tick_lateness_us");
-        // The driver ticks every cycle the scheduler runs (and the handshake's besides).
+        // The driver ticks every period; the scheduler runs a cycle for each sample it does not
+        // skip as stale, so never more cycles than ticks.
         let ticks = r["driver_tick_lateness_us"]["count"].as_u64().unwrap();
         assert!(ticks >= r["cycles"].as_u64().unwrap(), "{r}");
         has(

@@ -461,6 +461,8 @@ fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
         assert!(prio(&r["plant"]["realtime"]) > prio(s), "{r}");
     }
     assert_eq!(r["scheduler"]["timed_wait"], true, "{r}");
+    // Sharing a CPU, the driver hands it over after each tick by blocking on a periodic timer.
+    assert_eq!(r["plant"]["periodic_timer"], !apart, "{r}");
     // Normal scheduling beside a FIFO loop, and on the other CPUs where there are any.
     let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
     assert_eq!((control.policy, control.nice), (0, 0), "{control:?}");

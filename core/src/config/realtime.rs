@@ -24,9 +24,10 @@ pub const MAX_PRIORITY: u8 = 99;
 pub const MAX_CPU: usize = 1023;
 /// Auto SCHED_FIFO priority of the scheduler in real time: below the driver's, so that on a
 /// shared CPU the driver's tick preempts the scheduler and the scheduler can wait for each
-/// sample by the clock (`realtime::timed_wait`). Measured on this VM at 1 kHz (`backdrive
-/// bench`, interleaved with the bare loop): lateness p50 35 → 10 µs idle and p99 65 → 17 µs
-/// under a CPU hog against the scheduler above the driver polling; misses alike (BENCHMARKS.md).
+/// sample by the clock (`realtime::timed_wait`). Measured on this VM with the paper's proposed
+/// controller at 1 kHz under a CPU hog per core (three interleaved 10 s pairs, BENCHMARKS.md):
+/// lateness p50 2.3–3.3 against 33–36.5 µs and p99 31.5–52.5 against 215–471 µs with the
+/// scheduler above the driver polling; missed 40, 13, 24 against 101, 28, 24 of ~9 980.
 pub const AUTO_SCHEDULER_PRIORITY: u8 = 79;
 /// Auto SCHED_FIFO priority of the driver in real time: the sample's timing is the bench's.
 pub const AUTO_DRIVER_PRIORITY: u8 = 80;

@@ -13,7 +13,7 @@
 use super::results::read_json;
 use super::supervise::SchedulerRun;
 use backdrive_core::incident::merge;
-use backdrive_core::stats::{Histogram, HistogramCounts, LatencySummary, SchedulerSummary};
+use backdrive_core::stats::{Histogram, LatencySummary, SchedulerSummary};
 
 /// One scheduler process of the run, in order.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -111,8 +111,24 @@ fn add(t: &mut SchedulerSummary, s: &SchedulerSummary) {
     ] {
         *a = latency(a, b);
     }
-    // Lateness pools exactly where both processes reported their histogram's counts.
-    match pooled(t.lateness_counts.as_ref(), s.lateness_counts.as_ref()) {
+    // A scheduler without a real-time cycle (it died before its first) reports no counts and
+    // adds nothing; otherwise lateness pools exactly where both reported their counts.
+    if s.lateness.count == 0 {
+        return;
+    }
+    if t.lateness.count == 0 {
+        t.lateness = s.lateness.clone();
+        t.lateness_counts = s.lateness_counts.clone();
+        return;
+    }
+    let pooled = match (&t.lateness_counts, &s.lateness_counts) {
+        (Some(a), Some(b)) => Histogram::from_counts(a)
+            .and_then(|mut h| h.merge(b).map(|()| h))
+            .map_err(|e| tracing::warn!("lateness pooled as an upper bound: {e}"))
+            .ok(),
+        _ => None,
+    };
+    match pooled {
         Some(h) => {
             t.lateness = h.summary();
             t.lateness_counts = Some(h.counts());
@@ -122,13 +138,6 @@ fn add(t: &mut SchedulerSummary, s: &SchedulerSummary) {
             t.lateness_counts = None;
         }
     }
-}
-
-/// Both histograms as one, when both are there and valid.
-fn pooled(a: Option<&HistogramCounts>, b: Option<&HistogramCounts>) -> Option<Histogram> {
-    let mut h = Histogram::from_counts(a?).ok()?;
-    h.merge(b?).ok()?;
-    Some(h)
 }
 
 /// Two latency summaries as one (see the module doc for the percentiles).
@@ -201,6 +210,20 @@ mod tests {
         add(&mut last, &first);
         approx::assert_relative_eq!(last.lateness.p50_us, 3000.0);
         assert_eq!(last.lateness_counts, None);
+        // A scheduler that died before its first real-time cycle (no counts) changes
+        // nothing, whichever side it is on: the others still pool exactly.
+        for empty_first in [true, false] {
+            let (mut t, s) = if empty_first {
+                (SchedulerSummary::default(), run(&[990; 99]))
+            } else {
+                (run(&[990; 99]), SchedulerSummary::default())
+            };
+            add(&mut t, &s);
+            add(&mut t, &run(&[3_000_000]));
+            assert_eq!(t.lateness.count, 100, "{empty_first}");
+            approx::assert_relative_eq!(t.lateness.p50_us, 1.0);
+            assert_eq!(t.lateness_counts.as_ref().map(|c| c.count), Some(100));
+        }
     }
 
     #[test]

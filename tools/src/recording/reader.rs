@@ -345,7 +345,6 @@ mod tests {
             .into_temp_path();
         std::fs::write(&p, "hello, world").unwrap();
         let e = super::Recording::read(&p).unwrap_err().to_string();
-        std::fs::remove_file(&p).unwrap();
         assert!(
             e.contains("is not an MCAP file") && e.contains(&*p.to_string_lossy()),
             "{e}"

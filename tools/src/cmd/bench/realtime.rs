@@ -1,9 +1,10 @@
 //! Figure 2, `realtime`: the scheduler with the [`super::loop_driver`] in real-time mode at
 //! 1 kHz and 10 kHz against a bare loop in this process with the same timer strategy as the
 //! driver (sleep to 50 µs before the deadline, then spin; a 1 ns timer slack with the RT
-//! options; the bare loop sleeps in `clock_nanosleep`, as the driver does on a CPU of its own
-//! — sharing one, it blocks on a periodic timerfd, `clock::Ticker`): lateness against the ideal grid and missed deadlines, the two
-//! in alternating short runs pooled per row ([`measure_row`]). Each rate idle and under the
+//! options; the bare loop sleeps in `clock_nanosleep`, as the driver does on a CPU of its
+//! own — sharing one, in the 1 kHz rows with the RT options, the driver blocks on a periodic
+//! timerfd instead, `clock::Ticker`): lateness against the ideal grid and missed deadlines,
+//! the two in alternating short runs pooled per row ([`measure_row`]). Each rate idle and under the
 //! [`Hogs`], with and without the RT options (bare loop: SCHED_FIFO on its thread; bench:
 //! the config's `realtime` section). Plus the proposed controller on the plant simulator at
 //! 1 kHz under the hog with the RT options: does it stay inside the backlash?
@@ -87,8 +88,9 @@ pub struct Row {
     pub loop_steal_ms: f64,
     /// Loop's lateness at the scheduler [µs].
     pub loop_lateness_us: Dist,
-    /// The loop's driver's own tick lateness in the same runs [µs]: the same timer strategy
-    /// as the bare loop, at the same moments as the loop.
+    /// The loop's driver's own tick lateness in the same runs [µs], at the same moments as the
+    /// loop: the bare loop's timer strategy, but for the 1 kHz rows with the RT options, where
+    /// the driver shares the scheduler's CPU and blocks on a periodic timerfd.
     pub driver_tick_lateness_us: Dist,
     /// Loop lateness p99 over its driver's tick lateness p99: what the scheduler's side adds
     /// (the transport, its wait, its own wake-ups) on top of the driver's timer, measured at
