@@ -3,7 +3,9 @@
 //! Created with `tempfile`: an unpredictable name, mode 0700, removed when the launch ends.
 //! A launcher killed by SIGKILL cannot remove it, so the folder carries a recognisable prefix
 //! and an `owner` file with the launcher's pid and process start time; every start removes
-//! the folders whose owner is gone (a reused pid has another start time).
+//! the folders whose owner is gone (a reused pid has another start time). Without a readable
+//! `/proc/<pid>/stat` a launch refuses to start rather than leave a folder others would take
+//! for a dead launcher's.
 
 use anyhow::Context;
 use std::path::{Path, PathBuf};
