@@ -69,6 +69,14 @@ impl Ticker {
             .flatten();
         Self {
             fd,
+            ..Self::sleeping(t0_ns, period_ns, spin_ns)
+        }
+    }
+
+    /// The same clock without the timerfd: each tick is a [`sleep_until`].
+    pub fn sleeping(t0_ns: u64, period_ns: u64, spin_ns: u64) -> Self {
+        Self {
+            fd: None,
             t0: t0_ns,
             period: period_ns,
             spin: spin_ns,

@@ -356,16 +356,16 @@ impl<B: Backend> Run<'_, B> {
         // 1 kHz, BENCHMARKS.md). On a CPU of its own it keeps `clock_nanosleep`: there the
         // periodic timer missed more at 10 kHz (1 847 against 1 010 of ~119 000 in 4
         // interleaved pairs).
-        let shared = self.shares_cpu;
         let spin = crate::realtime::CLOCK_SPIN_NS;
-        let mut ticker = shared.then(|| clock::Ticker::new(t0, period_ns, spin));
-        self.report.periodic_timer = ticker.as_ref().is_some_and(clock::Ticker::periodic);
+        let mut ticker = if self.shares_cpu {
+            clock::Ticker::new(t0, period_ns, spin)
+        } else {
+            clock::Ticker::sleeping(t0, period_ns, spin)
+        };
+        self.report.periodic_timer = ticker.periodic();
         for k in 1..=self.n {
             let deadline = t0 + k * period_ns;
-            match &mut ticker {
-                Some(t) => t.wait(k),
-                None => clock::sleep_until(deadline, spin),
-            }
+            ticker.wait(k);
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 self.report.interrupted = true;
                 break;

@@ -294,21 +294,29 @@ pub fn driver_preempts(exp: &Experiment, sched: &RtReport) -> bool {
 /// scheduler's. There it hands the CPU over after each tick and blocks on a periodic timer
 /// ([`crate::clock::Ticker`]); on a CPU of its own it sleeps with `clock_nanosleep`.
 pub fn driver_shares_cpu(exp: &Experiment, driver: &RtReport) -> bool {
-    let (mine, sched) = (&driver.applied.cpus, &exp.realtime.scheduler.cpus);
-    let disjoint = !mine.is_empty() && !sched.is_empty() && !mine.iter().any(|c| sched.contains(c));
-    driver.applied.priority > 0 && driver.placement.is_empty() && !disjoint
+    let given_apart = given_apart(&driver.applied.cpus, &exp.realtime.scheduler.cpus);
+    driver.applied.priority > 0 && driver.placement.is_empty() && !given_apart
+}
+
+/// No CPU in both lists.
+fn share_none(a: &[usize], b: &[usize]) -> bool {
+    !a.iter().any(|c| b.contains(c))
+}
+
+/// Both lists name CPUs, and none in common.
+fn given_apart(a: &[usize], b: &[usize]) -> bool {
+    !a.is_empty() && !b.is_empty() && share_none(a, b)
 }
 
 /// Whether the scheduler's loop thread, reported as `sched`, is known to have a CPU the
 /// driver's loop does not use: placed apart, or both given disjoint `cpus`.
 pub fn loop_apart(exp: &Experiment, sched: &RtReport) -> bool {
     let driver = &exp.realtime.driver.cpus;
-    let disjoint = !sched.applied.cpus.iter().any(|c| driver.contains(c));
     if !sched.placement.is_empty() {
         // Placed apart; a driver given CPUs of its own may still have been put on ours.
-        return disjoint;
+        return share_none(&sched.applied.cpus, driver);
     }
-    !sched.applied.cpus.is_empty() && !driver.is_empty() && disjoint
+    given_apart(&sched.applied.cpus, driver)
 }
 
 /// Lockstep placement, on the loop thread before its ports open: with at least two CPUs and

@@ -20,7 +20,7 @@ use anyhow::Context as _;
 use backdrive_core::clock::{now_ns, sleep_until};
 use backdrive_core::config::ProcessRt;
 use backdrive_core::realtime;
-use backdrive_core::stats::Histogram;
+use backdrive_core::stats::{Histogram, HistogramCounts};
 use serde::Serialize;
 use serde_json::{Value, json};
 
@@ -306,22 +306,11 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
             let exp = loop_experiment(ctx, c.rate_hz, slice_s, rt, &NONE)?;
             let r = ctx.launch(&exp, loop_driver().0)?;
             loop_steal_ms += super::machine::steal_since(t0);
-            let counts = r.scheduler.lateness_counts.as_ref().ok_or_else(|| {
-                anyhow::anyhow!("the scheduler reported no lateness histogram (realtime run)")
-            })?;
-            loop_h
-                .merge(counts)
-                .context("pooling the scheduler's lateness")?;
-            let ticks = r
-                .driver_report
-                .as_ref()
-                .and_then(|d| d.tick_lateness_counts.as_ref());
-            let ticks = ticks.ok_or_else(|| {
-                anyhow::anyhow!("the driver reported no tick lateness (realtime run)")
-            })?;
-            tick_h
-                .merge(ticks)
-                .context("pooling the driver's tick lateness")?;
+            let counts = r.scheduler.lateness_counts.as_ref();
+            pool(&mut loop_h, counts, "the scheduler's lateness")?;
+            let ticks = r.driver_report.as_ref();
+            let ticks = ticks.and_then(|d| d.tick_lateness_counts.as_ref());
+            pool(&mut tick_h, ticks, "the driver's tick lateness")?;
             loop_missed.push(r.scheduler.missed_deadlines);
             cycles += r.scheduler.cycles;
             used = reported_rt(&r);
@@ -361,6 +350,13 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
         ratio_missed_loop_to_bare: loop_missed_pct.max(1e-3) / bare_missed_pct.max(1e-3),
     };
     Ok((row, used))
+}
+
+/// Adds a real-time run's reported histogram `counts` of `what` to `into`.
+fn pool(into: &mut Histogram, counts: Option<&HistogramCounts>, what: &str) -> anyhow::Result<()> {
+    let counts = counts.with_context(|| format!("no counts of {what} reported (realtime run)"))?;
+    into.merge(counts)
+        .with_context(|| format!("pooling {what}"))
 }
 
 /// The `realtime` reports of a run's scheduler and driver (null where the driver has none).
