@@ -335,6 +335,9 @@ pub struct SchedulerSummary {
     pub lateness_counts: Option<HistogramCounts>,
     /// Time from one sample to the next (lockstep round trip through the plant).
     pub cycle_time: LatencySummary,
+    /// Its histogram's counts, to pool runs exactly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cycle_time_counts: Option<HistogramCounts>,
     /// Cycles with no new sensor sample (realtime).
     pub stale_samples: u64,
     /// Controller faults, each counted once: error or panic, non-finite or out-of-limit

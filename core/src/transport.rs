@@ -257,6 +257,11 @@ pub fn retry<T, E: Debug>(
 /// Subscriber queue depth. Deep enough that a recorder can fall behind the loop by hundreds of
 /// cycles without loss (lockstep paces the loop on the recorder's progress long before that).
 pub const SUBSCRIBER_BUFFER: usize = 2048;
+/// Subscribers a data service takes (the peer, the recorder, live views).
+pub const MAX_SUBSCRIBERS: usize = 8;
+/// Publishers a data service takes (the one writer, and its replacement while the old one is
+/// being cleaned up).
+pub const MAX_PUBLISHERS: usize = 2;
 
 /// Opens (or creates) the publish-subscribe service `name` with the bench's QoS; every
 /// process uses the same settings, so whoever comes first creates it.
@@ -272,8 +277,8 @@ pub(crate) fn pubsub<T: Debug + ZeroCopySend + 'static>(
         node.service_builder(&sn)
             .publish_subscribe::<T>()
             .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
-            .max_subscribers(8)
-            .max_publishers(2)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_publishers(MAX_PUBLISHERS)
             .enable_safe_overflow(true)
     };
     retry(name, || {

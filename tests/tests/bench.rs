@@ -69,6 +69,14 @@ fn quick_bench_writes_every_figure() {
         .map(|r| r["wait"].as_str().unwrap())
         .collect();
     assert_eq!(waits, ["spin", "spin-then-wait 20us", "event"]);
+    // Interleaved runs pool every round trip and every cycle: `slices` runs of each side
+    // of n cycles (a tenth with event wake-ups), n - 1 intervals timed in each.
+    let f = &b["loop_vs_transport"];
+    let (cycles, slices) = (f["cycles"].as_u64().unwrap(), f["slices"].as_u64().unwrap());
+    assert!(
+        slices >= 2,
+        "loop_vs_transport: {slices} slices, not interleaved"
+    );
     for r in lt.as_array().unwrap() {
         dist(&r["raw_us"], "raw_us");
         dist(&r["loop_us"], "loop_us");
@@ -77,6 +85,21 @@ fn quick_bench_writes_every_figure() {
             &["ratio_p50", "ratio_p99", "goal"],
             "loop_vs_transport row",
         );
+        let per_side = if r["wait"] == "event" {
+            cycles / 10
+        } else {
+            cycles
+        };
+        let timed = slices * (per_side / slices - 1);
+        dist(&r["raw_loop_qos_us"], "raw_loop_qos_us");
+        has(
+            r,
+            &["ratio_p50_qos", "ratio_p50_same_qos"],
+            "loop_vs_transport row",
+        );
+        for side in ["raw_us", "raw_loop_qos_us", "loop_us"] {
+            assert_eq!(r[side]["count"], timed, "{side} of {}", r["wait"]);
+        }
     }
     let rt = &b["realtime"];
     has(

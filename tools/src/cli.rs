@@ -215,6 +215,9 @@ pub enum Cmd {
         /// Number of pings.
         #[arg(long)]
         count: u64,
+        /// The services' settings: iceoryx2's defaults, or the loop's.
+        #[arg(long, value_enum, default_value = "default")]
+        qos: crate::cmd::bench::Qos,
     },
 }
 

@@ -139,7 +139,8 @@ fn dispatch(command: Cmd) -> anyhow::Result<i32> {
             instance,
             wait,
             count,
-        } => cmd::bench::pong(&instance, &wait, count).map(|_| 0),
+            qos,
+        } => cmd::bench::pong(&instance, &wait, count, qos).map(|_| 0),
     }
 }
 

@@ -107,5 +107,6 @@ impl Timing {
         s.lateness = self.lateness.summary();
         s.lateness_counts = (s.lateness.count > 0).then(|| self.lateness.counts());
         s.cycle_time = self.cycle_time.summary();
+        s.cycle_time_counts = (s.cycle_time.count > 0).then(|| self.cycle_time.counts());
     }
 }

@@ -13,7 +13,7 @@
 use super::results::read_json;
 use super::supervise::SchedulerRun;
 use backdrive_core::incident::merge;
-use backdrive_core::stats::{Histogram, LatencySummary, SchedulerSummary};
+use backdrive_core::stats::{Histogram, HistogramCounts, LatencySummary, SchedulerSummary};
 
 /// One scheduler process of the run, in order.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -107,35 +107,57 @@ fn add(t: &mut SchedulerSummary, s: &SchedulerSummary) {
     for (a, b) in [
         (&mut t.compute, &s.compute),
         (&mut t.change_compute, &s.change_compute),
-        (&mut t.cycle_time, &s.cycle_time),
     ] {
         *a = latency(a, b);
     }
-    // A scheduler without a real-time cycle (it died before its first) reports no counts and
-    // adds nothing; otherwise lateness pools exactly where both reported their counts.
-    if s.lateness.count == 0 {
+    let (lateness, cycle_time) = (
+        (&s.lateness, &s.lateness_counts),
+        (&s.cycle_time, &s.cycle_time_counts),
+    );
+    pool(
+        (&mut t.lateness, &mut t.lateness_counts),
+        lateness,
+        "lateness",
+    );
+    pool(
+        (&mut t.cycle_time, &mut t.cycle_time_counts),
+        cycle_time,
+        "cycle time",
+    );
+}
+
+/// Adds the earlier process's `s` (a summary and its counts) to `t`: exactly where both
+/// reported their counts, else as an upper bound ([`latency`]). A scheduler that never got
+/// to a cycle (it died before its first) reports nothing and adds nothing.
+fn pool(
+    t: (&mut LatencySummary, &mut Option<HistogramCounts>),
+    s: (&LatencySummary, &Option<HistogramCounts>),
+    what: &str,
+) {
+    let ((t_sum, t_counts), (s_sum, s_counts)) = (t, s);
+    if s_sum.count == 0 {
         return;
     }
-    if t.lateness.count == 0 {
-        t.lateness = s.lateness.clone();
-        t.lateness_counts = s.lateness_counts.clone();
+    if t_sum.count == 0 {
+        *t_sum = s_sum.clone();
+        *t_counts = s_counts.clone();
         return;
     }
-    let pooled = match (&t.lateness_counts, &s.lateness_counts) {
+    let pooled = match (&*t_counts, s_counts) {
         (Some(a), Some(b)) => Histogram::from_counts(a)
             .and_then(|mut h| h.merge(b).map(|()| h))
-            .map_err(|e| tracing::warn!("lateness pooled as an upper bound: {e}"))
+            .map_err(|e| tracing::warn!("{what} pooled as an upper bound: {e}"))
             .ok(),
         _ => None,
     };
     match pooled {
         Some(h) => {
-            t.lateness = h.summary();
-            t.lateness_counts = Some(h.counts());
+            *t_sum = h.summary();
+            *t_counts = Some(h.counts());
         }
         None => {
-            t.lateness = latency(&t.lateness, &s.lateness);
-            t.lateness_counts = None;
+            *t_sum = latency(t_sum, s_sum);
+            *t_counts = None;
         }
     }
 }
@@ -224,6 +246,27 @@ mod tests {
             approx::assert_relative_eq!(t.lateness.p50_us, 1.0);
             assert_eq!(t.lateness_counts.as_ref().map(|c| c.count), Some(100));
         }
+    }
+
+    #[test]
+    fn cycle_time_pools_exactly_like_lateness() {
+        let run = |values: &[u64]| {
+            let mut h = Histogram::new();
+            values.iter().for_each(|&v| h.record(v));
+            SchedulerSummary {
+                cycle_time: h.summary(),
+                cycle_time_counts: Some(h.counts()),
+                ..Default::default()
+            }
+        };
+        let (mut last, first) = (run(&[1_990; 99]), run(&[5_000_000]));
+        add(&mut last, &first);
+        assert_eq!(last.cycle_time.count, 100);
+        approx::assert_relative_eq!(last.cycle_time.p50_us, 2.0);
+        approx::assert_relative_eq!(last.cycle_time.max_us, 5000.0);
+        assert_eq!(last.cycle_time_counts.map(|c| c.count), Some(100));
+        // The lateness of lockstep runs (none) stays empty.
+        assert_eq!(last.lateness.count, 0);
     }
 
     #[test]

@@ -23,7 +23,7 @@ pub mod swap;
 pub mod transport;
 
 pub use hog::hog;
-pub use raw::pong;
+pub use raw::{Qos, pong};
 
 use crate::launch::{Driver, LaunchOptions, RunResult, launch, stop_flag};
 use backdrive_core::config::{Experiment, Override};

@@ -3,7 +3,9 @@
 //! process and a `backdrive bench-pong` child, waiting the same way the loop does.
 //!
 //! Each direction is one publish-subscribe service plus, unless the strategy is pure spinning,
-//! one event service whose notifier wakes the peer. Set-up (nodes, retries of the services'
+//! one event service whose notifier wakes the peer. The services take iceoryx2's default
+//! settings (the baseline of the goal) or the loop's ([`Qos::Loop`]: deep subscriber buffers
+//! for the recorder, more subscribers), so the bench can say what those settings cost. Set-up (nodes, retries of the services'
 //! creation race) is core's, as for every backdrive process, so both sides share the iceoryx2
 //! root and signal handling; everything timed is plain iceoryx2.
 
@@ -12,8 +14,8 @@ use anyhow::{Context, anyhow, bail};
 use backdrive_core::clock::now_ns;
 use backdrive_core::config::{RtRole, WaitStrategy};
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
-use backdrive_core::stats::{Histogram, LatencySummary};
-use backdrive_core::transport::{node, retry};
+use backdrive_core::stats::Histogram;
+use backdrive_core::transport::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, SUBSCRIBER_BUFFER, node, retry};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -24,6 +26,27 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 type Ipc = ipc::Service;
+
+/// The services' settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Qos {
+    /// iceoryx2's defaults.
+    Default,
+    /// The loop's (`backdrive_core::transport`): subscriber buffers of
+    /// [`SUBSCRIBER_BUFFER`], [`MAX_SUBSCRIBERS`] subscribers, [`MAX_PUBLISHERS`] publishers,
+    /// safe overflow.
+    Loop,
+}
+
+impl Qos {
+    fn arg(self) -> &'static str {
+        match self {
+            Self::Default => "default",
+            Self::Loop => "loop",
+        }
+    }
+}
 
 /// One direction of the ping-pong: a publisher and (for waiting strategies) a notifier.
 struct Tx<T: Debug + ZeroCopySend + 'static> {
@@ -59,15 +82,23 @@ fn services<T: Debug + ZeroCopySend + 'static>(
     instance: &str,
     dir: &str,
     w: WaitStrategy,
+    qos: Qos,
 ) -> anyhow::Result<(
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
     Option<iceoryx2::service::port_factory::event::PortFactory<Ipc>>,
 )> {
     let (d, e) = names(instance, dir)?;
     let svc = retry("raw ping-pong service", || {
-        node.service_builder(&d)
-            .publish_subscribe::<T>()
-            .open_or_create()
+        let b = node.service_builder(&d).publish_subscribe::<T>();
+        match qos {
+            Qos::Default => b.open_or_create(),
+            Qos::Loop => b
+                .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+                .max_subscribers(MAX_SUBSCRIBERS)
+                .max_publishers(MAX_PUBLISHERS)
+                .enable_safe_overflow(true)
+                .open_or_create(),
+        }
     })?;
     let ev = if matches!(w, WaitStrategy::Spin) {
         None
@@ -80,8 +111,14 @@ fn services<T: Debug + ZeroCopySend + 'static>(
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
-    fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
-        let (svc, ev) = services::<T>(node, instance, dir, w)?;
+    fn open(
+        node: &Node<Ipc>,
+        instance: &str,
+        dir: &str,
+        w: WaitStrategy,
+        qos: Qos,
+    ) -> anyhow::Result<Self> {
+        let (svc, ev) = services::<T>(node, instance, dir, w, qos)?;
         let publisher = retry("raw ping-pong publisher", || {
             svc.publisher_builder().create()
         })?;
@@ -108,10 +145,20 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
-    fn open(node: &Node<Ipc>, instance: &str, dir: &str, w: WaitStrategy) -> anyhow::Result<Self> {
-        let (svc, ev) = services::<T>(node, instance, dir, w)?;
-        let subscriber = retry("raw ping-pong subscriber", || {
-            svc.subscriber_builder().create()
+    fn open(
+        node: &Node<Ipc>,
+        instance: &str,
+        dir: &str,
+        w: WaitStrategy,
+        qos: Qos,
+    ) -> anyhow::Result<Self> {
+        let (svc, ev) = services::<T>(node, instance, dir, w, qos)?;
+        let subscriber = retry("raw ping-pong subscriber", || match qos {
+            Qos::Default => svc.subscriber_builder().create(),
+            Qos::Loop => svc
+                .subscriber_builder()
+                .buffer_size(SUBSCRIBER_BUFFER)
+                .create(),
         })?;
         let listener = match ev {
             Some(ev) => Some(retry("raw ping-pong listener", || {
@@ -152,13 +199,13 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
 }
 
 /// The echo side (`backdrive bench-pong`): answers each ping until `count` were answered.
-pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
+pub fn pong(instance: &str, wait_json: &str, count: u64, qos: Qos) -> anyhow::Result<()> {
     let w: WaitStrategy = serde_json::from_str(wait_json).context("--wait")?;
     // Placed like the lockstep loop's driver (`realtime::place_lockstep`).
     backdrive_core::realtime::place_apart(RtRole::Driver);
     let node = node(&format!("backdrive-bench-pong-{instance}"))?;
-    let rx = Rx::<SensorSample>::open(&node, instance, "ping", w)?;
-    let tx = Tx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
+    let rx = Rx::<SensorSample>::open(&node, instance, "ping", w, qos)?;
+    let tx = Tx::<ActuatorCommand>::open(&node, instance, "pong", w, qos)?;
     let mut next = 0u64;
     while next < count {
         match rx.wait(Duration::from_secs(30), |s| s.cycle >= next)? {
@@ -172,26 +219,37 @@ pub fn pong(instance: &str, wait_json: &str, count: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Round trips [µs] of `count` pings against a `bench-pong` child, waiting the `w` way, on
-/// CPUs placed like the lockstep loop's (this side the scheduler's, the child the driver's).
-pub fn ping_pong(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<LatencySummary> {
+/// The round trips [ns] of `count` pings against a `bench-pong` child, waiting the `w` way,
+/// on CPUs placed like the lockstep loop's (this side the scheduler's, the child the driver's).
+pub fn ping_pong(
+    instance: &str,
+    w: WaitStrategy,
+    count: u64,
+    qos: Qos,
+) -> anyhow::Result<Histogram> {
     let inst = instance.to_string();
     // A thread of its own, so the placement (taken once the child exists: it would inherit
     // it) ends with the measurement.
-    std::thread::spawn(move || ping_pong_here(&inst, w, count))
+    std::thread::spawn(move || ping_pong_here(&inst, w, count, qos))
         .join()
         .map_err(|_| anyhow!("raw iceoryx2 ping-pong: the measuring thread panicked"))?
 }
 
-fn ping_pong_here(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result<LatencySummary> {
+fn ping_pong_here(
+    instance: &str,
+    w: WaitStrategy,
+    count: u64,
+    qos: Qos,
+) -> anyhow::Result<Histogram> {
     let node = node(&format!("backdrive-bench-ping-{instance}"))?;
-    let tx = Tx::<SensorSample>::open(&node, instance, "ping", w)?;
-    let rx = Rx::<ActuatorCommand>::open(&node, instance, "pong", w)?;
+    let tx = Tx::<SensorSample>::open(&node, instance, "ping", w, qos)?;
+    let rx = Rx::<ActuatorCommand>::open(&node, instance, "pong", w, qos)?;
     let mut child = Command::new(exe_dir()?.join("backdrive"))
         .args(["bench-pong", "--instance", instance, "--wait"])
         .arg(serde_json::to_string(&w)?)
         .arg("--count")
         .arg(count.to_string())
+        .args(["--qos", qos.arg()])
         .stdin(Stdio::null())
         .spawn()
         .context("cannot start `backdrive bench-pong`")?;
@@ -226,7 +284,7 @@ fn ping_pong_here(instance: &str, w: WaitStrategy, count: u64) -> anyhow::Result
                 None => bail!("no pong for ping {k} within 30 s"),
             }
         }
-        Ok(h.summary())
+        Ok(h)
     })();
     if result.is_err() {
         let _ = child.kill();

@@ -41,19 +41,24 @@ fn transport(s: &mut String, b: &Bench) {
     let _ = writeln!(
         s,
         "## 1. loop_vs_transport\n\nFull lockstep loop (`{}` driver, `none`) cycle time vs raw iceoryx2 \
-         ping-pong round trip, {} / {} B payloads (quantiles are 25 ns buckets below 20 µs, 0.5 µs above; minima exact).\n\n| wait | raw µs | loop µs | ratio_min | ratio_p50 | ratio_p99 | goal ratio_p50 ≤ 1.3 |\n|---|---|---|---|---|---|---|",
-        f.driver, f.payload_bytes.0, f.payload_bytes.1
+         ping-pong round trip, {} / {} B payloads, {} runs of each interleaved and pooled (quantiles are 25 ns buckets below 20 µs, 0.5 µs above; minima exact). \
+         The ratios are against the ping-pong on iceoryx2's default settings; `ratio_p50_qos` is the same ping-pong on the loop's settings (deep buffers for the recorder) over the defaults, `ratio_p50_same_qos` the loop over it.\n\n\
+         | wait | raw µs | raw, loop's settings µs | loop µs | ratio_min | ratio_p50 | ratio_p99 | ratio_p50_qos | ratio_p50_same_qos | goal ratio_p50 ≤ 1.3 |\n|---|---|---|---|---|---|---|---|---|---|",
+        f.driver, f.payload_bytes.0, f.payload_bytes.1, f.slices
     );
     for r in &f.rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |",
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {} |",
             r.wait,
             r.raw_us.show(1),
+            r.raw_loop_qos_us.show(1),
             r.loop_us.show(1),
             r.ratios.ratio_min,
             r.ratios.ratio_p50,
             r.ratios.ratio_p99,
+            r.ratio_p50_qos,
+            r.ratio_p50_same_qos,
             r.goal.word()
         );
     }
