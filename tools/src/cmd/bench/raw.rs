@@ -48,6 +48,15 @@ impl Qos {
     }
 }
 
+/// What both directions of one side share: its node, the instance, how it waits, the
+/// services' settings.
+struct End<'a> {
+    node: &'a Node<Ipc>,
+    instance: &'a str,
+    w: WaitStrategy,
+    qos: Qos,
+}
+
 /// One direction of the ping-pong: a publisher and (for waiting strategies) a notifier.
 struct Tx<T: Debug + ZeroCopySend + 'static> {
     publisher: Publisher<Ipc, T, ()>,
@@ -78,16 +87,14 @@ fn names(instance: &str, dir: &str) -> anyhow::Result<(ServiceName, ServiceName)
 /// event service.
 #[allow(clippy::type_complexity)]
 fn services<T: Debug + ZeroCopySend + 'static>(
-    node: &Node<Ipc>,
-    instance: &str,
+    end: &End<'_>,
     dir: &str,
-    w: WaitStrategy,
-    qos: Qos,
 ) -> anyhow::Result<(
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>,
     Option<iceoryx2::service::port_factory::event::PortFactory<Ipc>>,
 )> {
-    let (d, e) = names(instance, dir)?;
+    let (node, w, qos) = (end.node, end.w, end.qos);
+    let (d, e) = names(end.instance, dir)?;
     let svc = retry("raw ping-pong service", || {
         let b = node.service_builder(&d).publish_subscribe::<T>();
         match qos {
@@ -111,14 +118,8 @@ fn services<T: Debug + ZeroCopySend + 'static>(
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
-    fn open(
-        node: &Node<Ipc>,
-        instance: &str,
-        dir: &str,
-        w: WaitStrategy,
-        qos: Qos,
-    ) -> anyhow::Result<Self> {
-        let (svc, ev) = services::<T>(node, instance, dir, w, qos)?;
+    fn open(end: &End<'_>, dir: &str) -> anyhow::Result<Self> {
+        let (svc, ev) = services::<T>(end, dir)?;
         let publisher = retry("raw ping-pong publisher", || {
             svc.publisher_builder().create()
         })?;
@@ -145,14 +146,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Tx<T> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
-    fn open(
-        node: &Node<Ipc>,
-        instance: &str,
-        dir: &str,
-        w: WaitStrategy,
-        qos: Qos,
-    ) -> anyhow::Result<Self> {
-        let (svc, ev) = services::<T>(node, instance, dir, w, qos)?;
+    fn open(end: &End<'_>, dir: &str) -> anyhow::Result<Self> {
+        let (svc, ev) = services::<T>(end, dir)?;
+        let (w, qos) = (end.w, end.qos);
         let subscriber = retry("raw ping-pong subscriber", || match qos {
             Qos::Default => svc.subscriber_builder().create(),
             Qos::Loop => svc
@@ -204,8 +200,14 @@ pub fn pong(instance: &str, wait_json: &str, count: u64, qos: Qos) -> anyhow::Re
     // Placed like the lockstep loop's driver (`realtime::place_lockstep`).
     backdrive_core::realtime::place_apart(RtRole::Driver);
     let node = node(&format!("backdrive-bench-pong-{instance}"))?;
-    let rx = Rx::<SensorSample>::open(&node, instance, "ping", w, qos)?;
-    let tx = Tx::<ActuatorCommand>::open(&node, instance, "pong", w, qos)?;
+    let end = End {
+        node: &node,
+        instance,
+        w,
+        qos,
+    };
+    let rx = Rx::<SensorSample>::open(&end, "ping")?;
+    let tx = Tx::<ActuatorCommand>::open(&end, "pong")?;
     let mut next = 0u64;
     while next < count {
         match rx.wait(Duration::from_secs(30), |s| s.cycle >= next)? {
@@ -242,8 +244,14 @@ fn ping_pong_here(
     qos: Qos,
 ) -> anyhow::Result<Histogram> {
     let node = node(&format!("backdrive-bench-ping-{instance}"))?;
-    let tx = Tx::<SensorSample>::open(&node, instance, "ping", w, qos)?;
-    let rx = Rx::<ActuatorCommand>::open(&node, instance, "pong", w, qos)?;
+    let end = End {
+        node: &node,
+        instance,
+        w,
+        qos,
+    };
+    let tx = Tx::<SensorSample>::open(&end, "ping")?;
+    let rx = Rx::<ActuatorCommand>::open(&end, "pong")?;
     let mut child = Command::new(exe_dir()?.join("backdrive"))
         .args(["bench-pong", "--instance", instance, "--wait"])
         .arg(serde_json::to_string(&w)?)
