@@ -257,6 +257,12 @@ pub fn retry<T, E: Debug>(
 /// Subscriber queue depth. Deep enough that a recorder can fall behind the loop by hundreds of
 /// cycles without loss (lockstep paces the loop on the recorder's progress long before that).
 pub const SUBSCRIBER_BUFFER: usize = 2048;
+/// Messages an [`Inbox`] (the loop's own sensor and command ends) holds. The loop takes the
+/// newest (real time) or the one in flight (lockstep), so depth there only costs: a longer
+/// ring of indices streaming through both CPUs' caches. 4 instead of [`SUBSCRIBER_BUFFER`]
+/// cut the spinning lockstep loop's cycle p50 from 1.75–1.825 to 1.625–1.75 µs (six
+/// interleaved runs each). The recorder and live views keep [`SUBSCRIBER_BUFFER`].
+pub const CONTROL_DEPTH: usize = 4;
 /// Subscribers a data service takes (the peer, the recorder, live views).
 pub const MAX_SUBSCRIBERS: usize = 8;
 /// Publishers a data service takes (the one writer, and its replacement while the old one is
@@ -336,11 +342,18 @@ pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &str,
 ) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
+    subscriber_of_depth(node, name, SUBSCRIBER_BUFFER)
+}
+
+/// A subscriber on service `name` holding up to `depth` messages.
+pub(crate) fn subscriber_of_depth<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+    depth: usize,
+) -> Result<Subscriber<Ipc, T, ()>, TransportError> {
     let svc = pubsub::<T>(node, name)?;
     retry(name, || {
-        svc.subscriber_builder()
-            .buffer_size(SUBSCRIBER_BUFFER)
-            .create()
+        svc.subscriber_builder().buffer_size(depth).create()
     })
 }
 

@@ -8,7 +8,7 @@
 //! that from its preallocated real-time pool (see `rtcheck`), so it reaches no allocator.
 
 use super::wake::WakeFlag;
-use super::{Ipc, TransportError, listener, notifier, pubsub, subscriber};
+use super::{Ipc, TransportError, listener, notifier, pubsub};
 use crate::config::WaitStrategy;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -60,7 +60,7 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
         strategy: WaitStrategy,
     ) -> Result<Self, TransportError> {
         Ok(Self {
-            sub: subscriber(node, data)?,
+            sub: super::subscriber_of_depth(node, data, super::CONTROL_DEPTH)?,
             listener: listener(node, event)?,
             service: data.to_string(),
             strategy,

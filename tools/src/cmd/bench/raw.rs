@@ -4,10 +4,11 @@
 //!
 //! Each direction is one publish-subscribe service plus, unless the strategy is pure spinning,
 //! one event service whose notifier wakes the peer. The services take iceoryx2's default
-//! settings (the baseline of the goal) or the loop's ([`Qos::Loop`]: deep subscriber buffers
-//! for the recorder, more subscribers), so the bench can say what those settings cost. Set-up (nodes, retries of the services'
-//! creation race) is core's, as for every backdrive process, so both sides share the iceoryx2
-//! root and signal handling; everything timed is plain iceoryx2.
+//! settings (the baseline of the goal) or the loop's ([`Qos::Loop`]: services that take the
+//! recorder's deep subscriber buffers), so the bench can say what those settings cost.
+//! Set-up (nodes, retries of the services' creation race) is core's, as for every backdrive
+//! process, so both sides share the iceoryx2 root and signal handling; everything timed is
+//! plain iceoryx2.
 
 use crate::launch::exe_dir;
 use anyhow::{Context, anyhow, bail};
@@ -15,7 +16,9 @@ use backdrive_core::clock::now_ns;
 use backdrive_core::config::{RtRole, WaitStrategy};
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 use backdrive_core::stats::Histogram;
-use backdrive_core::transport::{MAX_PUBLISHERS, MAX_SUBSCRIBERS, SUBSCRIBER_BUFFER, node, retry};
+use backdrive_core::transport::{
+    CONTROL_DEPTH, MAX_PUBLISHERS, MAX_SUBSCRIBERS, SUBSCRIBER_BUFFER, node, retry,
+};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -33,9 +36,10 @@ type Ipc = ipc::Service;
 pub enum Qos {
     /// iceoryx2's defaults.
     Default,
-    /// The loop's (`backdrive_core::transport`): subscriber buffers of
-    /// [`SUBSCRIBER_BUFFER`], [`MAX_SUBSCRIBERS`] subscribers, [`MAX_PUBLISHERS`] publishers,
-    /// safe overflow.
+    /// The loop's (`backdrive_core::transport`): services taking subscribers of
+    /// [`SUBSCRIBER_BUFFER`] messages (the recorder's), [`MAX_SUBSCRIBERS`] subscribers and
+    /// [`MAX_PUBLISHERS`] publishers, safe overflow; the two ends' subscribers of
+    /// [`CONTROL_DEPTH`], as the loop's.
     Loop,
 }
 
@@ -151,10 +155,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
         let (w, qos) = (end.w, end.qos);
         let subscriber = retry("raw ping-pong subscriber", || match qos {
             Qos::Default => svc.subscriber_builder().create(),
-            Qos::Loop => svc
-                .subscriber_builder()
-                .buffer_size(SUBSCRIBER_BUFFER)
-                .create(),
+            Qos::Loop => svc.subscriber_builder().buffer_size(CONTROL_DEPTH).create(),
         })?;
         let listener = match ev {
             Some(ev) => Some(retry("raw ping-pong listener", || {

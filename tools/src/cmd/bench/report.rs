@@ -42,7 +42,7 @@ fn transport(s: &mut String, b: &Bench) {
         s,
         "## 1. loop_vs_transport\n\nFull lockstep loop (`{}` driver, `none`) cycle time vs raw iceoryx2 \
          ping-pong round trip, {} / {} B payloads, {} runs of each interleaved and pooled (quantiles are 25 ns buckets below 20 µs, 0.5 µs above; minima exact). \
-         The ratios are against the ping-pong on iceoryx2's default settings; `ratio_p50_qos` is the same ping-pong on the loop's settings (deep buffers for the recorder) over the defaults, `ratio_p50_same_qos` the loop over it.\n\n\
+         The ratios are against the ping-pong on iceoryx2's default settings; `ratio_p50_qos` is the same ping-pong on the loop's settings (services that take the recorder's deep buffers) over the defaults, `ratio_p50_same_qos` the loop over it.\n\n\
          | wait | raw µs | raw, loop's settings µs | loop µs | ratio_min | ratio_p50 | ratio_p99 | ratio_p50_qos | ratio_p50_same_qos | goal ratio_p50 ≤ 1.3 |\n|---|---|---|---|---|---|---|---|---|---|",
         f.driver, f.payload_bytes.0, f.payload_bytes.1, f.slices
     );

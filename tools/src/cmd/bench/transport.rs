@@ -4,7 +4,7 @@
 //! interleaved: [`SLICES`] runs of each, rotating which goes first, pooled exactly (the
 //! scheduler reports its cycle-time histogram's counts). Goal: `ratio_p50` ≤ 1.3, against the
 //! ping-pong on iceoryx2's default service settings. A second ping-pong on the loop's
-//! settings (deep subscriber buffers for the recorder, [`raw::Qos::Loop`]) runs in the same
+//! settings (services that take the recorder's deep subscriber buffers, [`raw::Qos::Loop`]) runs in the same
 //! rotation: how much of the gap is those settings and how much the loop's own work.
 
 use super::dist::{Dist, Goal, Ratios};
