@@ -30,7 +30,10 @@ use crate::sample::{
     ActuatorCommand, GroundTruth, SENSOR_COMMAND_MISSED, SENSOR_LAST, SensorSample,
 };
 use crate::stats::{Histogram, HistogramCounts, LatencySummary};
-use crate::transport::{DriverPorts, Names, Received, TransportError, node};
+use crate::transport::{DriverPorts, Ipc, Names, Received, TransportError, node};
+
+/// A received command, still in its shared-memory slot.
+type CommandSample = iceoryx2::sample::Sample<Ipc, ActuatorCommand, ()>;
 use std::time::{Duration, Instant};
 
 /// Default periods without a fresh command after which a real-time driver zeroes the torque.
@@ -280,10 +283,17 @@ impl<B: Backend> Run<'_, B> {
     fn lockstep(&mut self, first: ActuatorCommand) -> Result<(), DriverError> {
         let mut cmd = first;
         for k in 0..self.n {
+            // The command's slot goes back to the scheduler after the next sample is out:
+            // handing it back writes to the shared return queue, which the round trip need
+            // not wait for (the scheduler holds its sample the same way).
+            let mut held = None;
             if k > 0 {
                 // The backend numbers its samples (a replay keeps a real-time run's gaps).
                 match self.await_command(self.last.cycle)? {
-                    Some(c) => cmd = c,
+                    Some(c) => {
+                        cmd = *c;
+                        held = Some(c);
+                    }
                     None => {
                         self.report.interrupted = true;
                         break;
@@ -296,6 +306,7 @@ impl<B: Backend> Run<'_, B> {
             if k + 1 < self.n {
                 self.publish_sample(k + 1, 0, false)?;
             }
+            drop(held);
         }
         Ok(())
     }
@@ -303,7 +314,7 @@ impl<B: Backend> Run<'_, B> {
     /// Lockstep: the command answering sample `k`, or `None` on a signal. After
     /// [`LOCKSTEP_SILENCE`] the scheduler counts as lost and sample `k` is republished every
     /// 100 ms so a restarted scheduler can answer it; gives up after the start-up timeout.
-    fn await_command(&mut self, k: u64) -> Result<Option<ActuatorCommand>, DriverError> {
+    fn await_command(&mut self, k: u64) -> Result<Option<CommandSample>, DriverError> {
         let timeout = Duration::from_secs_f64(self.timeout_s).max(LOCKSTEP_SILENCE);
         let start = Instant::now();
         let mut slice = LOCKSTEP_SILENCE;
@@ -314,7 +325,7 @@ impl<B: Backend> Run<'_, B> {
                     if lost {
                         self.event(k, IncidentKind::SchedulerBack);
                     }
-                    return Ok(Some(*c));
+                    return Ok(Some(c));
                 }
                 Received::Interrupted => return Ok(None),
                 Received::Timeout if start.elapsed() > timeout + LOCKSTEP_SILENCE => {
