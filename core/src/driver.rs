@@ -31,10 +31,10 @@ use crate::sample::{
 };
 use crate::stats::{Histogram, HistogramCounts, LatencySummary};
 use crate::transport::{DriverPorts, Ipc, Names, Received, TransportError, node};
+use std::time::{Duration, Instant};
 
 /// A received command, still in its shared-memory slot.
 type CommandSample = iceoryx2::sample::Sample<Ipc, ActuatorCommand, ()>;
-use std::time::{Duration, Instant};
 
 /// Default periods without a fresh command after which a real-time driver zeroes the torque.
 pub const WATCHDOG_PERIODS: u64 = crate::config::DEFAULT_COMMAND_PERIODS as u64;

@@ -333,7 +333,8 @@ pub struct SchedulerSummary {
     /// Its histogram's counts (realtime only), to pool runs exactly.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lateness_counts: Option<HistogramCounts>,
-    /// Time from one sample to the next (lockstep round trip through the plant).
+    /// Time from one sample to the next (lockstep round trip through the plant), but the
+    /// interval after this process's first sample (the set-up after the handshake).
     pub cycle_time: LatencySummary,
     /// Its histogram's counts, to pool runs exactly.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -254,14 +254,17 @@ pub fn retry<T, E: Debug>(
     }
 }
 
-/// Subscriber queue depth. Deep enough that a recorder can fall behind the loop by hundreds of
-/// cycles without loss (lockstep paces the loop on the recorder's progress long before that).
+/// The deepest subscriber queue a data service takes, and the depth of [`subscriber`]'s (the
+/// recorder's, live views'): a recorder can fall behind the loop by hundreds of cycles
+/// without loss (lockstep paces the loop on the recorder's progress long before that).
 pub const SUBSCRIBER_BUFFER: usize = 2048;
-/// Messages an [`Inbox`] (the loop's own sensor and command ends) holds. The loop takes the
-/// newest (real time) or the one in flight (lockstep), so depth there only costs: a longer
-/// ring of indices streaming through both CPUs' caches. 4 instead of [`SUBSCRIBER_BUFFER`]
-/// cut the spinning lockstep loop's cycle p50 from 1.75–1.825 to 1.625–1.75 µs (six
-/// interleaved runs each). The recorder and live views keep [`SUBSCRIBER_BUFFER`].
+/// Messages an [`Inbox`] (the loop's own sensor and command ends) holds. Enough: in lockstep
+/// each side publishes a new cycle only after it received the last one, and what else comes
+/// is the same cycle again (the handshake's repeated sample 0, a sample republished on
+/// silence); in real time the loop takes the newest. Safe overflow drops the oldest, so the
+/// message awaited is never the one lost. Depth there only costs: a longer ring of indices
+/// streaming through both CPUs' caches; 4 instead of [`SUBSCRIBER_BUFFER`] cut the spinning
+/// lockstep loop's cycle p50 from 1.75–1.825 to 1.625–1.75 µs (six interleaved runs each).
 pub const CONTROL_DEPTH: usize = 4;
 /// Subscribers a data service takes (the peer, the recorder, live views).
 pub const MAX_SUBSCRIBERS: usize = 8;
@@ -337,7 +340,7 @@ pub fn publisher<T: Debug + ZeroCopySend + 'static>(
     retry(name, || svc.publisher_builder().create())
 }
 
-/// A subscriber on service `name`.
+/// A subscriber on service `name`, [`SUBSCRIBER_BUFFER`] deep.
 pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &str,

@@ -70,7 +70,7 @@ fn quick_bench_writes_every_figure() {
         .collect();
     assert_eq!(waits, ["spin", "spin-then-wait 20us", "event"]);
     // Interleaved runs pool every round trip and every cycle: `slices` runs of each side
-    // of n cycles (a tenth with event wake-ups), n - 1 intervals timed in each.
+    // of n cycles (a tenth with event wake-ups), n - 1 round trips timed in each.
     let f = &b["loop_vs_transport"];
     let (cycles, slices) = (f["cycles"].as_u64().unwrap(), f["slices"].as_u64().unwrap());
     assert!(
@@ -90,16 +90,28 @@ fn quick_bench_writes_every_figure() {
         } else {
             cycles
         };
-        let timed = slices * (per_side / slices - 1);
+        let n = per_side / slices;
         dist(&r["raw_loop_qos_us"], "raw_loop_qos_us");
         has(
             r,
             &["ratio_p50_qos", "ratio_p50_same_qos"],
             "loop_vs_transport row",
         );
-        for side in ["raw_us", "raw_loop_qos_us", "loop_us"] {
-            assert_eq!(r[side]["count"], timed, "{side} of {}", r["wait"]);
+        for side in ["raw_us", "raw_loop_qos_us"] {
+            assert_eq!(
+                r[side]["count"],
+                slices * (n - 1),
+                "{side} of {}",
+                r["wait"]
+            );
         }
+        // The loop's first interval (the set-up after the handshake) is not a round trip.
+        assert_eq!(
+            r["loop_us"]["count"],
+            slices * (n - 2),
+            "loop of {}",
+            r["wait"]
+        );
     }
     let rt = &b["realtime"];
     has(

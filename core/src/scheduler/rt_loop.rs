@@ -409,7 +409,7 @@ impl Loop<'_> {
     /// In real time the newest sample (`s` if none is newer); in lockstep `s`.
     fn newest_or(&self, s: Sample<Ipc, SensorSample, ()>) -> Sample<Ipc, SensorSample, ()> {
         match self.exp.mode {
-            Mode::Realtime => self.io.sensor.newest().unwrap_or(s),
+            Mode::Realtime => self.io.sensor.newest_from(s),
             Mode::Lockstep => s,
         }
     }

@@ -17,6 +17,8 @@ pub(super) struct Timing {
     pub(super) clocked: bool,
     pub(super) first: u64,
     pub(super) prev: u64,
+    /// Cycles seen by this process.
+    pub(super) arrivals: u64,
     pub(super) compute: Histogram,
     pub(super) change_compute: Histogram,
     pub(super) lateness: Histogram,
@@ -32,6 +34,7 @@ impl Timing {
             clocked: false,
             first: 0,
             prev: 0,
+            arrivals: 0,
             compute: Histogram::new(),
             change_compute: Histogram::new(),
             lateness: Histogram::new(),
@@ -55,9 +58,12 @@ impl Timing {
         self.clocked |= clocked;
         if first {
             self.first = t_start;
-        } else {
+        } else if self.arrivals > 1 {
+            // Not the interval after the first sample: it holds both sides' set-up after the
+            // handshake (real-time options, pre-faulting), not a round trip.
             self.cycle_time.record(t_start - self.prev);
         }
+        self.arrivals += 1;
         self.prev = t_start;
     }
 
@@ -108,5 +114,22 @@ impl Timing {
         s.lateness_counts = (s.lateness.count > 0).then(|| self.lateness.counts());
         s.cycle_time = self.cycle_time.summary();
         s.cycle_time_counts = (s.cycle_time.count > 0).then(|| self.cycle_time.counts());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cycle_time_leaves_out_the_interval_after_the_handshake() {
+        let mut t = Timing::new(100_000);
+        // Handshake at 0, cycle 1 after 3 ms of set-up, then round trips of 2 µs.
+        for (k, at) in [(0, 0), (1, 3_000_000), (2, 3_002_000), (3, 3_004_000)] {
+            t.arrive(k, at, k == 0);
+        }
+        let s = t.cycle_time.summary();
+        assert_eq!(s.count, 2);
+        approx::assert_relative_eq!(s.max_us, 2.0);
     }
 }

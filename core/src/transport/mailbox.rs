@@ -102,9 +102,18 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     /// Non-blocking: the newest message, dropping older ones.
     #[inline]
     pub fn newest(&self) -> Option<Sample<Ipc, T, ()>> {
-        let mut last = None;
+        self.try_next().map(|s| self.newest_from(s))
+    }
+
+    /// Non-blocking: `first` (a message already taken) or the newest one after it, dropping
+    /// the others. Holds at most two at a time: iceoryx2 refuses a receive while a subscriber
+    /// holds its maximum of borrowed samples (2 by default), so draining with `first` held
+    /// apart stopped at the message right after it.
+    #[inline]
+    pub fn newest_from(&self, first: Sample<Ipc, T, ()>) -> Sample<Ipc, T, ()> {
+        let mut last = first;
         while let Some(s) = self.try_next() {
-            last = Some(s);
+            last = s;
         }
         last
     }

@@ -6,8 +6,8 @@
 //! and nothing else (its other counters died with it; [`SchedulerPart::summary_written`] says
 //! so). Latency summaries: counts add, min/max are exact, the mean is weighted by count, and
 //! each percentile is the largest of the processes' (an upper bound of the whole run's, which
-//! lies between the smallest and the largest of them) — except the lateness, pooled exactly
-//! from the histogram counts each process reports. Controller, final state and real-time
+//! lies between the smallest and the largest of them) — except the lateness and the cycle
+//! time, pooled exactly from the histogram counts each process reports. Controller, final state and real-time
 //! options are the last process's; incidents are all of them, by cycle.
 
 use super::results::read_json;

@@ -5,7 +5,7 @@
 //! Each direction is one publish-subscribe service plus, unless the strategy is pure spinning,
 //! one event service whose notifier wakes the peer. The services take iceoryx2's default
 //! settings (the baseline of the goal) or the loop's ([`Qos::Loop`]: services that take the
-//! recorder's deep subscriber buffers), so the bench can say what those settings cost.
+//! recorder's deep subscriber queues), so the bench can say what those settings cost.
 //! Set-up (nodes, retries of the services' creation race) is core's, as for every backdrive
 //! process, so both sides share the iceoryx2 root and signal handling; everything timed is
 //! plain iceoryx2.
@@ -31,24 +31,25 @@ use std::time::{Duration, Instant};
 type Ipc = ipc::Service;
 
 /// The services' settings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Qos {
     /// iceoryx2's defaults.
     Default,
-    /// The loop's (`backdrive_core::transport`): services taking subscribers of
-    /// [`SUBSCRIBER_BUFFER`] messages (the recorder's), [`MAX_SUBSCRIBERS`] subscribers and
-    /// [`MAX_PUBLISHERS`] publishers, safe overflow; the two ends' subscribers of
-    /// [`CONTROL_DEPTH`], as the loop's.
+    /// The loop's (`backdrive_core::transport`): services that take subscribers of up to
+    /// [`SUBSCRIBER_BUFFER`] messages (the recorder's; iceoryx2's default is 2), with
+    /// [`MAX_SUBSCRIBERS`] subscribers, [`MAX_PUBLISHERS`] publishers and safe overflow
+    /// (iceoryx2's defaults too); the two ends' subscribers [`CONTROL_DEPTH`] deep, as the
+    /// loop's (2 by default). Only the depths differ from [`Qos::Default`].
     Loop,
 }
 
 impl Qos {
-    fn arg(self) -> &'static str {
-        match self {
-            Self::Default => "default",
-            Self::Loop => "loop",
-        }
+    /// As `bench-pong --qos` takes it.
+    fn arg(self) -> String {
+        use clap::ValueEnum as _;
+        self.to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
     }
 }
 
@@ -258,7 +259,7 @@ fn ping_pong_here(
         .arg(serde_json::to_string(&w)?)
         .arg("--count")
         .arg(count.to_string())
-        .args(["--qos", qos.arg()])
+        .args(["--qos", &qos.arg()])
         .stdin(Stdio::null())
         .spawn()
         .context("cannot start `backdrive bench-pong`")?;

@@ -4,8 +4,9 @@
 //! interleaved: [`SLICES`] runs of each, rotating which goes first, pooled exactly (the
 //! scheduler reports its cycle-time histogram's counts). Goal: `ratio_p50` ≤ 1.3, against the
 //! ping-pong on iceoryx2's default service settings. A second ping-pong on the loop's
-//! settings (services that take the recorder's deep subscriber buffers, [`raw::Qos::Loop`]) runs in the same
-//! rotation: how much of the gap is those settings and how much the loop's own work.
+//! settings ([`raw::Qos::Loop`]: services that take the recorder's deep subscriber queues)
+//! runs in the same rotation: how much of the gap is those settings and how much the loop's
+//! own work.
 
 use super::dist::{Dist, Goal, Ratios};
 use super::{Ctx, loop_driver, raw};
@@ -43,10 +44,11 @@ pub struct Row {
 /// The figure.
 #[derive(Debug, Clone, Serialize)]
 pub struct Figure {
-    /// Round trips / cycles per row and side (fewer with event wake-ups, ≈ 75 µs each here),
-    /// in [`SLICES`] runs.
+    /// Cycles per row and side (a tenth with event wake-ups, ≈ 75 µs each here), run as
+    /// [`SLICES`] runs of `cycles / SLICES`; each run times one round trip fewer (the raw
+    /// side's handshake), two for the loop (its handshake and the set-up after it).
     pub cycles: u64,
-    /// Runs of each side per row, alternating.
+    /// Runs of each side per row, the order rotating among the three sides.
     pub slices: u64,
     /// Payloads: `SensorSample` / `ActuatorCommand` [bytes].
     pub payload_bytes: (usize, usize),
@@ -137,20 +139,26 @@ fn interleaved(ctx: &Ctx, w: WaitStrategy, n: u64, row: usize) -> anyhow::Result
     for i in 0..SLICES as usize {
         for j in 0..sides.len() {
             let at = (i + j) % sides.len();
+            let run = || format!("figure 1, {}, run {} of {}", label(w), i + 1, SLICES);
             let counts = match sides[at] {
                 Side::Raw(qos) => {
                     let inst = format!("bench{}-raw{row}-{i}-{at}", std::process::id());
-                    raw::ping_pong(&inst, w, n, qos)?.counts()
+                    let h = raw::ping_pong(&inst, w, n, qos);
+                    h.with_context(|| format!("{}: the raw ping-pong ({qos:?})", run()))?
+                        .counts()
                 }
                 Side::Loop => {
-                    let r = ctx.launch(&exp, loop_driver().0)?;
+                    let r = ctx.launch(&exp, loop_driver().0);
+                    let r = r.with_context(|| format!("{}: the loop", run()))?;
                     let counts = r.scheduler.cycle_time_counts;
-                    counts.context("the scheduler reported no cycle-time counts")?
+                    counts.with_context(|| {
+                        format!("{}: the scheduler reported no cycle-time counts", run())
+                    })?
                 }
             };
             pooled[at]
                 .merge(&counts)
-                .context("pooling figure 1's round trips")?;
+                .with_context(|| format!("{}: pooling its round trips", run()))?;
         }
     }
     Ok(pooled)
