@@ -282,6 +282,20 @@ pub fn timed_wait(exp: &Experiment, sched: &RtReport) -> bool {
         && (loop_apart(exp, sched) || driver_preempts(exp, sched))
 }
 
+/// Whether the scheduler's loop, not waiting by the clock ([`timed_wait`]), blocks on the
+/// driver's notification for each sample ([`crate::transport::Inbox::block_short_waits`])
+/// rather than polling with 20 µs sleeps: in real time at periods of
+/// [`APART_BELOW_PERIOD_NS`] and longer (up to 2 kHz). At 1 kHz, interleaved 3 s
+/// pass-through pairs against polling: idle, lateness p50 35.5–44.5 against 78.5–91 µs with
+/// Linux's 50 µs default slack and mostly 4–10 against 22–27 µs with 1 ns, missed 4–8
+/// against 7–100 and 1–4 against 11–26 of 3 000; under `yes` × 2 alike (missed 75–137
+/// against 78–161). At 10 kHz a first try was worse under the hog (10 326–13 664 missed of
+/// ~30 000 against 5 377–10 744), so faster loops keep polling.
+pub fn block_on_event(exp: &Experiment, sched: &RtReport) -> bool {
+    let period_ns = (exp.period_s() * 1e9).round() as u64;
+    exp.mode == Mode::Realtime && period_ns >= APART_BELOW_PERIOD_NS && !timed_wait(exp, sched)
+}
+
 /// Whether a driver sharing the scheduler's CPU would preempt the scheduler's loop thread
 /// (reported as `sched`): the driver asks for a higher SCHED_FIFO priority.
 pub fn driver_preempts(exp: &Experiment, sched: &RtReport) -> bool {

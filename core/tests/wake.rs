@@ -16,8 +16,27 @@ fn unique(tag: &str) -> String {
     format!("wake-{tag}-{}", std::process::id())
 }
 
+/// How each side waits: the strategy, the wait's timeout and whether short waits block.
+#[derive(Clone, Copy)]
+struct Waits {
+    w: WaitStrategy,
+    timeout: Duration,
+    block_short: bool,
+}
+
+impl Waits {
+    fn long(w: WaitStrategy) -> Self {
+        Self {
+            w,
+            timeout: WAIT,
+            block_short: false,
+        }
+    }
+}
+
 /// The echo side: answers every ping; returns its late wake-ups.
-fn echo(inst: String, w: WaitStrategy, flags: (Option<WakeFlag>, Option<WakeFlag>)) -> u64 {
+fn echo(inst: String, waits: Waits, flags: (Option<WakeFlag>, Option<WakeFlag>)) -> u64 {
+    let w = waits.w;
     let node = node(&format!("backdrive-test-echo-{inst}")).unwrap();
     let svc = |l: &str| format!("backdrive/{inst}/{l}");
     let inbox: Inbox<SensorSample> = Inbox::new(&node, &svc("ping"), &svc("ping_ev"), w)
@@ -26,9 +45,10 @@ fn echo(inst: String, w: WaitStrategy, flags: (Option<WakeFlag>, Option<WakeFlag
     let outbox: Outbox<ActuatorCommand> = Outbox::new(&node, &svc("pong"), &svc("pong_ev"), w)
         .unwrap()
         .with_wake(flags.1);
+    inbox.block_short_waits(waits.block_short);
     let mut next = 0;
     while next < ROUND_TRIPS {
-        match inbox.wait_for(WAIT, |s| s.cycle >= next) {
+        match inbox.wait_for(waits.timeout, |s| s.cycle >= next) {
             Received::Message(s) => {
                 next = s.cycle + 1;
                 outbox.publish(ActuatorCommand::answering(&s)).unwrap();
@@ -40,8 +60,10 @@ fn echo(inst: String, w: WaitStrategy, flags: (Option<WakeFlag>, Option<WakeFlag
 }
 
 /// Runs [`ROUND_TRIPS`] round trips, each side's publisher reading the flag its peer's
-/// waiter announces on; returns the late wake-ups of both sides.
-fn ping_pong(tag: &str, w: WaitStrategy) -> (u64, u64) {
+/// waiter announces on; returns the late wake-ups of both sides and how often this side's
+/// waits blocked.
+fn ping_pong(tag: &str, waits: Waits) -> (u64, u64, u64) {
+    let w = waits.w;
     let inst = unique(tag);
     let (ping_flag, pong_flag) = (WakeFlag::local(), WakeFlag::local());
     let echo_flags = (Some(ping_flag), Some(pong_flag));
@@ -54,7 +76,8 @@ fn ping_pong(tag: &str, w: WaitStrategy) -> (u64, u64) {
     let inbox: Inbox<ActuatorCommand> = Inbox::new(&node, &svc("pong"), &svc("pong_ev"), w)
         .unwrap()
         .with_wake(Some(pong_flag));
-    let echo = std::thread::spawn(move || echo(i, w, echo_flags));
+    inbox.block_short_waits(waits.block_short);
+    let echo = std::thread::spawn(move || echo(i, waits, echo_flags));
     // Connect: repeat ping 0 until it is answered.
     let mut s = SensorSample::default();
     loop {
@@ -66,18 +89,18 @@ fn ping_pong(tag: &str, w: WaitStrategy) -> (u64, u64) {
     for k in 1..ROUND_TRIPS {
         s.cycle = k;
         outbox.publish(s).unwrap();
-        match inbox.wait_for(WAIT, |c| c.cycle == k) {
+        match inbox.wait_for(waits.timeout, |c| c.cycle == k) {
             Received::Message(_) => {}
             _ => panic!("no pong {k}"),
         }
     }
     let theirs = echo.join().unwrap();
-    (inbox.late_wakeups(), theirs)
+    (inbox.late_wakeups(), theirs, inbox.blocked_waits())
 }
 
 #[test]
 fn event_mode_loses_no_wake_up() {
-    let (ours, theirs) = ping_pong("event", WaitStrategy::Event);
+    let (ours, theirs, _) = ping_pong("event", Waits::long(WaitStrategy::Event));
     // A peer stalled by the host between its send and its notification for a whole 50 ms
     // slice would count once; a lost wake-up protocol counts on most round trips.
     assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
@@ -87,8 +110,28 @@ fn event_mode_loses_no_wake_up() {
 fn spin_then_wait_loses_no_wake_up() {
     // A 1 µs spin: most waits end up blocking, racing the peer's send.
     let w = WaitStrategy::SpinThenWait { spin_us: 1 };
-    let (ours, theirs) = ping_pong("stw", w);
+    let (ours, theirs, _) = ping_pong("stw", Waits::long(w));
     assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
+}
+
+#[test]
+fn short_waits_block_when_asked_and_lose_no_wake_up() {
+    // 5 ms waits (a watchdog's slice) poll with short sleeps unless told to block; blocking,
+    // they wait on the listener's descriptor with a precise timeout.
+    let w = WaitStrategy::SpinThenWait { spin_us: 1 };
+    let short = |block_short| Waits {
+        w,
+        timeout: std::time::Duration::from_millis(5),
+        block_short,
+    };
+    let (ours, theirs, blocked) = ping_pong("short-block", short(true));
+    assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
+    assert!(
+        blocked > ROUND_TRIPS / 2,
+        "blocked {blocked} of {ROUND_TRIPS} waits"
+    );
+    let (_, _, blocked) = ping_pong("short-poll", short(false));
+    assert_eq!(blocked, 0, "short waits polled");
 }
 
 #[test]

@@ -303,6 +303,8 @@ impl Loop<'_> {
         self.summary.realtime.control_thread =
             crate::realtime::place_control_thread(exp, &self.summary.realtime, control);
         self.summary.timed_wait = crate::realtime::timed_wait(exp, &self.summary.realtime);
+        let block = crate::realtime::block_on_event(exp, &self.summary.realtime);
+        self.io.sensor.block_short_waits(block);
         self.timing.prefault();
     }
 

@@ -39,6 +39,10 @@ pub struct Inbox<T: Debug + ZeroCopySend + 'static> {
     wake: Option<WakeFlag>,
     /// Blocking waits that ended without a notification and then found a message.
     late: std::cell::Cell<u64>,
+    /// Short waits block on the event too (see [`Inbox::block_short_waits`]).
+    block_short: std::cell::Cell<bool>,
+    /// Waits that blocked on the event.
+    blocked: std::cell::Cell<u64>,
 }
 
 /// The outcome of one wait.
@@ -67,7 +71,19 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             stop: super::termination_flag(),
             wake: None,
             late: std::cell::Cell::new(0),
+            block_short: std::cell::Cell::new(false),
+            blocked: std::cell::Cell::new(0),
         })
+    }
+
+    /// Makes waits shorter than [`PRECISE_BELOW`] block on the event, with a timeout kept to
+    /// the thread's timer slack (`ppoll` on the listener's descriptor), instead of polling with
+    /// [`POLL_STEP`] sleeps. iceoryx2's own listener timeout cannot: it is a socket receive
+    /// timeout, counted in jiffies (a 2 ms timeout ended 6–10 ms late here, `CONFIG_HZ=250`).
+    /// Only where the peer notifies (any strategy but `Spin`).
+    pub fn block_short_waits(&self, on: bool) {
+        self.block_short
+            .set(on && self.strategy != WaitStrategy::Spin);
     }
 
     /// Announces blocking waits on `flag`, which the peer's [`Outbox::with_wake`] reads.
@@ -85,6 +101,11 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
     /// notification). The wake protocol keeps this at zero.
     pub fn late_wakeups(&self) -> u64 {
         self.late.get()
+    }
+
+    /// Times a wait blocked on the event (not spinning, not polling).
+    pub fn blocked_waits(&self) -> u64 {
+        self.blocked.get()
     }
 
     /// Name of the data service.
@@ -178,7 +199,7 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             }
             if waited < spin {
                 std::hint::spin_loop();
-            } else if timeout <= PRECISE_BELOW {
+            } else if timeout <= PRECISE_BELOW && !self.block_short.get() {
                 // iceoryx2's listener timeout overshoots by a few ms, which would turn a
                 // deadline of a few periods (the scheduler's watchdog) into many: a short
                 // deadline is kept by polling with short clock sleeps instead (no event, so
@@ -195,10 +216,35 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
                 // Wake at least every 50 ms to notice signals and the timeout.
                 let slice = (timeout - waited).min(Duration::from_millis(50));
                 let mut events = 0u32;
-                let _ = self.listener.timed_wait(|_| events += 1, slice);
+                self.blocked.set(self.blocked.get() + 1);
+                if timeout <= PRECISE_BELOW {
+                    self.wait_readable(slice);
+                    let _ = self.listener.try_wait(|_| events += 1);
+                } else {
+                    let _ = self.listener.timed_wait(|_| events += 1, slice);
+                }
                 unwoken = events == 0;
             }
         }
+    }
+
+    /// Blocks until the listener's descriptor is readable (a notification), `slice` passes
+    /// or a signal interrupts: one `ppoll`, whose timeout is a high-resolution timer.
+    fn wait_readable(&self, slice: Duration) {
+        // SAFETY: the descriptor belongs to `self.listener`, which outlives this call.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        let mut pfd = libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: slice.as_secs() as libc::time_t,
+            tv_nsec: slice.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: `pfd` is one valid pollfd, `ts` a valid timespec, no signal mask given; an
+        // error (EINTR) only ends the wait early, and the caller looks at the queue again.
+        unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     }
 }
 
