@@ -139,9 +139,7 @@ pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
     if spin.is_some() {
         rt.priority = Some(0);
     }
-    let period_ns = (exp.period_s() * 1e9) as u64;
-    let apart = exp.mode == Mode::Realtime && period_ns < APART_BELOW_PERIOD_NS;
-    let mut report = apply_as(&rt, role.name(), role, apart);
+    let mut report = apply_as(&rt, role.name(), role, fast_realtime(exp));
     if let Some(why) = spin {
         report.requested.priority = fifo;
         report.refuse(
@@ -202,6 +200,12 @@ pub fn apply(rt: &ProcessRt, what: &str) -> RtReport {
 /// Real-time loops with a shorter period than this are placed apart ([`apply_as`]); slower
 /// ones share one CPU.
 pub const APART_BELOW_PERIOD_NS: u64 = 500_000;
+
+/// A real-time run faster than 2 kHz (period under [`APART_BELOW_PERIOD_NS`]).
+pub fn fast_realtime(exp: &Experiment) -> bool {
+    let period_ns = (exp.period_s() * 1e9) as u64;
+    exp.mode == Mode::Realtime && period_ns < APART_BELOW_PERIOD_NS
+}
 
 /// [`apply`] for the loop thread of `role`: a SCHED_FIFO thread that asked for no CPUs goes to
 /// the highest allowed CPU — the scheduler and its driver then share it — or, with `apart`,
@@ -292,8 +296,7 @@ pub fn timed_wait(exp: &Experiment, sched: &RtReport) -> bool {
 /// against 78–161). At 10 kHz a first try was worse under the hog (10 326–13 664 missed of
 /// ~30 000 against 5 377–10 744), so faster loops keep polling.
 pub fn block_on_event(exp: &Experiment, sched: &RtReport) -> bool {
-    let period_ns = (exp.period_s() * 1e9).round() as u64;
-    exp.mode == Mode::Realtime && period_ns >= APART_BELOW_PERIOD_NS && !timed_wait(exp, sched)
+    exp.mode == Mode::Realtime && !fast_realtime(exp) && !timed_wait(exp, sched)
 }
 
 /// Whether a driver sharing the scheduler's CPU would preempt the scheduler's loop thread

@@ -76,11 +76,9 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
         })
     }
 
-    /// Makes waits shorter than [`PRECISE_BELOW`] block on the event, with a timeout kept to
-    /// the thread's timer slack (`ppoll` on the listener's descriptor), instead of polling with
-    /// [`POLL_STEP`] sleeps. iceoryx2's own listener timeout cannot: it is a socket receive
-    /// timeout, counted in jiffies (a 2 ms timeout ended 6–10 ms late here, `CONFIG_HZ=250`).
-    /// Only where the peer notifies (any strategy but `Spin`).
+    /// Makes waits shorter than [`PRECISE_BELOW`] block on the event like longer ones,
+    /// instead of polling with [`POLL_STEP`] sleeps. Only where the peer notifies (any
+    /// strategy but `Spin`).
     pub fn block_short_waits(&self, on: bool) {
         self.block_short
             .set(on && self.strategy != WaitStrategy::Spin);
@@ -200,10 +198,9 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
             if waited < spin {
                 std::hint::spin_loop();
             } else if timeout <= PRECISE_BELOW && !self.block_short.get() {
-                // iceoryx2's listener timeout overshoots by a few ms, which would turn a
-                // deadline of a few periods (the scheduler's watchdog) into many: a short
-                // deadline is kept by polling with short clock sleeps instead (no event, so
-                // nothing to announce).
+                // A short wait (a watchdog's slice) polls with short clock sleeps unless told
+                // to block: at 10 kHz under a CPU hog blocking missed more (see
+                // `realtime::block_on_event`). No event, so nothing to announce.
                 std::thread::sleep(POLL_STEP.min(timeout - waited));
             } else if !*announced && self.wake.is_some() {
                 // About to block: announce it, then look at the queue once more (loop top)
@@ -217,19 +214,18 @@ impl<T: Debug + ZeroCopySend + 'static> Inbox<T> {
                 let slice = (timeout - waited).min(Duration::from_millis(50));
                 let mut events = 0u32;
                 self.blocked.set(self.blocked.get() + 1);
-                if timeout <= PRECISE_BELOW {
-                    self.wait_readable(slice);
-                    let _ = self.listener.try_wait(|_| events += 1);
-                } else {
-                    let _ = self.listener.timed_wait(|_| events += 1, slice);
-                }
+                self.wait_readable(slice);
+                let _ = self.listener.try_wait(|_| events += 1);
                 unwoken = events == 0;
             }
         }
     }
 
     /// Blocks until the listener's descriptor is readable (a notification), `slice` passes
-    /// or a signal interrupts: one `ppoll`, whose timeout is a high-resolution timer.
+    /// or a signal interrupts: one `ppoll`, whose timeout is a high-resolution timer (kept to
+    /// the thread's slack). iceoryx2's own `Listener::timed_wait` is a socket receive timeout,
+    /// counted in jiffies: a 2 ms timeout ended 6–10 ms late here (`CONFIG_HZ=250`), which
+    /// would turn a watchdog of a few periods into many.
     fn wait_readable(&self, slice: Duration) {
         // SAFETY: the descriptor belongs to `self.listener`, which outlives this call.
         let fd = unsafe { self.listener.file_descriptor().native_handle() };

@@ -206,11 +206,16 @@ mod tests {
         assert_eq!(latency(&e, &lat(5, 1.0, 1.0, 1.0)).count, 5);
     }
 
+    fn histogram(values: &[u64]) -> Histogram {
+        let mut h = Histogram::new();
+        values.iter().for_each(|&v| h.record(v));
+        h
+    }
+
     #[test]
     fn lateness_pools_exactly_from_the_counts_and_falls_back_without_them() {
         let run = |values: &[u64]| {
-            let mut h = Histogram::new();
-            values.iter().for_each(|&v| h.record(v));
+            let h = histogram(values);
             SchedulerSummary {
                 lateness: h.summary(),
                 lateness_counts: Some(h.counts()),
@@ -251,8 +256,7 @@ mod tests {
     #[test]
     fn cycle_time_pools_exactly_like_lateness() {
         let run = |values: &[u64]| {
-            let mut h = Histogram::new();
-            values.iter().for_each(|&v| h.record(v));
+            let h = histogram(values);
             SchedulerSummary {
                 cycle_time: h.summary(),
                 cycle_time_counts: Some(h.counts()),
