@@ -34,9 +34,10 @@ fn a_signal_during_start_up_exits_130_and_leaves_nothing() {
             for record in [false, true] {
                 let inst = instance("sigstart");
                 let rec = dir.join(format!("{inst}.mcap"));
-                // 5 s of simulated time: still running at every delay.
-                let mut args = vec!["run", cfg.to_str().unwrap(), "--duration", "5"];
-                args.extend_from_slice(&["--instance", &inst]);
+                // 5 s of wall-clock time: still running at every delay. (A lockstep run
+                // is no fit: 5 s of simulated time is over in tens of milliseconds.)
+                let mut args = vec!["run", cfg.to_str().unwrap()];
+                args.extend_from_slice(&realtime_1khz(&["--duration", "5", "--instance", &inst]));
                 if record {
                     args.extend_from_slice(&["--record", rec.to_str().unwrap()]);
                 }
