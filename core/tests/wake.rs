@@ -153,8 +153,9 @@ fn the_counter_sees_a_waiter_nobody_wakes() {
             .with_wake(Some(WakeFlag::local()));
         ready_tx.send(()).unwrap();
         for k in 0..3 {
-            // Well inside the waiter's blocking wait.
-            std::thread::sleep(Duration::from_millis(10));
+            // Well inside the waiter's blocking wait: 30 ms for the waiter to get there (a
+            // message already waiting is taken without a wait, and not counted late).
+            std::thread::sleep(Duration::from_millis(30));
             o.publish(SensorSample {
                 cycle: k,
                 ..Default::default()

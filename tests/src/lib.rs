@@ -209,6 +209,32 @@ pub fn realtime_1khz<'a>(extra: &[&'a str]) -> Vec<&'a str> {
     v
 }
 
+/// Waits until the scheduler of `instance` reports cycle `cycles` or later (polling its
+/// status every 5 ms), at most `limit`; panics with the last status otherwise, or at once
+/// when a status request is not answered. The client is closed on return.
+pub fn wait_for_cycle(instance: &str, cycles: u64, limit: Duration) {
+    use backdrive_core::control::{Answer, ControlClient, ControlError, Request};
+    let t = Instant::now();
+    let mut client: Option<ControlClient> = None;
+    let mut last = None;
+    while t.elapsed() < limit {
+        if client.is_none() {
+            client = ControlClient::connect(instance).ok();
+        }
+        if let Some(c) = &client {
+            match c.call(&Request::Status, Duration::from_secs(5)) {
+                Ok(Answer::Status(s)) if s.cycle >= cycles => return,
+                Ok(Answer::Status(s)) => last = Some(s.cycle),
+                // Its scheduler is still starting: the same client asks again.
+                Err(ControlError::NotServing { .. }) => {}
+                other => panic!("status of {instance} was answered {other:?}"),
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("{instance} never reached cycle {cycles} within {limit:?} (last seen: {last:?})");
+}
+
 /// A `backdrive run` in the background, controllable through its instance.
 pub struct Bench {
     /// The run's process.

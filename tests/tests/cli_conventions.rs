@@ -69,7 +69,7 @@ fn with_json_an_error_is_json_on_stdout() {
 fn usage_error_failed_run_and_refused_request_have_distinct_codes() {
     let usage = Reaped::spawn(backdrive(&["run", "--no-such-flag"])).wait(TIMEOUT);
     assert_eq!(usage.status.code(), Some(2), "{}", usage.stderr);
-    let bench = Bench::start("paper/proposed.ron", &["--duration", "600"]);
+    let bench = Bench::start("paper/proposed.ron", &["--duration", "36000"]);
     let refused = Reaped::spawn(backdrive(&[
         "set",
         "no_such_gain=1",

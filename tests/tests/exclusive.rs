@@ -3,13 +3,8 @@
 //! running bench's result is unchanged.
 
 use backdrive_e2e::*;
-use sha2::{Digest, Sha256};
 use std::path::Path;
 use std::process::Command;
-
-fn sha256(p: &Path) -> Vec<u8> {
-    Sha256::digest(std::fs::read(p).unwrap()).to_vec()
-}
 
 /// Every way of joining `instance` a second time is refused with a message naming it.
 fn assert_second_comers_refused(instance: &str, dir: &Path, extra: &[&str]) {
@@ -68,21 +63,52 @@ fn refuse_second_comers_then_finish(
 fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged() {
     let dir = scratch("dup-lockstep");
     let (t1, t2) = (dir.join("first.csv"), dir.join("reference.csv"));
-    // Long enough (200 000 cycles) to still be running while the others are refused.
-    let run = ["--duration", "20", "--trace"];
-    let mut first_args = run.to_vec();
-    first_args.push(t1.to_str().unwrap());
-    let mut bench = Bench::start("paper/proposed.ron", &first_args);
-    refuse_second_comers_then_finish(&mut bench, 200_000, &dir, &["--duration", "1"]);
+    // Runs until stopped: a lockstep run of any fixed length may end before the others have
+    // been refused (20 s of simulated time is over in about a second).
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &["--duration", "36000", "--trace", t1.to_str().unwrap()],
+    );
+    assert_second_comers_refused(&bench.instance, &dir, &["--duration", "1"]);
+    let st = bench.status();
+    assert!(st.cycle > 0, "the first run is not running: {st:?}");
+    let cycles = bench.stop()["result"]["plant"]["cycles"].as_u64().unwrap();
+    let first = std::fs::read_to_string(&t1).unwrap();
+    let first: Vec<&str> = first.lines().collect();
+    // A header, then one row per cycle.
+    assert_eq!(
+        first.len() as u64,
+        cycles + 1,
+        "trace lines vs the plant's cycles"
+    );
     // Lockstep is deterministic: the same run alone gives the same trace, bit for bit.
     let cfg = config("paper/proposed.ron");
     let inst = instance("dup-reference");
-    let mut args = vec!["run", cfg.to_str().unwrap(), "--instance", &inst];
-    args.extend_from_slice(&run);
-    args.push(t2.to_str().unwrap());
+    let duration = format!("{}", cycles as f64 / 1e4);
+    let args = [
+        "run",
+        cfg.to_str().unwrap(),
+        "--instance",
+        &inst,
+        "--duration",
+        &duration,
+        "--trace",
+        t2.to_str().unwrap(),
+    ];
     let reference = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
     assert!(reference.status.success(), "{}", reference.stderr);
-    assert_eq!(sha256(&t1), sha256(&t2));
+    let expected = std::fs::read_to_string(&t2).unwrap();
+    let expected: Vec<&str> = expected.lines().collect();
+    assert_eq!(expected.len(), first.len(), "reference rows");
+    // The stopped run's last row has no command yet (`torque_ref` NaN): every other row must
+    // be the reference's.
+    let complete = first.len() - 1;
+    for (k, (a, b)) in first.iter().zip(&expected).enumerate().take(complete) {
+        assert_eq!(
+            a, b,
+            "row {k} of the first run's trace differs from the reference"
+        );
+    }
     std::fs::remove_dir_all(dir).ok();
 }
 

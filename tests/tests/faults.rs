@@ -225,7 +225,7 @@ fn refused_requests_are_incidents_and_recorded_events() {
     let rec = dir.join("r.mcap");
     let bench = Bench::start(
         "paper/proposed.ron",
-        &["--duration", "600", "--record", rec.to_str().unwrap()],
+        &["--duration", "36000", "--record", rec.to_str().unwrap()],
     );
     let why = bench.refusal(set(json!(3.0)));
     assert!(why.contains("name=value"), "{why}");

@@ -46,7 +46,7 @@ fn info_json(rec: &Path) -> serde_json::Value {
 fn record_with_task_changes(rec: &Path) -> (u64, u64) {
     let bench = Bench::start(
         "paper/conv1_chained.ron",
-        &["--duration", "600", "--record", rec.to_str().unwrap()],
+        &["--duration", "36000", "--record", rec.to_str().unwrap()],
     );
     let a = bench.change(Request::SetTask {
         task: "law".into(),

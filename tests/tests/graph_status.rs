@@ -25,7 +25,7 @@ fn task<'a>(tasks: &'a [TaskStatus], name: &str) -> &'a TaskStatus {
 
 #[test]
 fn status_and_list_show_every_task_of_a_running_cascade() {
-    let bench = Bench::start("examples/cascade.ron", &["--duration", "600"]);
+    let bench = Bench::start("examples/cascade.ron", &["--duration", "36000"]);
     let st = bench.status();
     let names: Vec<&str> = st.tasks.iter().map(|t| t.name.as_str()).collect();
     assert_eq!(names, ["observer", "outer", "velocity"]);
@@ -104,7 +104,7 @@ fn status_and_list_show_every_task_of_a_running_cascade() {
 
 #[test]
 fn a_single_controller_is_one_task_and_prints_as_before() {
-    let bench = Bench::start("paper/proposed.ron", &["--duration", "600"]);
+    let bench = Bench::start("paper/proposed.ron", &["--duration", "36000"]);
     let st = bench.status();
     assert_eq!(st.tasks.len(), 1, "{:?}", st.tasks);
     let t = &st.tasks[0];

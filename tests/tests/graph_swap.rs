@@ -26,7 +26,7 @@ fn per_task_swaps_and_sets_on_a_running_graph_are_bumpless_and_miss_no_cycle() {
     let trace = dir.path().join("t.csv");
     let bench = Bench::start(
         "paper/conv1_chained.ron",
-        &["--duration", "600", "--trace", trace.to_str().unwrap()],
+        &["--duration", "36000", "--trace", trace.to_str().unwrap()],
     );
     // Not addressed to a task, or to one that does not exist or does not fit: refused.
     let e = bench.refusal(set(json!({"k_p": 3.0})));

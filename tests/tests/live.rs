@@ -56,9 +56,9 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
         "--set",
         "controller.params.b=0.0",
         "--set",
-        "disturbance.step.end_s=8.0",
+        "disturbance.step.end_s=600.0",
         "--duration",
-        "8",
+        "600",
         "--trace",
         csv.to_str().unwrap(),
         "--live",
@@ -68,8 +68,10 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
     let url = format!("ws://{addr}");
     let args = [url.as_str(), "b", "0.01", "-1"].map(Path::new);
     let client = venv::run_script("live_client.py", &args);
+    // Runs until the client is done however long a cold start takes it, then is stopped.
+    run.signal(libc::SIGTERM);
     let out = run.wait(TIMEOUT);
-    assert!(out.status.success(), "run failed: {}", out.stderr);
+    assert_eq!(out.status.code(), Some(130), "run failed: {}", out.stderr);
     assert!(client.status.success(), "client: {}", client.stderr);
     let seen: Value = serde_json::from_str(client.stdout.trim())
         .unwrap_or_else(|e| panic!("client output ({e}): {}", client.stdout));

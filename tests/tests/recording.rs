@@ -188,7 +188,7 @@ fn a_recording_with_a_live_swap_replays_the_swap_at_the_same_cycle() {
         "paper/proposed.ron",
         &[
             "--duration",
-            "600",
+            "36000",
             "--set",
             SINE_LOAD,
             "--record",

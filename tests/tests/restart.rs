@@ -9,7 +9,6 @@ use backdrive_e2e::{Reaped, column, scratch};
 use fault_kit::*;
 use serde_json::Value;
 use std::path::Path;
-use std::time::Duration;
 
 /// The proposed controller's gains in configs/paper/proposed.ron (K' and K_d).
 const K_P: f64 = 31.2;
@@ -42,13 +41,13 @@ fn zero_and_back(v: &Value) -> (usize, usize) {
     (zero as usize, back as usize)
 }
 
-/// Waits until `run` has both peers, sends `sig` to its `victim` `after_ms` later, and
-/// returns the JSON of the run, which must complete.
-fn signalled((run, launcher): (Reaped, u32), victim: &str, after_ms: u64, sig: i32) -> Value {
+/// Waits until `run` has both peers and its scheduler has done `cycles` cycles, sends `sig`
+/// to its `victim`, and returns the JSON of the run, which must complete.
+fn signalled((run, launcher): (Reaped, u32), victim: &str, cycles: u64, sig: i32) -> Value {
     let pid = wait_child(launcher, victim, None);
     wait_child(launcher, "backdrive-scheduler", None);
     wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(after_ms));
+    wait_cycles(launcher, cycles);
     kill(pid, sig);
     let out = finish(run);
     assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
@@ -164,9 +163,9 @@ fn lockstep_scheduler_killed_is_replaced_and_the_recording_keeps_every_cycle() {
     let _one = serial();
     let dir = scratch("rs-ls-sched");
     let rec = dir.join("r.mcap");
-    // 10 s of lockstep take a few seconds: the kill lands mid-run.
+    // Killed at a fifth of its 100 000 cycles (10 s of lockstep take about 1.5 s).
     let run = start_run("rs-ls-sched", "10", &["--record", rec.to_str().unwrap()]);
-    let v = signalled(run, "backdrive-scheduler", 500, libc::SIGKILL);
+    let v = signalled(run, "backdrive-scheduler", 20_000, libc::SIGKILL);
     let r = &v["result"];
     assert_eq!(r["scheduler_restarts"], 1);
     assert_eq!(r["recording"]["finalized"], true, "{}", r["recording"]);

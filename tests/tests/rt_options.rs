@@ -275,14 +275,15 @@ fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config("paper/proposed.ron");
     let inst = instance("rtls");
-    // 20 s simulated, a few seconds of lockstep: long enough to read /proc while it runs.
+    // 200 s simulated, 5-10 s of lockstep: long enough to read /proc while it runs (20 s were
+    // under a second once the loop got faster).
     let args = [
         "run",
         cfg.to_str().unwrap(),
         "--instance",
         &inst,
         "--duration",
-        "20",
+        "200",
     ];
     let run = Reaped::spawn(backdrive(&args));
     let limit = Duration::from_secs(120);

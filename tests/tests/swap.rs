@@ -19,7 +19,7 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
         "paper/proposed.ron",
         &[
             "--duration",
-            "600",
+            "36000",
             "--set",
             SINE_LOAD,
             "--trace",
@@ -202,7 +202,7 @@ fn swap_at_cycle_n_equals_old_then_new_controller() {
 
 #[test]
 fn refused_changes_leave_the_loop_running_unchanged() {
-    let bench = Bench::start("paper/proposed.ron", &["--duration", "600"]);
+    let bench = Bench::start("paper/proposed.ron", &["--duration", "36000"]);
     let cycle = |b: &Bench| b.status().cycle;
     let cases = [
         (switch("no_such_plugin", json!({})), "libno_such_plugin.so"),
@@ -278,7 +278,7 @@ fn a_rebuilt_plugin_is_reloaded_without_restart() {
         "paper/proposed.ron",
         &[
             "--duration",
-            "600",
+            "36000",
             "--set",
             &dirs,
             "--set",

@@ -146,7 +146,7 @@ fn a_three_axis_recording_exports_to_the_runs_trace() {
 /// and the loop keeps running.
 #[test]
 fn a_running_three_axis_bench_creates_controllers_for_its_joints() {
-    let bench = Bench::start("examples/three_axes.ron", &["--duration", "600"]);
+    let bench = Bench::start("examples/three_axes.ron", &["--duration", "36000"]);
     assert_eq!(bench.status().joints, 3);
     let e = bench.refusal(switch("damper", serde_json::json!({"b": [0.001, 0.002]})));
     assert!(e.contains("`b`") && e.contains("3 joints"), "{e}");
@@ -220,7 +220,7 @@ fn a_set_with_a_list_of_the_wrong_length_is_refused_on_a_running_bench() {
     let rec = dir.path().join("r.mcap");
     let bench = Bench::start(
         "examples/three_axes_chained.ron",
-        &["--duration", "600", "--record", rec.to_str().unwrap()],
+        &["--duration", "36000", "--record", rec.to_str().unwrap()],
     );
     let set_task = |task: &str, params| Request::SetTask {
         task: task.into(),
@@ -278,7 +278,7 @@ fn a_set_with_a_list_of_the_wrong_length_is_refused_on_a_running_bench() {
 /// The same on a running three-axis bench of one controller: a whole-controller `set`.
 #[test]
 fn a_whole_controller_set_with_a_list_of_the_wrong_length_is_refused() {
-    let bench = Bench::start("examples/three_axes.ron", &["--duration", "600"]);
+    let bench = Bench::start("examples/three_axes.ron", &["--duration", "36000"]);
     let e = bench.refusal(set(serde_json::json!({"k_d": [0.2, 0.2]})));
     assert!(
         e.contains("`k_d` lists 2 values but the bench has 3 joints"),

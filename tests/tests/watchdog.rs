@@ -74,7 +74,7 @@ fn plant_killed_without_restart_ends_the_run_naming_it_and_the_signal() {
         &["--set", "watchdog.restart_driver=false"],
     );
     let plant = wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(800));
+    wait_cycles(launcher, 800);
     kill(plant, libc::SIGKILL);
     let out = finish(run);
     assert_eq!(out.status.code(), Some(1), "{}", out.stderr);
@@ -100,7 +100,7 @@ fn scheduler_killed_without_restart_the_plant_zeroes_torque_within_its_watchdog_
         &[&no_restart[..], &["--trace", t]].concat(),
     );
     let sched = wait_child(launcher, "backdrive-scheduler", None);
-    std::thread::sleep(Duration::from_millis(1200));
+    wait_cycles(launcher, 1200);
     kill(sched, libc::SIGKILL);
     let out = finish(run);
     assert_eq!(out.status.code(), Some(1), "{}", out.stderr);
@@ -154,7 +154,7 @@ fn fault_one(tag: &str, name: &str, duration: &str, sig: i32, extra: &[&str]) ->
     let (run, launcher) = start(tag, duration, &args);
     let pid = wait_child(launcher, name, None);
     wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(800));
+    wait_cycles(launcher, 800);
     kill(pid, sig);
     let out = finish(run);
     let _ = std::fs::remove_dir_all(dir);
@@ -233,11 +233,11 @@ fn killed_recorder_is_reported_by_signal_and_the_bench_completes() {
 #[test]
 fn lockstep_dead_driver_is_found_by_liveness_not_a_timeout() {
     let _one = serial();
-    // 60 s of lockstep take a few seconds since the plant is integrated exactly (20 s were
-    // over before the kill): long enough that the kill lands mid-run on any machine.
+    // Killed at a sixth of its 600 000 cycles (60 s of lockstep take about 2 s): by progress,
+    // so the kill lands mid-run on a machine of any speed.
     let (run, launcher) = start_run("ls-kill", "60", &[]);
     let plant = wait_child(launcher, "backdrive-plant-sim", None);
-    std::thread::sleep(Duration::from_millis(500));
+    wait_cycles(launcher, 100_000);
     kill(plant, libc::SIGKILL);
     let out = finish(run);
     assert!(out.status.success(), "{}", out.stderr);

@@ -63,6 +63,16 @@ pub enum ControlError {
         /// Service.
         service: String,
     },
+    /// The service exists but no scheduler serves it yet (or any longer).
+    #[error(
+        "no scheduler is serving instance `{instance}` yet (service `{service}` has no server: its scheduler is starting, or gone)"
+    )]
+    NotServing {
+        /// Instance.
+        instance: String,
+        /// Service.
+        service: String,
+    },
     /// No answer in time.
     #[error("scheduler of instance `{instance}` did not answer within {timeout_s:.1} s")]
     Timeout {
@@ -123,6 +133,7 @@ fn rr_service(node: &Node<Ipc>, name: &str, create: bool) -> Result<Option<Rr>, 
 pub struct ControlClient {
     instance: String,
     _node: Node<Ipc>,
+    service: Rr,
     client: iceoryx2::port::client::Client<Ipc, ControlMsg, (), ControlMsg, ()>,
 }
 
@@ -147,12 +158,22 @@ impl ControlClient {
         Ok(Self {
             instance: instance.to_string(),
             _node: node,
+            service: svc,
             client,
         })
     }
 
     /// Sends `req` and waits up to `timeout` for the answer.
     pub fn call(&self, req: &Request, timeout: Duration) -> Result<Answer, ControlError> {
+        // The scheduler creates the service, then its server: a request sent in between reaches
+        // no server and would wait out the whole timeout (seen by tests that asked right after
+        // start-up). A server present now gets the request (sending connects to it).
+        if self.service.dynamic_config().number_of_servers() == 0 {
+            return Err(ControlError::NotServing {
+                instance: self.instance.clone(),
+                service: control_service(&self.instance),
+            });
+        }
         let text =
             serde_json::to_string(req).map_err(|e| ControlError::BadAnswer(e.to_string()))?;
         let msg = ControlMsg::new(&text)?;
@@ -226,5 +247,57 @@ pub fn respond(req: ActiveRequest, answer: &Answer) {
     }
     if let Ok(m) = ControlMsg::new(&text) {
         let _ = req.send_copy(m);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unique(tag: &str) -> String {
+        static N: AtomicU64 = AtomicU64::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        format!("wire-{tag}-{}-{n}", std::process::id())
+    }
+
+    #[test]
+    fn a_request_before_the_server_exists_is_refused_at_once_and_one_after_is_answered() {
+        let inst = unique("early");
+        let node = node(&format!("backdrive-test-{inst}")).unwrap();
+        // What a starting scheduler has between creating the service and its server.
+        let _svc = rr_service(&node, &control_service(&inst), true).unwrap();
+        let client = ControlClient::connect(&inst).unwrap();
+        let t = Instant::now();
+        let early = client.call(&Request::Status, Duration::from_secs(5));
+        assert!(
+            matches!(early, Err(ControlError::NotServing { .. })),
+            "{early:?}"
+        );
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "it waited the timeout out"
+        );
+        // Ports are not `Send`: the server lives on its thread, with its own node.
+        let (ready_tx, ready) = std::sync::mpsc::channel();
+        let i = inst.clone();
+        let answering = std::thread::spawn(move || {
+            let node = crate::transport::node(&format!("backdrive-test-server-{i}")).unwrap();
+            let server = ControlServer::create(&node, &i).unwrap();
+            ready_tx.send(()).unwrap();
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_secs(30) {
+                if let Some((req, body)) = server.receive() {
+                    assert!(matches!(body, Ok(Request::Status)), "{body:?}");
+                    respond(req, &Answer::refused("test answer"));
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            panic!("no request reached the server");
+        });
+        ready.recv().unwrap();
+        let late = client.call(&Request::Status, Duration::from_secs(30));
+        answering.join().unwrap();
+        assert!(matches!(late, Ok(Answer::Refused(_))), "{late:?}");
     }
 }

@@ -77,6 +77,25 @@ pub fn start_run(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
     (r, pid)
 }
 
+/// The instance the launcher `launcher` was started for (its `--instance` argument).
+pub fn instance_of(launcher: u32) -> String {
+    let cmd = std::fs::read(format!("/proc/{launcher}/cmdline")).unwrap_or_default();
+    let args: Vec<String> = (cmd.split(|b| *b == 0))
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect();
+    let at = args.iter().position(|a| a == "--instance");
+    let inst = at.and_then(|i| args.get(i + 1));
+    inst.unwrap_or_else(|| panic!("launcher {launcher} has no --instance: {args:?}"))
+        .clone()
+}
+
+/// Waits until the run of `launcher` has done `cycles` cycles (its scheduler's status): a
+/// fault is injected by progress, never after a fixed sleep, which a lockstep run of any
+/// length may outlast on a fast machine and a real-time one may not reach on a slow one.
+pub fn wait_cycles(launcher: u32, cycles: u64) {
+    backdrive_e2e::wait_for_cycle(&instance_of(launcher), cycles, HANG);
+}
+
 /// Waits for the run to end within [`HANG`] (the wait itself fails the test otherwise).
 pub fn finish(r: Reaped) -> Output {
     let t = Instant::now();
