@@ -209,6 +209,21 @@ pub fn realtime_1khz<'a>(extra: &[&'a str]) -> Vec<&'a str> {
     v
 }
 
+/// The trace lines (header first) of `backdrive run <config_rel> --duration <duration>
+/// --trace <trace>` on a fresh instance, which must succeed.
+pub fn traced_run(config_rel: &str, duration: &str, trace: &Path) -> Vec<String> {
+    let cfg = config(config_rel);
+    let inst = instance("traced");
+    let (cfg, trace_arg) = (cfg.to_str().unwrap(), trace.to_str().unwrap());
+    let args = ["run", cfg, "--instance", &inst, "--duration", duration];
+    let mut cmd = backdrive(&args);
+    cmd.args(["--trace", trace_arg]);
+    let out = Reaped::spawn(cmd).wait(TIMEOUT);
+    assert!(out.status.success(), "{config_rel}: {}", out.stderr);
+    let text = std::fs::read_to_string(trace).unwrap();
+    text.lines().map(str::to_string).collect()
+}
+
 /// Waits until the scheduler of `instance` reports cycle `cycles` or later (polling its
 /// status every 5 ms), at most `limit`; panics with the last status otherwise, or at once
 /// when a status request is not answered. The client is closed on return.

@@ -82,23 +82,8 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
         "trace lines vs the plant's cycles"
     );
     // Lockstep is deterministic: the same run alone gives the same trace, bit for bit.
-    let cfg = config("paper/proposed.ron");
-    let inst = instance("dup-reference");
     let duration = format!("{}", cycles as f64 / 1e4);
-    let args = [
-        "run",
-        cfg.to_str().unwrap(),
-        "--instance",
-        &inst,
-        "--duration",
-        &duration,
-        "--trace",
-        t2.to_str().unwrap(),
-    ];
-    let reference = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
-    assert!(reference.status.success(), "{}", reference.stderr);
-    let expected = std::fs::read_to_string(&t2).unwrap();
-    let expected: Vec<&str> = expected.lines().collect();
+    let expected = traced_run("paper/proposed.ron", &duration, &t2);
     assert_eq!(expected.len(), first.len(), "reference rows");
     // The stopped run's last row has no command yet (`torque_ref` NaN): every other row must
     // be the reference's.

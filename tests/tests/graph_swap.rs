@@ -91,22 +91,7 @@ fn per_task_swaps_and_sets_on_a_running_graph_are_bumpless_and_miss_no_cycle() {
     assert!(rows.len() > n, "{} rows, last change at {last}", rows.len());
     let reference = dir.path().join("ref.csv");
     let duration = format!("{}", n as f64 / 1e4);
-    let cfg = config("paper/conv1.ron");
-    let inst = instance("graphref");
-    let args = [
-        "run",
-        cfg.to_str().unwrap(),
-        "--instance",
-        &inst,
-        "--duration",
-        &duration,
-        "--trace",
-        reference.to_str().unwrap(),
-    ];
-    let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
-    assert!(out.status.success(), "{}", out.stderr);
-    let expected = std::fs::read_to_string(&reference).unwrap();
-    let expected: Vec<&str> = expected.lines().collect();
+    let expected = traced_run("paper/conv1.ron", &duration, &reference);
     assert!(expected.len() >= n);
     for (k, (a, b)) in rows.iter().zip(&expected).enumerate().take(n) {
         assert_eq!(a, b, "row {k} differs (changes up to cycle {last})");
