@@ -21,12 +21,14 @@ use std::time::{Duration, Instant};
 
 /// The launcher's name in incidents.
 const LAUNCHER: &str = "backdrive-run";
-/// Supervision's polling period: how late the end of a run is noticed (it was 5 ms). Each
-/// round is one `waitpid` per child; the `/proc` reads of the stall check run every
-/// [`STALL_EVERY`] rounds only, so the launcher takes no more CPU from the bench than before.
+/// Polling period of the short waits for a child asked to end (how late its exit is seen).
 pub(super) const POLL: Duration = Duration::from_millis(1);
-/// Rounds between stall checks (5 ms).
-const STALL_EVERY: u32 = 5;
+/// Supervision's round: the stall check's `/proc` reads and the recorder's progress. A
+/// child's exit (pidfd) and a signal to the launcher (EINTR) end a round at once, so this is
+/// not how late the end of a run is seen. At 1 ms its wake-ups took a spinning lockstep loop's
+/// CPU 1 000 times a second (`perf sched timehist` of the paper's scenario: 7–14 wake-ups,
+/// 0.2–0.3 ms of a 7–15 ms loop).
+const ROUND: Duration = Duration::from_millis(5);
 /// Grace a child gets to shut down cleanly once the launcher asks it to.
 const GRACE: Duration = Duration::from_secs(3);
 /// After SIGINT/SIGTERM to the launcher, children are killed after this long at most.
@@ -91,7 +93,6 @@ pub(super) struct Bench<'a> {
     pub(super) monitor: &'a Monitor,
     pub(super) respawn: Option<&'a mut Respawn<'a>>,
     stalled: [Option<Instant>; 3],
-    rounds: u32,
     out: Supervised,
 }
 
@@ -160,7 +161,6 @@ impl<'a> Bench<'a> {
             monitor,
             respawn,
             stalled: [None; 3],
-            rounds: 0,
             out: Supervised {
                 failure: None,
                 interrupted: false,
@@ -216,27 +216,19 @@ impl<'a> Bench<'a> {
                     p.stop(GRACE);
                 }
             }
-            self.rounds = self.rounds.wrapping_add(1);
-            if self.rounds.is_multiple_of(STALL_EVERY) {
-                self.watch_recorder();
-            }
+            self.watch_recorder();
             if self.step() {
                 break;
             }
-            super::process::wait_for_exit(&self.procs, POLL);
+            super::process::wait_for_exit(&self.procs, ROUND);
         }
         (self.procs, self.out)
     }
 
     /// One round of checks; true when supervision is over.
     fn step(&mut self) -> bool {
-        let stall_round = self.rounds.is_multiple_of(STALL_EVERY);
         for i in 0..2 {
-            let stalled = if stall_round {
-                self.check_stall(i)
-            } else {
-                None
-            };
+            let stalled = self.check_stall(i);
             let st = self.procs[i].poll();
             let died =
                 st.is_some_and(|s| !s.success()) && self.procs[i].ended_by_launcher.is_none();
