@@ -34,6 +34,23 @@ impl Waits {
     }
 }
 
+/// Waits in waits of `timeout` (a watchdog's slice when short) until a message satisfying
+/// `accept` comes, for [`WAIT`] at most: a peer the host stalls for longer than one short wait
+/// (two CPU hogs on two cores do) is not a lost wake-up, which the late count shows instead.
+fn patient<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
+    inbox: &Inbox<T>,
+    timeout: Duration,
+    mut accept: impl FnMut(&T) -> bool,
+) -> bool {
+    let start = std::time::Instant::now();
+    while start.elapsed() < WAIT {
+        if let Received::Message(_) = inbox.wait_for(timeout, &mut accept) {
+            return true;
+        }
+    }
+    false
+}
+
 /// The echo side: answers every ping; returns its late wake-ups.
 fn echo(inst: String, waits: Waits, flags: (Option<WakeFlag>, Option<WakeFlag>)) -> u64 {
     let w = waits.w;
@@ -48,13 +65,16 @@ fn echo(inst: String, waits: Waits, flags: (Option<WakeFlag>, Option<WakeFlag>))
     inbox.block_short_waits(waits.block_short);
     let mut next = 0;
     while next < ROUND_TRIPS {
-        match inbox.wait_for(waits.timeout, |s| s.cycle >= next) {
-            Received::Message(s) => {
-                next = s.cycle + 1;
-                outbox.publish(ActuatorCommand::answering(&s)).unwrap();
-            }
-            _ => panic!("echo: no ping {next}"),
-        }
+        let mut got = None;
+        let seen = patient(&inbox, waits.timeout, |s| {
+            got = Some(*s);
+            s.cycle >= next
+        });
+        let s = got
+            .filter(|_| seen)
+            .unwrap_or_else(|| panic!("echo: no ping {next}"));
+        next = s.cycle + 1;
+        outbox.publish(ActuatorCommand::answering(&s)).unwrap();
     }
     inbox.late_wakeups()
 }
@@ -89,10 +109,10 @@ fn ping_pong(tag: &str, waits: Waits) -> (u64, u64, u64) {
     for k in 1..ROUND_TRIPS {
         s.cycle = k;
         outbox.publish(s).unwrap();
-        match inbox.wait_for(waits.timeout, |c| c.cycle == k) {
-            Received::Message(_) => {}
-            _ => panic!("no pong {k}"),
-        }
+        assert!(
+            patient(&inbox, waits.timeout, |c| c.cycle == k),
+            "no pong {k}"
+        );
     }
     let theirs = echo.join().unwrap();
     (inbox.late_wakeups(), theirs, inbox.blocked_waits())
