@@ -174,11 +174,16 @@ fn quick_bench_writes_every_figure() {
             );
         }
     }
+    let p = &rt["proposed_under_hog"];
     has(
-        &rt["proposed_under_hog"],
+        p,
         &["within_backlash", "max_abs_dtheta_mrad", "missed_pct"],
         "proposed",
     );
+    // The plant ticks on the wall clock for the whole run (2 s at 1 kHz in --quick), whatever
+    // the loop missed; the scheduler's lateness has one value per cycle it ran.
+    assert_eq!(p["plant_tick_lateness_us"]["count"], 2000, "{p}");
+    assert_eq!(p["loop_lateness_us"]["count"], p["cycles"], "{p}");
 
     let plugins: Vec<&str> = b["plugin_overhead_ns"]["rows"]
         .as_array()

@@ -127,6 +127,13 @@ pub struct Proposed {
     pub within_backlash: bool,
     /// Max |Δθ| over ε.
     pub ratio_dtheta_to_eps: f64,
+    /// Commands the plant did not get in time (it held the last one).
+    pub plant_commands_missed: u64,
+    /// The plant's own ticks behind their wall-clock deadlines [µs]: a host stall shows here
+    /// as the maximum, whatever the loop did.
+    pub plant_tick_lateness_us: Dist,
+    /// The sample's lateness at the scheduler [µs].
+    pub loop_lateness_us: Dist,
 }
 
 /// The figure.
@@ -380,6 +387,9 @@ fn proposed_under_hog(ctx: &Ctx, seconds: f64, rt: &[String]) -> anyhow::Result<
         backlash_eps_mrad: p.backlash_eps * 1e3,
         within_backlash: p.within_backlash,
         ratio_dtheta_to_eps: super::dist::ratio(p.max_abs_dtheta, p.backlash_eps),
+        plant_commands_missed: p.commands_missed,
+        plant_tick_lateness_us: Dist::from_summary(&p.tick_lateness, 1.0),
+        loop_lateness_us: Dist::from_summary(&r.scheduler.lateness, 1.0),
     })
 }
 

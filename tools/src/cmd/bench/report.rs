@@ -103,7 +103,7 @@ fn realtime(s: &mut String, b: &Bench) {
     let p = &f.proposed_under_hog;
     let _ = writeln!(
         s,
-        "\nProposed controller on the plant, 1 kHz under the hog: {} missed of {} ({:.3} %), max |Δθ| {:.3} mrad vs ε {:.3} mrad ({}).\n\
+        "\nProposed controller on the plant, 1 kHz under the hog: {} missed of {} ({:.3} %), max |Δθ| {:.3} mrad vs ε {:.3} mrad ({}); the plant held the last command {} times, its own ticks were late {} µs, the samples at the scheduler {} µs.\n\
          Goals: {}; {} (the bare loop's floor in that row: {:.3} %, {} the goal); {}.\n",
         p.missed,
         p.cycles,
@@ -115,6 +115,9 @@ fn realtime(s: &mut String, b: &Bench) {
         } else {
             "OUTSIDE"
         },
+        p.plant_commands_missed,
+        p.plant_tick_lateness_us.show(1),
+        p.loop_lateness_us.show(1),
         f.goal_idle_ratio_p99,
         f.goal_hog_missed_pct,
         f.hog_1k_bare_missed_pct,
