@@ -146,8 +146,10 @@ fn short_waits_block_when_asked_and_lose_no_wake_up() {
     };
     let (ours, theirs, blocked) = ping_pong("short-block", short(true));
     assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
+    // Most waits block on a quiet machine; under two CPU hogs a third still did (the peer's
+    // answer is often there before the 1 µs spin ends). Polling, none does (below).
     assert!(
-        blocked > ROUND_TRIPS / 2,
+        blocked > ROUND_TRIPS / 10,
         "blocked {blocked} of {ROUND_TRIPS} waits"
     );
     let (_, _, blocked) = ping_pong("short-poll", short(false));
