@@ -39,6 +39,8 @@ pub struct RtSettings {
     pub lock_memory: bool,
     /// Timer slack [ns]; 0: unchanged.
     pub timer_slack_ns: u64,
+    /// Idle CPUs kept polling (a PM QoS request held while the process runs).
+    pub idle_poll: bool,
 }
 
 impl RtSettings {
@@ -51,7 +53,7 @@ impl RtSettings {
 /// One option the OS (or the spin rule) refused.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RtRefusal {
-    /// The field: `priority`, `cpus`, `lock_memory` or `timer_slack_ns`.
+    /// The field: `priority`, `cpus`, `lock_memory`, `timer_slack_ns` or `idle_poll`.
     pub option: String,
     /// Why, with the OS's error text where it was the OS.
     pub reason: String,
@@ -88,7 +90,7 @@ impl RtReport {
     }
 
     /// One line for people: what is in force, then each refusal with its reason, e.g.
-    /// `SCHED_FIFO 80, CPUs [1], memory locked, timer slack 1 ns; refused: ...`.
+    /// `SCHED_FIFO 80, CPUs [1], memory locked, timer slack 1 ns, idle CPUs polling; refused: ...`.
     pub fn describe(&self) -> String {
         let a = &self.applied;
         let mut parts = Vec::new();
@@ -107,6 +109,9 @@ impl RtReport {
         }
         if a.timer_slack_ns > 0 {
             parts.push(format!("timer slack {} ns", a.timer_slack_ns));
+        }
+        if a.idle_poll {
+            parts.push("idle CPUs polling".to_string());
         }
         let mut line = parts.join(", ");
         for r in &self.refused {
@@ -226,6 +231,7 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole, apart: bool) -> RtRepo
             cpus: rt.cpus.clone(),
             lock_memory: rt.lock_memory.unwrap_or(false),
             timer_slack_ns: rt.timer_slack_ns.unwrap_or(0),
+            idle_poll: rt.idle_poll.unwrap_or(false),
         },
         ..Default::default()
     };
@@ -251,6 +257,12 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole, apart: bool) -> RtRepo
             Err(why) => r.refuse("timer_slack_ns", why),
         }
     }
+    if req.idle_poll {
+        match hold_idle_poll_for_process() {
+            Ok(()) => r.applied.idle_poll = true,
+            Err(why) => r.refuse("idle_poll", why),
+        }
+    }
     if req.priority > 0 {
         match os::set_fifo(req.priority) {
             Ok(()) => r.applied.priority = req.priority,
@@ -267,6 +279,36 @@ pub fn apply_as(rt: &ProcessRt, what: &str, role: RtRole, apart: bool) -> RtRepo
     }
     r.setup_ms = start.elapsed().as_secs_f64() * 1e3;
     r
+}
+
+/// A held request that idle CPUs poll rather than halt (PM QoS: 0 µs wake-up latency on
+/// `/dev/cpu_dma_latency`); released when dropped. On this VM (haltpoll cpuidle), 1 kHz
+/// pass-through runs with the RT options, four interleaved 3 s pairs: the sample's lateness at
+/// the scheduler p50 3.3–5.2 against 11.5–57 µs, p99 25.5–162 against 149.5–397.5 µs.
+pub struct IdlePoll(#[allow(dead_code)] std::fs::File);
+
+impl IdlePoll {
+    /// Opens the device and asks for 0 µs; the error names the device and the OS's reason.
+    pub fn hold() -> Result<Self, String> {
+        use std::io::Write;
+        let path = "/dev/cpu_dma_latency";
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| format!("{path}: {e}"))?;
+        f.write_all(&0i32.to_ne_bytes())
+            .map_err(|e| format!("{path}: {e}"))?;
+        Ok(Self(f))
+    }
+}
+
+/// The process's request, held until it exits (a second call keeps the first).
+fn hold_idle_poll_for_process() -> Result<(), String> {
+    static HELD: std::sync::OnceLock<IdlePoll> = std::sync::OnceLock::new();
+    if HELD.get().is_none() {
+        let _ = HELD.set(IdlePoll::hold()?);
+    }
+    Ok(())
 }
 
 /// Why a loop thread runs on CPUs it did not ask for (the report's `placement`).

@@ -126,6 +126,7 @@ fn a_spinning_scheduler_reports_its_fifo_refused_and_runs_at_normal_priority() {
         priority: Some(60),
         lock_memory: Some(false),
         timer_slack_ns: Some(0),
+        idle_poll: Some(false),
         ..Default::default()
     };
     let r = on_thread(move || apply_for(&e, RtRole::Scheduler));
@@ -326,5 +327,29 @@ fn the_loop_waits_by_the_clock_only_where_its_spin_cannot_starve_the_driver() {
     for (mode, wait) in [("Lockstep", stw), ("Realtime", "Spin")] {
         let exp = exp_with(mode, wait, 1000.0);
         assert!(!timed_wait(&exp, &apart), "{mode} {wait}");
+    }
+}
+
+/// The system's CPU wake-up latency target [µs] (PM QoS), if it can be read (root only).
+fn cpu_latency_target() -> Option<i32> {
+    let b = std::fs::read("/dev/cpu_dma_latency").ok()?;
+    Some(i32::from_ne_bytes(b.get(..4)?.try_into().ok()?))
+}
+
+#[test]
+fn an_idle_poll_request_holds_zero_latency_until_dropped_or_is_refused_naming_the_device() {
+    let before = cpu_latency_target();
+    match IdlePoll::hold() {
+        Ok(held) => {
+            assert_eq!(cpu_latency_target(), Some(0), "held");
+            drop(held);
+            // Back to what it was (0 only if another process holds a request too).
+            assert_eq!(cpu_latency_target(), before, "released");
+        }
+        Err(why) => {
+            // Not permitted here: the reason names the device.
+            assert!(why.starts_with("/dev/cpu_dma_latency: "), "{why}");
+            assert!(before.is_none(), "readable but not writable? {why}");
+        }
     }
 }

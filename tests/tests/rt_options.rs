@@ -156,6 +156,10 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     let limit = Duration::from_secs(120);
     let sched = watch("backdrive-scheduler", &inst, limit);
     let driver = watch("backdrive-plant-sim", &inst, limit);
+    // While the bench runs, the system's CPU wake-up latency target is 0 µs (its idle-poll
+    // request, PM QoS; the device reads as a native i32).
+    let target = std::fs::read("/dev/cpu_dma_latency").expect("/dev/cpu_dma_latency");
+    assert_eq!(target.get(..4), Some(&0i32.to_ne_bytes()[..]), "{target:?}");
     let r = finish(run);
     let fifo_priority = |seen: &Seen, report: &Value| {
         let t = seen.fifo.as_ref().unwrap_or_else(|| {
@@ -181,10 +185,12 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     let s = &r["scheduler"]["realtime"];
     assert_eq!(s["applied"]["priority"], 42, "{s}");
     assert_eq!(s["applied"]["lock_memory"], true, "{s}");
+    assert_eq!(s["applied"]["idle_poll"], true, "{s}");
     assert_eq!(s["refused"], serde_json::json!([]), "{s}");
     let d = &r["plant"]["realtime"];
     assert_eq!(d["applied"]["priority"], AUTO_DRIVER_PRIORITY, "{d}");
     assert_eq!(d["process"], "driver", "{d}");
+    assert_eq!(d["applied"]["idle_poll"], true, "{d}");
     completed(&r, 3000);
 }
 

@@ -1,9 +1,10 @@
 //! Real-time options of the scheduler and the driver (`realtime:` section of an experiment):
-//! SCHED_FIFO priority, CPU affinity, memory locking and timer slack, per process.
+//! SCHED_FIFO priority, CPU affinity, memory locking, timer slack and idle polling, per
+//! process.
 //!
 //! A field left out (or `None`) is "auto", resolved by [`Experiment::realtime_for`] from the
 //! run's mode: in real time the process asks for SCHED_FIFO (driver 80, scheduler 79),
-//! `mlockall` and a 1 ns timer slack, and goes on at normal priority, reporting why, where the
+//! `mlockall`, a 1 ns timer slack and idle CPUs that poll, and goes on at normal priority, reporting why, where the
 //! OS refuses; a loop thread at SCHED_FIFO without `cpus` is pinned to the highest CPU it may
 //! use, the same for scheduler and driver up to 2 kHz, apart above (`realtime::apply_as`); in
 //! lockstep nothing is applied but placement (the
@@ -61,6 +62,12 @@ pub struct ProcessRt {
     /// Timer slack of the loop thread [ns]; 0: no change.
     #[serde(deserialize_with = "plain_or_option")]
     pub timer_slack_ns: Option<u64>,
+    /// While the process runs, hold a 0 µs CPU wake-up latency request (PM QoS,
+    /// `/dev/cpu_dma_latency`, as `cyclictest` does): idle CPUs poll instead of halting, so a
+    /// timer wakes the loop in microseconds. System-wide, and it needs root; idle CPUs then
+    /// burn power (on a VM, host CPU) for as long as the bench runs.
+    #[serde(deserialize_with = "plain_or_option")]
+    pub idle_poll: Option<bool>,
 }
 
 /// Which process a set of options is for.
@@ -91,6 +98,7 @@ impl RealtimeConfig {
             cpus: Vec::new(),
             lock_memory: Some(false),
             timer_slack_ns: Some(0),
+            idle_poll: Some(false),
         };
         Self {
             scheduler: off.clone(),
@@ -158,6 +166,7 @@ impl Experiment {
             } else {
                 0
             })),
+            idle_poll: Some(p.idle_poll.unwrap_or(rt)),
         }
     }
 }

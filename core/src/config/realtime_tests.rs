@@ -52,13 +52,14 @@ fn auto_is_fifo_locked_and_tight_in_real_time_and_nothing_in_lockstep() {
         (Some(AUTO_SCHEDULER_PRIORITY), Some(AUTO_DRIVER_PRIORITY))
     );
     assert_eq!((s.lock_memory, s.timer_slack_ns), (Some(true), Some(1)));
+    assert_eq!((s.idle_poll, d.idle_poll), (Some(true), Some(true)));
     assert!(s.cpus.is_empty());
     let ls = exp("", "Lockstep").unwrap();
     for role in [RtRole::Scheduler, RtRole::Driver] {
         let p = ls.realtime_for(role);
         assert_eq!(
-            (p.priority, p.lock_memory, p.timer_slack_ns),
-            (Some(0), Some(false), Some(0))
+            (p.priority, p.lock_memory, p.timer_slack_ns, p.idle_poll),
+            (Some(0), Some(false), Some(0), Some(false))
         );
     }
     // An explicit value applies in lockstep too.

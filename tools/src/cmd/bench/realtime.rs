@@ -30,9 +30,11 @@ pub fn rt_on_overrides() -> Vec<String> {
         "realtime.scheduler.priority=79",
         "realtime.scheduler.lock_memory=true",
         "realtime.scheduler.timer_slack_ns=1",
+        "realtime.scheduler.idle_poll=true",
         "realtime.driver.priority=80",
         "realtime.driver.lock_memory=true",
         "realtime.driver.timer_slack_ns=1",
+        "realtime.driver.idle_poll=true",
     ]
     .map(String::from)
     .to_vec()
@@ -46,10 +48,12 @@ pub fn rt_off_overrides() -> Vec<String> {
         "realtime.scheduler.lock_memory=false",
         "realtime.scheduler.cpus=[]",
         "realtime.scheduler.timer_slack_ns=0",
+        "realtime.scheduler.idle_poll=false",
         "realtime.driver.priority=0",
         "realtime.driver.lock_memory=false",
         "realtime.driver.cpus=[]",
         "realtime.driver.timer_slack_ns=0",
+        "realtime.driver.idle_poll=false",
     ]
     .map(String::from)
     .to_vec()
@@ -176,13 +180,16 @@ fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
     std::thread::scope(|s| {
         s.spawn(|| {
             // The same set-up the loop's processes get (core's realtime::apply), minus the
-            // memory locking: with the RT options FIFO and a 1 ns timer slack, without them
-            // neither (Linux's default 50 µs slack, as the loop's "without" rows have).
+            // memory locking: with the RT options FIFO, a 1 ns timer slack and idle CPUs
+            // polling, without them none (Linux's default 50 µs slack, as the loop's
+            // "without" rows have). The idle-poll request is held for this loop only (the
+            // processes hold theirs until they exit), so no later row inherits it.
             let rt = ProcessRt {
                 priority: Some(if fifo { BARE_PRIORITY } else { 0 }),
                 timer_slack_ns: Some(if fifo { 1 } else { 0 }),
                 ..Default::default()
             };
+            let _idle_poll = fifo.then(realtime::IdlePoll::hold).and_then(Result::ok);
             let got = fifo && realtime::apply(&rt, "bare loop").applied.priority == BARE_PRIORITY;
             let period = (1e9 / rate_hz).round() as u64;
             let n = (seconds * rate_hz) as u64;
