@@ -224,26 +224,34 @@ pub fn traced_run(config_rel: &str, duration: &str, trace: &Path) -> Vec<String>
     text.lines().map(str::to_string).collect()
 }
 
+/// A control client of `instance` once its scheduler answers `status`; panics after `limit`.
+pub fn serving_client(instance: &str, limit: Duration) -> backdrive_core::control::ControlClient {
+    use backdrive_core::control::{ControlClient, Request};
+    let t = Instant::now();
+    loop {
+        if let Ok(c) = ControlClient::connect(instance)
+            && c.call(&Request::Status, Duration::from_secs(5)).is_ok()
+        {
+            return c;
+        }
+        assert!(t.elapsed() < limit, "bench {instance} never came up");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// Waits until the scheduler of `instance` reports cycle `cycles` or later (polling its
 /// status every 5 ms), at most `limit`; panics with the last status otherwise, or at once
 /// when a status request is not answered. The client is closed on return.
 pub fn wait_for_cycle(instance: &str, cycles: u64, limit: Duration) {
-    use backdrive_core::control::{Answer, ControlClient, ControlError, Request};
+    use backdrive_core::control::{Answer, Request};
     let t = Instant::now();
-    let mut client: Option<ControlClient> = None;
+    let client = serving_client(instance, limit);
     let mut last = None;
     while t.elapsed() < limit {
-        if client.is_none() {
-            client = ControlClient::connect(instance).ok();
-        }
-        if let Some(c) = &client {
-            match c.call(&Request::Status, Duration::from_secs(5)) {
-                Ok(Answer::Status(s)) if s.cycle >= cycles => return,
-                Ok(Answer::Status(s)) => last = Some(s.cycle),
-                // Its scheduler is still starting: the same client asks again.
-                Err(ControlError::NotServing { .. }) => {}
-                other => panic!("status of {instance} was answered {other:?}"),
-            }
+        match client.call(&Request::Status, Duration::from_secs(5)) {
+            Ok(Answer::Status(s)) if s.cycle >= cycles => return,
+            Ok(Answer::Status(s)) => last = Some(s.cycle),
+            other => panic!("status of {instance} was answered {other:?}"),
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -275,23 +283,7 @@ impl Bench {
         ];
         args.extend_from_slice(extra);
         let child = Reaped::spawn(backdrive(&args));
-        let t = Instant::now();
-        let client = loop {
-            if let Ok(c) = backdrive_core::control::ControlClient::connect(&instance)
-                && c.call(
-                    &backdrive_core::control::Request::Status,
-                    Duration::from_secs(5),
-                )
-                .is_ok()
-            {
-                break c;
-            }
-            assert!(
-                t.elapsed() < Duration::from_secs(120),
-                "bench {instance} never came up"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let client = serving_client(&instance, Duration::from_secs(120));
         Bench {
             child: Some(child),
             instance,

@@ -30,8 +30,7 @@ pub fn child_pid(parent: u32, name: &str) -> Option<i32> {
             .rsplit_once(')')
             .and_then(|(_, r)| r.split_whitespace().nth(1))
             .and_then(|p| p.parse::<u32>().ok());
-        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-        if ppid == Some(parent) && String::from_utf8_lossy(&cmd).contains(name) {
+        if ppid == Some(parent) && cmdline(pid as u32).iter().any(|a| a.contains(name)) {
             return Some(pid);
         }
     }
@@ -77,12 +76,17 @@ pub fn start_run(tag: &str, duration: &str, extra: &[&str]) -> (Reaped, u32) {
     (r, pid)
 }
 
+/// The command line of process `pid` (empty once it is gone).
+fn cmdline(pid: u32) -> Vec<String> {
+    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+    (cmd.split(|b| *b == 0))
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .collect()
+}
+
 /// The instance the launcher `launcher` was started for (its `--instance` argument).
 pub fn instance_of(launcher: u32) -> String {
-    let cmd = std::fs::read(format!("/proc/{launcher}/cmdline")).unwrap_or_default();
-    let args: Vec<String> = (cmd.split(|b| *b == 0))
-        .map(|a| String::from_utf8_lossy(a).into_owned())
-        .collect();
+    let args = cmdline(launcher);
     let at = args.iter().position(|a| a == "--instance");
     let inst = at.and_then(|i| args.get(i + 1));
     inst.unwrap_or_else(|| panic!("launcher {launcher} has no --instance: {args:?}"))
