@@ -49,14 +49,32 @@ pub fn instance(tag: &str) -> String {
     )
 }
 
-/// A fresh scratch directory for one test.
-pub fn scratch(tag: &str) -> PathBuf {
-    // Unpredictable and owner-only (tempfile); tests remove it when they pass.
-    tempfile::Builder::new()
+/// A fresh scratch directory for one test, removed when dropped (also when the test panics).
+pub fn scratch(tag: &str) -> Scratch {
+    use std::os::unix::fs::PermissionsExt;
+    // Unpredictable and owner-only (tempfile with mode 0700: its default follows the umask).
+    let dir = tempfile::Builder::new()
         .prefix(&format!("backdrive-test-{}-", instance(tag)))
+        .permissions(std::fs::Permissions::from_mode(0o700))
         .tempdir()
-        .expect("scratch directory")
-        .keep()
+        .expect("scratch directory");
+    Scratch(dir)
+}
+
+/// A test's scratch directory; derefs to its path.
+pub struct Scratch(tempfile::TempDir);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        self.0.path()
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        self.0.path()
+    }
 }
 
 /// `backdrive export <file> --csv <csv>`, finished.

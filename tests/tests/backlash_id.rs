@@ -73,7 +73,6 @@ fn figure_and_report_of_a_short_run() {
             .len();
         assert!(len > 10_000, "{} has only {len} bytes", f.display());
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

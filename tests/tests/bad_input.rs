@@ -80,7 +80,6 @@ fn nan_and_inf_in_a_file_are_named_with_their_position() {
         let named = format!("`{token}` is not a finite number");
         has_all(&e, &[file.as_str(), field, named.as_str()]);
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -162,5 +161,4 @@ fn a_ten_hour_run_starts_and_keeps_every_simulated_row() {
     for (k, t) in rows.iter().enumerate() {
         assert_eq!(*t, k as f64 * (1.0 / 10000.0), "row {k}");
     }
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -46,7 +46,6 @@ fn trace_dash_is_stdout_and_the_summary_moves_to_stderr() {
         "{}",
         out.stderr
     );
-    std::fs::remove_dir_all(cwd).ok();
 }
 
 #[test]

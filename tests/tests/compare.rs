@@ -128,7 +128,6 @@ fn paper_comparison_reproduces_section_iv_claims() {
             .iter()
             .all(|x| x.is_nan())
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -151,5 +150,4 @@ fn one_khz_variants_are_stable_and_keep_the_ordering() {
         assert!(num(&m, k, "omega_l_max_error") < 1.0, "{k}: {:?}", m[k]);
     }
     assert!(num(&m, "proposed", "omega_l_rms_error") <= num(&m, "conv1", "omega_l_rms_error"));
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -105,7 +105,6 @@ fn paper_numbers_give_the_paper_gains_and_limits() {
     let text = std::fs::read_to_string(&written).unwrap();
     assert!(text.contains(&format!("\"k_p\": {kp}")), "{text}");
     assert_eq!(run["result"]["plant"]["within_backlash"], true);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// At 1 kHz the impedance controllers' K_p limit lies between the 1 kHz configs' 0.6 and
@@ -160,7 +159,6 @@ fn a_freqresp_fit_replaces_the_config_plant() {
         num(&soft, "p_only_limit.contact"),
         num(&from_config, "p_only_limit.contact")
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// Bad arguments are refused with the argument named, exit code 1.
@@ -202,7 +200,6 @@ fn bad_arguments_give_clear_errors() {
         ],
         &["fit.json", "fit.d_m"],
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// Envelope of the fast part of ω_M (its second difference, which removes the slow drift
@@ -255,9 +252,7 @@ fn simulate(config_rel: &str, gains: &[String], contact: bool, duration: f64) ->
     }
     let out = Reaped::spawn(backdrive(&args)).wait(TIMEOUT);
     assert!(out.status.success(), "{args:?}: {}", out.stderr);
-    let g = growth(&csv);
-    std::fs::remove_dir_all(dir).ok();
-    g
+    growth(&csv)
 }
 
 /// Each discrete limit of `design` against the real loop: 5 % below it the loop's fast motion

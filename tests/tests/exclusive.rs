@@ -94,7 +94,6 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
             "row {k} of the first run's trace differs from the reference"
         );
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -118,5 +117,4 @@ fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed(
         let who = i["process"].as_str().unwrap_or("");
         assert!(who.ends_with(&own), "an incident from another process: {i}");
     }
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -57,7 +57,6 @@ fn run(sets: &[String]) -> (Option<i32>, Value, Vec<f64>) {
     let v: Value = serde_json::from_str(out.stdout.trim())
         .unwrap_or_else(|e| panic!("{sets:?}: bad JSON ({e}): {}\n{}", out.stdout, out.stderr));
     let torque = column(&trace, "torque_ref");
-    std::fs::remove_dir_all(dir).ok();
     (out.status.code(), v, torque)
 }
 
@@ -253,5 +252,4 @@ fn refused_requests_are_incidents_and_recorded_events() {
         info["events"], 2,
         "the refusals are in the recording: {info}"
     );
-    std::fs::remove_dir_all(dir).ok();
 }

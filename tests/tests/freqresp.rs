@@ -90,7 +90,6 @@ fn the_bench_without_backlash_gives_table_1_and_its_resonances() {
             assert!(len > 10_000, "{} has {len} bytes", p.display());
         }
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

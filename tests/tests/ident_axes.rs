@@ -89,7 +89,6 @@ fn backlash_id_of_each_joint_is_that_joints_eps() {
         "{}",
         out.stderr
     );
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 const EXCITE: &str = "(plugin: \"excite\", params: (amplitude: 0.3, f_min_hz: 2.0, \
@@ -118,5 +117,4 @@ fn freqresp_of_joint_2_fits_joint_2s_stiffness() {
     let got = v["resonance_hz"].as_f64().unwrap();
     assert_relative_eq!(got, resonance, max_relative = 0.02);
     assert_relative_eq!(v["fit"]["k"].as_f64().unwrap(), K[2], max_relative = 0.03);
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -172,7 +172,6 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
     // The switch service: a plug-in that does not exist is refused, naming it.
     let failure = answers["switch"]["failure"].as_str().unwrap_or_default();
     assert!(failure.contains("no_such_plugin"), "{answers}");
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// `backdrive live` for an instance, started before its bench: the ready line it prints.
@@ -234,7 +233,6 @@ fn a_stopped_live_view_neither_blocks_nor_changes_a_lockstep_run() {
         out.status,
         out.stderr
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// ε of configs/examples/three_axes.ron's axes [rad].
@@ -307,5 +305,4 @@ fn every_joint_of_a_three_axis_bench_is_in_the_live_view_with_its_eps() {
     // Joints differ (their backlash and load torques do), so no joint's field is joint 0's.
     let last = msgs.last().unwrap();
     assert_ne!(f(last, "dtheta_2"), f(last, "dtheta"), "{last}");
-    std::fs::remove_dir_all(dir).ok();
 }

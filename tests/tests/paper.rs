@@ -93,7 +93,6 @@ fn substep_halving_changes_omega_l_by_less_than_1e_5() {
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max);
     assert!(worst < 1e-5, "max |Δω_L| {worst:e}");
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -128,5 +127,4 @@ fn trace_has_the_documented_columns_and_one_row_per_cycle() {
         max,
         v["result"]["plant"]["max_abs_dtheta"].as_f64().unwrap()
     );
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -87,7 +87,6 @@ fn lockstep_every_sample_echoes_the_previous_command_bit_for_bit() {
     torques.sort_unstable();
     torques.dedup();
     assert!(torques.len() > 10, "{} distinct torques", torques.len());
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -115,5 +114,4 @@ fn real_time_samples_echo_the_command_they_answer_unless_flagged_missed() {
     }
     // 0.5 s at 1 kHz: most of the 499 answered samples arrive in time even on a loaded VM.
     assert!(checked > 100, "only {checked} samples checked");
-    std::fs::remove_dir_all(dir).ok();
 }

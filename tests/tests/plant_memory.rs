@@ -62,5 +62,4 @@ fn plant_memory_with_a_streamed_trace_does_not_grow_with_the_run() {
     let lines = std::io::BufRead::lines(file).count() as u64;
     assert_eq!(lines, long.0 + 1);
     assert_bounded(short, long, "streamed trace");
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -99,7 +99,6 @@ fn file_that_is_not_a_plugin_is_refused() {
         .unwrap_err()
         .to_string();
     assert!(missing.contains("libnothing.so"), "{missing}");
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]

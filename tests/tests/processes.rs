@@ -27,7 +27,6 @@ fn bad_config_names_file_position_and_field() {
     .wait(TIMEOUT);
     assert!(!out.status.success());
     assert!(out.stderr.contains("plant.k"), "{}", out.stderr);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 fn short_timeout_config(dir: &std::path::Path) -> std::path::PathBuf {
@@ -69,7 +68,6 @@ fn scheduler_without_driver_times_out_with_a_clear_error() {
         "{}",
         out.stderr
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]

@@ -126,7 +126,6 @@ fn recording_has_every_cycle_export_matches_trace_and_replay_is_bit_identical() 
     // Nothing moves before the load step at 0.05 s (cycle 500), so neither can the gain matter.
     assert!((500..600).contains(&first), "first difference at {first}");
     assert!(changed["max_abs_difference"].as_f64().unwrap() > 1e-4);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -174,7 +173,6 @@ fn same_config_twice_gives_identical_per_cycle_data() {
     }
     // And the replay of one against the other's controller is bit-identical too.
     assert_eq!(replay(&a, &[])["identical"], true);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -231,7 +229,6 @@ fn a_recording_with_a_live_swap_replays_the_swap_at_the_same_cycle() {
         a["active_cycle"].as_u64().map(|c| c + 1),
         "{plain}"
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -297,7 +294,6 @@ fn killing_the_recorder_leaves_the_loop_running_and_the_file_readable() {
     let first = i["command_cycles"][0].as_u64().unwrap();
     assert_eq!(first, 0);
     assert_eq!(i["command_gaps"], 0);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -348,5 +344,4 @@ fn truncated_corrupted_and_foreign_files_give_clear_errors() {
     let out = export(&cut, &dir.join("c.csv"));
     assert_eq!(out.status.code(), Some(3), "{}", out.stderr);
     assert!(out.stderr.contains("truncated"), "{}", out.stderr);
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -90,7 +90,6 @@ fn a_real_time_recording_with_skipped_samples_replays_bit_identically() {
         out.stdout
     );
     assert!(out.stdout.contains("bit-identical"), "{}", out.stdout);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -110,7 +109,6 @@ fn a_lockstep_recording_replays_as_lockstep() {
         (Some(100), Some(0))
     );
     assert_eq!(v["bit_identical"], true, "{v}");
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]

@@ -127,7 +127,6 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
             torque[j]
         );
     }
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
@@ -180,7 +179,6 @@ fn lockstep_scheduler_killed_is_replaced_and_the_recording_keeps_every_cycle() {
     let ch = recorded(&rec);
     assert!(ch["command"].as_u64().unwrap() >= 100_000, "{ch}");
     assert!(ch["sensor"].as_u64().unwrap() >= 100_000, "{ch}");
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
@@ -229,5 +227,4 @@ fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
         "first commands {:?} vs level before {level} and ordinary step {ordinary}",
         &torque[..AFTER + 1]
     );
-    let _ = std::fs::remove_dir_all(dir);
 }

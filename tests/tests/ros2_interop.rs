@@ -46,5 +46,4 @@ fn rosbags_and_mcap_ros2_decode_every_message_with_the_exported_values() {
         "{e}"
     );
     assert_eq!(e["detail"]["params"]["k_p"], 0.8, "{e}");
-    std::fs::remove_dir_all(dir).ok();
 }

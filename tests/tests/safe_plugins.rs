@@ -71,7 +71,6 @@ fn bad_plugin_files_are_refused_on_run_before_anything_starts() {
         assert!(leftovers::node_dirs(&inst).is_empty());
         assert!(leftovers::service_files(&inst).is_empty());
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -114,5 +113,4 @@ fn bad_plugin_files_are_refused_on_switch_and_the_bench_runs_on() {
     assert_eq!(s["refused_changes"], files.len() as u64, "{s}");
     assert_eq!(s["swaps"], 1, "{s}");
     assert_eq!(s["final_controller"], "impedance_force", "{s}");
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -59,7 +59,6 @@ fn a_signal_during_start_up_exits_130_and_leaves_nothing() {
             }
         }
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// Waits until none of `pids` is running.
@@ -115,7 +114,6 @@ fn kill_and_restart(victim: &str) -> Vec<PathBuf> {
     let instance = bench.instance.clone();
     drop(bench);
     next_start();
-    std::fs::remove_dir_all(dir).ok();
     remaining(&instance, launcher, &shm)
 }
 

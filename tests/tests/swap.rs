@@ -122,7 +122,6 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
             step(c)
         );
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 fn sample_from_trace(
@@ -197,7 +196,6 @@ fn swap_at_cycle_n_equals_old_then_new_controller() {
         b.step(&samples[k], &mut c).unwrap();
         assert_eq!(c.torque_ref[0], u[k], "new controller differs at cycle {k}");
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -300,7 +298,6 @@ fn a_rebuilt_plugin_is_reloaded_without_restart() {
         u[second..third].iter().all(|&x| x == 2e-3),
         "new build after reload"
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]

@@ -141,7 +141,6 @@ fn scheduler_killed_without_restart_the_plant_zeroes_torque_within_its_watchdog_
         zero_at - last_live <= 11,
         "zero torque {zero_at}, last command {last_live}"
     );
-    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// Sends `sig` to `name` of a real-time run (with a recording and `extra` arguments) and
@@ -156,9 +155,7 @@ fn fault_one(tag: &str, name: &str, duration: &str, sig: i32, extra: &[&str]) ->
     wait_child(launcher, "backdrive-plant-sim", None);
     wait_cycles(launcher, 800);
     kill(pid, sig);
-    let out = finish(run);
-    let _ = std::fs::remove_dir_all(dir);
-    out
+    finish(run)
 }
 
 fn stop_one(tag: &str, name: &str, duration: &str) -> Output {
@@ -301,5 +298,4 @@ fn a_running_driver_serves_a_new_scheduler_without_restart() {
     // The second scheduler ran the rest of the bench (from about 1.8 s to the end).
     let n = second["cycles"].as_u64().unwrap();
     assert!((2000..4000).contains(&n), "{second}");
-    let _ = std::fs::remove_dir_all(dir);
 }

@@ -51,7 +51,12 @@ impl Capture {
 pub fn capture(exp: &Experiment, config_path: &Path, what: &str) -> anyhow::Result<Capture> {
     let dirs = plugin_search_dirs(exp, config_path.parent());
     preflight(exp, &dirs, &config_path.display().to_string())?;
-    let dir = tempfile::tempdir().context("cannot create a temporary directory")?;
+    // Owner-only: tempfile's directories otherwise follow the umask.
+    let dir = tempfile::Builder::new()
+        .prefix("backdrive-capture-")
+        .permissions(std::os::unix::fs::PermissionsExt::from_mode(0o700))
+        .tempdir()
+        .context("cannot create a temporary directory for the capture")?;
     let file = dir.path().join("capture.mcap");
     let opts = LaunchOptions {
         plugin_dirs: dirs,
