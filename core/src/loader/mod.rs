@@ -33,6 +33,8 @@ mod error;
 mod image;
 mod instance;
 mod msg;
+#[cfg(test)]
+mod table_tests;
 
 pub use error::PluginError;
 pub use instance::{ControllerInstance, StepFault};
@@ -80,20 +82,22 @@ pub fn resolve(name: &str, dirs: &[PathBuf]) -> Result<PathBuf, PluginError> {
 
 /// A loaded, checked plug-in library.
 pub struct Plugin {
-    vtable: *const PluginVTable,
+    // A copy, not a reference into the library: a 2.0 table ends before `ports`, and a
+    // reference to it as a whole `PluginVTable` would reach past its end.
+    vtable: PluginVTable,
     name: String,
     version: String,
     minor: u32,
     ports: PluginPorts,
     path: PathBuf,
-    // Dropped after the fields above: the vtable points into it.
+    // Dropped after the fields above: the vtable's entry points are its code.
     _lib: libloading::Library,
     // Dropped after the library: it is what the library was mapped from.
     _image: Image,
 }
 
-// SAFETY: the vtable is immutable static data of the library and its functions are
-// thread-agnostic entry points; the Library handle itself is Send + Sync.
+// SAFETY: the vtable is a copy of the library's immutable table (plain data and
+// thread-agnostic entry points); the Library handle itself is Send + Sync.
 unsafe impl Send for Plugin {}
 // SAFETY: as above, nothing in Plugin is mutated after load.
 unsafe impl Sync for Plugin {}
@@ -154,21 +158,28 @@ impl Plugin {
         // SAFETY: non-null, and every ABI version's table starts with these two fields.
         let prefix = unsafe { std::ptr::read(table.cast::<VersionPrefix>()) };
         check_table(path, prefix)?;
-        // SAFETY: same major version and at least our size: the table starts with our layout,
-        // and we read nothing past it.
-        let vt = unsafe { &*table };
-        check_build(path, &vt.header, &vt.layout)?;
+        // SAFETY: both lie inside the checked 2.0 prefix of the table, and are plain integers.
+        let (header, layout) = unsafe {
+            (
+                std::ptr::read_unaligned(std::ptr::addr_of!((*table).header)),
+                std::ptr::read_unaligned(std::ptr::addr_of!((*table).layout)),
+            )
+        };
+        check_build(path, &header, &layout)?;
+        // SAFETY: non-null, `vtable_size` bytes (checked to be at least 2.0's) of the layout
+        // just checked.
+        let vt = unsafe { copy_table(table, prefix.vtable_size as usize) };
         let ports = if prefix.vtable_size as usize >= std::mem::size_of::<PluginVTable>() {
-            // SAFETY: the table is large enough to hold the 2.1 `ports` entry point.
-            unsafe { read_ports(vt) }
+            // SAFETY: the table holds the 2.1 `ports` entry point (size checked).
+            unsafe { read_ports(&vt) }
         } else {
             PluginPorts::default()
         };
         Ok(Arc::new(Plugin {
-            vtable: table,
             name: cstr_field(&vt.name),
             version: cstr_field(&vt.plugin_version),
             minor: vt.header.minor,
+            vtable: vt,
             ports,
             path: path.to_path_buf(),
             _lib: lib,
@@ -202,8 +213,8 @@ impl Plugin {
     }
 
     fn vt(&self) -> &PluginVTable {
-        // SAFETY: checked in load; valid while the library is mapped, i.e. while self lives.
-        unsafe { &*self.vtable }
+        // Its entry points stay valid while the library is mapped, i.e. while self lives.
+        &self.vtable
     }
 
     /// Creates a controller instance from JSON parameters.
@@ -263,6 +274,40 @@ fn check_table(path: &Path, prefix: VersionPrefix) -> Result<(), PluginError> {
     Ok(())
 }
 
+/// Copies the plug-in's table of `size` bytes (at least [`VTABLE_SIZE_2_0`]) into host memory.
+/// A table that ends before `ports` (ABI 2.0) gets [`no_ports`] there; what a newer minor
+/// appends past the host's table is not read.
+///
+/// # Safety
+/// `table` points to at least `size` readable bytes, `size >= VTABLE_SIZE_2_0`, and the bytes
+/// are a `PluginVTable` of this ABI major and layout (header and layouts checked).
+unsafe fn copy_table(table: *const PluginVTable, size: usize) -> PluginVTable {
+    const FULL: usize = std::mem::size_of::<PluginVTable>();
+    // `ports` is the only field 2.1 added, and the last: a 2.0 table lacks exactly it.
+    const _: () = assert!(VTABLE_SIZE_2_0 + std::mem::size_of::<usize>() == FULL);
+    let n = if size >= FULL { FULL } else { VTABLE_SIZE_2_0 };
+    let mut t = std::mem::MaybeUninit::<PluginVTable>::uninit();
+    // SAFETY: `n <= size` bytes are readable at `table` (caller); the destination holds FULL
+    // >= n bytes; a byte copy needs no alignment of the source.
+    unsafe { std::ptr::copy_nonoverlapping(table.cast::<u8>(), t.as_mut_ptr().cast::<u8>(), n) };
+    if n < FULL {
+        // SAFETY: the field is inside `t`; written through a raw pointer, never read before.
+        unsafe { std::ptr::addr_of_mut!((*t.as_mut_ptr()).ports).write(no_ports) };
+    }
+    // SAFETY: every field is initialised: the first `n` bytes from the plug-in's table of the
+    // same layout (caller), `ports` above.
+    unsafe { t.assume_init() }
+}
+
+/// The `ports` entry point of a 2.0 table: no ports (never called: `load` reads ports only
+/// from a table that has them).
+unsafe extern "C" fn no_ports(out: *mut PortTable) {
+    if !out.is_null() {
+        // SAFETY: the caller passes a writable PortTable.
+        unsafe { out.write(PortTable::EMPTY) };
+    }
+}
+
 /// The signal ports a plug-in declares, copied out of its static arrays at load.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PluginPorts {
@@ -287,6 +332,10 @@ unsafe fn read_ports(vt: &PluginVTable) -> PluginPorts {
         // SAFETY: the plug-in reports static arrays of `n` ports.
         unsafe { std::slice::from_raw_parts(p, n) }.to_vec()
     };
+    if (t.size as usize) < std::mem::size_of::<PortTable>() {
+        // An older plug-in's smaller table: its counts and pointers may not be what we read.
+        return PluginPorts::default();
+    }
     PluginPorts {
         inputs: copy(t.inputs, t.input_count),
         outputs: copy(t.outputs, t.output_count),

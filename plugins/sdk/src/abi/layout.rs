@@ -123,8 +123,9 @@ pub struct LayoutFingerprint {
     pub command: TypeLayout,
     /// [`CreateInfo`].
     pub create_info: TypeLayout,
-    /// [`StepContext`]. A later minor version that appends fields to it must keep hashing
-    /// only the fields listed here (its `size` tells the plug-in what else is there).
+    /// [`StepContext`]. Its entry includes the size, so today a context with appended fields
+    /// is refused at load; a later minor that appends some must compare only the fields
+    /// listed here (the context's `size` then tells the plug-in what else is there).
     pub step_context: TypeLayout,
 }
 

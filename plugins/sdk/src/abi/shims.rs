@@ -22,6 +22,16 @@ struct Instance<C> {
     last_error: String,
 }
 
+/// The message of a caught panic; the payload is dropped inside a catch too, since a payload
+/// whose `Drop` panics would otherwise unwind into the host.
+fn take_panic(payload: Box<dyn std::any::Any + Send>) -> String {
+    let msg = panic_message(&*payload);
+    if let Err(again) = catch_unwind(AssertUnwindSafe(move || drop(payload))) {
+        std::mem::forget(again);
+    }
+    msg
+}
+
 fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
     if let Some(s) = payload.downcast_ref::<&str>() {
         format!("panicked: {s}")
@@ -116,6 +126,11 @@ unsafe extern "C" fn step_shim<C: Controller>(
     let ctrl = &mut inst.ctrl;
     // SAFETY: the host passes a valid context, input and output, not aliased, for the call.
     let (x, i, o) = unsafe { (&*ctx, &*input, &mut *out) };
+    if (x.size as usize) < std::mem::size_of::<StepContext>() {
+        // Unreachable with a host that passed the layout check (which compares the sizes).
+        inst.last_error = CONTEXT_TOO_SMALL.to_string();
+        return STATUS_ERROR;
+    }
     // SAFETY: the host points the signal slots at arrays of as many values as it says (or
     // passes null and 0), valid and not aliased for the call.
     let io = unsafe { signal_io(x) };
@@ -126,11 +141,14 @@ unsafe extern "C" fn step_shim<C: Controller>(
             STATUS_ERROR
         }
         Err(p) => {
-            inst.last_error = panic_message(&*p);
+            inst.last_error = take_panic(p);
             STATUS_PANIC
         }
     }
 }
+
+/// `step`'s error for a host's step context smaller than the plug-in's.
+const CONTEXT_TOO_SMALL: &str = "the host's StepContext is smaller than this plug-in's";
 
 /// The safe view of the context's signal slots.
 ///
@@ -156,10 +174,18 @@ unsafe fn signal_io<'a>(x: &StepContext) -> SignalIo<'a> {
 unsafe extern "C" fn ports_shim<C: Controller>(out: *mut PortTable) {
     // Only reads two consts: cannot panic, but the contract says every entry point catches.
     let _ = catch_unwind(|| {
-        if !out.is_null() {
-            // SAFETY: the host passes a valid PortTable to write into.
-            unsafe { *out = PortTable::of(C::INPUTS, C::OUTPUTS) };
+        if out.is_null() {
+            return;
         }
+        // The host's table may be older (smaller) than ours: write no more than its `size`.
+        let mine = PortTable::of(C::INPUTS, C::OUTPUTS);
+        // SAFETY: the host passes a valid PortTable with its `size` set.
+        let room = unsafe { (*out).size } as usize;
+        let n = room.min(std::mem::size_of::<PortTable>());
+        // SAFETY: `n` bytes fit both tables; a byte copy of plain data.
+        unsafe {
+            std::ptr::copy_nonoverlapping((&raw const mine).cast::<u8>(), out.cast::<u8>(), n)
+        };
     });
 }
 
@@ -191,7 +217,10 @@ unsafe extern "C" fn swap_params_shim<C: Controller>(obj: *mut c_void, params: *
     let ctrl = &mut inst.ctrl;
     match catch_unwind(AssertUnwindSafe(|| ctrl.swap_params(p))) {
         Ok(()) => STATUS_OK,
-        Err(_) => STATUS_PANIC,
+        Err(p) => {
+            inst.last_error = take_panic(p);
+            STATUS_PANIC
+        }
     }
 }
 
@@ -210,10 +239,13 @@ unsafe extern "C" fn stop_shim<C: Controller>(obj: *mut c_void, err: *mut ErrorB
 }
 
 unsafe extern "C" fn last_error_shim<C: Controller>(obj: *mut c_void, err: *mut ErrorBuf) {
-    // SAFETY: obj came from create_shim::<C>; err is the host's buffer.
-    let inst = unsafe { &*obj.cast::<Instance<C>>() };
-    // SAFETY: err is the host's buffer.
-    unsafe { write_err(err, &inst.last_error) };
+    // Copies bytes only: cannot panic, but the contract says every entry point catches.
+    let _ = catch_unwind(|| {
+        // SAFETY: obj came from create_shim::<C>; err is the host's buffer.
+        let inst = unsafe { &*obj.cast::<Instance<C>>() };
+        // SAFETY: err is the host's buffer.
+        unsafe { write_err(err, &inst.last_error) };
+    });
 }
 
 unsafe extern "C" fn destroy_shim<C: Controller>(obj: *mut c_void) {
@@ -252,7 +284,7 @@ fn finish(r: std::thread::Result<Result<(), String>>, err: *mut ErrorBuf) -> i32
         }
         Err(p) => {
             // SAFETY: err is the host's buffer or null.
-            unsafe { write_err(err, &panic_message(&*p)) };
+            unsafe { write_err(err, &take_panic(p)) };
             STATUS_PANIC
         }
     }
