@@ -51,7 +51,10 @@ pub use schema::{
     DriverSections, Experiment, FaultConfig, MAX_RETIRE_AFTER, Mode, OutputsConfig,
     ScheduledChange, WaitStrategy,
 };
-pub use validate::{MAX_CYCLES, finite, non_negative, positive, show};
+pub use validate::{
+    MAX_CYCLES, MAX_RATE_HZ, MAX_STARTUP_TIMEOUT_S, MIN_RATE_HZ, finite, non_negative, positive,
+    show,
+};
 pub use watchdog::{DEFAULT_COMMAND_PERIODS, WatchdogConfig};
 
 #[cfg(test)]

@@ -231,3 +231,58 @@ fn non_finite_numbers_in_a_file_are_named_at_their_position() {
         );
     }
 }
+
+/// Both become a `Duration` (`Duration::from_secs_f64` panics past ~1.8e19 s), so an absurd
+/// value must be a validation error that names the field and the value, not a panic later.
+#[test]
+fn startup_timeout_and_rate_are_bounded_so_they_fit_a_duration() {
+    let e = Experiment::from_ron_str(&with(""), "t.ron").unwrap();
+    let set = |s: &str| e.with_overrides(&[s.parse().unwrap()]);
+    let ok = set(&format!("startup_timeout_s={MAX_STARTUP_TIMEOUT_S}")).unwrap();
+    assert_eq!(ok.startup_timeout_s, MAX_STARTUP_TIMEOUT_S);
+    for (spec, field, value) in [
+        ("startup_timeout_s=1e20", "`startup_timeout_s`", "1e20 s"),
+        (
+            "startup_timeout_s=3600.5",
+            "`startup_timeout_s`",
+            "3600.5 s",
+        ),
+        ("rate_hz=0.5", "`rate_hz`", "0.5 Hz"),
+        ("rate_hz=1e-300", "`rate_hz`", "1e-300 Hz"),
+        ("rate_hz=100001", "`rate_hz`", "100001 Hz"),
+    ] {
+        let err = set(spec).unwrap_err().to_string();
+        assert!(
+            err.contains("--set") && err.contains(field) && err.contains(value),
+            "{spec}: {err}"
+        );
+    }
+    // A file too: a tiny rate with a duration long enough for one cycle passed before.
+    let text = with("startup_timeout_s: 1e20,").replace("duration_s: 0.1", "duration_s: 1.0");
+    let err = Experiment::from_ron_str(&text, "f.ron")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("f.ron") && err.contains("startup_timeout_s"),
+        "{err}"
+    );
+    let slow = with("")
+        .replace("rate_hz: 1000.0", "rate_hz: 1e-300")
+        .replace("duration_s: 0.1", "duration_s: 1e300");
+    assert!(
+        Experiment::from_ron_str(&slow, "s.ron")
+            .unwrap_err()
+            .to_string()
+            .contains("rate_hz")
+    );
+    // The lowest rate and long runs stay valid (36000 s at 1 kHz is 3.6e7 cycles).
+    let one_hz = e
+        .with_overrides(&[
+            "rate_hz=1".parse().unwrap(),
+            "duration_s=5".parse().unwrap(),
+        ])
+        .unwrap();
+    assert_eq!((one_hz.period_s(), one_hz.cycles()), (1.0, 5));
+    let long = set("duration_s=36000").unwrap();
+    assert_eq!(long.cycles(), 36_000_000);
+}

@@ -11,6 +11,18 @@ use super::schema::{Change, Experiment, MAX_RETIRE_AFTER};
 /// turns a typo such as `--duration 1e300` into an error instead of a run that never ends.
 pub const MAX_CYCLES: u64 = 1_000_000_000;
 
+/// Highest control rate [Hz].
+pub const MAX_RATE_HZ: f64 = 100_000.0;
+
+/// Lowest control rate [Hz]: a period of at most 1 s. The period becomes a `Duration` (the
+/// scheduler's sample watchdog), so a rate such as `1e-300` would overflow one; no
+/// control loop of this bench runs slower than once a second.
+pub const MIN_RATE_HZ: f64 = 1.0;
+
+/// Longest `startup_timeout_s` [s]: an hour. Each process waits this long for its peer, as a
+/// `Duration`; a longer wait is a typo (`1e20` would overflow the `Duration`).
+pub const MAX_STARTUP_TIMEOUT_S: f64 = 3600.0;
+
 /// `v` as a person reads it: plain for ordinary magnitudes, in exponent form for very large
 /// or very small ones (Rust's `Display` writes 1e-300 with 300 zeros).
 pub fn show(v: f64) -> String {
@@ -76,11 +88,21 @@ impl Experiment {
 
     fn validate_loop(&self, file: &str) -> Result<(), ConfigError> {
         positive(file, "rate_hz", self.rate_hz)?;
-        if self.rate_hz > 100_000.0 {
+        if self.rate_hz > MAX_RATE_HZ {
             return Err(ConfigError::invalid(
                 file,
                 "rate_hz",
-                format!("{} Hz is above the supported 100 kHz", self.rate_hz),
+                format!("{} Hz is above the supported 100 kHz", show(self.rate_hz)),
+            ));
+        }
+        if self.rate_hz < MIN_RATE_HZ {
+            return Err(ConfigError::invalid(
+                file,
+                "rate_hz",
+                format!(
+                    "{} Hz is below the supported {MIN_RATE_HZ} Hz (a period of at most 1 s)",
+                    show(self.rate_hz)
+                ),
             ));
         }
         positive(file, "duration_s", self.duration_s)?;
@@ -105,6 +127,16 @@ impl Experiment {
             ));
         }
         positive(file, "startup_timeout_s", self.startup_timeout_s)?;
+        if self.startup_timeout_s > MAX_STARTUP_TIMEOUT_S {
+            return Err(ConfigError::invalid(
+                file,
+                "startup_timeout_s",
+                format!(
+                    "{} s is above the supported {MAX_STARTUP_TIMEOUT_S} s (one hour)",
+                    show(self.startup_timeout_s)
+                ),
+            ));
+        }
         if let Some(i) = &self.instance
             && (i.is_empty()
                 || i.len() > 64

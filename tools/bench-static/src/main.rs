@@ -158,13 +158,19 @@ fn measure(
     }
 }
 
+/// The value of `--batches`; the error names the option and the rejected value.
+fn parse_batches(v: &str) -> anyhow::Result<usize> {
+    v.parse()
+        .with_context(|| format!("--batches `{v}`: expected a whole number of batches"))
+}
+
 fn run() -> anyhow::Result<()> {
     let (mut batches, mut dirs) = (400usize, Vec::new());
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let mut value = || args.next().with_context(|| format!("{a} needs a value"));
         match a.as_str() {
-            "--batches" => batches = value()?.parse().context("--batches")?,
+            "--batches" => batches = parse_batches(&value()?)?,
             "--plugin-dir" => dirs.push(PathBuf::from(value()?)),
             _ => bail!("unknown argument `{a}` (usage: --batches <n> [--plugin-dir <dir>]...)"),
         }
@@ -182,5 +188,19 @@ fn main() {
     if let Err(e) = run() {
         eprintln!("error: {e:#}");
         std::process::exit(1);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_batches;
+
+    #[test]
+    fn batches_are_a_whole_number_and_a_bad_value_is_named() {
+        assert_eq!(parse_batches("400").unwrap(), 400);
+        for bad in ["many", "-3", "1.5", ""] {
+            let err = format!("{:#}", parse_batches(bad).unwrap_err());
+            assert!(err.starts_with(&format!("--batches `{bad}`:")), "{err}");
+        }
     }
 }

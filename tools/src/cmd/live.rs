@@ -17,7 +17,7 @@ pub struct LiveArgs {
     #[arg(long, default_value = DEFAULT_ADDR)]
     pub addr: SocketAddr,
     /// Rate of the sensor, command, truth, loop-statistics and derived channels [Hz]
-    /// (events are sent every one).
+    /// (events are sent every one; 0.01 to 1000).
     #[arg(long, default_value_t = DEFAULT_RATE_HZ)]
     pub rate: f64,
     /// The bench's experiment file (RON or JSON), for the backlash ±ε lines of `/backdrive/live`

@@ -47,6 +47,10 @@ use std::time::{Duration, Instant};
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 /// Default rate of the decimated channels [Hz].
 pub const DEFAULT_RATE_HZ: f64 = 50.0;
+/// Lowest `--rate` [Hz]: one update every 100 s.
+pub const MIN_RATE_HZ: f64 = 0.01;
+/// Highest `--rate` [Hz]: a Foxglove panel shows no more, and the bench's CPUs pay for each.
+pub const MAX_RATE_HZ: f64 = 1000.0;
 /// The line the process prints on stdout once it serves, followed by `ws://<addr>`.
 pub const READY_PREFIX: &str = "live: ";
 
@@ -189,6 +193,17 @@ impl Inputs {
     }
 }
 
+/// The period of `--rate rate_hz`, which must lie in [[`MIN_RATE_HZ`], [`MAX_RATE_HZ`]]
+/// (a tiny rate would overflow the period's `Duration`, a huge one would busy-loop).
+fn tick(rate_hz: f64) -> anyhow::Result<Duration> {
+    anyhow::ensure!(
+        (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz),
+        "--rate {}: must be {MIN_RATE_HZ} to {MAX_RATE_HZ} Hz",
+        backdrive_core::config::show(rate_hz)
+    );
+    Ok(Duration::from_secs_f64(1.0 / rate_hz))
+}
+
 /// Puts this process (and the threads it starts later, which inherit it) under `SCHED_IDLE`:
 /// it then runs only on CPU time the bench leaves unused. Best effort: if refused, it runs at
 /// normal priority, below the bench's real-time threads anyway.
@@ -203,11 +218,7 @@ fn lowest_priority() {
 /// Serves instance `o.instance` until SIGINT/SIGTERM. Prints [`READY_PREFIX`]`ws://<addr>`
 /// on stdout once subscribed and listening.
 pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        o.rate_hz.is_finite() && o.rate_hz > 0.0,
-        "--rate {}: must be a positive number of Hz",
-        o.rate_hz
-    );
+    let period = tick(o.rate_hz)?;
     lowest_priority();
     let names = Names::new(&o.instance);
     let node = node(&format!("backdrive-live-{}", o.instance))?;
@@ -224,7 +235,6 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
     println!("{READY_PREFIX}ws://{}:{}", o.addr.ip(), server.port());
     std::io::stdout().flush().ok();
     let mut control = control::Control::new(&o.instance);
-    let period = Duration::from_secs_f64(1.0 / o.rate_hz);
     // Few wake-ups (they cost the bench's CPUs too): a quarter tick, at most 5 ms, which
     // the 2048-deep subscriber buffers hold at 10 kHz (0.2 s) many times over.
     let nap = (period / 4).min(Duration::from_millis(5));
@@ -249,4 +259,31 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
     }
     server.stop().wait_blocking();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rate_gives_the_period_and_an_out_of_range_one_is_named() {
+        assert_eq!(tick(50.0).unwrap(), Duration::from_millis(20));
+        assert_eq!(tick(MIN_RATE_HZ).unwrap(), Duration::from_secs(100));
+        assert_eq!(tick(MAX_RATE_HZ).unwrap(), Duration::from_millis(1));
+        for (rate, shown) in [
+            (1e-300, "--rate 1e-300:"),
+            (0.001, "--rate 0.001:"),
+            (1e9, "--rate 1000000000:"),
+            (0.0, "--rate 0:"),
+            (-5.0, "--rate -5:"),
+            (f64::NAN, "--rate NaN:"),
+            (f64::INFINITY, "--rate inf:"),
+        ] {
+            let err = tick(rate).unwrap_err().to_string();
+            assert!(
+                err.starts_with(shown) && err.contains("0.01 to 1000 Hz"),
+                "{err}"
+            );
+        }
+    }
 }

@@ -46,7 +46,28 @@ pub fn write_metrics(out: &Path, rows: &[(Method, Metrics)]) -> anyhow::Result<S
             fmt_opt(x.d_hat_rms_error, 1.0, 5),
         ));
     }
-    std::fs::write(out.join("metrics.csv"), csv).context("writing metrics.csv")?;
-    std::fs::write(out.join("metrics.md"), &md).context("writing metrics.md")?;
+    for (name, text) in [("metrics.csv", &csv), ("metrics.md", &md)] {
+        let path = out.join(name);
+        std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    }
     Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_write_error_names_the_full_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let md = write_metrics(dir.path(), &[]).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.path().join("metrics.md")).unwrap(),
+            md
+        );
+        let missing = dir.path().join("no-such-folder");
+        let err = format!("{:#}", write_metrics(&missing, &[]).unwrap_err());
+        let csv = missing.join("metrics.csv");
+        assert!(err.contains(&*csv.to_string_lossy()), "{err}");
+    }
 }

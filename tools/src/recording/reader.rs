@@ -9,11 +9,13 @@ use backdrive_core::config::Experiment;
 use backdrive_core::sample::{ActuatorCommand, GroundTruth, LoopStats, MAX_JOINTS, SensorSample};
 use backdrive_core::scheduler::signals_out::SignalInfo;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Everything read back from a recording.
 #[derive(Debug, Default)]
 pub struct Recording {
+    /// The file read (empty for a recording built in memory), for errors.
+    pub path: PathBuf,
     /// Metadata records by name.
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Sensor samples in cycle order.
@@ -53,7 +55,10 @@ impl Recording {
                 path.display()
             );
         }
-        let mut r = Recording::default();
+        let mut r = Recording {
+            path: path.to_path_buf(),
+            ..Recording::default()
+        };
         // A damaged record or chunk header can claim terabytes; find the first one before
         // handing anything to the MCAP reader, and read only what precedes it.
         let (cut, damage) = sane_prefix(&data);
@@ -161,14 +166,22 @@ impl Recording {
         Ok(())
     }
 
-    /// The embedded experiment.
+    /// The embedded experiment; errors name the recording (`<path> (recorded config)`).
     pub fn experiment(&self) -> anyhow::Result<Experiment> {
+        let file = if self.path.as_os_str().is_empty() {
+            "<recording>".to_string()
+        } else {
+            self.path.display().to_string()
+        };
         let text = self
             .metadata
             .get("backdrive")
             .and_then(|m| m.get("config"))
-            .ok_or_else(|| anyhow!("recording has no `backdrive` metadata with the config"))?;
-        Ok(Experiment::from_ron_str(text, "<recorded config>")?)
+            .ok_or_else(|| anyhow!("{file}: no `backdrive` metadata with the config"))?;
+        Ok(Experiment::from_ron_str(
+            text,
+            &format!("{file} (recorded config)"),
+        )?)
     }
 }
 
@@ -327,7 +340,34 @@ pub fn trace_rows(r: &Recording) -> anyhow::Result<(usize, Vec<backdrive_plant_s
 
 #[cfg(test)]
 mod tests {
-    use super::gaps;
+    use super::{Recording, gaps};
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn errors_of_the_embedded_config_name_the_recording() {
+        let with_config = |config: Option<&str>| Recording {
+            path: "runs/r1.mcap".into(),
+            metadata: BTreeMap::from([(
+                "backdrive".to_string(),
+                config
+                    .map(|c| BTreeMap::from([("config".to_string(), c.to_string())]))
+                    .unwrap_or_default(),
+            )]),
+            ..Recording::default()
+        };
+        let bad =
+            "(rate_hz: -1.0, mode: Lockstep, duration_s: 1.0, controller: (plugin: \"none\"))";
+        let e = with_config(Some(bad)).experiment().unwrap_err().to_string();
+        assert!(
+            e.contains("runs/r1.mcap (recorded config)") && e.contains("rate_hz"),
+            "{e}"
+        );
+        let e = with_config(None).experiment().unwrap_err().to_string();
+        assert!(
+            e.starts_with("runs/r1.mcap:") && e.contains("config"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn gaps_gives_the_range_and_the_missing_cycles() {

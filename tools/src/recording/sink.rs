@@ -19,7 +19,7 @@ use backdrive_core::scheduler::signals_out::{SignalInfo, SignalLayout, SignalsSa
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Channel index of the graph signals (after every [`Kind`]).
 const SIGNALS: usize = CHANNELS.len();
@@ -71,6 +71,8 @@ fn plant_ns(time: f64) -> u64 {
 /// The MCAP file being written.
 pub(crate) struct Sink {
     w: mcap::Writer<BufWriter<File>>,
+    /// The file, for errors.
+    path: PathBuf,
     channels: [u16; CHANNELS.len() + 1],
     /// Sensor, command, truth and loop statistics, in [`Kind`] order.
     pub(crate) tracks: [Track; 4],
@@ -101,7 +103,8 @@ impl Sink {
             .chunk_size(Some(512 * 1024))
             .library(format!("backdrive {}", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
-            .context("cannot start MCAP file")?;
+            .with_context(|| format!("cannot start the MCAP file {}", out.display()))?;
+        let header_error = || format!("cannot write the header of {}", out.display());
         let origin_ns = wall_ns();
         let meta = BTreeMap::from([
             ("config".to_string(), exp.to_ron()?),
@@ -112,15 +115,21 @@ impl Sink {
         w.write_metadata(&mcap::records::Metadata {
             name: "backdrive".into(),
             metadata: meta,
-        })?;
+        })
+        .with_context(header_error)?;
         let qos = BTreeMap::from([("offered_qos_profiles".to_string(), OFFERED_QOS.to_string())]);
         let mut channels = [0u16; CHANNELS.len() + 1];
         for (id, c) in channels.iter_mut().zip(&CHANNELS) {
-            let sid = w.add_schema(c.schema, "ros2msg", schema_text(c.kind).as_bytes())?;
-            *id = w.add_channel(sid, c.topic, "cdr", &qos)?;
+            let sid = w
+                .add_schema(c.schema, "ros2msg", schema_text(c.kind).as_bytes())
+                .with_context(header_error)?;
+            *id = w
+                .add_channel(sid, c.topic, "cdr", &qos)
+                .with_context(header_error)?;
         }
         Ok(Self {
             w,
+            path: out.to_path_buf(),
             channels,
             tracks: Default::default(),
             signal_layout: None,
@@ -234,9 +243,11 @@ impl Sink {
         }
         let layout = l.signals();
         let text = signals::schema_text(&layout);
+        let error = || format!("cannot add the signals channel to {}", self.path.display());
         let sid = self
             .w
-            .add_schema(signals::SCHEMA, "ros2msg", text.as_bytes())?;
+            .add_schema(signals::SCHEMA, "ros2msg", text.as_bytes())
+            .with_context(error)?;
         let meta = BTreeMap::from([
             ("offered_qos_profiles".to_string(), OFFERED_QOS.to_string()),
             (
@@ -244,7 +255,10 @@ impl Sink {
                 serde_json::to_string(&layout)?,
             ),
         ]);
-        self.channels[SIGNALS] = self.w.add_channel(sid, signals::TOPIC, "cdr", &meta)?;
+        self.channels[SIGNALS] = self
+            .w
+            .add_channel(sid, signals::TOPIC, "cdr", &meta)
+            .with_context(error)?;
         self.signal_layout = Some(layout);
         Ok(())
     }
@@ -264,15 +278,17 @@ impl Sink {
     /// Writes the held messages that are due (every one when `all`), in log-time order.
     pub(crate) fn write_due(&mut self, all: bool) -> anyhow::Result<()> {
         while let Some(p) = self.order.pop(all, std::time::Instant::now()) {
-            self.w.write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: self.channels[p.channel],
-                    sequence: p.sequence,
-                    log_time: p.log_time,
-                    publish_time: p.publish_time,
-                },
-                &p.data,
-            )?;
+            self.w
+                .write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: self.channels[p.channel],
+                        sequence: p.sequence,
+                        log_time: p.log_time,
+                        publish_time: p.publish_time,
+                    },
+                    &p.data,
+                )
+                .with_context(|| format!("cannot write to {}", self.path.display()))?;
             self.order.recycle(p.data);
         }
         Ok(())
@@ -280,7 +296,9 @@ impl Sink {
 
     /// Ends the current chunk so that a crash cannot lose it.
     pub(crate) fn flush(&mut self) -> anyhow::Result<()> {
-        Ok(self.w.flush()?)
+        self.w
+            .flush()
+            .with_context(|| format!("cannot flush {}", self.path.display()))
     }
 
     /// Writes what is held, the counts and gaps of every topic (`backdrive.recording`) and
@@ -313,11 +331,15 @@ impl Sink {
         end.insert("joint_states.count".into(), self.n_joint_states.to_string());
         end.insert("loop_stats.skipped".into(), self.loop_skipped.to_string());
         end.insert("restamped".into(), self.order.restamped.to_string());
-        self.w.write_metadata(&mcap::records::Metadata {
-            name: "backdrive.recording".into(),
-            metadata: end,
-        })?;
-        self.w.finish().context("cannot finalise the MCAP file")?;
+        self.w
+            .write_metadata(&mcap::records::Metadata {
+                name: "backdrive.recording".into(),
+                metadata: end,
+            })
+            .with_context(|| format!("cannot write the counts to {}", self.path.display()))?;
+        self.w
+            .finish()
+            .with_context(|| format!("cannot finalise the MCAP file {}", self.path.display()))?;
         Ok(())
     }
 }

@@ -96,6 +96,7 @@ fn the_reader_reads_back_what_the_writer_wrote() {
     );
     assert_eq!(r.metadata["backdrive.recording"]["events.count"], "1");
     assert_eq!(r.experiment().unwrap().rate_hz, exp.rate_hz);
+    assert_eq!(r.path, *path, "kept for the errors of the embedded config");
 }
 
 #[test]
@@ -309,4 +310,21 @@ fn info_from_the_summary_equals_the_full_read() {
     assert_eq!(summary.counts["joint_states"], N);
     assert_eq!(summary.cycles[Kind::Command as usize], (Some((3, 3)), 0));
     assert_eq!(summary.topic_of("sensor"), "/backdrive/sensor");
+}
+
+#[test]
+fn a_write_error_names_the_recording_file() {
+    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/paper/proposed.ron");
+    let exp = Experiment::load(&cfg).unwrap();
+    // /dev/full opens, then refuses every write: once the header outgrows the write buffer,
+    // or at the latest on finishing.
+    let full = Path::new("/dev/full");
+    let err = Sink::create(&exp, "writer-test", full)
+        .and_then(Sink::finish)
+        .unwrap_err();
+    let err = format!("{err:#}");
+    assert!(
+        err.contains("/dev/full") && err.contains("No space left"),
+        "{err}"
+    );
 }

@@ -198,7 +198,8 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Rx<T> {
 
 /// The echo side (`backdrive bench-pong`): answers each ping until `count` were answered.
 pub fn pong(instance: &str, wait_json: &str, count: u64, qos: Qos) -> anyhow::Result<()> {
-    let w: WaitStrategy = serde_json::from_str(wait_json).context("--wait")?;
+    let w: WaitStrategy = serde_json::from_str(wait_json)
+        .with_context(|| format!("--wait `{wait_json}`: not a wait strategy in JSON"))?;
     // Placed like the lockstep loop's driver (`realtime::place_lockstep`).
     backdrive_core::realtime::place_apart(RtRole::Driver);
     let node = node(&format!("backdrive-bench-pong-{instance}"))?;
@@ -301,4 +302,16 @@ fn ping_pong_here(
     }
     let _ = child.wait();
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_wait_strategy_is_named_with_its_value() {
+        let err = pong("raw-test", "{\"Spin\": 3}", 0, Qos::Default).unwrap_err();
+        let err = format!("{err:#}");
+        assert!(err.starts_with("--wait `{\"Spin\": 3}`:"), "{err}");
+    }
 }
