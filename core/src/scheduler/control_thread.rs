@@ -421,6 +421,19 @@ impl ControlThread {
                 );
             }
         }
+        let lost = self.setup.handoff.lost.load(Ordering::Relaxed);
+        if lost > 0 {
+            let detail = format!(
+                "{lost} outcomes of the real-time thread were lost (its queue to this thread was full); what they carried was leaked, not freed on the loop"
+            );
+            let cycle = self.setup.live.cycle.load(Ordering::Relaxed);
+            self.report.incidents.push(Incident::new(
+                cycle,
+                IncidentKind::IncidentsDropped,
+                SCHEDULER,
+                detail,
+            ));
+        }
         // The ports before their node (the bindings above would drop the node first).
         drop((server, events, progress, node));
         let plan = &self.setup.plan;

@@ -339,8 +339,13 @@ impl<'h, C: Step> CycleLogic<'h, C> {
     }
 
     fn report(&self, done: RtDone<C>) {
-        // A full queue drops the outcome here (see `Handoff::done`).
-        let _ = self.handoff.done.push(done);
+        if let Err(lost) = self.handoff.done.push(done) {
+            // Leaked, not freed here on the loop (see `Handoff::done`); reported at the end.
+            std::mem::forget(lost);
+            self.handoff
+                .lost
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
     }
 
     fn remember(&mut self, s: &SensorSample, cmd: &ActuatorCommand) {

@@ -192,10 +192,13 @@ pub struct Handoff<C: Step = RtController> {
     pub immediate: crossbeam_queue::ArrayQueue<RtChange<C>>,
     /// Changes to apply at a given cycle, in cycle order.
     pub scheduled: crossbeam_queue::ArrayQueue<(u64, RtChange<C>)>,
-    /// Outcomes back to the control thread. When it is full the real-time thread drops the
-    /// outcome (and frees what it carries there): the control thread drains it every 100 µs,
-    /// so that takes over a thousand changes and faults within that time.
+    /// Outcomes back to the control thread. When it is full the real-time thread leaks the
+    /// outcome (freeing what it carries there would run the plug-in's `stop` and `destroy` and
+    /// free memory on the loop) and counts it in `lost`: the control thread drains the queue
+    /// every 1 ms at most, so that takes over a thousand changes and faults within that time.
     pub done: crossbeam_queue::ArrayQueue<RtDone<C>>,
+    /// Outcomes the full `done` queue did not take (leaked, see there).
+    pub lost: AtomicU64,
 }
 
 impl<C: Step> Default for Handoff<C> {
@@ -204,6 +207,7 @@ impl<C: Step> Default for Handoff<C> {
             immediate: crossbeam_queue::ArrayQueue::new(CHANGE_QUEUE),
             scheduled: crossbeam_queue::ArrayQueue::new(CHANGE_QUEUE),
             done: crossbeam_queue::ArrayQueue::new(DONE_QUEUE),
+            lost: AtomicU64::new(0),
         }
     }
 }

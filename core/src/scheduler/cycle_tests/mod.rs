@@ -360,8 +360,10 @@ fn a_full_outcome_queue_does_not_stop_the_loop() {
     }
     let mut logic = CycleLogic::new(&h, f.mock(1, 10.0), None, 0);
     assert!(h.immediate.push(switch(5, f.mock(2, 2.0))).is_ok());
-    // The swap applies; its outcome is lost and the old controller freed on this thread.
+    // The swap applies; its outcome is lost and counted, and the old controller it carried is
+    // leaked rather than freed on this (the real-time) thread.
     assert_eq!(run(&mut logic, 0).0, 2.0);
-    assert_eq!(f.drops(), 1);
+    assert_eq!(f.drops(), 0);
+    assert_eq!(h.lost.load(std::sync::atomic::Ordering::Relaxed), 1);
     assert_eq!(h.done.len(), DONE_QUEUE);
 }
