@@ -308,7 +308,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outbox<T> {
     /// wakes the peer if it may be asleep. Real-time path: zero-copy, no allocation of ours.
     #[inline]
     pub fn publish_with(&self, init: T, fill: impl FnOnce(&mut T)) -> Result<(), TransportError> {
-        send_with(&self.publisher, &self.service, init, fill)?;
+        send_with(&self.publisher, init, fill).map_err(|e| e.named(&self.service))?;
         let wake = match &self.notify {
             Notify::Never => false,
             Notify::Always => true,
@@ -327,24 +327,42 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outbox<T> {
     }
 }
 
+/// Why [`send_with`] failed, as iceoryx2's plain `Copy` errors: a failed loan on the loop (a
+/// subscriber holding every slot) allocates nothing until someone wants the message text.
+#[derive(Debug, Clone, Copy)]
+enum SendFailure {
+    Loan(iceoryx2::port::LoanError),
+    Send(iceoryx2::port::SendError),
+}
+
+impl SendFailure {
+    /// The error naming `service`; formatting allocates, so only callers that report it.
+    #[cold]
+    fn named(self, service: &str) -> TransportError {
+        let (what, e): (&str, &dyn Debug) = match &self {
+            Self::Loan(e) => ("loan", e),
+            Self::Send(e) => ("send", e),
+        };
+        TransportError::Service {
+            service: service.to_string(),
+            message: format!("{what} failed: {e:?}"),
+        }
+    }
+}
+
 /// One loan, written in place, sent.
 #[inline]
 fn send_with<T: Debug + ZeroCopySend + Copy + 'static>(
     publisher: &Publisher<Ipc, T, ()>,
-    service: &str,
     init: T,
     fill: impl FnOnce(&mut T),
-) -> Result<(), TransportError> {
-    let err = |what: &str, e: &dyn Debug| TransportError::Service {
-        service: service.to_string(),
-        message: format!("{what} failed: {e:?}"),
-    };
-    let mut slot = publisher.loan_uninit().map_err(|e| err("loan", &e))?;
+) -> Result<(), SendFailure> {
+    let mut slot = publisher.loan_uninit().map_err(SendFailure::Loan)?;
     let msg = slot.payload_mut().write(init);
     fill(msg);
     // SAFETY: the payload was fully initialised by `write` above.
     let slot = unsafe { slot.assume_init() };
-    slot.send().map_err(|e| err("send", &e))?;
+    slot.send().map_err(SendFailure::Send)?;
     Ok(())
 }
 
@@ -354,7 +372,6 @@ fn send_with<T: Debug + ZeroCopySend + Copy + 'static>(
 pub struct Optional<T: Debug + ZeroCopySend + 'static> {
     svc: PortFactory<Ipc, T, ()>,
     publisher: Publisher<Ipc, T, ()>,
-    service: String,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Optional<T> {
@@ -362,11 +379,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Optional<T> {
     pub fn new(node: &Node<Ipc>, data: &str) -> Result<Self, TransportError> {
         let svc = pubsub::<T>(node, data)?;
         let publisher = super::retry(data, || svc.publisher_builder().create())?;
-        Ok(Self {
-            svc,
-            publisher,
-            service: data.to_string(),
-        })
+        Ok(Self { svc, publisher })
     }
 
     /// Whether anyone subscribes (a dead subscriber counts until iceoryx2 cleans it up).
@@ -379,7 +392,8 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Optional<T> {
     #[inline]
     pub fn publish(&self, msg: T) {
         if self.wanted() {
-            let _ = send_with(&self.publisher, &self.service, msg, |_| {});
+            // Best effort: the failure is dropped unformatted (no allocation on the loop).
+            let _ = send_with(&self.publisher, msg, |_| {});
         }
     }
 
@@ -387,7 +401,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Optional<T> {
     #[inline]
     pub fn publish_with(&self, init: T, fill: impl FnOnce(&mut T)) {
         if self.wanted() {
-            let _ = send_with(&self.publisher, &self.service, init, fill);
+            let _ = send_with(&self.publisher, init, fill);
         }
     }
 }
