@@ -4,7 +4,8 @@
 //!
 //! Everything here runs on the driver loop, the real-time thread in real-time mode: no
 //! allocation after [`Sim::new`], no lock, no syscall (rows leave through
-//! [`TraceWriter::push_frame`]).
+//! [`TraceWriter::push_frame`], lock-free; only a lockstep run whose trace queue is full
+//! yields there until the writer catches up, so no row is lost).
 
 use crate::axis::{Axis, finite, row_of};
 use crate::config::SimConfig;

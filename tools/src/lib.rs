@@ -13,7 +13,7 @@
 //! This crate may depend on `backdrive-core` (runtime, config, transport),
 //! `backdrive-plant-sim` (trace format, experiment reading), nalgebra (the fits' and the
 //! design's linear algebra), ratatui (the monitor) and `foxglove` (the live view's WebSocket
-//! server); nothing depends on it.
+//! server); only the end-to-end tests (`backdrive-e2e`) depend on it.
 
 #![warn(missing_docs)]
 

@@ -5,8 +5,13 @@
 //! with a fieldbus master); in real-time mode it keeps an ideal time grid anchored at the first
 //! sample and measures lateness and deadlines against it.
 //!
-//! Real-time path: from the first sample to the end, no allocation, no locks, no logging, no
-//! syscalls but the transport and the clock (the binary counts allocations, `rt_allocations`).
+//! Real-time path: from the second cycle to the end, no allocation, no locks, no logging, no
+//! syscalls but the transport and the clock (the binary counts allocations, `rt_allocations`,
+//! from there). The first sample is the handshake: before its command the loop applies the
+//! real-time options (`after_handshake`: scheduling and memory syscalls, the report's text),
+//! while the driver's clock waits for that command. Two lockstep-only waits are the
+//! exceptions, neither reached in real time: the recorder pace (`pace`) sleeps, and an
+//! overdue driver's node listing blocks on its [`crate::rtcheck::Offload`] helper.
 
 use super::Resume;
 use super::SchedulerError;

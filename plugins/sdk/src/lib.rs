@@ -10,7 +10,8 @@
 //! - [`table1`]: the plant constants of Table I of the paper, written once.
 //! - [`per_joint`]: a parameter given once for all joints or once per joint.
 //!
-//! Dependencies: `serde` and `serde_json` only, plus `iceoryx2` behind the `iceoryx2` feature
+//! Dependencies: `serde`, `serde_json` and `bytemuck` (plain-old-data samples) only, plus
+//! `iceoryx2` behind the `iceoryx2` feature
 //! (the runtime turns it on so the samples derive `ZeroCopySend`). A plug-in depends on this
 //! crate alone and never compiles the middleware.
 
