@@ -156,11 +156,25 @@ pub fn termination_flag() -> Arc<AtomicBool> {
 /// `fsync`s every one of those files, and its default folder (`/tmp/iceoryx2/`) is on the
 /// disk here: about 19 fsyncs per process start, 0.5 to 12 ms each on a busy disk (measured),
 /// the largest part of a run's start-up. Its shared-memory segments are in `/dev/shm` anyway.
-pub const ICEORYX2_ROOT: &str = "/dev/shm/backdrive-iceoryx2/";
+/// One folder per user (this prefix, then the uid), owner-only: `/dev/shm` is shared by every
+/// user, and another user's folder would otherwise refuse this one's nodes.
+pub const ICEORYX2_ROOT: &str = "/dev/shm/backdrive-iceoryx2-";
+
+/// This user's [`ICEORYX2_ROOT`], created owner-only when it is missing (iceoryx2 creates its
+/// subfolders in it).
+fn user_root() -> String {
+    use std::os::unix::fs::DirBuilderExt;
+    // SAFETY: getuid cannot fail and touches no memory.
+    let uid = unsafe { libc::getuid() };
+    let root = format!("{ICEORYX2_ROOT}{uid}/");
+    // Best effort: if it cannot be made, iceoryx2's own error at node creation names it.
+    let _ = std::fs::DirBuilder::new().mode(0o700).create(&root);
+    root
+}
 
 /// The iceoryx2 configuration every backdrive process uses (same files, same services):
 /// iceoryx2's own (its config files, else defaults) with the root folder moved to
-/// [`ICEORYX2_ROOT`] when it is iceoryx2's default.
+/// this user's [`ICEORYX2_ROOT`] when it is iceoryx2's default.
 pub fn iceoryx2_config() -> &'static Config {
     static CONFIG: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
     CONFIG.get_or_init(|| {
@@ -170,7 +184,7 @@ pub fn iceoryx2_config() -> &'static Config {
         let default_root = c.global.root_path() == Config::default().global.root_path();
         let wanted = match root {
             Some(r) => Some(if r.ends_with('/') { r } else { format!("{r}/") }),
-            None if default_root => Some(ICEORYX2_ROOT.to_string()),
+            None if default_root => Some(user_root()),
             None => None,
         };
         if let Some(p) = wanted.and_then(|w| Path::new(w.as_bytes()).ok()) {
