@@ -21,7 +21,8 @@
 //! this machine that is not being written ([`crate::plugin_file`]); it then maps a sealed,
 //! anonymous memfd holding exactly the checked bytes (`image`), so a truncated or foreign file
 //! is an error instead of a SIGBUS, every load is a fresh library, and nothing is written to
-//! disk. It checks, before any call into the plug-in other than its entry symbol: the
+//! disk. It checks, before any call into the plug-in other than its entry symbol (and the
+//! library's ELF initialisers, which `dlopen` runs: plug-ins are trusted code): the
 //! ABI major version, that the table is at least as large as the host's (a newer minor may
 //! append entry points), that it was not built with `panic = "abort"`, and the layout (name,
 //! size, alignment, per-field offset hash) of every type that crosses the boundary.
