@@ -134,7 +134,20 @@ fn quick_bench_writes_every_figure() {
             );
         }
     }
+    // Whether this machine grants the idle-poll request, tried here apart from the bench.
+    let grants_idle_poll = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .is_ok();
     for r in rows {
+        // The bare baseline polls idle CPUs in the RT rows exactly when the machine lets it,
+        // as the loop's processes do, and never in the others.
+        let rt_row = r["rt_options"].as_bool().expect("realtime row: rt_options");
+        assert_eq!(
+            r["bare_idle_poll"].as_bool(),
+            Some(rt_row && grants_idle_poll),
+            "{r}"
+        );
         dist(&r["bare_lateness_us"], "bare_lateness_us");
         dist(&r["loop_lateness_us"], "loop_lateness_us");
         dist(&r["driver_tick_lateness_us"], "driver_tick_lateness_us");

@@ -86,6 +86,9 @@ pub struct Row {
     pub bare_missed_pct: f64,
     /// The bare loop's thread got SCHED_FIFO.
     pub bare_fifo: bool,
+    /// The bare loop held the idle-poll request (RT rows; a refusal, e.g. without root, shows
+    /// here as `false`, as the loop's processes report theirs in `rt_used`).
+    pub bare_idle_poll: bool,
     /// Hypervisor steal of all CPUs during the bare loop's run [ms] (10 ms ticks).
     pub bare_steal_ms: f64,
     /// The same during the loop's run (process start included) [ms].
@@ -175,8 +178,9 @@ pub struct Figure {
     pub rt_used: Value,
 }
 
-/// The bare loop for `seconds` at `rate_hz`: lateness histogram, misses, FIFO granted.
-fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
+/// The bare loop for `seconds` at `rate_hz`: lateness histogram, misses, FIFO granted, idle
+/// polling held.
+fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool, bool) {
     std::thread::scope(|s| {
         s.spawn(|| {
             // The same set-up the loop's processes get (core's realtime::apply), minus the
@@ -189,7 +193,7 @@ fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
                 timer_slack_ns: Some(if fifo { 1 } else { 0 }),
                 ..Default::default()
             };
-            let _idle_poll = fifo.then(realtime::IdlePoll::hold).and_then(Result::ok);
+            let idle_poll = fifo.then(realtime::IdlePoll::hold).and_then(Result::ok);
             let got = fifo && realtime::apply(&rt, "bare loop").applied.priority == BARE_PRIORITY;
             let period = (1e9 / rate_hz).round() as u64;
             let n = (seconds * rate_hz) as u64;
@@ -203,7 +207,7 @@ fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool) {
                 h.record(late);
                 missed += u64::from(late > period);
             }
-            (h, missed, got)
+            (h, missed, got, idle_poll.is_some())
         })
         .join()
         .expect("bare loop thread")
@@ -303,18 +307,20 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
         (Histogram::new(), Histogram::new(), Histogram::new());
     let (mut bare_missed, mut loop_missed, mut cycles) = (Vec::new(), Vec::new(), 0);
     let (mut bare_steal_ms, mut loop_steal_ms, mut bare_fifo) = (0.0, 0.0, true);
+    let mut bare_idle_poll = c.rt;
     let mut used = json!({});
     for i in 0..c.slices {
         for bare_turn in [i % 2 == 0, i % 2 == 1] {
             let t0 = super::machine::cpu_times();
             if bare_turn {
-                let (h, missed, fifo) = bare_loop(c.rate_hz, slice_s, c.rt);
+                let (h, missed, fifo, idle_poll) = bare_loop(c.rate_hz, slice_s, c.rt);
                 bare_steal_ms += super::machine::steal_since(t0);
                 bare_h
                     .merge(&h.counts())
                     .context("pooling the bare loop's lateness")?;
                 bare_missed.push(missed);
                 bare_fifo &= fifo;
+                bare_idle_poll &= idle_poll;
                 continue;
             }
             let exp = loop_experiment(ctx, c.rate_hz, slice_s, rt, &NONE)?;
@@ -353,6 +359,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
         bare_missed_per_slice: bare_missed,
         bare_missed_pct,
         bare_fifo,
+        bare_idle_poll,
         bare_steal_ms,
         loop_steal_ms,
         loop_lateness_us: lp,
