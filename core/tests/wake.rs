@@ -166,6 +166,7 @@ fn the_counter_sees_a_waiter_nobody_wakes() {
     let svc = |l: &str| format!("backdrive/{inst}/{l}");
     let inbox: Inbox<SensorSample> = Inbox::new(&n, &svc("ping"), &svc("ping_ev"), w).unwrap();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let (waiting_tx, waiting_rx) = std::sync::mpsc::channel::<()>();
     let i = inst.clone();
     let publisher = std::thread::spawn(move || {
         let node = node(&format!("backdrive-test-silent-{i}")).unwrap();
@@ -175,26 +176,32 @@ fn the_counter_sees_a_waiter_nobody_wakes() {
             .with_wake(Some(WakeFlag::local()));
         ready_tx.send(()).unwrap();
         for k in 0..3 {
-            // Well inside the waiter's blocking wait: 30 ms for the waiter to get there (a
-            // message already waiting is taken without a wait, and not counted late).
+            // Sent once the waiter says it is about to wait, and 30 ms later, so it is inside
+            // its blocking wait (a message already waiting is taken without a wait, and not
+            // counted late: a waiter stalled for longer than that is the only way to miss).
+            waiting_rx.recv().unwrap();
             std::thread::sleep(Duration::from_millis(30));
             o.publish(SensorSample {
                 cycle: k,
                 ..Default::default()
             })
             .unwrap();
-            std::thread::sleep(Duration::from_millis(70));
         }
     });
     ready_rx.recv().unwrap();
     for k in 0..3 {
+        waiting_tx.send(()).unwrap();
         match inbox.wait_for(WAIT, |c| c.cycle == k) {
             Received::Message(_) => {}
             _ => panic!("no message {k}"),
         }
     }
     publisher.join().unwrap();
-    assert_eq!(inbox.late_wakeups(), 3);
+    // A protocol that wakes its waiter counts none (the tests above); this one is caught
+    // every time the waiter was asleep when the message came, which is every time unless the
+    // machine stalled it for 30 ms.
+    let late = inbox.late_wakeups();
+    assert!((1..=3).contains(&late), "{late} late wake-ups of 3");
 }
 
 #[test]

@@ -110,17 +110,25 @@ def check_trace(msgs, rows, get):
         check([float(x) for x in get(j, "effort")] == [want["torque_motor"], want["shaft_torque"]], "efforts")
 
 
-def check_signals(msgs, get):
-    """The graph signals of `msgs` against the commands of their cycles; their count."""
+def check_signals(msgs, get, declared):
+    """The graph signals of `msgs` against the commands of their cycles; their count.
+
+    `declared` are the signal names the channel's metadata lists: each of them that also goes
+    into a command's diagnostics must be in every message and equal that value."""
     signals = msgs.get("/backdrive/signals", [])
     commands = {get(c, "cycle"): c for c in msgs["/backdrive/command"]}
+    compared = 0
     for s in signals:
         c = commands.get(get(s, "cycle"))
         check(c is not None, f"signals of cycle {get(s, 'cycle')} without a command")
         for name, slot in (("d_hat_l", DIAG_D_HAT), ("omega_l_ref", DIAG_OMEGA_L_REF)):
-            if hasattr(s, name):
-                v, want = float(get(s, name)[0]), float(get(c, "diag")[slot])
-                check(same(v, want), f"cycle {get(s, 'cycle')} signal {name}: {v} != {want}")
+            if name not in declared:
+                continue
+            check(hasattr(s, name), f"cycle {get(s, 'cycle')}: declared signal {name} not decoded")
+            v, want = float(get(s, name)[0]), float(get(c, "diag")[slot])
+            check(same(v, want), f"cycle {get(s, 'cycle')} signal {name}: {v} != {want}")
+            compared += 1
+    check(not signals or compared > 0, f"{len(signals)} signal messages, no value compared")
     return len(signals)
 
 
@@ -160,9 +168,11 @@ def main():
     check_trace(mr, rows, getattr)
     events = events_of(rb, getattr)
     check(events == events_of(mr, getattr), "events decode alike")
-    signals = check_signals(rb, getattr)
-    check(signals == check_signals(mr, getattr), "signals decode alike")
-    out = {"counts": counts, "events": events, "rows": len(rows), "signals": signal_layout(path)}
+    layout = signal_layout(path)
+    declared = {s["name"] for s in layout}
+    signals = check_signals(rb, getattr, declared)
+    check(signals == check_signals(mr, getattr, declared), "signals decode alike")
+    out = {"counts": counts, "events": events, "rows": len(rows), "signals": layout}
     print(json.dumps(out))
 
 

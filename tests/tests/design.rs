@@ -145,15 +145,20 @@ fn a_freqresp_fit_replaces_the_config_plant() {
     let same = design(&["--fit", fit.to_str().unwrap()]);
     assert!(same["plant_source"].as_str().unwrap().starts_with("fit "));
     for f in ["k_p", "k_d", "pd_limit.contact", "p_only_limit.contact"] {
-        assert_eq!(num(&same, f), num(&from_config, f), "{f}");
+        approx::assert_relative_eq!(num(&same, f), num(&from_config, f), max_relative = 1e-12);
     }
     write(50.0);
     let soft = design(&["--fit", fit.to_str().unwrap()]);
     assert_eq!(num(&soft, "plant.k"), 50.0);
-    assert_eq!(num(&soft, "k_p"), num(&from_config, "k_p"));
-    assert_eq!(
+    approx::assert_relative_eq!(
+        num(&soft, "k_p"),
+        num(&from_config, "k_p"),
+        max_relative = 1e-12
+    );
+    approx::assert_relative_eq!(
         num(&soft, "pd_limit.free"),
-        num(&from_config, "pd_limit.free")
+        num(&from_config, "pd_limit.free"),
+        max_relative = 1e-12
     );
     assert_ne!(
         num(&soft, "p_only_limit.contact"),

@@ -2,6 +2,10 @@
 //! refactor that changes any number of any cycle is caught. Lockstep results do not depend on
 //! timing, so the checksums hold on any machine of the same architecture.
 //!
+//! They detect change, they do not prove correctness (they are the code's own output): the
+//! physics of the same configs is checked independently elsewhere, against the paper and
+//! closed-form models (`paper.rs`, `compare.rs`, the plant's convergence tests).
+//!
 //! The checksums are `sha256sum` of `backdrive run <config> --trace <file>`; after a change
 //! that is meant to alter results, regenerate `tests/golden/lockstep-traces.sha256` with that
 //! command and say why in the commit, with the evidence that the new traces agree with the old

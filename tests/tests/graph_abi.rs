@@ -1,7 +1,7 @@
 //! ABI 2.1's `ports` entry point: plug-ins declare their signal ports, and a plug-in of ABI
 //! 2.0 (a table ending before the entry) still loads, with no ports.
 
-use backdrive_core::abi::{ABI_MINOR, CreateInfo};
+use backdrive_core::abi::CreateInfo;
 use backdrive_core::loader::Plugin;
 use backdrive_core::sample::{ActuatorCommand, SensorSample};
 use backdrive_e2e::*;
@@ -30,7 +30,7 @@ fn a_plugin_of_abi_2_0_loads_with_no_ports_and_runs() {
 #[test]
 fn a_current_plugin_reports_minor_1_and_no_ports_unless_it_declares_some() {
     let p = Plugin::load(&bin_dir().join("libimpedance_dob.so")).unwrap();
-    assert_eq!(p.abi_minor(), ABI_MINOR);
-    assert_eq!(ABI_MINOR, 1);
+    // A literal: the plug-in and the host take ABI_MINOR from the same SDK constant.
+    assert_eq!(p.abi_minor(), 1);
     assert!(p.ports().inputs.is_empty() && p.ports().outputs.is_empty());
 }

@@ -136,7 +136,14 @@ fn a_three_axis_recording_exports_to_the_runs_trace() {
     let exported = std::fs::read_to_string(&csv).unwrap();
     let traced = std::fs::read_to_string(out.join("three_axes.csv")).unwrap();
     let header = exported.lines().next().unwrap();
-    assert_eq!(header, backdrive_plant_sim::trace_header(true, 3));
+    // Written out, not taken from the code under test: axis 0's columns, then each further
+    // axis's with its index.
+    let want = concat!(
+        "t,theta_m,theta_l,omega_m,omega_l,dtheta,torque_ref,torque_motor,shaft_torque,d_l,omega_model,d_hat,omega_l_ref,",
+        "theta_m_1,theta_l_1,omega_m_1,omega_l_1,dtheta_1,torque_ref_1,torque_motor_1,shaft_torque_1,d_l_1,omega_model_1,d_hat_1,omega_l_ref_1,",
+        "theta_m_2,theta_l_2,omega_m_2,omega_l_2,dtheta_2,torque_ref_2,torque_motor_2,shaft_torque_2,d_l_2,omega_model_2,d_hat_2,omega_l_ref_2"
+    );
+    assert_eq!(header, want);
     assert_eq!(exported.lines().count(), 1 + 500);
     assert_eq!(exported, traced);
 }

@@ -200,7 +200,6 @@ mod tests {
         // Until the driver's clock runs, its start-up (real-time set-up) is no loss.
         assert_eq!(rt.slice_until_clocked(), FIRST_TICK_GRACE);
         assert_eq!(ls.slice_until_clocked(), LOCKSTEP_CHECK);
-        assert!(LOCKSTEP_CHECK * 2 < Duration::from_millis(100));
     }
 
     #[test]

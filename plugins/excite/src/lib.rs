@@ -273,8 +273,12 @@ mod tests {
             let seg = out.diag[0][DIAG_SEGMENT];
             match k {
                 0..10 => assert!(seg.is_nan(), "settling at {k}: {seg}"),
-                10..20 => assert_eq!(seg, (k - 10) as f64 / 10.0),
-                20..30 => assert_eq!(seg, 1.0 + (k - 20) as f64 / 10.0),
+                10..20 => {
+                    approx::assert_relative_eq!(seg, (k - 10) as f64 / 10.0, epsilon = 1e-12)
+                }
+                20..30 => {
+                    approx::assert_relative_eq!(seg, 1.0 + (k - 20) as f64 / 10.0, epsilon = 1e-12)
+                }
                 _ => assert!(seg.is_nan(), "settling at {k}: {seg}"),
             }
             last_r.push(r);

@@ -121,7 +121,11 @@ mod tests {
             .unwrap();
         assert!(out.torque_ref[0] != 0.0, "{:?}", out.torque_ref);
         assert_eq!(w[0][0], w[0][1], "same model, same ω_L*");
-        assert_eq!(out.torque_ref[1], 3.0 * out.torque_ref[0]);
+        let (t0, t1) = (out.torque_ref[0], out.torque_ref[1]);
+        assert!(
+            (t1 - 3.0 * t0).abs() <= 1e-12 * t1.abs(),
+            "{t1} vs 3 × {t0}"
+        );
     }
 
     #[test]

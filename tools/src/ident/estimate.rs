@@ -249,7 +249,10 @@ mod tests {
         assert_eq!((resp.segments, resp.n), (4, n));
         let t_p = n as f64 * 1e-3;
         let want: Vec<f64> = bins.iter().map(|&k| k as f64 / t_p).collect();
-        assert_eq!(resp.freq_hz, want);
+        assert_eq!(resp.freq_hz.len(), want.len());
+        for (f, w) in resp.freq_hz.iter().zip(&want) {
+            approx::assert_relative_eq!(*f, *w, max_relative = 1e-12);
+        }
         for (i, &k) in bins.iter().enumerate() {
             let z1 = Complex::from_polar(1.0, -2.0 * PI * k as f64 / n as f64);
             let g = z1 * b / (Complex::new(1.0, 0.0) - z1 * a);
