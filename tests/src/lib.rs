@@ -375,3 +375,32 @@ pub fn switch(plugin: &str, params: serde_json::Value) -> backdrive_core::contro
 pub fn set(params: serde_json::Value) -> backdrive_core::control::Request {
     backdrive_core::control::Request::Set { params }
 }
+
+/// The pid of a child of `parent` whose command line has an argument containing `name`, if
+/// one is running (read from /proc: no `pgrep`).
+pub fn child_process(parent: u32, name: &str) -> Option<i32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // The parent pid is the second field after the parenthesised command name.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, r)| r.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        if ppid != Some(parent) {
+            continue;
+        }
+        let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        if cmd
+            .split(|b| *b == 0)
+            .any(|a| String::from_utf8_lossy(a).contains(name))
+        {
+            return Some(pid);
+        }
+    }
+    None
+}

@@ -40,25 +40,6 @@ fn assert_second_comers_refused(instance: &str, dir: &Path, extra: &[&str]) {
     }
 }
 
-/// Refuses every second comer while `bench` (of `cycles` cycles) still runs, then waits for
-/// it to finish successfully.
-fn refuse_second_comers_then_finish(
-    bench: &mut Bench,
-    cycles: u64,
-    dir: &Path,
-    extra: &[&str],
-) -> Output {
-    assert_second_comers_refused(&bench.instance, dir, extra);
-    let st = bench.status();
-    assert!(
-        st.cycle < cycles,
-        "the first run ended before the test: {st:?}"
-    );
-    let out = bench.child.take().unwrap().wait(TIMEOUT);
-    assert!(out.status.success(), "{}", out.stderr);
-    out
-}
-
 #[test]
 fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged() {
     let dir = scratch("dup-lockstep");
@@ -99,21 +80,42 @@ fn same_instance_twice_in_lockstep_is_refused_and_the_first_trace_is_unchanged()
 #[test]
 fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed() {
     let dir = scratch("dup-realtime");
-    let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "6"]));
+    // Runs until stopped: a run of a fixed length may end while the second comers start on a
+    // loaded machine.
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &realtime_1khz(&["--duration", "36000"]),
+    );
     let own = bench.instance.clone();
     let second = realtime_1khz(&["--duration", "2"]);
-    let out = refuse_second_comers_then_finish(&mut bench, 6000, &dir, &second);
-    let r: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
+    assert_second_comers_refused(&own, &dir, &second);
+    // Still running after every refusal; then at least the 6 s the run had before, so the
+    // missed commands below are counted over as many cycles.
+    let st = bench.status();
+    assert!(st.cycle > 0, "the first run is not running: {st:?}");
+    wait_for_cycle(&own, st.cycle.max(6000), TIMEOUT);
+    let r = bench.stop();
     let (s, p) = (&r["result"]["scheduler"], &r["result"]["plant"]);
-    assert_eq!(s["interrupted"], false, "{s}");
-    assert_eq!(p["cycles"], 6000, "{p}");
+    assert_eq!(s["interrupted"], true, "stopped by SIGTERM: {s}");
+    // Every cycle the loop went through is answered or counted as skipped.
+    let ran = s["cycles"].as_u64().unwrap() + s["stale_samples"].as_u64().unwrap();
+    assert!(
+        ran >= st.cycle.max(6000),
+        "the summary's cycles end before those the test saw ({st:?}): {s}"
+    );
+    let cycles = p["cycles"].as_u64().unwrap();
+    assert!(cycles > 0, "{p}");
     // A second driver or scheduler on the services made the plant miss most commands (4 982
     // of 5 000); a loaded machine misses a few. (Whether the torsion stays in the backlash is
     // not asserted: in real time a long host stall legitimately zeroes the torque and lets the
     // load hit the motor, which says nothing about cross-talk.)
-    assert!(p["commands_missed"].as_u64().unwrap() < 600, "{p}");
+    let missed = p["commands_missed"].as_u64().unwrap();
+    assert!(missed < cycles / 10, "{missed} of {cycles} missed: {p}");
     // Every incident the plant reports is its own: no second comer's process reached it.
-    for i in p["incidents"].as_array().into_iter().flatten() {
+    let incidents = p["incidents"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no incidents list in the plant's summary: {p}"));
+    for i in incidents {
         let who = i["process"].as_str().unwrap_or("");
         assert!(who.ends_with(&own), "an incident from another process: {i}");
     }

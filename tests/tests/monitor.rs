@@ -53,8 +53,14 @@ fn plain(inst: &str) -> (Reaped, Receiver<String>) {
 }
 
 /// Sends SIGTERM to `r` and waits for its exit status.
-fn terminate(mut r: Reaped) -> std::process::ExitStatus {
+fn terminate(r: Reaped) -> std::process::ExitStatus {
     r.signal(libc::SIGTERM);
+    exit_status(r, "monitor did not stop on SIGTERM")
+}
+
+/// Waits for `r` to exit and returns its status (kills it and panics with `hang` after
+/// [`TIMEOUT`]).
+fn exit_status(mut r: Reaped, hang: &str) -> std::process::ExitStatus {
     let mut child = r.0.take().unwrap();
     let t = Instant::now();
     loop {
@@ -64,7 +70,7 @@ fn terminate(mut r: Reaped) -> std::process::ExitStatus {
         if t.elapsed() > TIMEOUT {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("monitor did not stop on SIGTERM");
+            panic!("{hang}");
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -134,29 +140,42 @@ fn the_monitor_shows_a_real_time_bench_and_a_set_on_it() {
 
 #[test]
 fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
-    let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "8"]));
-    let out = Reaped::spawn(backdrive(&[
+    // Runs until stopped: the monitor must find it running however long it takes to start.
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &realtime_1khz(&["--duration", "36000"]),
+    );
+    let mut mon = Reaped::spawn(backdrive(&[
         "monitor",
         "--instance",
         &bench.instance,
         "--plain",
         "--exit-on-end",
-    ]))
-    .wait(TIMEOUT);
-    assert!(out.status.success(), "{}\n{}", out.stdout, out.stderr);
+    ]));
+    let lines = follow(&mut mon);
+    let first = wait_for(&lines, "a status line", |l| l.starts_with("cycle "));
+    // The bench ends while the monitor watches it (SIGTERM: interrupted, exit 130).
+    let v = bench.stop();
+    assert_eq!(v["result"]["scheduler"]["interrupted"], true, "{v}");
+    let status = exit_status(mon, "the monitor did not exit when the bench ended");
+    assert!(status.success(), "monitor: {status}");
+    // Every line it wrote after the first status line, up to its end of output.
+    let mut rest = Vec::new();
+    let t = Instant::now();
+    while let Some(left) = TIMEOUT.checked_sub(t.elapsed()) {
+        match lines.recv_timeout(left) {
+            Ok(l) => rest.push(l),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(e) => panic!("the monitor's output did not end ({e}): {rest:?}"),
+        }
+    }
+    // A stopped bench sends no last sample: its scheduler stops answering.
+    let last = rest.last().map(String::as_str).unwrap_or_default();
     assert!(
-        out.stdout.lines().any(|l| l.starts_with("cycle ")),
-        "{}",
-        out.stdout
+        last.starts_with("bench ended: the bench stopped answering ("),
+        "{first}\n{}",
+        rest.join("\n")
     );
-    let last = out.stdout.lines().last().unwrap_or_default();
-    assert!(
-        last.starts_with("bench ended: the run finished (last sample, cycle"),
-        "{}",
-        out.stdout
-    );
-    let run = bench.child.take().unwrap().wait(TIMEOUT);
-    assert!(run.status.success(), "{}", run.stderr);
 }
 
 #[test]

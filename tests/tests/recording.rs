@@ -237,6 +237,8 @@ fn killing_the_recorder_leaves_the_loop_running_and_the_file_readable() {
     let rec = dir.join("r.mcap");
     let cfg = config("paper/proposed.ron");
     let inst = instance("kill");
+    // Runs until stopped: a lockstep run of any fixed length may finish (and finalise its
+    // file) before the recorder is killed (20 s of simulated time are under a second).
     let child = Reaped::spawn(backdrive(&[
         "run",
         cfg.to_str().unwrap(),
@@ -244,52 +246,63 @@ fn killing_the_recorder_leaves_the_loop_running_and_the_file_readable() {
         "--instance",
         &inst,
         "--duration",
-        "20",
+        "36000",
         "--record",
         rec.to_str().unwrap(),
     ]));
-    // Let it record a while (at least a couple of 100 ms chunk flushes), then SIGKILL it.
+    let launcher = child.0.as_ref().unwrap().id();
+    // Let it record a while (at least a couple of 100 ms chunk flushes: 20 000 cycles of five
+    // channels at 10 kHz, and data in the file), then SIGKILL the recorder.
+    wait_for_cycle(&inst, 20_000, TIMEOUT);
     let t = std::time::Instant::now();
     while std::fs::metadata(&rec).map(|m| m.len()).unwrap_or(0) < 2_000_000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "recording never grew"
-        );
+        assert!(t.elapsed() < TIMEOUT, "recording never grew");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let pids = std::process::Command::new("pgrep")
-        .args(["-f", &format!("backdrive-recorder.*{inst}")])
-        .output()
-        .unwrap();
-    let pid: i32 = String::from_utf8_lossy(&pids.stdout)
-        .lines()
-        .next()
-        .expect("recorder pid")
-        .trim()
-        .parse()
-        .unwrap();
+    let pid = child_process(launcher, "backdrive-recorder")
+        .unwrap_or_else(|| panic!("no backdrive-recorder child of the launcher {launcher}"));
     // SAFETY: kill(2) on the recorder process this test started (through backdrive run).
     unsafe { libc::kill(pid, libc::SIGKILL) };
+    let killed_by = serving_client(&inst, TIMEOUT);
+    let at_kill = match killed_by.call(
+        &backdrive_core::control::Request::Status,
+        Duration::from_secs(60),
+    ) {
+        Ok(backdrive_core::control::Answer::Status(s)) => s.cycle,
+        other => panic!("status after the kill was answered {other:?}"),
+    };
+    drop(killed_by);
+    // The loop runs on without its recorder: another 20 000 cycles, then it is stopped.
+    wait_for_cycle(&inst, at_kill + 20_000, TIMEOUT);
+    child.signal(libc::SIGTERM);
     let out = child.wait(TIMEOUT);
     assert_eq!(
         out.status.code(),
         Some(3),
-        "a lost recorder is reported: {}",
+        "a lost recorder is reported (before the interruption): {}",
         out.stderr
     );
     assert!(out.stderr.contains("recorder"), "{}", out.stderr);
     let v: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
     let s = &v["result"]["scheduler"];
-    assert_eq!(s["cycles"], 200_000, "the loop ran to the end: {s}");
+    let cycles = s["cycles"].as_u64().unwrap();
+    assert!(
+        cycles >= at_kill + 20_000,
+        "the loop ran on after the kill (at cycle {at_kill}): {s}"
+    );
+    assert_eq!(s["interrupted"], true, "{s}");
     assert_eq!(s["recorder_lost"], true);
-    assert_eq!(v["result"]["plant"]["cycles"], 200_000);
+    assert_eq!(v["result"]["plant"]["cycles"], cycles, "{}", v["result"]);
 
     let (code, i) = info(&rec);
     assert_eq!(code, Some(3), "{i}");
     assert_eq!(i["finalized"], false);
     assert!(i["error"].is_string(), "{i}");
     let n = i["channels"]["command"].as_u64().unwrap();
-    assert!(n > 1000 && n < 200_000, "{n} commands survived");
+    assert!(
+        n > 1000 && n <= at_kill,
+        "{n} commands survived of {at_kill} when the recorder was killed"
+    );
     // What survived is a clean prefix of the run.
     let first = i["command_cycles"][0].as_u64().unwrap();
     assert_eq!(first, 0);
