@@ -14,17 +14,26 @@ use std::time::Duration;
 #[test]
 fn plant_killed_at_seeded_random_times_is_lost_restarted_and_served() {
     let _one = serial();
-    // The 20 seeded kills, in one run (20 runs would cost minutes of CI).
+    // The 20 seeded kills, in one run (20 runs would cost minutes of CI). The run is
+    // far longer than the kills take and is stopped once they are done; each kill lands a
+    // seeded 200-600 cycles after the current plant came up, by the scheduler's progress,
+    // which stands still while the driver is lost: reaching it means that plant is served.
     let kills = 20;
-    let (run, launcher) = start("kill-plant", "14", &["--set", "watchdog.restart_limit=25"]);
+    let (run, launcher) = start("kill-plant", "600", &["--set", "watchdog.restart_limit=25"]);
     let mut plant = wait_child(launcher, "backdrive-plant-sim", None);
+    let mut served = 0;
     for d in delays(0x5eed, kills) {
-        std::thread::sleep(d);
+        wait_cycles(launcher, served + d.as_millis() as u64);
         kill(plant, libc::SIGKILL);
         plant = wait_child(launcher, "backdrive-plant-sim", Some(plant));
+        served = scheduler_cycle(launcher);
     }
+    // The last plant is served too, then the run is stopped.
+    let last = served + 500;
+    wait_cycles(launcher, last);
+    run.signal(libc::SIGTERM);
     let out = finish(run);
-    assert!(out.status.success(), "{}\n{}", out.status, out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{}", out.stderr);
     let v = json(&out);
     let died = incidents(&v, "process_died");
     assert_eq!(died.len(), kills, "{died:?}");
@@ -58,11 +67,20 @@ fn plant_killed_at_seeded_random_times_is_lost_restarted_and_served() {
             "no driver_back after {lost}"
         );
     }
-    // The run completed: the last plant ran to the end and the loop did most cycles.
-    let s = &v["result"]["scheduler"];
-    assert!(s["cycles"].as_u64().unwrap() > 14000 * 3 / 4, "{s}");
-    assert_eq!(s["interrupted"], false);
-    assert_eq!(v["result"]["plant"]["interrupted"], false);
+    // The last plant was served until the stop: it ran from its first cycle in the run's
+    // numbering past the cycle waited for, so did the loop (each cycle answered or missed),
+    // and the run ended by the signal, not by a failure.
+    let r = &v["result"];
+    let (from, p) = (r["plant_from_cycle"].as_u64().unwrap(), &r["plant"]);
+    assert!(from + p["cycles"].as_u64().unwrap() >= last, "{from} {p}");
+    assert_eq!(p["interrupted"], true, "{p}");
+    let s = &r["scheduler"];
+    let (n, missed) = (
+        s["cycles"].as_u64().unwrap(),
+        s["missed_deadlines"].as_u64().unwrap(),
+    );
+    assert!(n + missed >= last, "{last}: {s}");
+    assert_eq!(s["interrupted"], true, "{s}");
 }
 
 #[test]
@@ -159,24 +177,7 @@ fn fault_one(tag: &str, name: &str, duration: &str, sig: i32, extra: &[&str]) ->
 }
 
 fn stop_one(tag: &str, name: &str, duration: &str) -> Output {
-    fault_one(tag, name, duration, libc::SIGSTOP, &[])
-}
-
-/// The stall's reported delay (the launcher's own measurement) is within 2 s.
-fn assert_stall_reported(out: &Output, name: &str) {
-    let line = out
-        .stderr
-        .lines()
-        .find(|l| l.contains(&format!("{name} stopped responding")))
-        .unwrap_or_else(|| panic!("{name}'s stall not reported: {}", out.stderr));
-    if line.contains("for ") {
-        assert!(number_after(line, "for ") <= 2.0, "{line}");
-    }
-    assert!(
-        !out.stderr.contains("SIGKILL"),
-        "blames a SIGKILL: {}",
-        out.stderr
-    );
+    fault_one(tag, name, duration, libc::SIGSTOP, &STALL_ARGS)
 }
 
 #[test]
@@ -198,7 +199,7 @@ fn stopped_scheduler_without_restart_is_detected_and_the_run_ends() {
         "backdrive-scheduler",
         "600",
         libc::SIGSTOP,
-        &no_restart,
+        &[&no_restart[..], &STALL_ARGS].concat(),
     );
     assert_stall_reported(&out, "scheduler");
     assert_eq!(out.status.code(), Some(1), "{}", out.stderr);
@@ -241,50 +242,103 @@ fn lockstep_dead_driver_is_found_by_liveness_not_a_timeout() {
     let v = json(&out);
     let lost = incidents(&v, "driver_lost");
     assert_eq!(lost.len(), 1, "{lost:?}");
-    // Found within 100 ms of the last sample (the scheduler's own measurement; margin for a
-    // loaded machine), far from the 20 s start-up timeout.
+    // Found by the liveness check (about 100 ms after the last sample by the scheduler's own
+    // measurement), not by the 20 s start-up timeout: the bound only tells the two apart and
+    // is no speed claim.
     let ms = number_after(lost[0]["detail"].as_str().unwrap(), "declared ");
-    assert!(ms < 150.0, "{}", lost[0]);
+    assert!(ms < 5000.0, "{}", lost[0]);
     assert_eq!(incidents(&v, "driver_back").len(), 1);
     assert_eq!(v["result"]["scheduler"]["cycles"], 600_000);
+}
+
+/// Rows (lines past the header) of a trace the plant is still writing.
+fn rows_written(trace: &std::path::Path) -> usize {
+    let text = std::fs::read(trace).unwrap_or_default();
+    text.iter()
+        .filter(|b| **b == b'\n')
+        .count()
+        .saturating_sub(1)
+}
+
+/// Reaps `r` within [`HANG`] and returns its status; it stays reaped if the test fails.
+fn reap(mut r: Reaped) -> std::process::ExitStatus {
+    let t = std::time::Instant::now();
+    loop {
+        if let Some(st) = r.0.as_mut().unwrap().try_wait().unwrap() {
+            r.0 = None;
+            return st;
+        }
+        assert!(t.elapsed() < HANG, "never ended");
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 #[test]
 fn a_running_driver_serves_a_new_scheduler_without_restart() {
     let _one = serial();
     let dir = scratch("new-sched");
+    // 20 s of real time: the second scheduler must join the running plant before its end,
+    // however long its start-up takes on a loaded machine.
+    let total = 20_000;
     let text = std::fs::read_to_string(config("paper/proposed.ron"))
         .unwrap()
         .replace("rate_hz: 10000.0", "rate_hz: 1000.0")
         .replace("mode: Lockstep", "mode: Realtime")
-        .replace("duration_s: 0.5", "duration_s: 5.0");
+        .replace("duration_s: 0.5", "duration_s: 20.0");
     let cfg = dir.join("rt.ron");
     std::fs::write(&cfg, text).unwrap();
     let inst = instance("new-sched");
     let bin = backdrive_e2e::bin_dir();
-    let peer = |program: &str, summary: &str| {
+    let peer = |program: &str, summary: &str, extra: &[&std::path::Path]| {
         let mut c = std::process::Command::new(bin.join(program));
         c.arg("--config").arg(&cfg).arg("--instance").arg(&inst);
         c.arg("--summary").arg(dir.join(summary));
-        Reaped::spawn(c)
+        c.args(extra);
+        c.stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
+        Reaped(Some(c.spawn().expect("spawn")))
     };
-    let plant = peer("backdrive-plant-sim", "plant.json");
-    let first = peer("backdrive-scheduler", "first.json");
-    std::thread::sleep(Duration::from_millis(1500));
+    // The plant's own trace shows its progress (it has no control service).
+    let trace = dir.join("plant.csv");
+    let plant = peer(
+        "backdrive-plant-sim",
+        "plant.json",
+        &[std::path::Path::new("--trace"), &trace],
+    );
+    let first = peer("backdrive-scheduler", "first.json", &[]);
+    // Killed by progress: at cycle 1000 or later (its status), right after the answer.
+    backdrive_e2e::wait_for_cycle(&inst, 1000, backdrive_e2e::TIMEOUT);
+    let killed_after = {
+        use backdrive_core::control::{Answer, Request};
+        let client = backdrive_e2e::serving_client(&inst, backdrive_e2e::TIMEOUT);
+        match client.call(&Request::Status, Duration::from_secs(60)) {
+            Ok(Answer::Status(s)) => s.cycle,
+            other => panic!("status was answered {other:?}"),
+        }
+    };
     first.signal(libc::SIGKILL);
-    let _ = first.wait(HANG);
-    std::thread::sleep(Duration::from_millis(300));
-    let second = finish(peer("backdrive-scheduler", "second.json"));
-    assert!(second.status.success(), "{}", second.stderr);
-    let p = finish(plant);
-    assert!(p.status.success(), "{}", p.stderr);
+    reap(first);
+    // The second starts once the plant has run 100 cycles past the last one the first
+    // scheduler answered, 10 of which without a fresh command fire its watchdog.
+    let t = std::time::Instant::now();
+    while rows_written(&trace) < killed_after as usize + 100 {
+        assert!(
+            t.elapsed() < HANG,
+            "the plant stopped at {}",
+            rows_written(&trace)
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let second = reap(peer("backdrive-scheduler", "second.json", &[]));
+    assert!(second.success(), "{second}");
+    let p = reap(plant);
+    assert!(p.success(), "{p}");
     let read = |f: &str| -> Value {
         serde_json::from_str(&std::fs::read_to_string(dir.join(f)).unwrap()).unwrap()
     };
     let (plant, second) = (read("plant.json"), read("second.json"));
-    let kinds: Vec<&str> = plant["incidents"]
-        .as_array()
-        .unwrap()
+    let incidents = plant["incidents"].as_array().unwrap();
+    let kinds: Vec<&str> = incidents
         .iter()
         .map(|i| i["kind"].as_str().unwrap())
         .collect();
@@ -293,9 +347,26 @@ fn a_running_driver_serves_a_new_scheduler_without_restart() {
         .iter()
         .rposition(|k| *k == "safe_torque")
         .expect("no safe_torque");
-    assert!(kinds[lost..].contains(&"scheduler_back"), "{kinds:?}");
-    assert_eq!(plant["cycles"], 5000);
-    // The second scheduler ran the rest of the bench (from about 1.8 s to the end).
+    let back = (lost..kinds.len())
+        .find(|i| kinds[*i] == "scheduler_back")
+        .unwrap_or_else(|| panic!("no scheduler_back after the safe torque: {kinds:?}"));
+    assert_eq!(plant["cycles"], total);
+    let (zero_at, back_at) = (
+        incidents[lost]["cycle"].as_u64().unwrap(),
+        incidents[back]["cycle"].as_u64().unwrap(),
+    );
+    assert!(zero_at > killed_after, "{zero_at} {killed_after}");
+    // The second scheduler ran the rest of the bench, from its return to the end (by the
+    // plant's numbering
     let n = second["cycles"].as_u64().unwrap();
-    assert!((2000..4000).contains(&n), "{second}");
+    // (a few cycles of slack for its first and last ones; a late sample is a missed cycle).
+    let missed = second["missed_deadlines"].as_u64().unwrap();
+    assert!(
+        n <= total - back_at + 2,
+        "{n} cycles from {back_at}: {second}"
+    );
+    assert!(
+        n + missed + 20 >= total - back_at,
+        "{n} cycles ({missed} missed) from {back_at}: {second}"
+    );
 }

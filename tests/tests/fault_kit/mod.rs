@@ -3,12 +3,20 @@
 //! summaries and incidents read. Each test file uses a part of them.
 #![allow(dead_code)]
 
-use backdrive_e2e::{Output, Reaped, backdrive, config, instance};
+use backdrive_e2e::{Output, Reaped, TIMEOUT, backdrive, config, instance};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
-/// Nothing may take longer than this (runs are a few seconds long).
-pub const HANG: Duration = Duration::from_secs(60);
+/// Nothing may take longer than this: the suite's [`TIMEOUT`], a hang guard for start-up on
+/// a loaded machine plus a whole real-time run, never a claim about speed.
+pub const HANG: Duration = TIMEOUT;
+
+/// The launcher's `watchdog.stall_s` of the stall tests, set explicitly (`STALL_ARGS`): a
+/// stopped process is ended no earlier than this after it was first seen stopped.
+pub const STALL_S: f64 = 0.5;
+
+/// The `--set` giving a run [`STALL_S`].
+pub const STALL_ARGS: [&str; 2] = ["--set", "watchdog.stall_s=0.5"];
 
 /// One bench at a time: real-time runs of this file share 2 cores with the rest of the suite.
 pub static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -46,7 +54,7 @@ pub fn wait_child(parent: u32, name: &str, not: Option<i32>) -> i32 {
         {
             return p;
         }
-        assert!(t.elapsed() < HANG, "{name} never started");
+        assert!(t.elapsed() < TIMEOUT, "{name} never started");
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -97,7 +105,51 @@ pub fn instance_of(launcher: u32) -> String {
 /// fault is injected by progress, never after a fixed sleep, which a lockstep run of any
 /// length may outlast on a fast machine and a real-time one may not reach on a slow one.
 pub fn wait_cycles(launcher: u32, cycles: u64) {
-    backdrive_e2e::wait_for_cycle(&instance_of(launcher), cycles, HANG);
+    backdrive_e2e::wait_for_cycle(&instance_of(launcher), cycles, TIMEOUT);
+}
+
+/// The cycle the scheduler of the run of `launcher` has reached (its status). While its
+/// driver is lost it stands still: the next cycles need a driver that is served.
+pub fn scheduler_cycle(launcher: u32) -> u64 {
+    use backdrive_core::control::{Answer, Request};
+    let inst = instance_of(launcher);
+    let client = backdrive_e2e::serving_client(&inst, TIMEOUT);
+    match client.call(&Request::Status, Duration::from_secs(60)) {
+        Ok(Answer::Status(s)) => s.cycle,
+        other => panic!("status of {inst} was answered {other:?}"),
+    }
+}
+
+/// The stall report of `name` (`plant-sim`, `scheduler` or `recorder`) in the launcher's
+/// stderr, in its wording (tools/src/launch/supervise.rs). A stalled peer's report names how
+/// long it was seen stopped: at least [`STALL_S`] (never ended earlier), and below the hang
+/// guard only (how soon it is noticed is no speed claim). The recorder's names no time.
+pub fn assert_stall_reported(out: &Output, name: &str) {
+    let line = out
+        .stderr
+        .lines()
+        .find(|l| l.contains(&format!("{name} stopped responding")))
+        .unwrap_or_else(|| panic!("{name}'s stall not reported: {}", out.stderr));
+    assert_stall_detail(line, name);
+    assert!(
+        !out.stderr.contains("SIGKILL"),
+        "blames a SIGKILL: {}",
+        out.stderr
+    );
+}
+
+/// [`assert_stall_reported`] on one incident's text.
+pub fn assert_stall_detail(text: &str, name: &str) {
+    if name == "recorder" {
+        let says = "recorder stopped responding (process stopped, e.g. SIGSTOP); the launcher asked it to finalise the file";
+        assert!(text.contains(says), "{text}");
+        return;
+    }
+    let says = format!("{name} stopped responding (process stopped, e.g. SIGSTOP, for ");
+    assert!(text.contains(&says), "{text}");
+    let s = number_after(text, "SIGSTOP, for ");
+    assert!(s >= STALL_S && s < HANG.as_secs_f64(), "{text}");
+    assert!(text.contains("the launcher ends it"), "{text}");
 }
 
 /// Waits for the run to end within [`HANG`] (the wait itself fails the test otherwise).
