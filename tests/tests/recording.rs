@@ -292,7 +292,13 @@ fn killing_the_recorder_leaves_the_loop_running_and_the_file_readable() {
     );
     assert_eq!(s["interrupted"], true, "{s}");
     assert_eq!(s["recorder_lost"], true);
-    assert_eq!(v["result"]["plant"]["cycles"], cycles, "{}", v["result"]);
+    // Stopped, the plant may have sampled one more cycle than the scheduler answered.
+    let plant = v["result"]["plant"]["cycles"].as_u64().unwrap();
+    assert!(
+        (cycles..=cycles + 1).contains(&plant),
+        "plant {plant} vs scheduler {cycles} cycles: {}",
+        v["result"]
+    );
 
     let (code, i) = info(&rec);
     assert_eq!(code, Some(3), "{i}");
