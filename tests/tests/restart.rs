@@ -59,7 +59,8 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
     let _one = serial();
     let dir = scratch("rs-kill-sched");
     let trace = dir.join("t.csv");
-    let run = start("rs-kill-sched", "3", &["--trace", trace.to_str().unwrap()]);
+    // 10 s of real time: the replacement's start-up on a loaded machine fits well within it.
+    let run = start("rs-kill-sched", "10", &["--trace", trace.to_str().unwrap()]);
     let v = signalled(run, "backdrive-scheduler", 1200, libc::SIGKILL);
     let died = incidents(&v, "process_died");
     assert_eq!(died.len(), 1, "{died:?}");
@@ -94,21 +95,49 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
     assert!(c0 > 500 && c1 > 500, "{c0} {c1}");
     assert_eq!(r["scheduler"]["cycles"].as_u64().unwrap(), c0 + c1);
     // The replacement continued the run's numbering and ran it to its end.
-    assert_eq!(r["plant"]["cycles"], 3000);
+    assert_eq!(r["plant"]["cycles"], 10_000);
     assert_eq!(r["plant"]["interrupted"], false);
-    // The plant's own trace: zero torque within its watchdog periods of the last command...
+    // The plant's own trace: zero torque within its watchdog periods of the last command
+    // until the replacement's commands (their values: the lockstep test below, where stale
+    // samples of a loaded machine do not shift them).
     let torque = column(&trace, "torque_ref");
-    assert_eq!(torque.len(), 3000, "the trace covers the whole run");
+    assert_eq!(torque.len(), 10_000, "the trace covers the whole run");
     let last_live = torque[..zero].iter().rposition(|t| *t != 0.0).unwrap();
     assert!(
         zero - last_live <= 11,
         "zero {zero}, last command {last_live}"
     );
     assert!(torque[zero..back].iter().all(|t| *t == 0.0));
-    // ...then the new scheduler's first commands: the controller's law on the plant's state
-    // now (which drifted uncontrolled, so the proportional term may step), never a kick from
-    // differentiating across the gap (its unprimed first difference would see the whole
-    // travel since cycle 0 in one period).
+    assert!(
+        torque[back..].iter().any(|t| *t != 0.0),
+        "no command after {back}"
+    );
+}
+
+#[test]
+fn lockstep_replacement_scheduler_takes_over_without_a_derivative_kick() {
+    let _one = serial();
+    let dir = scratch("rs-ls-kick");
+    let trace = dir.join("t.csv");
+    // Lockstep at 1 kHz, killed by progress at cycle 1200 or later of 100 000 (a lockstep
+    // second takes milliseconds, so the kill lands mid-run on any machine): the commands
+    // depend on the simulated state only, not on how late samples arrive.
+    let args = ["--set", "rate_hz=1000", "--trace", trace.to_str().unwrap()];
+    let run = start_run("rs-ls-kick", "100", &args);
+    let v = signalled(run, "backdrive-scheduler", 1200, libc::SIGKILL);
+    assert_eq!(v["result"]["scheduler_restarts"], 1);
+    let lost = incidents(&v, "scheduler_lost")[0]["cycle"]
+        .as_u64()
+        .unwrap() as usize;
+    let back = incidents(&v, "scheduler_back")[0]["cycle"]
+        .as_u64()
+        .unwrap() as usize;
+    assert!(1200 <= lost && lost <= back, "{lost} {back}");
+    let torque = column(&trace, "torque_ref");
+    assert_eq!(torque.len(), 100_000, "the trace covers the whole run");
+    // The new scheduler's first commands: the controller's law on the plant's state now,
+    // never a kick from differentiating across the gap (its unprimed first difference would
+    // see the whole travel since cycle 0 in one period).
     let (dtheta, wm, wl) = (
         column(&trace, "dtheta"),
         column(&trace, "omega_m"),
@@ -117,7 +146,8 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
     // Each command and each step between them stays within twice the law's terms on the true
     // state plus the run's ordinary cycle-to-cycle step (the derivative starts from the
     // primed history, i.e. from zero, and reaches the true relative velocity next cycle).
-    let ordinary = max_step(&torque, 1, last_live);
+    let ordinary = max_step(&torque, 1, lost);
+    assert!(ordinary > 0.0);
     for j in back..back + AFTER {
         let law = K_P * dtheta[j].abs() + K_D * (wl[j] - wm[j]).abs();
         let step = (torque[j] - torque[j - 1]).abs();
@@ -132,18 +162,17 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
 #[test]
 fn stopped_scheduler_is_killed_and_replaced_and_the_run_completes() {
     let _one = serial();
-    let run = start("rs-stop-sched", "3", &[]);
+    let run = start("rs-stop-sched", "10", &STALL_ARGS);
     let v = signalled(run, "backdrive-scheduler", 800, libc::SIGSTOP);
     let stalled = incidents(&v, "process_stalled");
     assert_eq!(stalled.len(), 1, "{stalled:?}");
     let text = stalled[0]["detail"].as_str().unwrap();
-    assert!(text.contains("scheduler stopped responding"), "{text}");
-    assert!(number_after(text, "for ") <= 2.0, "{text}");
+    assert_stall_detail(text, "scheduler");
     assert_eq!(incidents(&v, "process_restarted").len(), 1);
     assert_eq!(v["result"]["scheduler_restarts"], 1);
     assert_eq!(part(&v, 0)["ended"], "ended by the launcher (stalled)");
     zero_and_back(&v);
-    assert_eq!(v["result"]["plant"]["cycles"], 3000);
+    assert_eq!(v["result"]["plant"]["cycles"], 10_000);
 }
 
 /// Channel message counts of a recording (`backdrive info --json`).
@@ -186,9 +215,12 @@ fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
     let _one = serial();
     let dir = scratch("rs-kill-plant");
     let trace = dir.join("t.csv");
-    let run = start("rs-kill-plant", "3", &["--trace", trace.to_str().unwrap()]);
+    // Lockstep at 1 kHz (the commands depend on the simulated state only, not on stale
+    // samples of a loaded machine), killed by progress at cycle 1000 or later of 100 000.
     // After the disturbance the bench has travelled about 2 rad from where a restarted plant
     // starts: a difference across the restart would see that jump in one period.
+    let args = ["--set", "rate_hz=1000", "--trace", trace.to_str().unwrap()];
+    let run = start_run("rs-kill-plant", "100", &args);
     let v = signalled(run, "backdrive-plant-sim", 1000, libc::SIGKILL);
     assert_eq!(v["result"]["driver_restarts"], 1);
     assert!(
@@ -200,7 +232,7 @@ fn restarted_plant_gets_no_derivative_kick_across_the_jump() {
     // One trace for the run, row k = run cycle k: the killed plant's rows (those its writer
     // had not written are NaN), then the restarted plant's from run cycle `from` on.
     let all = column(&trace, "torque_ref");
-    assert_eq!(all.len(), 3000);
+    assert_eq!(all.len(), 100_000);
     let from = v["result"]["plant_from_cycle"].as_u64().unwrap() as usize;
     let lost = v["result"]["trace_rows_lost"].as_u64().unwrap() as usize;
     assert!(from > 500 && lost < from, "{from} {lost}");
