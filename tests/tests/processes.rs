@@ -96,7 +96,8 @@ fn sigterm_shuts_down_cleanly_and_leaves_no_services() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    std::thread::sleep(Duration::from_millis(500));
+    // Stopped once its loop has answered a cycle.
+    wait_for_cycle(&inst, 1, TIMEOUT);
     child.signal(libc::SIGTERM);
     let out = child.wait(TIMEOUT);
     assert_eq!(out.status.code(), Some(130), "{}", out.stderr);

@@ -149,18 +149,25 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let inst = instance("rtfifo");
     // The scheduler's priority is set explicitly (42: no default), the driver's is auto.
+    // Runs until stopped: /proc and the device below are read while it surely runs.
     let run = start(
         &inst,
-        &["--duration", "3", "--set", "realtime.scheduler.priority=42"],
+        &[
+            "--duration",
+            "36000",
+            "--set",
+            "realtime.scheduler.priority=42",
+        ],
     );
     let limit = Duration::from_secs(120);
     let sched = watch("backdrive-scheduler", &inst, limit);
     let driver = watch("backdrive-plant-sim", &inst, limit);
     // While the bench runs, the system's CPU wake-up latency target is 0 µs (its idle-poll
-    // request, PM QoS; the device reads as a native i32).
+    // request, PM QoS, taken before the FIFO priority seen above; the device reads as a
+    // native i32).
     let target = std::fs::read("/dev/cpu_dma_latency").expect("/dev/cpu_dma_latency");
     assert_eq!(target.get(..4), Some(&0i32.to_ne_bytes()[..]), "{target:?}");
-    let r = finish(run);
+    let r = stop(run);
     let fifo_priority = |seen: &Seen, report: &Value| {
         let t = seen.fifo.as_ref().unwrap_or_else(|| {
             panic!("no thread ran at SCHED_FIFO (not permitted here?): {seen:?}; report: {report}")
@@ -191,7 +198,31 @@ fn fifo_priority_and_locked_memory_are_in_force_on_the_running_loop_threads() {
     assert_eq!(d["applied"]["priority"], AUTO_DRIVER_PRIORITY, "{d}");
     assert_eq!(d["process"], "driver", "{d}");
     assert_eq!(d["applied"]["idle_poll"], true, "{d}");
-    completed(&r, 3000);
+    stopped(&r);
+}
+
+/// Stops `run` with SIGTERM and returns its result (it must exit 130, interrupted).
+fn stop(run: Reaped) -> Value {
+    run.signal(libc::SIGTERM);
+    let out = run.wait(TIMEOUT);
+    assert_eq!(out.status.code(), Some(130), "run: {}", out.stderr);
+    let v: Value = serde_json::from_str(out.stdout.trim()).expect("run JSON");
+    v["result"].clone()
+}
+
+/// A run stopped by SIGTERM: both processes say so, and the driver timed every tick but the
+/// one the stop interrupted.
+fn stopped(r: &Value) {
+    let cycles = r["plant"]["cycles"].as_u64().unwrap();
+    assert!(cycles > 0, "{}", r["plant"]);
+    let timed = r["plant"]["tick_lateness"]["count"].as_u64().unwrap();
+    assert!(
+        (cycles - 1..=cycles).contains(&timed),
+        "{timed} ticks timed of {cycles}: {}",
+        r["plant"]
+    );
+    assert_eq!(r["scheduler"]["interrupted"], true);
+    assert_eq!(r["plant"]["interrupted"], true);
 }
 
 /// The driver ticked (and timed) all `cycles` and neither process was interrupted (the
@@ -309,6 +340,10 @@ fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     if cpus.len() < 2 {
         // One CPU: nothing to keep apart, nothing applied, nothing reported.
         assert!(!out.stdout.contains("real time"), "{}", out.stdout);
+        eprintln!(
+            "SKIPPED the placement checks: this process may use only CPUs {cpus:?} (2 needed \
+             to keep scheduler and driver apart)"
+        );
         return;
     }
     let (hi, next) = (cpus[cpus.len() - 1], cpus[cpus.len() - 2]);
