@@ -60,9 +60,7 @@ fn record_with_task_changes(rec: &Path) -> (u64, u64) {
     });
     assert_eq!((b.op, b.plugin.as_str()), (ChangeOp::Switch, "dob"));
     assert!(b.active_cycle > a.active_cycle, "{a:?} {b:?}");
-    while bench.status().cycle < b.active_cycle + 500 {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    wait_for_cycle(&bench.instance, b.active_cycle + 500, TIMEOUT);
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
     assert_eq!(

@@ -69,9 +69,7 @@ fn per_task_swaps_and_sets_on_a_running_graph_are_bumpless_and_miss_no_cycle() {
         last = b.active_cycle;
     }
     // Let the bench run on past the last change before stopping it.
-    while bench.status().cycle < last + 200 {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    wait_for_cycle(&bench.instance, last + 200, TIMEOUT);
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
     assert_eq!(

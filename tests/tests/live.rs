@@ -134,7 +134,9 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
             "a one-joint bench has no joint 1: {m}"
         );
     }
-    for m in seen["command"].as_array().unwrap() {
+    let commands = seen["command"].as_array().unwrap();
+    assert!(commands.len() >= 25, "{} command messages", commands.len());
+    for m in commands {
         close(f(m, "torque_ref"), torque[cycle(m)]);
     }
 

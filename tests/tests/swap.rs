@@ -47,9 +47,24 @@ fn two_hundred_swaps_and_parameter_changes_at_10khz_lockstep() {
         swaps.push(a.active_cycle);
         let b = bench.change(set(change.clone()));
         assert_eq!(b.op, ChangeOp::Set, "set {i}");
-        assert_eq!(b.params["k_p"], change["k_p"]);
+        // Merged onto the swapped-in controller's parameters: only k_p changed.
+        let mut merged = a.params.clone();
+        merged["k_p"] = change["k_p"].clone();
+        assert_eq!(b.params, merged, "set {i}");
         assert!(b.active_cycle >= b.requested_cycle.unwrap());
         sets.push(b.active_cycle);
+        // The scheduler's status counts both changes and reports the merged parameters active.
+        let st = bench.status();
+        assert_eq!(
+            (st.swaps, st.param_changes),
+            (i as u64 + 1, i as u64 + 1),
+            "after change {i}: {st:?}"
+        );
+        assert_eq!(
+            (st.active.plugin.as_str(), &st.active.params),
+            (plugin, &merged),
+            "after change {i}"
+        );
     }
     let v = bench.stop();
     let s = &v["result"]["scheduler"];
@@ -219,7 +234,11 @@ fn refused_changes_leave_the_loop_running_unchanged() {
         assert!(e.contains(reason), "{e} should mention {reason}");
         let t = std::time::Instant::now();
         while cycle(&bench) <= before {
-            assert!(t.elapsed().as_secs() < 60, "loop stopped after a refusal");
+            assert!(
+                t.elapsed() < TIMEOUT,
+                "the loop did not go on after a refusal (cycle {before})"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
         }
         let st = bench.status();
         assert_eq!(st.active.plugin, "pd_torsional");
@@ -291,8 +310,15 @@ fn a_rebuilt_plugin_is_reloaded_without_restart() {
     std::fs::copy(bin_dir().join("libtest_const_b.so"), &target).unwrap();
     let second = bench.change(switch("test_const", json!({}))).active_cycle as usize;
     let third = bench.change(switch("pd_torsional", pd())).active_cycle as usize;
+    // Each build ran at least one cycle (an empty range would check nothing).
+    assert!(
+        first < second && second < third,
+        "swaps at {first}, {second}, {third}"
+    );
+    wait_for_cycle(&bench.instance, third as u64 + 10, TIMEOUT);
     bench.stop();
     let u = column(&trace, "torque_ref");
+    assert!(u.len() > third, "{} rows, last swap at {third}", u.len());
     assert!(u[first..second].iter().all(|&x| x == 1e-3), "old build");
     assert!(
         u[second..third].iter().all(|&x| x == 2e-3),
