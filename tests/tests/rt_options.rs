@@ -5,7 +5,7 @@
 //! loudly rather than skipping.
 
 use backdrive_core::config::{AUTO_DRIVER_PRIORITY, AUTO_SCHEDULER_PRIORITY};
-use backdrive_e2e::{Reaped, TIMEOUT, backdrive, config, instance, realtime_1khz};
+use backdrive_e2e::{Reaped, TIMEOUT, backdrive, config, instance, realtime_1khz, wait_for_cycle};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
@@ -312,15 +312,15 @@ fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let cfg = config("paper/proposed.ron");
     let inst = instance("rtls");
-    // 200 s simulated, 5-10 s of lockstep: long enough to read /proc while it runs (20 s were
-    // under a second once the loop got faster).
+    // Runs until stopped: /proc is read while it surely runs (a fixed 200 s took 5-10 s of
+    // lockstep alone, and over 200 s on a loaded machine).
     let args = [
         "run",
         cfg.to_str().unwrap(),
         "--instance",
         &inst,
         "--duration",
-        "200",
+        "36000",
     ];
     let run = Reaped::spawn(backdrive(&args));
     let limit = Duration::from_secs(120);
@@ -329,8 +329,11 @@ fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     let sched_seen = |all: &[Task]| one_cpu(all) && control_thread(all).is_some();
     let sched = watch_until("backdrive-scheduler", &inst, limit, sched_seen);
     let driver = watch_until("backdrive-plant-sim", &inst, limit, one_cpu);
+    // Stopped once the loop runs: both processes are past their set-up and report it.
+    wait_for_cycle(&inst, 1000, TIMEOUT);
+    run.signal(libc::SIGTERM);
     let out = run.wait(TIMEOUT);
-    assert!(out.status.success(), "{}", out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{}", out.stderr);
     let line = |who: &str| {
         (out.stdout.lines())
             .find(|l| l.contains("real time") && l.contains(&format!("{who}:")))
