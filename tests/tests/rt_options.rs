@@ -440,7 +440,13 @@ fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
     let inst = instance("rtnice");
     let run = start(
         &inst,
-        &["--duration", "2", "--set", "realtime.scheduler.priority=0"],
+        // Runs until stopped: /proc is read while it surely runs.
+        &[
+            "--duration",
+            "36000",
+            "--set",
+            "realtime.scheduler.priority=0",
+        ],
     );
     let seen = watch_until(
         "backdrive-scheduler",
@@ -448,7 +454,8 @@ fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
         Duration::from_secs(120),
         |all| control_thread(all).is_some_and(|t| t.policy == 0 && t.nice == 10),
     );
-    let r = finish(run);
+    wait_for_cycle(&inst, 100, TIMEOUT);
+    let r = stop(run);
     let s = &r["scheduler"]["realtime"];
     assert!(
         control_thread(&seen).is_some(),
@@ -457,14 +464,14 @@ fn the_control_thread_is_niced_beside_a_loop_without_fifo() {
     assert_eq!(s["applied"]["priority"], 0, "{s}");
     let text = s["control_thread"].as_str().unwrap_or_default();
     assert!(text.starts_with("nice 10"), "{s}");
-    completed(&r, 2000);
+    stopped(&r);
 }
 
-/// A real-time run with `extra`: where the FIFO loop threads run, what the summary says, and
-/// that the control thread keeps off the scheduler's loop. `apart`: the rate is one where the
-/// pair is placed on CPUs apart, else they share one.
+/// A real-time run with `extra`, until stopped: where the FIFO loop threads run, what the
+/// summary says, and that the control thread keeps off the scheduler's loop. `apart`: the
+/// rate is one where the pair is placed on CPUs apart, else they share one.
 fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
-    let run = start(inst, extra);
+    let run = start(inst, &[extra, &["--duration", "36000"]].concat());
     let limit = Duration::from_secs(120);
     let fifo_on_one_cpu = |all: &[Task]| {
         all.iter()
@@ -473,7 +480,11 @@ fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
     let sched_seen = |all: &[Task]| fifo_on_one_cpu(all) && control_thread(all).is_some();
     let sched = watch_until("backdrive-scheduler", inst, limit, sched_seen);
     let driver = watch_until("backdrive-plant-sim", inst, limit, fifo_on_one_cpu);
-    let r = finish(run);
+    // Both loops are in their steady state before the stop (the summary's placement and
+    // timer fields are set as they enter it).
+    wait_for_cycle(inst, 100, TIMEOUT);
+    let r = stop(run);
+    stopped(&r);
     let fifo_cpu = |all: &[Task], who: &str| -> usize {
         let t = all.iter().find(|t| t.policy == SCHED_FIFO);
         t.and_then(|t| t.cpus.parse().ok())
@@ -523,12 +534,12 @@ fn fifo_placement(inst: &str, extra: &[&str], apart: bool) {
 #[test]
 fn at_1_khz_scheduler_and_driver_share_one_cpu_and_the_control_thread_keeps_off_it() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    fifo_placement(&instance("rtpin"), &["--duration", "3"], false);
+    fifo_placement(&instance("rtpin"), &[], false);
 }
 
 #[test]
 fn at_10_khz_scheduler_and_driver_run_apart_and_the_scheduler_waits_by_the_clock() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let fast = ["--set", "rate_hz=10000", "--duration", "2"];
+    let fast = ["--set", "rate_hz=10000"];
     fifo_placement(&instance("rtapart"), &fast, true);
 }
