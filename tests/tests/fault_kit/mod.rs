@@ -3,7 +3,7 @@
 //! summaries and incidents read. Each test file uses a part of them.
 #![allow(dead_code)]
 
-use backdrive_e2e::{Output, Reaped, TIMEOUT, backdrive, config, instance};
+use backdrive_e2e::{Output, Reaped, TIMEOUT, backdrive, child_process, config, instance};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
@@ -25,31 +25,11 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The pid of `parent`'s child whose command line contains `name`, if one is running.
-pub fn child_pid(parent: u32, name: &str) -> Option<i32> {
-    for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
-            continue;
-        };
-        let ppid = stat
-            .rsplit_once(')')
-            .and_then(|(_, r)| r.split_whitespace().nth(1))
-            .and_then(|p| p.parse::<u32>().ok());
-        if ppid == Some(parent) && cmdline(pid as u32).iter().any(|a| a.contains(name)) {
-            return Some(pid);
-        }
-    }
-    None
-}
-
 /// Waits until `parent` has a child `name` other than `not`, and returns its pid.
 pub fn wait_child(parent: u32, name: &str, not: Option<i32>) -> i32 {
     let t = Instant::now();
     loop {
-        if let Some(p) = child_pid(parent, name)
+        if let Some(p) = child_process(parent, name)
             && Some(p) != not
         {
             return p;
