@@ -178,6 +178,45 @@ fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
     );
 }
 
+/// A run that ends by itself: its last sample tells the monitor the run finished. The run is
+/// long (20 s of real time) beside the monitor's start-up, and the test fails saying so if the
+/// monitor found no running bench.
+#[test]
+fn a_run_that_finishes_is_reported_finished_by_its_last_sample() {
+    let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "20"]));
+    let mut mon = Reaped::spawn(backdrive(&[
+        "monitor",
+        "--instance",
+        &bench.instance,
+        "--plain",
+        "--exit-on-end",
+    ]));
+    let lines = follow(&mut mon);
+    wait_for(&lines, "a status line (the run is 20 s)", |l| {
+        l.starts_with("cycle ")
+    });
+    let run = bench.child.take().unwrap().wait(TIMEOUT);
+    assert!(run.status.success(), "{}", run.stderr);
+    let status = exit_status(mon, "the monitor did not exit when the run finished");
+    assert!(status.success(), "monitor: {status}");
+    // Its output up to the end (the reader thread may still be passing on the last lines).
+    let mut rest = Vec::new();
+    let t = Instant::now();
+    while let Some(left) = TIMEOUT.checked_sub(t.elapsed()) {
+        match lines.recv_timeout(left) {
+            Ok(l) => rest.push(l),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            Err(e) => panic!("the monitor's output did not end ({e}): {rest:?}"),
+        }
+    }
+    let last = rest.last().map(String::as_str).unwrap_or_default();
+    assert!(
+        last.starts_with("bench ended: the run finished (last sample, cycle"),
+        "{}",
+        rest.join("\n")
+    );
+}
+
 #[test]
 fn without_a_terminal_or_without_a_bench_it_says_what_to_do() {
     let out = Reaped::spawn(backdrive(&["monitor", "--instance", &instance("tty")])).wait(TIMEOUT);
