@@ -138,28 +138,22 @@ fn the_monitor_shows_a_real_time_bench_and_a_set_on_it() {
     assert_eq!(s["param_changes"], 1, "{s}");
 }
 
-#[test]
-fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
-    // Runs until stopped: the monitor must find it running however long it takes to start.
-    let bench = Bench::start(
-        "paper/proposed.ron",
-        &realtime_1khz(&["--duration", "36000"]),
-    );
+/// `monitor --plain --exit-on-end` on `instance`, with its stdout followed line by line.
+fn exit_on_end_monitor(instance: &str) -> (Reaped, Receiver<String>) {
     let mut mon = Reaped::spawn(backdrive(&[
         "monitor",
         "--instance",
-        &bench.instance,
+        instance,
         "--plain",
         "--exit-on-end",
     ]));
     let lines = follow(&mut mon);
-    let first = wait_for(&lines, "a status line", |l| l.starts_with("cycle "));
-    // The bench ends while the monitor watches it (SIGTERM: interrupted, exit 130).
-    let v = bench.stop();
-    assert_eq!(v["result"]["scheduler"]["interrupted"], true, "{v}");
-    let status = exit_status(mon, "the monitor did not exit when the bench ended");
-    assert!(status.success(), "monitor: {status}");
-    // Every line it wrote after the first status line, up to its end of output.
+    (mon, lines)
+}
+
+/// The lines still to come from an exited monitor, up to its end of output (the reader
+/// thread may still be passing on the last ones).
+fn rest_of(lines: &Receiver<String>) -> Vec<String> {
     let mut rest = Vec::new();
     let t = Instant::now();
     while let Some(left) = TIMEOUT.checked_sub(t.elapsed()) {
@@ -169,6 +163,25 @@ fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
             Err(e) => panic!("the monitor's output did not end ({e}): {rest:?}"),
         }
     }
+    rest
+}
+
+#[test]
+fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
+    // Runs until stopped: the monitor must find it running however long it takes to start.
+    let bench = Bench::start(
+        "paper/proposed.ron",
+        &realtime_1khz(&["--duration", "36000"]),
+    );
+    let (mon, lines) = exit_on_end_monitor(&bench.instance);
+    let first = wait_for(&lines, "a status line", |l| l.starts_with("cycle "));
+    // The bench ends while the monitor watches it (SIGTERM: interrupted, exit 130).
+    let v = bench.stop();
+    assert_eq!(v["result"]["scheduler"]["interrupted"], true, "{v}");
+    let status = exit_status(mon, "the monitor did not exit when the bench ended");
+    assert!(status.success(), "monitor: {status}");
+    // Every line it wrote after the first status line, up to its end of output.
+    let rest = rest_of(&lines);
     // A stopped bench sends no last sample: its scheduler stops answering.
     let last = rest.last().map(String::as_str).unwrap_or_default();
     assert!(
@@ -184,14 +197,7 @@ fn the_monitor_says_when_the_bench_ends_and_exits_with_exit_on_end() {
 #[test]
 fn a_run_that_finishes_is_reported_finished_by_its_last_sample() {
     let mut bench = Bench::start("paper/proposed.ron", &realtime_1khz(&["--duration", "20"]));
-    let mut mon = Reaped::spawn(backdrive(&[
-        "monitor",
-        "--instance",
-        &bench.instance,
-        "--plain",
-        "--exit-on-end",
-    ]));
-    let lines = follow(&mut mon);
+    let (mon, lines) = exit_on_end_monitor(&bench.instance);
     wait_for(&lines, "a status line (the run is 20 s)", |l| {
         l.starts_with("cycle ")
     });
@@ -199,16 +205,7 @@ fn a_run_that_finishes_is_reported_finished_by_its_last_sample() {
     assert!(run.status.success(), "{}", run.stderr);
     let status = exit_status(mon, "the monitor did not exit when the run finished");
     assert!(status.success(), "monitor: {status}");
-    // Its output up to the end (the reader thread may still be passing on the last lines).
-    let mut rest = Vec::new();
-    let t = Instant::now();
-    while let Some(left) = TIMEOUT.checked_sub(t.elapsed()) {
-        match lines.recv_timeout(left) {
-            Ok(l) => rest.push(l),
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
-            Err(e) => panic!("the monitor's output did not end ({e}): {rest:?}"),
-        }
-    }
+    let rest = rest_of(&lines);
     let last = rest.last().map(String::as_str).unwrap_or_default();
     assert!(
         last.starts_with("bench ended: the run finished (last sample, cycle"),

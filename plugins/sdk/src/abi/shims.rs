@@ -126,11 +126,8 @@ unsafe extern "C" fn step_shim<C: Controller>(
     let ctrl = &mut inst.ctrl;
     // SAFETY: the host passes a valid context, input and output, not aliased, for the call.
     let (x, i, o) = unsafe { (&*ctx, &*input, &mut *out) };
-    if (x.size as usize) < std::mem::size_of::<StepContext>() {
-        // Unreachable with a host that passed the layout check (which compares the sizes).
-        inst.last_error = CONTEXT_TOO_SMALL.to_string();
-        return STATUS_ERROR;
-    }
+    // No check of `x.size` here, per step: the host refuses a plug-in whose StepContext
+    // layout (size included) differs from its own at load, before any call.
     // SAFETY: the host points the signal slots at arrays of as many values as it says (or
     // passes null and 0), valid and not aliased for the call.
     let io = unsafe { signal_io(x) };
@@ -146,9 +143,6 @@ unsafe extern "C" fn step_shim<C: Controller>(
         }
     }
 }
-
-/// `step`'s error for a host's step context smaller than the plug-in's.
-const CONTEXT_TOO_SMALL: &str = "the host's StepContext is smaller than this plug-in's";
 
 /// The safe view of the context's signal slots.
 ///
