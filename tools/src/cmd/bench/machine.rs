@@ -19,6 +19,15 @@ pub struct Machine {
     pub kernel_version: String,
     /// The kernel is a PREEMPT_RT kernel.
     pub preempt_rt: bool,
+    /// The preemption model in effect and where it was read ([`preemption`]): on a
+    /// `PREEMPT_DYNAMIC` kernel the boot's `preempt=` picks it, so the build alone does not say.
+    pub preemption: String,
+    /// The cpuidle driver (`haltpoll` in a KVM guest), empty when there is none.
+    pub cpuidle_driver: String,
+    /// How long an idle vCPU polls before it halts (`haltpoll`'s `guest_halt_poll_ns`), when
+    /// the driver has the parameter: at 0 every idle CPU halts at once, and whatever wakes it
+    /// (a timer, a peer's notification) waits for the hypervisor to run the vCPU again.
+    pub guest_halt_poll_ns: Option<u64>,
     /// CPUs isolated from the scheduler (`isolcpus`), as the kernel lists them.
     pub isolated_cpus: String,
     /// SCHED_FIFO could be set on a thread of this process.
@@ -60,7 +69,16 @@ pub fn probe() -> Machine {
         cores: std::thread::available_parallelism().map_or(0, |n| n.get()),
         kernel: read("/proc/sys/kernel/osrelease"),
         preempt_rt: kernel_version.contains("PREEMPT_RT") || read("/sys/kernel/realtime") == "1",
+        preemption: preemption(
+            &kernel_version,
+            &read("/proc/cmdline"),
+            &read("/sys/kernel/debug/sched/preempt"),
+        ),
         kernel_version,
+        cpuidle_driver: read("/sys/devices/system/cpu/cpuidle/current_driver"),
+        guest_halt_poll_ns: read("/sys/module/haltpoll/parameters/guest_halt_poll_ns")
+            .parse()
+            .ok(),
         isolated_cpus: read("/sys/devices/system/cpu/isolated"),
         sched_fifo_available: std::thread::spawn(try_fifo).join().unwrap_or(false),
         mlockall_available: try_mlockall(),
@@ -72,6 +90,35 @@ pub fn probe() -> Machine {
             .unwrap_or(0),
         steal_pct_since_boot: cpu_times().map_or(f64::NAN, |t| 100.0 * t.steal / t.total),
         rt_used: Value::Null,
+    }
+}
+
+/// The preemption model from the kernel's version string, its command line and the scheduler's
+/// debugfs file (`none voluntary (full) lazy`, the model in parentheses; empty where debugfs
+/// is not readable), with where it was read. PREEMPT_RT says so in the version string; a
+/// `PREEMPT_DYNAMIC` kernel runs the build's default unless the boot chose with `preempt=`.
+pub fn preemption(version: &str, cmdline: &str, debugfs: &str) -> String {
+    if version.contains("PREEMPT_RT") {
+        return "rt (kernel version string)".into();
+    }
+    if let Some(m) = debugfs
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix('(')?.strip_suffix(')'))
+    {
+        return format!("{m} (/sys/kernel/debug/sched/preempt)");
+    }
+    let boot = cmdline
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("preempt="));
+    match boot {
+        Some(m) if version.contains("PREEMPT_DYNAMIC") => format!("{m} (boot parameter preempt=)"),
+        _ if version.contains("PREEMPT_DYNAMIC") => {
+            "the build's default (PREEMPT_DYNAMIC, no preempt= at boot)".into()
+        }
+        _ if version.split_whitespace().any(|w| w == "PREEMPT") => {
+            "full (kernel version string)".into()
+        }
+        _ => "none or voluntary (kernel version string)".into(),
     }
 }
 
@@ -132,5 +179,46 @@ fn try_mlockall() -> bool {
             libc::munlockall();
         }
         ok
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::preemption;
+
+    const DYNAMIC: &str = "#1 SMP PREEMPT_DYNAMIC Tue Jan  1 00:00:00 UTC 1980";
+
+    #[test]
+    fn the_boot_parameter_picks_the_model_of_a_dynamic_kernel() {
+        let cmdline = "console=ttyS0 quiet preempt=none sched_delay_zero=0";
+        assert_eq!(
+            preemption(DYNAMIC, cmdline, ""),
+            "none (boot parameter preempt=)"
+        );
+        assert!(preemption(DYNAMIC, "quiet", "").contains("build's default"));
+    }
+
+    #[test]
+    fn debugfs_wins_over_the_command_line_and_rt_over_both() {
+        let debugfs = "none voluntary (full) lazy";
+        assert_eq!(
+            preemption(DYNAMIC, "preempt=none", debugfs),
+            "full (/sys/kernel/debug/sched/preempt)"
+        );
+        let rt = "#1 SMP PREEMPT_RT Tue Jan  1 00:00:00 UTC 2026";
+        assert_eq!(
+            preemption(rt, "preempt=none", debugfs),
+            "rt (kernel version string)"
+        );
+    }
+
+    #[test]
+    fn a_static_build_is_read_off_its_version_string() {
+        let full = "#1 SMP PREEMPT Tue Jan  1 00:00:00 UTC 2026";
+        assert_eq!(
+            preemption(full, "preempt=none", ""),
+            "full (kernel version string)"
+        );
+        assert!(preemption("#1 SMP Tue Jan 1", "", "").starts_with("none or voluntary"));
     }
 }

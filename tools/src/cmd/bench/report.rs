@@ -237,16 +237,31 @@ fn attribution_table(runs: &[&super::swap::Attribution]) -> String {
     t
 }
 
+/// The cpuidle driver and, where it has one, its halt-polling time.
+fn idle(m: &super::machine::Machine) -> String {
+    let driver = if m.cpuidle_driver.is_empty() {
+        "none"
+    } else {
+        &m.cpuidle_driver
+    };
+    match m.guest_halt_poll_ns {
+        Some(ns) => format!("{driver}, guest halt polling {ns} ns"),
+        None => driver.to_string(),
+    }
+}
+
 fn machine(s: &mut String, b: &Bench) {
     let m = &b.machine;
     let _ = writeln!(
         s,
-        "## 7. machine\n\n{}, {} cores, Linux {} (PREEMPT_RT: {}), isolated CPUs: {}; SCHED_FIFO available: {}, \
+        "## 7. machine\n\n{}, {} cores, Linux {} (PREEMPT_RT: {}; preemption: {}; cpuidle: {}), isolated CPUs: {}; SCHED_FIFO available: {}, \
          mlockall available: {}; RT options used: {}\n",
         m.cpu_model,
         m.cores,
         m.kernel,
         if m.preempt_rt { "yes" } else { "no" },
+        m.preemption,
+        idle(m),
         if m.isolated_cpus.is_empty() {
             "none"
         } else {
