@@ -163,9 +163,15 @@ fn quick_bench_writes_every_figure() {
                 "bare_missed_pct",
                 "ratio_p99",
                 "ratio_p99_loop_to_driver",
+                "excess_p99_us",
             ],
             "realtime row",
         );
+        // The excess is the two p99s' difference as the row reports them.
+        let p99 = |k: &str| r[k]["p99"].as_f64().unwrap_or_else(|| panic!("{k}.p99"));
+        let excess = r["excess_p99_us"].as_f64().expect("excess_p99_us");
+        let want = p99("loop_lateness_us") - p99("bare_lateness_us");
+        assert!((excess - want).abs() <= 1e-9 * want.abs().max(1.0), "{r}");
         // Each side ran in alternating slices; their misses add up to the row's.
         let slices = r["slices"].as_u64().expect("realtime row: slices");
         assert!(

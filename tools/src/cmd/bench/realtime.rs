@@ -103,6 +103,11 @@ pub struct Row {
     /// (the transport, its wait, its own wake-ups) on top of the driver's timer, measured at
     /// the same moments — unlike `ratio_p99`, not moved by when a host stall came.
     pub ratio_p99_loop_to_driver: f64,
+    /// Loop lateness p99 minus the bare loop's [µs]: what crossing two processes adds, in
+    /// time. Where the bare p99 is below ~5 µs, `ratio_p99` ≤ 1.1 is out of reach of any
+    /// two-process loop (the transport's one-way latency alone is ~0.5 µs), so this is the
+    /// number to compare across machines (BENCHMARKS.md).
+    pub excess_p99_us: f64,
     /// Loop's missed deadlines (command after the next period began, or a skipped sample).
     pub loop_missed: u64,
     /// `loop_missed` of each slice, in order.
@@ -365,6 +370,7 @@ fn measure_row(ctx: &Ctx, c: &Condition, rt: &[String]) -> anyhow::Result<(Row, 
         loop_lateness_us: lp,
         driver_tick_lateness_us: ticks,
         ratio_p99_loop_to_driver: super::dist::ratio(lp.p99, ticks.p99),
+        excess_p99_us: lp.p99 - bare.p99,
         loop_missed: lm,
         loop_missed_per_slice: loop_missed,
         loop_missed_pct,

@@ -71,7 +71,7 @@ fn realtime(s: &mut String, b: &Bench) {
         s,
         "## 2. realtime\n\nLateness at the scheduler (`{}` driver, `none`) vs a bare timer loop, {} s of each per row, \
          in {} alternating runs of each (pooled; misses listed per run). \
-         RT options: {}.\n\n| rate | load | RT | bare lateness µs | bare missed | loop lateness µs | loop missed | ratio_missed_loop_to_bare | ratio_p99 | driver tick lateness µs | ratio_p99_loop_to_driver |\n|---|---|---|---|---|---|---|---|---|---|---|",
+         RT options: {}.\n\n| rate | load | RT | bare lateness µs | bare missed | loop lateness µs | loop missed | ratio_missed_loop_to_bare | ratio_p99 | driver tick lateness µs | ratio_p99_loop_to_driver | excess_p99_us |\n|---|---|---|---|---|---|---|---|---|---|---|---|",
         f.driver,
         f.run_s,
         f.rows.first().map_or(0, |r| r.slices),
@@ -82,7 +82,7 @@ fn realtime(s: &mut String, b: &Bench) {
     for r in &f.rows {
         let _ = writeln!(
             s,
-            "| {} Hz | {} | {} | {} | {} ({:.3} %) {:?} | {} | {} ({:.3} %) {:?} | {:.2} | {:.2} | {} | {:.2} |",
+            "| {} Hz | {} | {} | {} | {} ({:.3} %) {:?} | {} | {} ({:.3} %) {:?} | {:.2} | {:.2} | {} | {:.2} | {:.1} |",
             r.rate_hz,
             r.load,
             if r.rt_options { "yes" } else { "no" },
@@ -97,7 +97,8 @@ fn realtime(s: &mut String, b: &Bench) {
             r.ratio_missed_loop_to_bare,
             r.ratios.ratio_p99,
             r.driver_tick_lateness_us.show(1),
-            r.ratio_p99_loop_to_driver
+            r.ratio_p99_loop_to_driver,
+            r.excess_p99_us
         );
     }
     let p = &f.proposed_under_hog;
