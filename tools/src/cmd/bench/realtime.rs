@@ -106,7 +106,8 @@ pub struct Row {
     /// Loop lateness p99 minus the bare loop's [µs]: what crossing two processes adds, in
     /// time. Where the bare p99 is below ~5 µs, `ratio_p99` ≤ 1.1 is out of reach of any
     /// two-process loop (the transport's one-way latency alone is ~0.5 µs), so this is the
-    /// number to compare across machines (BENCHMARKS.md).
+    /// number to compare across machines (BENCHMARKS.md). Negative where a host stall hit the
+    /// bare loop's slices harder than the loop's (seen under the hog without RT options).
     pub excess_p99_us: f64,
     /// Loop's missed deadlines (command after the next period began, or a skipped sample).
     pub loop_missed: u64,
