@@ -33,7 +33,8 @@ pub struct RtSettings {
     pub priority: u8,
     /// CPUs of the loop thread; empty: unchanged (requested), not pinned (applied). A
     /// SCHED_FIFO thread that asked for none is placed (`apply_as`): on the highest CPU, with
-    /// its peer up to 2 kHz and apart from it above.
+    /// its peer up to 2 kHz and apart from it above; up to 2 kHz a real-time loop at normal
+    /// priority shares that CPU too (`apply_for`).
     pub cpus: Vec<usize>,
     /// Memory locked (`mlockall(MCL_CURRENT | MCL_FUTURE)`).
     pub lock_memory: bool,
@@ -154,7 +155,28 @@ pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
             ),
         );
     }
+    if shares_at_normal_priority(exp, role, &report) {
+        report.applied.cpus = pin(os::allowed_cpu_list(0).last().copied());
+    }
     report
+}
+
+/// Whether `role`'s loop thread, left at normal priority (not asked for, refused, or given
+/// up to the spin rule) with no `cpus` of its own, goes to the highest allowed CPU as a FIFO
+/// loop does up to 2 kHz ([`apply_as`]), so scheduler and driver share it: in real time up
+/// to 2 kHz, where its wait sleeps (a loop that never sleeps would take the CPU its peer
+/// needs). Floating, the driver's sample woke the scheduler on the other vCPU, which had
+/// halted: a second halting wake-up per cycle. 1 kHz pass-through runs without the RT
+/// options, six rounds of 3 s, the bare timer loop, floating and shared rotated (BENCHMARKS.md,
+/// 2026-12-24): lateness p50 52–65 µs shared against 84–170 floating (bare 51–66), p99
+/// 311–883 against 512–1951, missed 263 against 935 of ~18 000; under two CPU hogs p99
+/// 196–734 against 493–805, missed 494 against 572.
+fn shares_at_normal_priority(exp: &Experiment, role: RtRole, r: &RtReport) -> bool {
+    exp.mode == Mode::Realtime
+        && !fast_realtime(exp)
+        && r.applied.priority == 0
+        && r.requested.cpus.is_empty()
+        && never_sleeps(exp, role).is_none()
 }
 
 /// Why `role`'s wait in this run never sleeps, if it does not.

@@ -236,6 +236,64 @@ fn only_lockstep_without_cpus_of_its_own_is_placed() {
 }
 
 #[test]
+fn a_real_time_loop_at_normal_priority_shares_the_highest_cpu_up_to_2_khz_where_it_sleeps() {
+    let allowed = os::allowed_cpu_list(0);
+    let highest: Vec<usize> = allowed.last().copied().into_iter().collect();
+    assert!(!highest.is_empty(), "no allowed CPU read for this process");
+    let stw = "SpinThenWait(spin_us: 20)";
+    // Everything off, as the bench's "without" rows and an unprivileged user's run get.
+    let off = ProcessRt {
+        priority: Some(0),
+        lock_memory: Some(false),
+        timer_slack_ns: Some(0),
+        idle_poll: Some(false),
+        ..Default::default()
+    };
+    for (mode, wait, rate, role, pinned) in [
+        ("Realtime", stw, 1_000.0, RtRole::Scheduler, true),
+        ("Realtime", stw, 1_000.0, RtRole::Driver, true),
+        ("Realtime", "Event", 2_000.0, RtRole::Scheduler, true),
+        // Faster loops are left as they were (floating at normal priority).
+        ("Realtime", stw, 10_000.0, RtRole::Scheduler, false),
+        ("Realtime", stw, 10_000.0, RtRole::Driver, false),
+        // A scheduler that never sleeps would hold the CPU its driver needs; the driver
+        // sleeps on its clock whatever the scheduler's wait.
+        ("Realtime", "Spin", 1_000.0, RtRole::Scheduler, false),
+        ("Realtime", "Spin", 1_000.0, RtRole::Driver, true),
+        // Lockstep has its own placement (apart, before the ports open).
+        ("Lockstep", stw, 1_000.0, RtRole::Scheduler, false),
+    ] {
+        let mut e = exp_with(mode, wait, rate);
+        e.realtime.scheduler = off.clone();
+        e.realtime.driver = off.clone();
+        let (r, now) = on_thread(move || (apply_for(&e, role), os::allowed_cpu_list(0)));
+        let want = if pinned { highest.clone() } else { Vec::new() };
+        let case = format!("{mode} {wait} {rate} {role:?}: {r:?}");
+        assert_eq!(r.applied.cpus, want, "{case}");
+        // What is reported is in force on the thread.
+        assert_eq!(
+            now,
+            if pinned {
+                highest.clone()
+            } else {
+                allowed.clone()
+            },
+            "{case}"
+        );
+        // Not "apart": the scheduler's wait stays the one for a shared CPU.
+        assert!(r.placement.is_empty(), "{case}");
+    }
+    // CPUs asked for win.
+    let mut e = exp_with("Realtime", stw, 1_000.0);
+    e.realtime.scheduler = ProcessRt {
+        cpus: allowed[..1].to_vec(),
+        ..off.clone()
+    };
+    let r = on_thread(move || apply_for(&e, RtRole::Scheduler));
+    assert_eq!(r.applied.cpus, allowed[..1].to_vec(), "{r:?}");
+}
+
+#[test]
 fn a_loop_is_apart_from_its_driver_when_placed_so_or_given_disjoint_cpus() {
     let report = |cpus: Vec<usize>, placement: &str| RtReport {
         applied: RtSettings {

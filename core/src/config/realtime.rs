@@ -6,7 +6,9 @@
 //! run's mode: in real time the process asks for SCHED_FIFO (driver 80, scheduler 79),
 //! `mlockall`, a 1 ns timer slack and idle CPUs that poll, and goes on at normal priority, reporting why, where the
 //! OS refuses; a loop thread at SCHED_FIFO without `cpus` is pinned to the highest CPU it may
-//! use, the same for scheduler and driver up to 2 kHz, apart above (`realtime::apply_as`); in
+//! use, the same for scheduler and driver up to 2 kHz, apart above (`realtime::apply_as`), and
+//! up to 2 kHz a real-time loop left at normal priority shares that CPU too
+//! (`realtime::apply_for`); in
 //! lockstep nothing is applied but placement (the
 //! two loop threads on CPUs apart, `realtime::place_lockstep`). Lockstep results
 //! do not depend on timing, and a lockstep pair never sleeps (each side busy-waits for the
@@ -54,7 +56,9 @@ pub struct ProcessRt {
     #[serde(deserialize_with = "plain_or_option")]
     pub priority: Option<u8>,
     /// CPUs the loop thread may run on; empty: when the thread gets SCHED_FIFO, the highest
-    /// CPU the process may use (scheduler and driver then share one CPU), else no change.
+    /// CPU the process may use (scheduler and driver then share one CPU up to 2 kHz, apart
+    /// above); at normal priority in real time up to 2 kHz that same CPU (where its wait
+    /// sleeps); else no change.
     pub cpus: Vec<usize>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` and pre-faulting of the stack reserve.
     #[serde(deserialize_with = "plain_or_option")]
