@@ -9,85 +9,11 @@ use backdrive_e2e::{Reaped, TIMEOUT, backdrive, config, instance, realtime_1khz,
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
+mod proc_tasks;
+use proc_tasks::*;
+
 /// One bench at a time: the runs of this file hold both cores at SCHED_FIFO.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// `SCHED_FIFO` in /proc/<pid>/task/<tid>/stat.
-const SCHED_FIFO: u32 = 1;
-/// The control thread's name as /proc shows it (15 characters of `backdrive-control`).
-const CONTROL_COMM: &str = "backdrive-contr";
-
-/// A thread as /proc shows it: name, policy (stat field 41), rt_priority (field 40).
-#[derive(Debug, Clone, PartialEq)]
-struct Task {
-    comm: String,
-    policy: u32,
-    rt_priority: u32,
-    /// Nice value (stat field 19).
-    nice: i32,
-    /// `Cpus_allowed_list` of the thread, as the kernel writes it (`0-1`, `1`).
-    cpus: String,
-}
-
-/// The pids of `program`s started for `inst` (its command line has `--instance <inst>`).
-fn pids_of(program: &str, inst: &str) -> Vec<u32> {
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    dir.flatten()
-        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
-        .filter(|pid| {
-            let raw = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            let args: Vec<&[u8]> = raw.split(|b| *b == 0).collect();
-            let named = args
-                .first()
-                .is_some_and(|a| a.ends_with(program.as_bytes()));
-            named
-                && args
-                    .windows(2)
-                    .any(|w| w[0] == b"--instance" && w[1] == inst.as_bytes())
-        })
-        .collect()
-}
-
-/// Every thread of `pid` (empty once it has exited).
-fn tasks(pid: u32) -> Vec<Task> {
-    let Ok(dir) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
-        return Vec::new();
-    };
-    dir.flatten()
-        .filter_map(|e| {
-            let stat = std::fs::read_to_string(e.path().join("stat")).ok()?;
-            // Fields after the parenthesised name start at field 3 (state).
-            let (head, rest) = stat.rsplit_once(')')?;
-            let comm = head.split_once('(')?.1.to_string();
-            let f: Vec<&str> = rest.split_whitespace().collect();
-            let status = std::fs::read_to_string(e.path().join("status")).ok()?;
-            let cpus = status
-                .lines()
-                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))?
-                .trim()
-                .to_string();
-            Some(Task {
-                comm,
-                rt_priority: f.get(40 - 3)?.parse().ok()?,
-                policy: f.get(41 - 3)?.parse().ok()?,
-                nice: f.get(19 - 3)?.parse().ok()?,
-                cpus,
-            })
-        })
-        .collect()
-}
-
-/// `VmLck` of `pid` [kB].
-fn locked_kb(pid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmLck:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap_or(0)
-}
 
 /// What the test saw of one process while the bench ran.
 #[derive(Debug, Default)]
@@ -285,28 +211,6 @@ fn refused_options_are_reported_with_the_reason_and_the_run_completes() {
     completed(&r, 1000);
 }
 
-/// The CPUs this test process may use (the bench's processes inherit them).
-fn own_cpus() -> Vec<usize> {
-    let own = std::fs::read_to_string("/proc/self/status").expect("own status");
-    cpu_list(
-        own.lines()
-            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-            .expect("Cpus_allowed_list"),
-    )
-}
-
-/// The one CPU the single-CPU threads of `all` are pinned to (panics if they disagree).
-fn pinned_cpu(all: &[Task], who: &str) -> Option<usize> {
-    let pinned: Vec<usize> = all.iter().filter_map(|t| t.cpus.parse().ok()).collect();
-    if let Some(&c) = pinned.first() {
-        assert!(
-            pinned.iter().all(|&p| p == c),
-            "{who}: threads on different CPUs: {all:?}"
-        );
-    }
-    pinned.first().copied()
-}
-
 #[test]
 fn lockstep_keeps_scheduler_and_driver_on_cpus_apart_and_the_summary_says_so() {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -390,48 +294,6 @@ fn lockstep_options_refused_are_named_in_the_text_summary() {
         line.contains("normal priority; cpus REFUSED: Invalid argument"),
         "{line}"
     );
-}
-
-/// Watches `program` of `inst` until `done` holds for the threads of one of its processes
-/// (returned), or the process has come and gone, or `limit` passed (empty).
-fn watch_until(
-    program: &str,
-    inst: &str,
-    limit: Duration,
-    done: impl Fn(&[Task]) -> bool,
-) -> Vec<Task> {
-    let t = Instant::now();
-    let mut appeared = false;
-    while t.elapsed() < limit {
-        let pids = pids_of(program, inst);
-        if appeared && pids.is_empty() {
-            break;
-        }
-        appeared |= !pids.is_empty();
-        for pid in pids {
-            let all = tasks(pid);
-            if done(&all) {
-                return all;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    Vec::new()
-}
-
-/// A kernel CPU list (`0-2,5`) as numbers.
-fn cpu_list(text: &str) -> Vec<usize> {
-    let mut out = Vec::new();
-    for part in text.trim().split(',').filter(|p| !p.is_empty()) {
-        let (a, b) = part.split_once('-').unwrap_or((part, part));
-        let (a, b): (usize, usize) = (a.parse().expect("CPU"), b.parse().expect("CPU"));
-        out.extend(a..=b);
-    }
-    out
-}
-
-fn control_thread(threads: &[Task]) -> Option<&Task> {
-    threads.iter().find(|t| t.comm == CONTROL_COMM)
 }
 
 #[test]
@@ -542,4 +404,62 @@ fn at_10_khz_scheduler_and_driver_run_apart_and_the_scheduler_waits_by_the_clock
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let fast = ["--set", "rate_hz=10000"];
     fifo_placement(&instance("rtapart"), &fast, true);
+}
+
+#[test]
+fn at_1_khz_at_normal_priority_scheduler_and_driver_share_the_highest_cpu() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = instance("rtnormpin");
+    // Both priorities off, as for a user without the right to SCHED_FIFO; runs until stopped.
+    let off = [
+        "--set",
+        "realtime.scheduler.priority=0",
+        "--set",
+        "realtime.driver.priority=0",
+        "--duration",
+        "36000",
+    ];
+    let run = start(&inst, &off);
+    let cpus = own_cpus();
+    let hi = *cpus.last().expect("a CPU");
+    let limit = Duration::from_secs(120);
+    let loop_pinned = |all: &[Task]| {
+        all.iter()
+            .any(|t| t.comm != CONTROL_COMM && t.cpus == hi.to_string())
+    };
+    // The control thread is niced once the loop thread has been placed.
+    let sched = watch_until("backdrive-scheduler", &inst, limit, |all| {
+        loop_pinned(all) && control_thread(all).is_some_and(|c| c.nice == 10)
+    });
+    let driver = watch_until("backdrive-plant-sim", &inst, limit, loop_pinned);
+    wait_for_cycle(&inst, 100, TIMEOUT);
+    let r = stop(run);
+    stopped(&r);
+    assert!(
+        sched.iter().chain(&driver).all(|t| t.policy == 0),
+        "nothing at SCHED_FIFO: {sched:?} {driver:?}"
+    );
+    let loop_threads: Vec<Task> = (sched.iter())
+        .filter(|t| t.comm != CONTROL_COMM)
+        .cloned()
+        .collect();
+    assert_eq!(
+        pinned_cpu(&loop_threads, "scheduler"),
+        Some(hi),
+        "{sched:?}"
+    );
+    assert_eq!(pinned_cpu(&driver, "driver"), Some(hi), "{driver:?}");
+    // The summaries say the same; sharing, the waits are the shared CPU's.
+    let (s, d) = (&r["scheduler"]["realtime"], &r["plant"]["realtime"]);
+    assert_eq!(s["applied"]["priority"], 0, "{s}");
+    assert_eq!(s["applied"]["cpus"], serde_json::json!([hi]), "{s}");
+    assert_eq!(d["applied"]["cpus"], serde_json::json!([hi]), "{d}");
+    assert_eq!(s["placement"], "", "{s}");
+    assert_eq!(r["scheduler"]["timed_wait"], false, "{r}");
+    assert_eq!(r["plant"]["periodic_timer"], false, "{r}");
+    let others: Vec<usize> = cpus.iter().copied().filter(|&c| c != hi).collect();
+    if !others.is_empty() {
+        let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
+        assert_eq!(cpu_list(&control.cpus), others, "{control:?}");
+    }
 }
