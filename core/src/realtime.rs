@@ -170,7 +170,9 @@ pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
 /// options, six rounds of 3 s, the bare timer loop, floating and shared rotated (BENCHMARKS.md,
 /// 2026-12-24): lateness p50 52–65 µs shared against 84–170 floating (bare 51–66), p99
 /// 311–883 against 512–1951, missed 263 against 935 of ~18 000; under two CPU hogs p99
-/// 196–734 against 493–805, missed 494 against 572.
+/// 196–734 against 493–805, missed 494 against 572. Over four idle A/Bs sharing missed 1 475
+/// against 3 841, but on a quiet host more (50 floating against 147 in seven quiet 5 s
+/// pairs): `cpus` given (`[0, 1]`) keeps a loop floating.
 fn shares_at_normal_priority(exp: &Experiment, role: RtRole, r: &RtReport) -> bool {
     exp.mode == Mode::Realtime
         && !fast_realtime(exp)
