@@ -79,15 +79,19 @@ pub struct RtReport {
     /// How the scheduler's control thread runs beside this loop (see [`place_control_thread`];
     /// empty: left alone, as in lockstep and in the driver).
     pub control_thread: String,
-    /// Why the loop thread runs on `applied.cpus` without asking (see [`place_lockstep`];
-    /// empty: it asked, or it was not placed).
+    /// Why the loop thread runs on `applied.cpus` without asking, where it is apart from its
+    /// peer (see [`place_lockstep`]; empty: it asked, was not placed, or shares the highest
+    /// CPU with its peer, which [`loop_apart`] and [`driver_shares_cpu`] read as not apart).
     pub placement: String,
 }
 
 impl RtReport {
     /// Anything was requested (so there is something to report).
     pub fn used(&self) -> bool {
-        !self.requested.is_empty() || !self.refused.is_empty() || !self.placement.is_empty()
+        !self.requested.is_empty()
+            || !self.refused.is_empty()
+            || !self.placement.is_empty()
+            || !self.applied.cpus.is_empty()
     }
 
     /// One line for people: what is in force, then each refusal with its reason, e.g.
@@ -156,29 +160,49 @@ pub fn apply_for(exp: &Experiment, role: RtRole) -> RtReport {
         );
     }
     if shares_at_normal_priority(exp, role, &report) {
-        report.applied.cpus = pin(os::allowed_cpu_list(0).last().copied());
+        report.applied.cpus = place_shared();
     }
     report
 }
 
-/// Whether `role`'s loop thread, left at normal priority (not asked for, refused, or given
-/// up to the spin rule) with no `cpus` of its own, goes to the highest allowed CPU as a FIFO
-/// loop does up to 2 kHz ([`apply_as`]), so scheduler and driver share it: in real time up
-/// to 2 kHz, where its wait sleeps (a loop that never sleeps would take the CPU its peer
-/// needs). Floating, the driver's sample woke the scheduler on the other vCPU, which had
+/// Pins the calling thread to the highest CPU it may use, where a loop up to 2 kHz shares its
+/// CPU with its peer; the CPUs set (empty: refused). The bench's bare loop takes it too, so
+/// its baseline is placed like the loop.
+pub fn place_shared() -> Vec<usize> {
+    pin(os::allowed_cpu_list(0).last().copied())
+}
+
+/// Whether `role`'s loop thread, left at normal priority (not asked for, or refused), goes to
+/// the highest allowed CPU as a FIFO loop does up to 2 kHz ([`apply_as`]), so scheduler and
+/// driver share it: in real time up to 2 kHz, where its wait sleeps (a loop that never sleeps
+/// would take the CPU its peer needs), where neither process was given `cpus` (given ones
+/// say where each goes; a scheduler on CPUs given apart from its driver's would also switch
+/// to the timed wait, [`timed_wait`], which was not measured at normal priority), and, for
+/// the driver, where the scheduler cannot be at SCHED_FIFO: a FIFO scheduler may wait by the
+/// clock, spinning on that CPU when the driver must publish (a driver refused its own FIFO
+/// while the scheduler got its lower priority). Floating, the driver's sample woke the scheduler on the other vCPU, which had
 /// halted: a second halting wake-up per cycle. 1 kHz pass-through runs without the RT
 /// options, six rounds of 3 s, the bare timer loop, floating and shared rotated (BENCHMARKS.md,
 /// 2026-12-24): lateness p50 52–65 µs shared against 84–170 floating (bare 51–66), p99
 /// 311–883 against 512–1951, missed 263 against 935 of ~18 000; under two CPU hogs p99
 /// 196–734 against 493–805, missed 494 against 572. Over four idle A/Bs sharing missed 1 475
 /// against 3 841, but on a quiet host more (50 floating against 147 in seven quiet 5 s
-/// pairs): `cpus` given (`[0, 1]`) keeps a loop floating.
+/// pairs): `cpus` given (every CPU it may use, `[0, 1]` here) keeps a loop floating.
 fn shares_at_normal_priority(exp: &Experiment, role: RtRole, r: &RtReport) -> bool {
     exp.mode == Mode::Realtime
         && !fast_realtime(exp)
         && r.applied.priority == 0
-        && r.requested.cpus.is_empty()
+        && exp.realtime.scheduler.cpus.is_empty()
+        && exp.realtime.driver.cpus.is_empty()
         && never_sleeps(exp, role).is_none()
+        && !(role == RtRole::Driver && scheduler_may_get_fifo(exp))
+}
+
+/// Whether the scheduler of `exp` may run at SCHED_FIFO: it asks for it, the spin rule lets
+/// it ([`never_sleeps`]), and this process could get that priority (the same user and limits).
+fn scheduler_may_get_fifo(exp: &Experiment) -> bool {
+    let p = exp.realtime_for(RtRole::Scheduler).priority.unwrap_or(0);
+    p > 0 && never_sleeps(exp, RtRole::Scheduler).is_none() && os::may_get_fifo(p)
 }
 
 /// Why `role`'s wait in this run never sleeps, if it does not.

@@ -16,8 +16,8 @@
 //!   windows missed 7.5 % against 2.9 %, and plain runs with no change at all 1527 against
 //!   932 misses over 6 × 5000 cycles; a thread that gets no CPU while the machine is busy
 //!   also answers nothing.
-//! - loop pinned (`realtime.scheduler.cpus`): the control thread is pinned to the CPUs the
-//!   loop is not on, if the process may use any.
+//! - loop pinned (`realtime.scheduler.cpus`, or placed: `realtime::apply_as`, `apply_for`):
+//!   the control thread is pinned to the CPUs the loop is not on, if the process may use any.
 
 use super::{RtReport, os};
 use crate::config::{Experiment, Mode};

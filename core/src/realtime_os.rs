@@ -122,6 +122,25 @@ pub(super) fn gettid() -> libc::pid_t {
     unsafe { libc::gettid() }
 }
 
+/// Whether this process may take SCHED_FIFO `priority`, as far as can be told without trying:
+/// as root (CAP_SYS_NICE is not looked at apart), or with a soft RLIMIT_RTPRIO of at least
+/// `priority`. A cgroup without a real-time budget can still refuse it.
+pub(super) fn may_get_fifo(priority: u8) -> bool {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    if unsafe { libc::geteuid() } == 0 {
+        return true;
+    }
+    let mut l = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: `l` is a valid out-pointer for getrlimit.
+    if unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut l) } != 0 {
+        return false;
+    }
+    l.rlim_cur == libc::RLIM_INFINITY || l.rlim_cur >= u64::from(priority)
+}
+
 /// Switches the calling thread to SCHED_FIFO at `priority`, reset on fork so a process or
 /// thread started from it later does not inherit real-time priority.
 pub(super) fn set_fifo(priority: u8) -> Result<(), String> {

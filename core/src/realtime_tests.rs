@@ -283,14 +283,37 @@ fn a_real_time_loop_at_normal_priority_shares_the_highest_cpu_up_to_2_khz_where_
         // Not "apart": the scheduler's wait stays the one for a shared CPU.
         assert!(r.placement.is_empty(), "{case}");
     }
-    // CPUs asked for win.
+    // CPUs asked for win, and the peer's stay where they were given: nothing is placed.
     let mut e = exp_with("Realtime", stw, 1_000.0);
     e.realtime.scheduler = ProcessRt {
         cpus: allowed[..1].to_vec(),
         ..off.clone()
     };
-    let r = on_thread(move || apply_for(&e, RtRole::Scheduler));
+    e.realtime.driver = off.clone();
+    let (s, d) = (e.clone(), e);
+    let r = on_thread(move || apply_for(&s, RtRole::Scheduler));
     assert_eq!(r.applied.cpus, allowed[..1].to_vec(), "{r:?}");
+    let r = on_thread(move || apply_for(&d, RtRole::Driver));
+    assert!(
+        r.applied.cpus.is_empty(),
+        "the scheduler was given CPUs: {r:?}"
+    );
+    // A driver without FIFO beside a scheduler that may get it (its timed wait would spin on
+    // that CPU) keeps floating; where this process could not get the scheduler's priority
+    // either, the scheduler will not be at FIFO and the driver shares.
+    let mut e = exp_with("Realtime", stw, 1_000.0);
+    e.realtime.scheduler = ProcessRt {
+        priority: Some(AUTO_SCHEDULER_PRIORITY),
+        ..off.clone()
+    };
+    e.realtime.driver = off.clone();
+    let r = on_thread(move || apply_for(&e, RtRole::Driver));
+    let want = if os::may_get_fifo(AUTO_SCHEDULER_PRIORITY) {
+        Vec::new()
+    } else {
+        highest.clone()
+    };
+    assert_eq!(r.applied.cpus, want, "{r:?}");
 }
 
 #[test]

@@ -427,9 +427,12 @@ fn at_1_khz_at_normal_priority_scheduler_and_driver_share_the_highest_cpu() {
         all.iter()
             .any(|t| t.comm != CONTROL_COMM && t.cpus == hi.to_string())
     };
-    // The control thread is niced once the loop thread has been placed.
+    let others: Vec<usize> = cpus.iter().copied().filter(|&c| c != hi).collect();
+    // The control thread is niced, then moved off the loop's CPU, once the loop thread has
+    // been placed.
+    let placed = |c: &Task| c.nice == 10 && (others.is_empty() || cpu_list(&c.cpus) == others);
     let sched = watch_until("backdrive-scheduler", &inst, limit, |all| {
-        loop_pinned(all) && control_thread(all).is_some_and(|c| c.nice == 10)
+        loop_pinned(all) && control_thread(all).is_some_and(placed)
     });
     let driver = watch_until("backdrive-plant-sim", &inst, limit, loop_pinned);
     wait_for_cycle(&inst, 100, TIMEOUT);
@@ -457,7 +460,6 @@ fn at_1_khz_at_normal_priority_scheduler_and_driver_share_the_highest_cpu() {
     assert_eq!(s["placement"], "", "{s}");
     assert_eq!(r["scheduler"]["timed_wait"], false, "{r}");
     assert_eq!(r["plant"]["periodic_timer"], false, "{r}");
-    let others: Vec<usize> = cpus.iter().copied().filter(|&c| c != hi).collect();
     if !others.is_empty() {
         let control = control_thread(&sched).unwrap_or_else(|| panic!("{sched:?}"));
         assert_eq!(cpu_list(&control.cpus), others, "{control:?}");

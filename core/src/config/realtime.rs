@@ -7,8 +7,8 @@
 //! `mlockall`, a 1 ns timer slack and idle CPUs that poll, and goes on at normal priority, reporting why, where the
 //! OS refuses; a loop thread at SCHED_FIFO without `cpus` is pinned to the highest CPU it may
 //! use, the same for scheduler and driver up to 2 kHz, apart above (`realtime::apply_as`), and
-//! up to 2 kHz a real-time loop left at normal priority shares that CPU too
-//! (`realtime::apply_for`); in
+//! up to 2 kHz a real-time loop left at normal priority shares that CPU too where its wait
+//! sleeps and neither process has `cpus` (`realtime::apply_for`); in
 //! lockstep nothing is applied but placement (the
 //! two loop threads on CPUs apart, `realtime::place_lockstep`). Lockstep results
 //! do not depend on timing, and a lockstep pair never sleeps (each side busy-waits for the
@@ -58,7 +58,8 @@ pub struct ProcessRt {
     /// CPUs the loop thread may run on; empty: when the thread gets SCHED_FIFO, the highest
     /// CPU the process may use (scheduler and driver then share one CPU up to 2 kHz, apart
     /// above); at normal priority in real time up to 2 kHz that same CPU (where its wait
-    /// sleeps); else no change.
+    /// sleeps and neither process has `cpus`; not a driver beside a scheduler that may be at
+    /// SCHED_FIFO); else no change.
     pub cpus: Vec<usize>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` and pre-faulting of the stack reserve.
     #[serde(deserialize_with = "plain_or_option")]
@@ -94,8 +95,9 @@ impl RtRole {
 }
 
 impl RealtimeConfig {
-    /// Nothing applied to either process (explicitly, in any mode): the "without RT options"
-    /// side of a comparison.
+    /// Nothing asked for by either process (explicitly, in any mode): the "without RT
+    /// options" side of a comparison. In real time up to 2 kHz the loops still share the
+    /// highest CPU (`realtime::apply_for`), as a user without SCHED_FIFO gets.
     pub fn off() -> Self {
         let off = ProcessRt {
             priority: Some(0),

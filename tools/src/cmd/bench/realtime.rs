@@ -40,8 +40,10 @@ pub fn rt_on_overrides() -> Vec<String> {
     .to_vec()
 }
 
-/// The "without" rows: nothing applied, as `RealtimeConfig::off()` (in real time the
+/// The "without" rows: nothing asked for, as `RealtimeConfig::off()` (in real time the
 /// section's auto values would otherwise ask for SCHED_FIFO, `mlockall` and a 1 ns slack).
+/// Up to 2 kHz the two loops still share the highest CPU, as without the right to SCHED_FIFO
+/// (`realtime::apply_for`); the bare loop is placed so too.
 pub fn rt_off_overrides() -> Vec<String> {
     [
         "realtime.scheduler.priority=0",
@@ -202,6 +204,11 @@ fn bare_loop(rate_hz: f64, seconds: f64, fifo: bool) -> (Histogram, u64, bool, b
             let idle_poll = fifo.then(realtime::IdlePoll::hold).and_then(Result::ok);
             let got = fifo && realtime::apply(&rt, "bare loop").applied.priority == BARE_PRIORITY;
             let period = (1e9 / rate_hz).round() as u64;
+            if !fifo && period >= realtime::APART_BELOW_PERIOD_NS {
+                // Where the loop's processes share the highest CPU at normal priority
+                // (`realtime::apply_for`): at FIFO `apply` has pinned it there already.
+                realtime::place_shared();
+            }
             let n = (seconds * rate_hz) as u64;
             let mut h = Histogram::new();
             let mut missed = 0;
