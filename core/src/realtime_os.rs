@@ -8,20 +8,22 @@ fn last_error() -> String {
     io::Error::last_os_error().to_string()
 }
 
-/// A soft rlimit as text (`unlimited` or the number).
-fn rlimit(resource: libc::__rlimit_resource_t) -> String {
+/// A soft rlimit (`RLIM_INFINITY` for unlimited); `None` if it cannot be read.
+fn soft_rlimit(resource: libc::__rlimit_resource_t) -> Option<libc::rlim_t> {
     let mut l = libc::rlimit {
         rlim_cur: 0,
         rlim_max: 0,
     };
     // SAFETY: `l` is a valid out-pointer for getrlimit.
-    if unsafe { libc::getrlimit(resource, &mut l) } != 0 {
-        return "unknown".to_string();
-    }
-    if l.rlim_cur == libc::RLIM_INFINITY {
-        "unlimited".to_string()
-    } else {
-        l.rlim_cur.to_string()
+    (unsafe { libc::getrlimit(resource, &mut l) } == 0).then_some(l.rlim_cur)
+}
+
+/// A soft rlimit as text (`unlimited` or the number).
+fn rlimit(resource: libc::__rlimit_resource_t) -> String {
+    match soft_rlimit(resource) {
+        None => "unknown".to_string(),
+        Some(libc::RLIM_INFINITY) => "unlimited".to_string(),
+        Some(n) => n.to_string(),
     }
 }
 
@@ -130,15 +132,8 @@ pub(super) fn may_get_fifo(priority: u8) -> bool {
     if unsafe { libc::geteuid() } == 0 {
         return true;
     }
-    let mut l = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: `l` is a valid out-pointer for getrlimit.
-    if unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut l) } != 0 {
-        return false;
-    }
-    l.rlim_cur == libc::RLIM_INFINITY || l.rlim_cur >= u64::from(priority)
+    // RLIM_INFINITY is the largest value, so it passes the comparison too.
+    soft_rlimit(libc::RLIMIT_RTPRIO).is_some_and(|n| n >= libc::rlim_t::from(priority))
 }
 
 /// Switches the calling thread to SCHED_FIFO at `priority`, reset on fork so a process or
