@@ -16,12 +16,14 @@ fn unique(tag: &str) -> String {
     format!("wake-{tag}-{}", std::process::id())
 }
 
-/// How each side waits: the strategy, the wait's timeout and whether short waits block.
+/// How each side waits: the strategy, the wait's timeout and whether short waits block; and
+/// how long the echo holds each answer back.
 #[derive(Clone, Copy)]
 struct Waits {
     w: WaitStrategy,
     timeout: Duration,
     block_short: bool,
+    answer_after: Duration,
 }
 
 impl Waits {
@@ -30,6 +32,7 @@ impl Waits {
             w,
             timeout: WAIT,
             block_short: false,
+            answer_after: Duration::ZERO,
         }
     }
 }
@@ -74,6 +77,9 @@ fn echo(inst: String, waits: Waits, flags: (Option<WakeFlag>, Option<WakeFlag>))
             .filter(|_| seen)
             .unwrap_or_else(|| panic!("echo: no ping {next}"));
         next = s.cycle + 1;
+        if !waits.answer_after.is_zero() {
+            std::thread::sleep(waits.answer_after);
+        }
         outbox.publish(ActuatorCommand::answering(&s)).unwrap();
     }
     inbox.late_wakeups()
@@ -137,19 +143,24 @@ fn spin_then_wait_loses_no_wake_up() {
 #[test]
 fn short_waits_block_when_asked_and_lose_no_wake_up() {
     // 5 ms waits (a watchdog's slice) poll with short sleeps unless told to block; blocking,
-    // they wait on the listener's descriptor with a precise timeout.
+    // they wait on the listener's descriptor with a precise timeout. The echo holds each
+    // answer back 300 µs, so every wait outlasts its 1 µs spin and the count does not hang on
+    // the host's timing: an immediate answer was often there before the spin ended (391 of
+    // 5 000 waits blocked in one CI run, most on a quiet machine).
     let w = WaitStrategy::SpinThenWait { spin_us: 1 };
     let short = |block_short| Waits {
         w,
-        timeout: std::time::Duration::from_millis(5),
+        timeout: Duration::from_millis(5),
         block_short,
+        answer_after: Duration::from_micros(300),
     };
     let (ours, theirs, blocked) = ping_pong("short-block", short(true));
+    eprintln!("short waits: {blocked} of {ROUND_TRIPS} blocked, late {ours} + {theirs}");
     assert!(ours + theirs <= 3, "late wake-ups: {ours} + {theirs}");
-    // Most waits block on a quiet machine; under two CPU hogs a third still did (the peer's
-    // answer is often there before the 1 µs spin ends). Polling, none does (below).
+    // A wait misses blocking only if this thread is stalled from its publish until the answer
+    // (300 µs and more); a hog can do that now and then, not on most round trips.
     assert!(
-        blocked > ROUND_TRIPS / 10,
+        blocked > ROUND_TRIPS / 2,
         "blocked {blocked} of {ROUND_TRIPS} waits"
     );
     let (_, _, blocked) = ping_pong("short-poll", short(false));
