@@ -165,20 +165,32 @@ mod tests {
     #[test]
     fn a_ticker_is_never_early_and_a_past_tick_returns_at_once() {
         let (period, spin) = (2_000_000, 50_000);
-        let t0 = now_ns();
-        let mut t = Ticker::new(t0, period, spin);
-        assert!(t.fd.is_some(), "timerfd refused here");
-        let cpu0 = thread_cpu_ns();
-        for k in 1..=5 {
-            t.wait(k);
-        }
-        // It blocked on the timer between ticks rather than spinning them out: 5 periods
-        // (10 ms) passed, and the thread ran for far less of them (its spins are 50 µs each).
-        assert!(now_ns() >= t0 + 5 * period);
-        let cpu = thread_cpu_ns() - cpu0;
-        assert!(cpu < 5 * period / 2, "the thread ran {cpu} ns of 10 ms");
-        // Expirations were read (one a tick; a tick that came late may find the next too).
-        assert!(t.fired >= 4, "{} expirations read", t.fired);
+        // A host stall of a few ms lands the last waits past their ticks, which then read
+        // no expiration: such a round says nothing of the timer and is run again (a ticker
+        // that never reads or that spins fails every round).
+        let mut rounds = 0;
+        let (t0, mut t) = loop {
+            rounds += 1;
+            let t0 = now_ns();
+            let mut t = Ticker::new(t0, period, spin);
+            assert!(t.fd.is_some(), "timerfd refused here");
+            let cpu0 = thread_cpu_ns();
+            for k in 1..=5 {
+                t.wait(k);
+            }
+            // Never early: 5 periods (10 ms) passed.
+            assert!(now_ns() >= t0 + 5 * period);
+            // It blocked on the timer between ticks rather than spinning them out: the
+            // thread ran for far less than the 10 ms (its spins are 50 µs each).
+            let cpu = thread_cpu_ns() - cpu0;
+            // Expirations were read (one a tick; a tick that came late may find the next too).
+            let (blocked, read) = (cpu < 5 * period / 2, t.fired >= 4);
+            if (blocked && read) || rounds == 10 {
+                assert!(blocked, "the thread ran {cpu} ns of 10 ms");
+                assert!(read, "{} expirations read", t.fired);
+                break (t0, t);
+            }
+        };
         // Behind the clock: tick 6 is 3 periods past, so waiting reads nothing more.
         std::thread::sleep(std::time::Duration::from_nanos(4 * period));
         let fired = t.fired;

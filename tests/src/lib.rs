@@ -259,17 +259,23 @@ pub fn serving_client(instance: &str, limit: Duration) -> backdrive_core::contro
 
 /// Waits until the scheduler of `instance` reports cycle `cycles` or later (polling its
 /// status every 5 ms), at most `limit`; panics with the last status otherwise, or at once
-/// when a status request is not answered. The client is closed on return.
+/// on an answer that is not a status. A request left unanswered (a scheduler the host
+/// stalled for seconds: seen with two CPU hogs) is asked again on a new connection. The
+/// client is closed on return.
 pub fn wait_for_cycle(instance: &str, cycles: u64, limit: Duration) {
     use backdrive_core::control::{Answer, Request};
     let t = Instant::now();
-    let client = serving_client(instance, limit);
+    let mut client = serving_client(instance, limit);
     let mut last = None;
     while t.elapsed() < limit {
         match client.call(&Request::Status, Duration::from_secs(5)) {
             Ok(Answer::Status(s)) if s.cycle >= cycles => return,
-            Ok(Answer::Status(s)) => last = Some(s.cycle),
-            other => panic!("status of {instance} was answered {other:?}"),
+            Ok(Answer::Status(s)) => last = Some(Ok(s.cycle)),
+            Ok(other) => panic!("status of {instance} was answered {other:?}"),
+            Err(e) => {
+                last = Some(Err(e));
+                client = serving_client(instance, limit.saturating_sub(t.elapsed()));
+            }
         }
         std::thread::sleep(Duration::from_millis(5));
     }

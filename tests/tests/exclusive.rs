@@ -106,11 +106,12 @@ fn same_instance_twice_in_real_time_is_refused_and_the_first_run_is_undisturbed(
     let cycles = p["cycles"].as_u64().unwrap();
     assert!(cycles > 0, "{p}");
     // A second driver or scheduler on the services made the plant miss most commands (4 982
-    // of 5 000); a loaded machine misses a few. (Whether the torsion stays in the backlash is
+    // of 5 000); a loaded machine misses some (a quarter of a noisy 5 s round, BENCHMARKS), so
+    // the bound is half. (Whether the torsion stays in the backlash is
     // not asserted: in real time a long host stall legitimately zeroes the torque and lets the
     // load hit the motor, which says nothing about cross-talk.)
     let missed = p["commands_missed"].as_u64().unwrap();
-    assert!(missed < cycles / 10, "{missed} of {cycles} missed: {p}");
+    assert!(missed < cycles / 2, "{missed} of {cycles} missed: {p}");
     // Every incident the plant reports is its own: no second comer's process reached it.
     let incidents = p["incidents"]
         .as_array()

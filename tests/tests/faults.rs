@@ -12,11 +12,11 @@ const FALLBACK: f64 = 0.001;
 
 /// A fault of `test_panic` at cycles 100.. (`count` of them) and the `--set`s it needs.
 fn faulty(fault: &str, count: u32) -> Vec<String> {
-    // A slow step sleeps 100 ms against a 30 ms budget: on a loaded machine an ordinary step
-    // preempted for a scheduler time slice (ms) must not count as slow too (a 1 ms budget
-    // did, once, in a fresh clone's test run).
+    // A slow step sleeps 500 ms against a 150 ms budget: on a loaded machine an ordinary
+    // step preempted for a scheduler time slice (ms) or a host stall (tens of ms) must not
+    // count as slow too (a 1 ms budget did, once, in a fresh clone's test run).
     let slow = if fault == "slow" {
-        ", slow_us: 100000"
+        ", slow_us: 500000"
     } else {
         ""
     };
@@ -28,7 +28,7 @@ fn faulty(fault: &str, count: u32) -> Vec<String> {
     ];
     match fault {
         "huge" => sets.push("faults.torque_limit=1.0".into()),
-        "slow" => sets.push("faults.step_budget_us=30000".into()),
+        "slow" => sets.push("faults.step_budget_us=150000".into()),
         _ => {}
     }
     sets

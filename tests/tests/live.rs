@@ -114,10 +114,16 @@ fn a_foxglove_client_sees_the_trace_and_sets_a_parameter_that_takes_effect() {
         close(f(m, "omega_l"), omega_l[k]);
         close(f(m, "omega_model"), omega_model[k]);
     }
-    // Decimated to --rate (50 Hz of a 1 kHz loop): never two neighbouring cycles.
+    // Decimated to --rate (50 Hz of a 1 kHz loop): each cycle once, 20 cycles apart on
+    // average. The view's clock is the wall's, so a bench the host stalls between two shows
+    // may have advanced fewer; a fourth of the nominal gap still tells decimation from a
+    // stream of every cycle.
     for w in truth.windows(2) {
-        assert!(cycle(&w[1]) >= cycle(&w[0]) + 5, "{} then {}", w[0], w[1]);
+        assert!(cycle(&w[1]) > cycle(&w[0]), "{} then {}", w[0], w[1]);
     }
+    let span = cycle(truth.last().unwrap()) - cycle(&truth[0]);
+    let mean_gap = span as f64 / (truth.len() - 1) as f64;
+    assert!(mean_gap >= 5.0, "{mean_gap} cycles between shows");
     // The derived view: Δθ with ±ε of the config, ω_L and the model's, the cycle's torque.
     let live = seen["live"].as_array().unwrap();
     assert!(live.len() >= 25, "{} live messages", live.len());

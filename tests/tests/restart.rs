@@ -61,7 +61,9 @@ fn killed_scheduler_is_replaced_and_takes_over_from_the_plants_state() {
     let trace = dir.join("t.csv");
     // 10 s of real time: the replacement's start-up on a loaded machine fits well within it.
     let run = start("rs-kill-sched", "10", &["--trace", trace.to_str().unwrap()]);
-    let v = signalled(run, "backdrive-scheduler", 1200, libc::SIGKILL);
+    // Killed at 3 s: the launcher's monitor asks for the active controller every 100 ms, and
+    // by then one of its ~30 requests has surely been answered on a loaded machine.
+    let v = signalled(run, "backdrive-scheduler", 3000, libc::SIGKILL);
     let died = incidents(&v, "process_died");
     assert_eq!(died.len(), 1, "{died:?}");
     let text = died[0]["detail"].as_str().unwrap();
@@ -124,7 +126,9 @@ fn lockstep_replacement_scheduler_takes_over_without_a_derivative_kick() {
     // depend on the simulated state only, not on how late samples arrive.
     let args = ["--set", "rate_hz=1000", "--trace", trace.to_str().unwrap()];
     let run = start_run("rs-ls-kick", "100", &args);
-    let v = signalled(run, "backdrive-scheduler", 1200, libc::SIGKILL);
+    // Killed at 3 s: the launcher's monitor asks for the active controller every 100 ms, and
+    // by then one of its ~30 requests has surely been answered on a loaded machine.
+    let v = signalled(run, "backdrive-scheduler", 3000, libc::SIGKILL);
     assert_eq!(v["result"]["scheduler_restarts"], 1);
     let lost = incidents(&v, "scheduler_lost")[0]["cycle"]
         .as_u64()
@@ -191,23 +195,25 @@ fn lockstep_scheduler_killed_is_replaced_and_the_recording_keeps_every_cycle() {
     let _one = serial();
     let dir = scratch("rs-ls-sched");
     let rec = dir.join("r.mcap");
-    // Killed at a fifth of its 100 000 cycles (10 s of lockstep take about 1.5 s).
-    let run = start_run("rs-ls-sched", "10", &["--record", rec.to_str().unwrap()]);
+    // Killed at cycle 20 000 of 300 000 (30 s of lockstep take about 4.5 s): the kill may
+    // come a second or two late on a loaded machine and still leave the replacement most of
+    // the run.
+    let run = start_run("rs-ls-sched", "30", &["--record", rec.to_str().unwrap()]);
     let v = signalled(run, "backdrive-scheduler", 20_000, libc::SIGKILL);
     let r = &v["result"];
     assert_eq!(r["scheduler_restarts"], 1);
     assert_eq!(r["recording"]["finalized"], true, "{}", r["recording"]);
     // The plant waited for the replacement (lockstep: nothing moves meanwhile) and applied a
     // command every cycle; the lockstep plant names the loss and the return.
-    assert_eq!(r["plant"]["cycles"], 100_000);
+    assert_eq!(r["plant"]["cycles"], 300_000);
     assert_eq!(incidents(&v, "scheduler_lost").len(), 1);
     assert_eq!(incidents(&v, "scheduler_back").len(), 1);
     let c1 = part(&v, 1)["cycles"].as_u64().unwrap();
-    assert!(c1 > 10_000 && c1 < 100_000, "{c1}");
+    assert!(c1 > 100_000 && c1 <= 280_000, "{c1}");
     // Every command the plant applied is in the recording, from both schedulers.
     let ch = recorded(&rec);
-    assert!(ch["command"].as_u64().unwrap() >= 100_000, "{ch}");
-    assert!(ch["sensor"].as_u64().unwrap() >= 100_000, "{ch}");
+    assert!(ch["command"].as_u64().unwrap() >= 300_000, "{ch}");
+    assert!(ch["sensor"].as_u64().unwrap() >= 300_000, "{ch}");
 }
 
 #[test]

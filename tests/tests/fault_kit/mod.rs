@@ -87,24 +87,7 @@ pub fn instance_of(launcher: u32) -> String {
 /// A status request left unanswered (a starved scheduler on a loaded machine: cycles of
 /// several seconds were seen with two CPU hogs) is asked again, until [`TIMEOUT`].
 pub fn wait_cycles(launcher: u32, cycles: u64) {
-    use backdrive_core::control::{Answer, Request};
-    let inst = instance_of(launcher);
-    let t = Instant::now();
-    let mut client = backdrive_e2e::serving_client(&inst, TIMEOUT);
-    let mut last = None;
-    while t.elapsed() < TIMEOUT {
-        match client.call(&Request::Status, Duration::from_secs(5)) {
-            Ok(Answer::Status(s)) if s.cycle >= cycles => return,
-            Ok(Answer::Status(s)) => last = Some(Ok(s.cycle)),
-            Ok(other) => panic!("status of {inst} was answered {other:?}"),
-            Err(e) => {
-                last = Some(Err(e));
-                client = backdrive_e2e::serving_client(&inst, TIMEOUT);
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    panic!("{inst} never reached cycle {cycles} within {TIMEOUT:?} (last seen: {last:?})");
+    backdrive_e2e::wait_for_cycle(&instance_of(launcher), cycles, TIMEOUT);
 }
 
 /// The cycle the scheduler of the run of `launcher` has reached (its status). While its

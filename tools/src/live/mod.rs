@@ -246,10 +246,9 @@ pub fn serve(o: &LiveOptions) -> anyhow::Result<()> {
         }
         if Instant::now() >= next {
             inputs.show(&mut ch, &o.eps.unwrap_or(control.eps));
-            next += period;
-            if next < Instant::now() {
-                next = Instant::now() + period;
-            }
+            // A late show does not bring the next one closer than half a period: the rate
+            // is a cap, and a burst would cost the bench's CPUs when they are short.
+            next = (next + period).max(Instant::now() + period / 2);
         }
         while let Ok(job) = rx.try_recv() {
             control.handle(job, &server);
